@@ -1,0 +1,294 @@
+"""Algorithm 1 of the paper: brake gains for guidance, by time-scaling a flat trajectory.
+
+:class:`Planner` holds everything that is fixed by the configuration (built once); the hot
+path is :func:`algorithm1`, which fits the constant-speed trajectory to the target (14)-(16),
+evaluates the scaling candidates ``s = rho^n`` of (17)-(20) in one array pass, and picks
+the same ``n`` as the paper's loops would (with ``|w|``, NOTES.md item 5). Algorithm 1's
+tests on ``p``, ``v`` and ``|w|`` are taken over a look-ahead window of ``window_s`` seconds
+(NOTES.md: "window of Algorithm 1's tests"): ``p`` its minimum, ``v`` and ``|w|`` their
+maxima over the samples of the window that lie within the plan.
+
+Deviation from the paper, on purpose: the slow-down loop also stops at ``n_max`` when
+``v > v_bar`` or ``|w| > w_bar`` persists (the paper's loop would not terminate when the
+current speed itself is above ``v_bar``, since ``u'(0) = 1`` for every ``s``).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from walkerd.config import WalkerConfig
+from walkerd.control.flatness import FlatEval, evaluate
+from walkerd.control.model import State, WalkerParams
+from walkerd.control.trajectory import (
+    Boundary,
+    FlatTrajectory,
+    TimeTransform,
+    gauss_legendre01,
+    optimal_tf,
+    scale_derivatives,
+    time_transform,
+)
+
+Pose = tuple[float, float, float]
+
+
+class Reason(enum.Enum):
+    """Why the gains are what they are."""
+
+    GUIDING = "guiding"                  # Algorithm 1's gains
+    HOLDING = "holding"                  # sampling the last plan (between replans, near goal)
+    LOW_FORCE = "low_force"              # F < F_min: Kc
+    LOW_SPEED = "low_speed"              # v < v_min: Kc
+    WHEEL_SPEED = "wheel_speed"          # a wheel speed <= 0: A of (10) singular, Kc
+    NON_FINITE_INPUT = "non_finite_input"  # NaN or inf in the state or force: Kc
+    DEGENERATE_PATH = "degenerate_path"  # target on top of or behind the walker: Kc
+    INFEASIBLE = "infeasible"            # no candidate with K >= 0 now: Kc
+    NUMERIC = "numeric"                  # non-finite gains from the plan: Kc
+    NO_GOAL = "no_goal"                  # nothing to guide to: Kc
+    GOAL_REACHED = "goal_reached"        # stop: Kc
+
+
+class Direction(enum.Enum):
+    """Which branch of Algorithm 1 ran."""
+
+    KEEP = "keep"
+    DECREASE = "decrease"
+    INCREASE = "increase"
+
+
+@dataclass(frozen=True)
+class Planner:
+    """The configuration compiled for the hot path (built once, then read only)."""
+
+    params: WalkerParams
+    v_bar: float
+    w_bar: float
+    F_min: float
+    v_min: float
+    Kc: tuple[float, float]
+    K_max: float
+    p_min: float
+    p_max: float
+    beta: float
+    n_max: int
+    alpha: float
+    tf_grid: int
+    window: np.ndarray          # look-ahead sample times, s
+    nodes: np.ndarray           # Gauss-Legendre rule on [0, 1] for (16)
+    weights: np.ndarray
+    s_decrease: np.ndarray      # rho_d ** n, n = 1..n_max
+    s_increase: np.ndarray      # rho_i ** n, n = 1..n_max
+
+    @classmethod
+    def from_config(cls, cfg: WalkerConfig) -> Planner:
+        c = cfg.controller
+        n = np.arange(1, c.n_max + 1, dtype=float)
+        nodes, weights = gauss_legendre01(c.quadrature_nodes)
+        return cls(params=WalkerParams.from_config(cfg.robot), v_bar=c.v_bar, w_bar=c.w_bar,
+                   F_min=c.F_min, v_min=c.v_min, Kc=c.Kc, K_max=cfg.brake.K_max,
+                   p_min=c.p_min, p_max=c.p_max, beta=c.beta, n_max=c.n_max, alpha=c.alpha,
+                   tf_grid=c.tf_grid, window=np.linspace(0.0, c.window_s, c.window_samples),
+                   nodes=nodes, weights=weights,
+                   s_decrease=c.rho_d ** n, s_increase=c.rho_i ** n)
+
+
+class CandidateStats(NamedTuple):
+    """Algorithm 1's test quantities per candidate ``s`` (arrays of shape (N,)).
+
+    ``p``: minimum passive index over the window; ``v``, ``w``: maximum speed (m/s) and
+    ``|w|`` (rad/s) over the window; ``K_r``, ``K_l``, ``p_now``: gains (N m s/rad) and
+    passive index at ``t = 0``.
+    """
+
+    p: np.ndarray
+    v: np.ndarray
+    w: np.ndarray
+    K_r: np.ndarray
+    K_l: np.ndarray
+    p_now: np.ndarray
+
+
+def scaled_eval(traj: FlatTrajectory, s: np.ndarray, alpha: float, t: np.ndarray, F: float,
+                params: WalkerParams) -> tuple[FlatEval, np.ndarray]:
+    """Eqs. (17)-(20), (11)-(13), (21) on the grid ``s[:, None] x t[None, :]``.
+
+    Returns the evaluation and the mask of samples inside the plan (``u(t) <= t_f``).
+    """
+    u, u1, u2, u3 = time_transform(s[:, None], alpha, t[None, :])
+    d = scale_derivatives(traj.derivatives(u), u1, u2, u3)
+    return evaluate(*d, F, params), u <= traj.tf
+
+
+def candidate_stats(traj: FlatTrajectory, s: np.ndarray, F: float, pl: Planner
+                    ) -> CandidateStats:
+    """Evaluate all candidates ``s`` (shape (N,)) over the window in one pass."""
+    ev, inside = scaled_eval(traj, s, pl.alpha, pl.window, F, pl.params)
+    p = np.where(inside, ev.p, np.inf).min(axis=1)
+    v = np.where(inside, ev.v, -np.inf).max(axis=1)
+    w = np.where(inside, np.abs(ev.w), -np.inf).max(axis=1)
+    return CandidateStats(p, v, w, ev.K_r[:, 0], ev.K_l[:, 0], ev.p[:, 0])
+
+
+def _first_false(cont: np.ndarray) -> int:
+    """Index of the first ``False`` in ``cont``, or the last index if there is none."""
+    idx = np.flatnonzero(~cont)
+    return int(idx[0]) if idx.size else cont.size - 1
+
+
+def select(st0: CandidateStats, stats_dec: CandidateStats | None,
+           stats_inc: CandidateStats | None, pl: Planner
+           ) -> tuple[Direction, int]:
+    """Algorithm 1's branch and loop exit, from candidate statistics.
+
+    ``st0`` is the unscaled trajectory (n = 0); ``stats_dec``/``stats_inc`` hold candidates
+    n = 1..n_max of the branch that runs (computed by the caller on demand).
+    """
+    p0, v0, w0 = float(st0.p[0]), float(st0.v[0]), float(st0.w[0])
+    n = np.arange(1, pl.n_max + 1)
+    if decrease_needed(p0, v0, w0, pl):
+        assert stats_dec is not None
+        s = stats_dec
+        cont = ((s.p < pl.p_min) & (n < pl.n_max)) | (s.v > pl.v_bar) | (s.w > pl.w_bar)
+        return Direction.DECREASE, 1 + _first_false(cont)
+    if increase_wanted(p0, v0, w0, pl):
+        assert stats_inc is not None
+        s = stats_inc
+        cont = ((s.p > pl.p_max) & (s.v < pl.beta * pl.v_bar) & (s.w < pl.beta * pl.w_bar)
+                & (n < pl.n_max))
+        return Direction.INCREASE, 1 + _first_false(cont)
+    return Direction.KEEP, 0
+
+
+def decrease_needed(p: float, v: float, w: float, pl: Planner) -> bool:
+    """Algorithm 1's slow-down test (with ``|w|``)."""
+    return p < pl.p_min or v > pl.v_bar or w > pl.w_bar
+
+
+def increase_wanted(p: float, v: float, w: float, pl: Planner) -> bool:
+    """Algorithm 1's speed-up test (with ``|w|``)."""
+    return p > pl.p_max and v < pl.beta * pl.v_bar and w < pl.beta * pl.w_bar
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A scaled flat-output plan: what the gains came from, and how to sample it later.
+
+    ``trajectory`` is the constant-speed fit (15)-(16), ``transform`` the chosen scaling
+    (18)-(19), ``F`` the force (N) held over the plan, ``n`` and ``direction`` Algorithm 1's
+    loop result, ``p``/``v``/``w`` its test values over the window.
+    """
+
+    trajectory: FlatTrajectory
+    transform: TimeTransform
+    F: float
+    n: int
+    direction: Direction
+    p: float
+    v: float
+    w: float
+
+    def sample(self, t: float, params: WalkerParams) -> FlatEval:
+        """States, gains and passive index of the plan ``t`` seconds after it was made."""
+        u, u1, u2, u3 = self.transform.evaluate(np.asarray(t, dtype=float))
+        u = np.minimum(u, self.trajectory.tf)
+        d = scale_derivatives(self.trajectory.derivatives(u), u1, u2, u3)
+        return evaluate(*d, self.F, params)
+
+    def duration(self) -> float:
+        """Time (s) the scaled plan takes to reach its end, from (19) by Newton's method."""
+        s, a, tf = self.transform.s, self.transform.alpha, self.trajectory.tf
+        t = tf / s
+        for _ in range(50):
+            e = math.exp(-t / a)
+            f = a * (1 - s) * (1 - e) + s * t - tf
+            t -= f / ((1 - s) * e + s)
+        return t
+
+
+@dataclass(frozen=True)
+class Decision:
+    """Gains to apply now (N m s/rad), why, and the plan they came from (``None`` for Kc)."""
+
+    K_r: float
+    K_l: float
+    reason: Reason
+    plan: Plan | None = None
+    p: float = math.nan   # passive index now (21), nan when no plan
+
+
+def constant(pl: Planner, reason: Reason) -> Decision:
+    """The constant damping gains ``Kc`` with ``reason``."""
+    return Decision(pl.Kc[0], pl.Kc[1], reason)
+
+
+def fit_to_target(state: State, target: Pose, pl: Planner) -> FlatTrajectory | None:
+    """The constant-speed trajectory (14)-(16) from ``state`` to ``target``, or ``None``."""
+    x, y, th, v, w = state
+    dx, dy = target[0] - x, target[1] - y
+    # The target must lie ahead: the quintic would otherwise loop back.
+    if math.hypot(dx, dy) < 1e-3 or dx * math.cos(th) + dy * math.sin(th) <= 0.0:
+        return None
+    bc = Boundary.from_states(x, y, th, v, w, *target)
+    tf = optimal_tf(bc, v, pl.tf_grid, pl.nodes, pl.weights)
+    if not (math.isfinite(tf) and tf > 0):
+        return None
+    return FlatTrajectory.fit(bc, tf)
+
+
+def algorithm1(state: State, F: float, target: Pose, pl: Planner) -> Decision:
+    """Algorithm 1: gains for the next period from the state, the measured force and target.
+
+    Never raises on numeric input and never returns a negative or non-finite gain: every
+    singular case gives ``Kc`` with its :class:`Reason`.
+    """
+    if not (state.is_finite() and math.isfinite(F) and all(map(math.isfinite, target))):
+        return constant(pl, Reason.NON_FINITE_INPUT)
+    if F < pl.F_min:
+        return constant(pl, Reason.LOW_FORCE)
+    if state.v < pl.v_min:
+        return constant(pl, Reason.LOW_SPEED)
+    b = pl.params.b
+    if state.v - b * abs(state.w) <= 0.0:
+        return constant(pl, Reason.WHEEL_SPEED)
+    traj = fit_to_target(state, target, pl)
+    if traj is None:
+        return constant(pl, Reason.DEGENERATE_PATH)
+    with np.errstate(all="ignore"):
+        st0 = candidate_stats(traj, np.ones(1), F, pl)
+        p0, v0, w0 = float(st0.p[0]), float(st0.v[0]), float(st0.w[0])
+        dec = inc = None
+        if decrease_needed(p0, v0, w0, pl):
+            dec = candidate_stats(traj, pl.s_decrease, F, pl)
+        elif increase_wanted(p0, v0, w0, pl):
+            inc = candidate_stats(traj, pl.s_increase, F, pl)
+        direction, n = select(st0, dec, inc, pl)
+    chosen = {Direction.KEEP: st0, Direction.DECREASE: dec, Direction.INCREASE: inc}[direction]
+    i = 0 if direction is Direction.KEEP else n - 1
+    s = 1.0 if direction is Direction.KEEP else float(
+        (pl.s_decrease if direction is Direction.DECREASE else pl.s_increase)[i])
+    return _decide(chosen, i, traj, s, direction, n, F, pl)  # type: ignore[arg-type]
+
+
+def _decide(st: CandidateStats, i: int, traj: FlatTrajectory, s: float, direction: Direction,
+            n: int, F: float, pl: Planner) -> Decision:
+    plan = Plan(traj, TimeTransform(s, pl.alpha), F, n, direction, float(st.p[i]),
+                float(st.v[i]), float(st.w[i]))
+    return checked(float(st.K_r[i]), float(st.K_l[i]), float(st.p_now[i]), plan, pl,
+                   Reason.GUIDING)
+
+
+def checked(K_r: float, K_l: float, p_now: float, plan: Plan, pl: Planner, reason: Reason
+            ) -> Decision:
+    """The safety gate on planned gains: ``Kc`` when non-finite or negative (infeasible),
+    clipped to ``K_max`` above; ``p_now`` is the passive index (21) they give now."""
+    if not (math.isfinite(K_r) and math.isfinite(K_l)):
+        return Decision(pl.Kc[0], pl.Kc[1], Reason.NUMERIC, plan)
+    if K_r < 0.0 or K_l < 0.0:
+        return Decision(pl.Kc[0], pl.Kc[1], Reason.INFEASIBLE, plan)
+    return Decision(min(K_r, pl.K_max), min(K_l, pl.K_max), reason, plan, p_now)

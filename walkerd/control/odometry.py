@@ -1,0 +1,48 @@
+"""Dead reckoning from the wheel encoders: pose and speeds from accumulated wheel angles.
+
+Pure: each update takes the new accumulated wheel angles (rad) and the time since the last
+update (s). Using accumulated angles, not per-frame increments, means a dropped encoder
+frame loses no distance: the next frame carries it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from walkerd.control.model import State, WalkerParams
+
+
+@dataclass(frozen=True)
+class Odometry:
+    """Pose (m, m, rad), speeds (m/s, rad/s) and the wheel angles (rad) last seen."""
+
+    x: float
+    y: float
+    theta: float
+    v: float
+    w: float
+    wheel_r: float
+    wheel_l: float
+
+    @classmethod
+    def start(cls, pose: tuple[float, float, float], wheel_r: float, wheel_l: float
+              ) -> Odometry:
+        """At rest at ``pose`` with the encoders reading ``wheel_r``, ``wheel_l`` (rad)."""
+        return cls(pose[0], pose[1], pose[2], 0.0, 0.0, wheel_r, wheel_l)
+
+    def update(self, wheel_r: float, wheel_l: float, dt: float, p: WalkerParams) -> Odometry:
+        """Integrate the wheel motion since the last update (midpoint heading).
+
+        ``v`` and ``w`` are the mean speeds over ``dt`` (inverse of eq. (8)).
+        """
+        dr, dl = wheel_r - self.wheel_r, wheel_l - self.wheel_l
+        ds = 0.5 * p.r * (dr + dl)
+        dth = 0.5 * p.r * (dr - dl) / p.b
+        mid = self.theta + 0.5 * dth
+        v, w = (ds / dt, dth / dt) if dt > 0 else (self.v, self.w)
+        return Odometry(self.x + ds * math.cos(mid), self.y + ds * math.sin(mid),
+                        self.theta + dth, v, w, wheel_r, wheel_l)
+
+    def state(self) -> State:
+        return State(self.x, self.y, self.theta, self.v, self.w)

@@ -1,0 +1,168 @@
+"""Polynomial flat-output trajectories, eqs. (14)-(20).
+
+A trajectory runs from the current state to the next waypoint. Its boundary conditions
+come from eq. (14) with ``v'(0) = v'(t_f) = 0``, ``v(t_f) = v(0)`` and ``w(t_f) = 0``
+(Section IV). The polynomial (15) is a quintic in ``t`` fixed by those six conditions per
+flat output; it is built in closed form from the quintic Hermite basis on ``tau = t / t_f``
+(the same polynomial as (15): six conditions fix a quintic uniquely) and stored in the power
+basis. ``t_f`` minimises eq. (16), searched on a vectorised grid. The time transform (17)-(20)
+scales the trajectory's speed by ``s``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from walkerd.control.flatness import state_to_flat
+
+# Quintic Hermite basis on [0, 1], rows H0..H5 for (P(0), P'(0), P''(0), P(1), P'(1), P''(1)),
+# columns the coefficients of tau^0..tau^5.
+HERMITE = np.array([
+    [1.0, 0.0, 0.0, -10.0, 15.0, -6.0],
+    [0.0, 1.0, 0.0, -6.0, 8.0, -3.0],
+    [0.0, 0.0, 0.5, -1.5, 1.5, -0.5],
+    [0.0, 0.0, 0.0, 10.0, -15.0, 6.0],
+    [0.0, 0.0, 0.0, -4.0, 7.0, -3.0],
+    [0.0, 0.0, 0.0, 0.5, -1.0, 0.5],
+])
+# d/dtau of each basis polynomial, as coefficients of tau^0..tau^4.
+HERMITE_D1 = HERMITE[:, 1:] * np.arange(1, 6)
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """Boundary conditions (14) of one trajectory: positions (m), velocities (m/s) and
+    accelerations (m/s^2) of the flat outputs at both ends, each an array of shape (2,)."""
+
+    p0: np.ndarray
+    d0: np.ndarray
+    a0: np.ndarray
+    pf: np.ndarray
+    df: np.ndarray
+    af: np.ndarray
+
+    @classmethod
+    def from_states(cls, x0: float, y0: float, theta0: float, v0: float, w0: float,
+                    xf: float, yf: float, thetaf: float) -> Boundary:
+        """Eq. (14) with ``v'(0) = v'(t_f) = 0``, ``v(t_f) = v(0)``, ``w(t_f) = 0``."""
+        d1, dd1, d2, dd2 = state_to_flat(theta0, v0, w0)
+        e1, ee1, e2, ee2 = state_to_flat(thetaf, v0, 0.0)
+        return cls(np.array([x0, y0]), np.array([d1, d2]), np.array([dd1, dd2]),
+                   np.array([xf, yf]), np.array([e1, e2]), np.array([ee1, ee2]))
+
+    def hermite_weights(self, tf: float) -> np.ndarray:
+        """The six Hermite weights ``(6, 2)`` in ``tau`` units for duration ``tf`` (s)."""
+        return np.stack([self.p0, self.d0 * tf, self.a0 * tf * tf,
+                         self.pf, self.df * tf, self.af * tf * tf])
+
+
+@dataclass(frozen=True)
+class FlatTrajectory:
+    """Flat outputs (15) on ``[0, tf]``: ``coeffs[j, k]`` multiplies ``t**k`` in ``y_j``."""
+
+    coeffs: np.ndarray
+    tf: float
+
+    @classmethod
+    def fit(cls, bc: Boundary, tf: float) -> FlatTrajectory:
+        """Eq. (15) through the boundary conditions ``bc`` in time ``tf`` (s), closed form."""
+        tau_coeffs = HERMITE.T @ bc.hermite_weights(tf)          # (6 powers, 2 outputs)
+        scale = tf ** -np.arange(6.0)
+        return cls(coeffs=np.ascontiguousarray((tau_coeffs * scale[:, None]).T), tf=tf)
+
+    def derivatives(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(y1', y1'', y1''', y2', y2'', y2''')`` at times ``t`` (s), any array shape."""
+        out = []
+        for c in self.coeffs:
+            # Horner on the derivative polynomials.
+            d1 = c[1] + t * (2 * c[2] + t * (3 * c[3] + t * (4 * c[4] + t * 5 * c[5])))
+            d2 = 2 * c[2] + t * (6 * c[3] + t * (12 * c[4] + t * 20 * c[5]))
+            d3 = 6 * c[3] + t * (24 * c[4] + t * 60 * c[5])
+            out.append((d1, d2, d3))
+        (a1, a2, a3), (b1, b2, b3) = out
+        return a1, a2, a3, b1, b2, b3
+
+    def position(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(y1, y2)`` at times ``t`` (s)."""
+        return tuple(np.polynomial.polynomial.polyval(t, c) for c in self.coeffs)  # type: ignore
+
+
+def cost_tf(bc: Boundary, tfs: np.ndarray, nodes: np.ndarray, weights: np.ndarray,
+            v0: float) -> np.ndarray:
+    """Eq. (16) for each candidate duration in ``tfs`` (s), by Gauss-Legendre quadrature.
+
+    ``J(t_f) = 1/t_f int_0^t_f (v - v(0))^2 dt = int_0^1 (|dP/dtau| / t_f - v(0))^2 dtau``;
+    ``nodes`` and ``weights`` are the quadrature rule on [0, 1].
+    """
+    hd = np.stack([np.polynomial.polynomial.polyval(nodes, h) for h in HERMITE_D1])  # (6, q)
+    g0 = hd[0][:, None] * bc.p0 + hd[3][:, None] * bc.pf                # (q, 2)
+    g1 = hd[1][:, None] * bc.d0 + hd[4][:, None] * bc.df
+    g2 = hd[2][:, None] * bc.a0 + hd[5][:, None] * bc.af
+    tf = tfs[:, None, None]
+    dp = g0 + tf * (g1 + tf * g2)                                          # (n, q, 2)
+    speed = np.sqrt(np.einsum("nqi,nqi->nq", dp, dp)) / tfs[:, None]
+    return ((speed - v0) ** 2) @ weights
+
+
+def gauss_legendre01(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights of order ``n`` on [0, 1]."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    return 0.5 * (x + 1.0), 0.5 * w
+
+
+def optimal_tf(bc: Boundary, v0: float, grid: int, nodes: np.ndarray, weights: np.ndarray,
+               passes: int = 3) -> float:
+    """Solve (16) for ``t_f`` (s): a log grid over ``[0.5, 4] x chord / v(0)``, refined
+    ``passes`` times around the best candidate. Deterministic; ``nan`` when degenerate."""
+    chord = float(np.hypot(*(bc.pf - bc.p0)))
+    if not (v0 > 0 and chord > 0 and np.isfinite(chord)):
+        return float("nan")
+    lo, hi = np.log(0.5 * chord / v0), np.log(4.0 * chord / v0)
+    best = float("nan")
+    for _ in range(passes):
+        logs = np.linspace(lo, hi, grid)
+        j = cost_tf(bc, np.exp(logs), nodes, weights, v0)
+        if not np.all(np.isfinite(j)):
+            return float("nan")
+        i = int(np.argmin(j))
+        best = float(np.exp(logs[i]))
+        step = logs[1] - logs[0]
+        lo, hi = logs[i] - step, logs[i] + step
+    return best
+
+
+@dataclass(frozen=True)
+class TimeTransform:
+    """Eqs. (18)-(19): ``u' = (1 - s) e^{-t/alpha} + s``, ``u(0) = 0``; alpha in s."""
+
+    s: float
+    alpha: float
+
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(u, u', u'', u''')`` at times ``t`` (s)."""
+        return time_transform(np.asarray(self.s), self.alpha, t)
+
+
+def time_transform(s: np.ndarray, alpha: float, t: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Eqs. (18)-(19) and their derivatives, broadcast over ``s`` and ``t``."""
+    e = np.exp(-t / alpha)
+    one_s = 1.0 - s
+    u = alpha * one_s * (1.0 - e) + s * t
+    u1 = one_s * e + s
+    u2 = -one_s * e / alpha
+    u3 = one_s * e / (alpha * alpha)
+    return u, u1, u2, u3
+
+
+def scale_derivatives(d: tuple[np.ndarray, ...], u1: np.ndarray, u2: np.ndarray,
+                      u3: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Eq. (20): derivatives of ``y_j(u(t))`` from those of ``y_j`` at ``u`` and of ``u``."""
+    a1, a2, a3, b1, b2, b3 = d
+    u1sq = u1 * u1
+    k2 = 3.0 * u1 * u2
+    u1cu = u1sq * u1
+    return (a1 * u1, a2 * u1sq + a1 * u2, a3 * u1cu + a2 * k2 + a1 * u3,
+            b1 * u1, b2 * u1sq + b1 * u2, b3 * u1cu + b2 * k2 + b1 * u3)

@@ -1,0 +1,82 @@
+"""User force profiles F(t) (N, along the heading, push positive).
+
+Each profile is a small frozen object with ``__call__(t) -> F``; the simulator and the
+emulator wrap it so that the user stops pushing once the goal is reached.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PaperForce:
+    """Section V: ``F(t) = f_p (1 + 0.1 sin(pi t / 2))``."""
+
+    f_p: float
+    ripple: float = 0.1
+
+    def __call__(self, t: float) -> float:
+        return self.f_p * (1.0 + self.ripple * math.sin(0.5 * math.pi * t))
+
+
+@dataclass(frozen=True)
+class StepForce:
+    """Piecewise-constant force: ``levels[i]`` (N) from ``times[i]`` (s) on; 0 before."""
+
+    times: tuple[float, ...]
+    levels: tuple[float, ...]
+
+    def __call__(self, t: float) -> float:
+        i = int(np.searchsorted(self.times, t, side="right")) - 1
+        return self.levels[i] if i >= 0 else 0.0
+
+
+@dataclass(frozen=True)
+class PushPullPush:
+    """Section VI's push-pull-push: the paper's push, then a pull, a pause, and a push again.
+
+    ``f_p`` (N) push with the paper's ripple until ``pull_at`` (s), then ``pull_N`` (N,
+    negative) for ``pull_s`` seconds, then no force for ``pause_s``, then the push again.
+    """
+
+    f_p: float
+    pull_at: float = 12.0
+    pull_N: float = -5.0
+    pull_s: float = 3.0
+    pause_s: float = 2.0
+
+    def __call__(self, t: float) -> float:
+        if self.pull_at <= t < self.pull_at + self.pull_s:
+            return self.pull_N
+        if self.pull_at + self.pull_s <= t < self.pull_at + self.pull_s + self.pause_s:
+            return 0.0
+        return self.f_p * (1.0 + 0.1 * math.sin(0.5 * math.pi * t))
+
+
+@dataclass(frozen=True)
+class TableForce:
+    """A time series (s, N), linearly interpolated, held at its ends (from a CSV file)."""
+
+    t: tuple[float, ...]
+    F: tuple[float, ...]
+
+    @classmethod
+    def from_csv(cls, path: str | Path) -> TableForce:
+        """Read columns ``t`` and ``F`` (a header line naming them) from ``path``."""
+        data = np.genfromtxt(path, delimiter=",", names=True)
+        if data.dtype.names is None or not {"t", "F"} <= set(data.dtype.names):
+            raise ValueError("CSV needs a header with columns t and F")
+        t, F = np.atleast_1d(data["t"]), np.atleast_1d(data["F"])
+        if t.size < 1 or not (np.all(np.isfinite(t)) and np.all(np.isfinite(F))):
+            raise ValueError("CSV force table is empty or has non-finite values")
+        if np.any(np.diff(t) <= 0):
+            raise ValueError("CSV times must increase strictly")
+        return cls(tuple(map(float, t)), tuple(map(float, F)))
+
+    def __call__(self, t: float) -> float:
+        return float(np.interp(t, self.t, self.F))

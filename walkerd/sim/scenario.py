@@ -1,0 +1,154 @@
+"""``walker-sim`` scenario files: YAML into frozen, validated objects.
+
+Schema (every key optional unless said; units SI, angles in radians)::
+
+    name: s-shape                       # label for reports
+    start: [0.0, 0.0, 1.5707963]        # required: x m, y m, theta rad
+    goal: [6.0, 6.0, 1.5707963]         # a goal pose (Dubins waypoints are made from it) ...
+    waypoints: [[x, y, theta], ...]     # ... or an explicit route, goal last (exactly one)
+    force:                              # the user's push F(t), N
+      profile: paper                    # paper | push-pull-push | steps | csv
+      f_p: 10.0                         # paper, push-pull-push: mean push, N
+      ripple: 0.1                       # paper: relative amplitude of the sin(pi t / 2) ripple
+      pull_at: 12.0                     # push-pull-push: pull starts, s
+      pull_N: -5.0                      # push-pull-push: the pull, N (negative)
+      pull_s: 3.0                       # push-pull-push: pull length, s
+      pause_s: 2.0                      # push-pull-push: no force after the pull, s
+      times: [0.0, 10.0]                # steps: times, s ...
+      levels: [10.0, 5.0]               # ... and the force from each time on, N
+      file: force.csv                   # csv: columns t, F (relative to the scenario file)
+    plant:                              # the simulated walker, if it differs from the model
+      m: 50.0                           # kg
+      I: 11.56                          # kg m^2
+      slip_r: 0.0                       # wheel slip ratio seen by the right encoder
+      slip_l: 0.0
+    sensors:
+      encoder_cpr: 0                    # counts per wheel turn; 0: the controller sees the
+                                        # true state, else odometry from quantised counts
+      force_noise_N: 0.0                # Gaussian force-sensor noise, N (1 sigma)
+      force_bias_N: 0.0                 # force-sensor offset, N
+      seed: 0                           # noise seed (runs are reproducible)
+    controller:
+      period_s: null                    # controller sample period, s (default: replan period)
+    duration_s: 150                     # simulated time limit, s
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from walkerd.config import ConfigError, bounded, build, read_yaml
+from walkerd.sim.force import PaperForce, PushPullPush, StepForce, TableForce
+
+Pose = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class ForceSpec:
+    """The user's force profile (see the module docstring)."""
+
+    profile: Literal["paper", "push-pull-push", "steps", "csv"] = "paper"
+    f_p: float = bounded(10.0, -200.0, 200.0)
+    ripple: float = bounded(0.1, 0.0, 1.0)
+    pull_at: float = bounded(12.0, 0.0, 1e4)
+    pull_N: float = bounded(-5.0, -200.0, 0.0)
+    pull_s: float = bounded(3.0, 0.0, 1e4)
+    pause_s: float = bounded(2.0, 0.0, 1e4)
+    times: tuple[float, ...] = bounded((), 0.0, 1e5)
+    levels: tuple[float, ...] = bounded((), -200.0, 200.0)
+    file: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.profile == "steps":
+            if not self.times or len(self.times) != len(self.levels):
+                raise ValueError("steps needs 'times' and 'levels' of the same, non-zero length")
+            if any(b <= a for a, b in zip(self.times, self.times[1:], strict=False)):
+                raise ValueError("steps 'times' must increase strictly")
+        if self.profile == "csv" and not self.file:
+            raise ValueError("csv needs 'file'")
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """Plant overrides: the simulated walker's ``m`` (kg), ``I`` (kg m^2) and wheel slip."""
+
+    m: float | None = bounded(None, 0.0, 1000.0, lo_open=True)
+    I: float | None = bounded(None, 0.0, 1000.0, lo_open=True)
+    slip_r: float = bounded(0.0, -0.5, 0.5)
+    slip_l: float = bounded(0.0, -0.5, 0.5)
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """Sensor models: encoder quantisation, force noise and bias; off by default."""
+
+    encoder_cpr: int = bounded(0, 0, 10_000_000)
+    force_noise_N: float = bounded(0.0, 0.0, 100.0)
+    force_bias_N: float = bounded(0.0, -100.0, 100.0)
+    seed: int = bounded(0, 0, 2**32 - 1)
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """The controller's sample period (s); ``None`` takes the config's replan period."""
+
+    period_s: float | None = bounded(None, 0.001, 5.0)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A closed-loop run: start, route, force, plant and sensor models, time limit."""
+
+    start: Pose
+    goal: Pose | None = None
+    waypoints: tuple[Pose, ...] | None = None
+    name: str = "scenario"
+    force: ForceSpec = field(default_factory=ForceSpec)
+    plant: PlantSpec = field(default_factory=PlantSpec)
+    sensors: SensorSpec = field(default_factory=SensorSpec)
+    controller: ControllerSpec = field(default_factory=ControllerSpec)
+    duration_s: float = bounded(150.0, 0.0, 1e5, lo_open=True)
+    base_dir: str = "."   # where relative files (force CSV) are found; set by the loader
+
+    def __post_init__(self) -> None:
+        if (self.goal is None) == (self.waypoints is None):
+            raise ValueError("give exactly one of 'goal' and 'waypoints'")
+        if self.waypoints is not None and not self.waypoints:
+            raise ValueError("'waypoints' must not be empty")
+
+    def force_profile(self) -> Callable[[float], float]:
+        """The force profile object ``F(t)``."""
+        f = self.force
+        if f.profile == "paper":
+            return PaperForce(f.f_p, f.ripple)
+        if f.profile == "push-pull-push":
+            return PushPullPush(f.f_p, f.pull_at, f.pull_N, f.pull_s, f.pause_s)
+        if f.profile == "steps":
+            return StepForce(f.times, f.levels)
+        path = Path(self.base_dir) / str(f.file)
+        try:
+            return TableForce.from_csv(path)
+        except (OSError, ValueError) as exc:
+            raise ConfigError(str(path), "force.file", str(exc)) from exc
+
+
+_POSE_KEYS = ("start", "goal")
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Load and validate a scenario file; raise :class:`~walkerd.config.ConfigError`."""
+    source = str(path)
+    data = dict(read_yaml(path))
+    if "base_dir" in data:
+        raise ConfigError(source, "base_dir", "unknown key (set by the loader)")
+    data["base_dir"] = str(Path(path).resolve().parent)
+    sc = build(Scenario, data, source)
+    poses = [sc.start, *([sc.goal] if sc.goal else []), *(sc.waypoints or ())]
+    for pose in poses:
+        if not all(math.isfinite(c) and abs(c) < 1e5 for c in pose):
+            raise ConfigError(source, "start/goal/waypoints", f"pose {list(pose)} out of range")
+    return sc
