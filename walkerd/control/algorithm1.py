@@ -23,13 +23,20 @@ from typing import NamedTuple
 import numpy as np
 
 from walkerd.config import WalkerConfig
-from walkerd.control.flatness import FlatEval, evaluate
+from walkerd.control.flatness import (
+    FlatEval,
+    contact_forces,
+    evaluate,
+    gains,
+    passive_index,
+    speeds,
+)
 from walkerd.control.model import State, WalkerParams
 from walkerd.control.trajectory import (
     Boundary,
     FlatTrajectory,
+    TfRule,
     TimeTransform,
-    gauss_legendre01,
     optimal_tf,
     scale_derivatives,
     time_transform,
@@ -80,8 +87,8 @@ class Planner:
     alpha: float
     tf_grid: int
     window: np.ndarray          # look-ahead sample times, s
-    nodes: np.ndarray           # Gauss-Legendre rule on [0, 1] for (16)
-    weights: np.ndarray
+    window_e: np.ndarray        # exp(-window / alpha), for (18)-(19)
+    rule: TfRule                # quadrature of (16)
     s_decrease: np.ndarray      # rho_d ** n, n = 1..n_max
     s_increase: np.ndarray      # rho_i ** n, n = 1..n_max
 
@@ -89,12 +96,12 @@ class Planner:
     def from_config(cls, cfg: WalkerConfig) -> Planner:
         c = cfg.controller
         n = np.arange(1, c.n_max + 1, dtype=float)
-        nodes, weights = gauss_legendre01(c.quadrature_nodes)
+        window = np.linspace(0.0, c.window_s, c.window_samples)
         return cls(params=WalkerParams.from_config(cfg.robot), v_bar=c.v_bar, w_bar=c.w_bar,
                    F_min=c.F_min, v_min=c.v_min, Kc=c.Kc, K_max=cfg.brake.K_max,
                    p_min=c.p_min, p_max=c.p_max, beta=c.beta, n_max=c.n_max, alpha=c.alpha,
-                   tf_grid=c.tf_grid, window=np.linspace(0.0, c.window_s, c.window_samples),
-                   nodes=nodes, weights=weights,
+                   tf_grid=c.tf_grid, window=window, window_e=np.exp(-window / c.alpha),
+                   rule=TfRule.gauss_legendre(c.quadrature_nodes),
                    s_decrease=c.rho_d ** n, s_increase=c.rho_i ** n)
 
 
@@ -114,25 +121,25 @@ class CandidateStats(NamedTuple):
     p_now: np.ndarray
 
 
-def scaled_eval(traj: FlatTrajectory, s: np.ndarray, alpha: float, t: np.ndarray, F: float,
-                params: WalkerParams) -> tuple[FlatEval, np.ndarray]:
-    """Eqs. (17)-(20), (11)-(13), (21) on the grid ``s[:, None] x t[None, :]``.
-
-    Returns the evaluation and the mask of samples inside the plan (``u(t) <= t_f``).
-    """
-    u, u1, u2, u3 = time_transform(s[:, None], alpha, t[None, :])
-    d = scale_derivatives(traj.derivatives(u), u1, u2, u3)
-    return evaluate(*d, F, params), u <= traj.tf
-
-
 def candidate_stats(traj: FlatTrajectory, s: np.ndarray, F: float, pl: Planner
                     ) -> CandidateStats:
-    """Evaluate all candidates ``s`` (shape (N,)) over the window in one pass."""
-    ev, inside = scaled_eval(traj, s, pl.alpha, pl.window, F, pl.params)
-    p = np.where(inside, ev.p, np.inf).min(axis=1)
-    v = np.where(inside, ev.v, -np.inf).max(axis=1)
-    w = np.where(inside, np.abs(ev.w), -np.inf).max(axis=1)
-    return CandidateStats(p, v, w, ev.K_r[:, 0], ev.K_l[:, 0], ev.p[:, 0])
+    """Evaluate all candidates ``s`` (shape (N,)) over the window in one pass.
+
+    Eqs. (17)-(20) on the grid ``s[:, None] x window[None, :]``, then (11), (9) and (21);
+    samples past the plan's end (``u(t) > t_f``) are left out of the tests.
+    """
+    u, u1, u2, u3 = time_transform(s[:, None], pl.alpha, pl.window, pl.window_e)
+    d = scale_derivatives(traj.derivatives(u), u1, u2, u3)
+    v, w, v_dot, w_dot = speeds(*d)
+    T_r, T_l = contact_forces(v_dot, w_dot, F, pl.params)
+    p = passive_index(T_r, T_l, F)
+    w_abs = np.abs(w)
+    if u[:, -1].max() > traj.tf:  # u is increasing in t: only then is a sample outside
+        inside = u <= traj.tf
+        p, v, w_abs = np.where(inside, p, np.inf), np.where(inside, v, -np.inf), \
+            np.where(inside, w_abs, -np.inf)
+    K_r, K_l = gains(v[:, 0], w[:, 0], T_r[:, 0], T_l[:, 0], pl.params)
+    return CandidateStats(p.min(axis=1), v.max(axis=1), w_abs.max(axis=1), K_r, K_l, p[:, 0])
 
 
 def _first_false(cont: np.ndarray) -> int:
@@ -235,7 +242,7 @@ def fit_to_target(state: State, target: Pose, pl: Planner) -> FlatTrajectory | N
     if math.hypot(dx, dy) < 1e-3 or dx * math.cos(th) + dy * math.sin(th) <= 0.0:
         return None
     bc = Boundary.from_states(x, y, th, v, w, *target)
-    tf = optimal_tf(bc, v, pl.tf_grid, pl.nodes, pl.weights)
+    tf = optimal_tf(bc, v, pl.tf_grid, pl.rule)
     if not (math.isfinite(tf) and tf > 0):
         return None
     return FlatTrajectory.fit(bc, tf)
@@ -249,7 +256,7 @@ def algorithm1(state: State, F: float, target: Pose, pl: Planner) -> Decision:
     """
     if not (state.is_finite() and math.isfinite(F) and all(map(math.isfinite, target))):
         return constant(pl, Reason.NON_FINITE_INPUT)
-    if F < pl.F_min:
+    if pl.F_min > F:
         return constant(pl, Reason.LOW_FORCE)
     if state.v < pl.v_min:
         return constant(pl, Reason.LOW_SPEED)

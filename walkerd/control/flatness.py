@@ -34,21 +34,28 @@ class FlatEval(NamedTuple):
     p: np.ndarray
 
 
-def flat_to_state(d1: np.ndarray, dd1: np.ndarray, ddd1: np.ndarray,
-                  d2: np.ndarray, dd2: np.ndarray, ddd2: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Eq. (11) with NOTES.md item 2: ``(theta, v, w, v_dot, w_dot)`` from y', y'', y'''.
+def speeds(d1: np.ndarray, dd1: np.ndarray, ddd1: np.ndarray,
+           d2: np.ndarray, dd2: np.ndarray, ddd2: np.ndarray
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Eq. (11) with NOTES.md item 2, without the heading: ``(v, w, v_dot, w_dot)``.
 
     ``d1, dd1, ddd1`` are the first, second and third derivatives of y1 = x (m/s, m/s^2,
-    m/s^3), likewise ``d2..`` for y2 = y. Singular where ``v = 0`` (no heading).
+    m/s^3), likewise ``d2..`` for y2 = y. ``sin(theta) = y2' / v`` and ``cos(theta) = y1' / v``
+    replace the trigonometry of (11). Singular where ``v = 0`` (no heading).
     """
     v2 = d1 * d1 + d2 * d2
     v = np.sqrt(v2)
-    theta = np.arctan2(d2, d1)
     w = (d1 * dd2 - d2 * dd1) / v2
     v_dot = (d1 * dd1 + d2 * dd2) / v
-    w_dot = (-np.sin(theta) * ddd1 + np.cos(theta) * ddd2 - 2.0 * v_dot * w) / v
-    return theta, v, w, v_dot, w_dot
+    w_dot = (d1 * ddd2 - d2 * ddd1) / v2 - 2.0 * v_dot * w / v
+    return v, w, v_dot, w_dot
+
+
+def flat_to_state(d1: np.ndarray, dd1: np.ndarray, ddd1: np.ndarray,
+                  d2: np.ndarray, dd2: np.ndarray, ddd2: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Eq. (11): ``(theta, v, w, v_dot, w_dot)`` from the flat outputs' derivatives."""
+    return (np.arctan2(d2, d1), *speeds(d1, dd1, ddd1, d2, dd2, ddd2))
 
 
 def contact_forces(v_dot: np.ndarray, w_dot: np.ndarray, F: float | np.ndarray,

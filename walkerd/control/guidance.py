@@ -134,7 +134,7 @@ def _sample(gs: GuidanceState, t: float, state: State, F: float, pl: Planner
     """Gains of the held plan at ``t``, or ``None`` when Algorithm 1 must run instead."""
     plan = gs.plan
     assert plan is not None
-    if not math.isfinite(F) or F < pl.F_min or state.v < pl.v_min:
+    if not math.isfinite(F) or pl.F_min > F or state.v < pl.v_min:
         return None  # Algorithm 1's own tests decide (Kc)
     ev = plan.sample(t - gs.plan_time, pl.params)
     return checked(float(ev.K_r), float(ev.K_l), float(ev.p), plan, pl, Reason.HOLDING)

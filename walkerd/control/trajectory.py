@@ -58,72 +58,103 @@ class Boundary:
                          self.pf, self.df * tf, self.af * tf * tf])
 
 
+# (3, 5, 5): row k of matrix i maps c_1..c_5 of sum_k c_k t^k to the coefficient of t^k
+# in its (i+1)-th derivative.
+_DERIV = np.zeros((3, 5, 5))
+_DERIV[0] = np.diag(np.arange(1.0, 6.0)).T
+_DERIV[1, 1:, :4] = np.diag([2.0, 6.0, 12.0, 20.0])
+_DERIV[2, 2:, :3] = np.diag([6.0, 24.0, 60.0])
+
+
 @dataclass(frozen=True)
 class FlatTrajectory:
-    """Flat outputs (15) on ``[0, tf]``: ``coeffs[j, k]`` multiplies ``t**k`` in ``y_j``."""
+    """Flat outputs (15) on ``[0, tf]``: ``coeffs[j, k]`` multiplies ``t**k`` in ``y_j``.
+
+    ``deriv`` (6, 5) maps the powers ``1, t, .., t^4`` to ``(y1', y1'', y1^(3), y2', y2'',
+    y2^(3))``, so evaluating all six anywhere is one matrix product.
+    """
 
     coeffs: np.ndarray
     tf: float
+    deriv: np.ndarray
 
     @classmethod
     def fit(cls, bc: Boundary, tf: float) -> FlatTrajectory:
         """Eq. (15) through the boundary conditions ``bc`` in time ``tf`` (s), closed form."""
         tau_coeffs = HERMITE.T @ bc.hermite_weights(tf)          # (6 powers, 2 outputs)
         scale = tf ** -np.arange(6.0)
-        return cls(coeffs=np.ascontiguousarray((tau_coeffs * scale[:, None]).T), tf=tf)
+        coeffs = np.ascontiguousarray((tau_coeffs * scale[:, None]).T)
+        deriv = np.einsum("jc,ick->jik", coeffs[:, 1:], _DERIV).reshape(6, 5)
+        return cls(coeffs=coeffs, tf=tf, deriv=deriv)
 
     def derivatives(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
-        """``(y1', y1'', y1''', y2', y2'', y2''')`` at times ``t`` (s), any array shape."""
-        out = []
-        for c in self.coeffs:
-            # Horner on the derivative polynomials.
-            d1 = c[1] + t * (2 * c[2] + t * (3 * c[3] + t * (4 * c[4] + t * 5 * c[5])))
-            d2 = 2 * c[2] + t * (6 * c[3] + t * (12 * c[4] + t * 20 * c[5]))
-            d3 = 6 * c[3] + t * (24 * c[4] + t * 60 * c[5])
-            out.append((d1, d2, d3))
-        (a1, a2, a3), (b1, b2, b3) = out
-        return a1, a2, a3, b1, b2, b3
+        """``(y1', y1'', y1^(3), y2', y2'', y2^(3))`` at times ``t`` (s), any array shape."""
+        t = np.asarray(t, dtype=float)
+        t2 = t * t
+        powers = np.stack([np.ones_like(t), t, t2, t2 * t, t2 * t2]).reshape(5, -1)
+        return tuple((self.deriv @ powers).reshape((6, *t.shape)))
 
     def position(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(y1, y2)`` at times ``t`` (s)."""
         return tuple(np.polynomial.polynomial.polyval(t, c) for c in self.coeffs)  # type: ignore
 
 
-def cost_tf(bc: Boundary, tfs: np.ndarray, nodes: np.ndarray, weights: np.ndarray,
-            v0: float) -> np.ndarray:
-    """Eq. (16) for each candidate duration in ``tfs`` (s), by Gauss-Legendre quadrature.
+@dataclass(frozen=True)
+class TfRule:
+    """Quadrature for (16), fixed by the configuration: Gauss-Legendre ``nodes`` and
+    ``weights`` on [0, 1] and the Hermite basis derivatives ``hd`` (6, q) at the nodes."""
 
-    ``J(t_f) = 1/t_f int_0^t_f (v - v(0))^2 dt = int_0^1 (|dP/dtau| / t_f - v(0))^2 dtau``;
-    ``nodes`` and ``weights`` are the quadrature rule on [0, 1].
+    nodes: np.ndarray
+    weights: np.ndarray
+    hd: np.ndarray
+
+    @classmethod
+    def gauss_legendre(cls, n: int) -> TfRule:
+        x, w = np.polynomial.legendre.leggauss(n)
+        nodes = 0.5 * (x + 1.0)
+        hd = np.stack([np.polynomial.polynomial.polyval(nodes, h) for h in HERMITE_D1])
+        return cls(nodes, 0.5 * w, hd)
+
+
+def speed_quartic(bc: Boundary, rule: TfRule) -> np.ndarray:
+    """Coefficients (5, q) of ``|dP/dtau|^2`` at each quadrature node as a quartic in t_f.
+
+    ``dP/dtau = g0 + t_f g1 + t_f^2 g2`` at each node (the Hermite form of (15)).
     """
-    hd = np.stack([np.polynomial.polynomial.polyval(nodes, h) for h in HERMITE_D1])  # (6, q)
+    hd = rule.hd
     g0 = hd[0][:, None] * bc.p0 + hd[3][:, None] * bc.pf                # (q, 2)
     g1 = hd[1][:, None] * bc.d0 + hd[4][:, None] * bc.df
     g2 = hd[2][:, None] * bc.a0 + hd[5][:, None] * bc.af
-    tf = tfs[:, None, None]
-    dp = g0 + tf * (g1 + tf * g2)                                          # (n, q, 2)
-    speed = np.sqrt(np.einsum("nqi,nqi->nq", dp, dp)) / tfs[:, None]
-    return ((speed - v0) ** 2) @ weights
+    return np.stack([(g0 * g0).sum(1), 2 * (g0 * g1).sum(1),
+                     (g1 * g1).sum(1) + 2 * (g0 * g2).sum(1), 2 * (g1 * g2).sum(1),
+                     (g2 * g2).sum(1)])
 
 
-def gauss_legendre01(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Gauss-Legendre nodes and weights of order ``n`` on [0, 1]."""
-    x, w = np.polynomial.legendre.leggauss(n)
-    return 0.5 * (x + 1.0), 0.5 * w
+def cost_tf(quartic: np.ndarray, tfs: np.ndarray, rule: TfRule, v0: float) -> np.ndarray:
+    """Eq. (16) for each candidate duration in ``tfs`` (s), by Gauss-Legendre quadrature.
+
+    ``J(t_f) = 1/t_f int_0^t_f (v - v(0))^2 dt = int_0^1 (|dP/dtau| / t_f - v(0))^2 dtau``,
+    with ``quartic`` from :func:`speed_quartic`.
+    """
+    tf = tfs[:, None]
+    q = quartic
+    sq = q[0] + tf * (q[1] + tf * (q[2] + tf * (q[3] + tf * q[4])))
+    speed = np.sqrt(np.maximum(sq, 0.0)) / tf
+    return ((speed - v0) ** 2) @ rule.weights
 
 
-def optimal_tf(bc: Boundary, v0: float, grid: int, nodes: np.ndarray, weights: np.ndarray,
-               passes: int = 3) -> float:
+def optimal_tf(bc: Boundary, v0: float, grid: int, rule: TfRule, passes: int = 3) -> float:
     """Solve (16) for ``t_f`` (s): a log grid over ``[0.5, 4] x chord / v(0)``, refined
     ``passes`` times around the best candidate. Deterministic; ``nan`` when degenerate."""
     chord = float(np.hypot(*(bc.pf - bc.p0)))
     if not (v0 > 0 and chord > 0 and np.isfinite(chord)):
         return float("nan")
     lo, hi = np.log(0.5 * chord / v0), np.log(4.0 * chord / v0)
+    quartic = speed_quartic(bc, rule)
     best = float("nan")
     for _ in range(passes):
         logs = np.linspace(lo, hi, grid)
-        j = cost_tf(bc, np.exp(logs), nodes, weights, v0)
+        j = cost_tf(quartic, np.exp(logs), rule, v0)
         if not np.all(np.isfinite(j)):
             return float("nan")
         i = int(np.argmin(j))
@@ -145,10 +176,14 @@ class TimeTransform:
         return time_transform(np.asarray(self.s), self.alpha, t)
 
 
-def time_transform(s: np.ndarray, alpha: float, t: np.ndarray
+def time_transform(s: np.ndarray, alpha: float, t: np.ndarray, e: np.ndarray | None = None
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Eqs. (18)-(19) and their derivatives, broadcast over ``s`` and ``t``."""
-    e = np.exp(-t / alpha)
+    """Eqs. (18)-(19) and their derivatives, broadcast over ``s`` and ``t``.
+
+    ``e``, if given, is ``exp(-t / alpha)`` precomputed (the look-ahead window is fixed).
+    """
+    if e is None:
+        e = np.exp(-t / alpha)
     one_s = 1.0 - s
     u = alpha * one_s * (1.0 - e) + s * t
     u1 = one_s * e + s

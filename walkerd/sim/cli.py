@@ -1,0 +1,110 @@
+"""``walker-sim``: run a scenario in closed loop, write the trace and plots, print a summary.
+
+Exit codes: 0 the run completed (whether or not it reached the goal; see ``reached``),
+2 a bad scenario, config or command line (one line on stderr naming file, key and problem).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+from walkerd.config import ConfigError, load_config
+from walkerd.sim.scenario import load_scenario
+from walkerd.sim.simulator import TRACE_COLUMNS, SimResult, simulate
+
+SUMMARY_HELP = """summary keys (printed, and with --json one JSON object on stdout):
+  reached                bool: the stop criterion (goal line crossed, or within tolerance)
+  final_pose             [x m, y m, theta rad] when the stop criterion was met
+  goal_error_m           distance from final_pose to the goal, m
+  heading_error_rad      |final heading - goal heading|, rad
+  time_s                 time the stop criterion was met (or the time limit), s
+  rest_pose, rest_time_s where the walker came to rest after the user stopped pushing
+  mean_speed_mps         mean speed while guiding (Algorithm 1's gains), m/s
+  max_abs_w_radps        largest |w| up to the stop, rad/s
+  max_speed_mps          largest speed, m/s
+  min_gain               smallest commanded gain, N m s/rad (never below 0)
+  max_forward_torque_Nm  largest brake torque while that wheel turns forward (<= 0)
+  max_brake_power_W      largest tau * wheel speed (<= 0: the brakes only dissipate)
+  min_passive_index      smallest passive index (21) while guiding
+  waypoints              number of waypoints before the goal
+  replans                plans made
+  controller_ticks       controller samples
+  fallback_ticks         controller samples on Kc (damping) before the goal
+"""
+
+
+def write_trace(res: SimResult, path: Path) -> None:
+    """Write the trace as CSV with the columns of :data:`TRACE_COLUMNS`."""
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(TRACE_COLUMNS)
+        cols = [res.trace[c] for c in TRACE_COLUMNS]
+        for row in zip(*cols, strict=True):
+            w.writerow([f"{v:.9g}" if isinstance(v, float) else v for v in
+                        (x.item() if hasattr(x, "item") else x for x in row)])
+
+
+def format_summary(summary: dict[str, object]) -> str:
+    """The summary as aligned ``key: value`` lines."""
+    def fmt(v: object) -> str:
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        if isinstance(v, list):
+            return "[" + ", ".join(f"{x:.4f}" for x in v) + "]"
+        return str(v)
+    width = max(map(len, summary))
+    return "\n".join(f"{k:<{width}}  {fmt(v)}" for k, v in summary.items())
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="walker-sim", description=__doc__.split("\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=SUMMARY_HELP)
+    ap.add_argument("scenario", type=Path, help="scenario YAML (schema: walkerd/sim/scenario.py)")
+    ap.add_argument("--config", type=Path, default=None,
+                    help="controller config YAML (default: built-in Section V values)")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="directory for trace.csv, summary.json and the PNG plots")
+    ap.add_argument("--no-plots", action="store_true", help="write no PNG plots")
+    ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = load_config(args.config)
+        sc = load_scenario(args.scenario)
+        res = simulate(sc, cfg)
+    except ConfigError as exc:
+        print(f"walker-sim: {exc}", file=sys.stderr)
+        return 2
+    if args.out is not None:
+        try:
+            args.out.mkdir(parents=True, exist_ok=True)
+            write_trace(res, args.out / "trace.csv")
+            (args.out / "summary.json").write_text(json.dumps(res.summary, indent=2) + "\n")
+            if not args.no_plots:
+                from walkerd.sim.plots import write_plots
+                write_plots(res, args.out, sc.name)
+        except OSError as exc:
+            print(f"walker-sim: {args.out}: cannot write output: {exc.strerror or exc}",
+                  file=sys.stderr)
+            return 2
+    if args.json:
+        print(json.dumps(res.summary))
+    else:
+        print(f"{sc.name}:")
+        print(format_summary(res.summary))
+        if args.out is not None:
+            print(f"wrote {args.out}/trace.csv, summary.json"
+                  + ("" if args.no_plots else ", path.png, torques.png, states.png"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

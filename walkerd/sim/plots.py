@@ -1,0 +1,70 @@
+"""Fig. 5-style plots of a run: (a) path, (b) brake torques, (c) theta, v, w.
+
+matplotlib is an optional dependency (the ``plots`` extra); it is imported on call, with the
+non-interactive Agg backend, so the daemon never needs it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from walkerd.sim.simulator import SimResult
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+
+def write_plots(res: SimResult, out: Path, title: str) -> list[Path]:
+    """Write ``path.png``, ``torques.png`` and ``states.png`` into ``out``; return the paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tr = res.trace
+    files = []
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    if res.dubins_path is not None:
+        ax.plot(res.dubins_path[:, 0], res.dubins_path[:, 1], "--", color="0.5",
+                label="planned (Dubins)")
+    ax.plot(tr["x"], tr["y"], "-", color="C0", label="actual")
+    wp = np.array(res.route)
+    ax.plot(wp[:-1, 0], wp[:-1, 1], "o", color="C3", label="waypoints")
+    ax.plot(wp[-1:, 0], wp[-1:, 1], "*", color="C2", markersize=12, label="goal")
+    ax.set(xlabel="x (m)", ylabel="y (m)", title=f"{title}: path", aspect="equal")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    files.append(_save(fig, out / "path.png"))
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.plot(tr["t"], tr["tau_r"], label="tau_r")
+    ax.plot(tr["t"], tr["tau_l"], label="tau_l")
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set(xlabel="t (s)", ylabel="brake torque (N m)", title=f"{title}: brake torques")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    files.append(_save(fig, out / "torques.png"))
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for a, key, label in zip(axes, ("theta", "v", "w"),
+                             ("theta (rad)", "v (m/s)", "w (rad/s)"), strict=True):
+        a.plot(tr["t"], tr[key])
+        a.set_ylabel(label)
+        a.grid(True, alpha=0.3)
+    axes[0].set_title(f"{title}: states")
+    axes[-1].set_xlabel("t (s)")
+    files.append(_save(fig, out / "states.png"))
+    return files
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
