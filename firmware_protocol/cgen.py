@@ -51,8 +51,16 @@ def cantools_sources(dbc: Path) -> dict[str, str]:
     with tempfile.TemporaryDirectory() as tmp:
         subprocess.run(
             [
-                sys.executable, "-m", "cantools", "generate_c_source", *CANTOOLS_ARGS,
-                "--database-name", DATABASE_NAME, "-o", tmp, str(dbc),
+                sys.executable,
+                "-m",
+                "cantools",
+                "generate_c_source",
+                *CANTOOLS_ARGS,
+                "--database-name",
+                DATABASE_NAME,
+                "-o",
+                tmp,
+                str(dbc),
             ],
             check=True,
             capture_output=True,

@@ -44,8 +44,17 @@ class MessageCodec:
             allowed = frozenset(s.choices) if s.choices else None
             fields.append(
                 (
-                    s.name, s.start, mask, sign, mask + 1, s.scale, s.offset,
-                    s.is_integer, s.raw_min, s.raw_max, allowed,
+                    s.name,
+                    s.start,
+                    mask,
+                    sign,
+                    mask + 1,
+                    s.scale,
+                    s.offset,
+                    s.is_integer,
+                    s.raw_min,
+                    s.raw_max,
+                    allowed,
                 )
             )
         self._fields = tuple(fields)

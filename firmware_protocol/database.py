@@ -180,9 +180,7 @@ def _message_def(msg: CantoolsMessage, db: Database) -> MessageDef:
         raise ProtocolError(f"{msg.name}: only 11-bit standard ids are used")
     if msg.length > 8 or msg.is_fd:
         raise ProtocolError(f"{msg.name}: classical CAN only (at most 8 data bytes)")
-    signals = tuple(
-        sorted((_signal_def(s, msg) for s in msg.signals), key=lambda s: s.start)
-    )
+    signals = tuple(sorted((_signal_def(s, msg) for s in msg.signals), key=lambda s: s.start))
     by_name = {s.name: s for s in signals}
     send_type = _attr(msg, "GenMsgSendType", db) or "Cyclic"
     cycle_ms = _attr(msg, "GenMsgCycleTime", db) or 0

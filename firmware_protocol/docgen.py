@@ -10,7 +10,11 @@ REGENERATE = "python -m firmware_protocol.generate"
 
 
 def _ms(seconds: float | None) -> str:
-    return "event" if seconds is None else f"{seconds * 1000:g} ms"
+    return "-" if seconds is None else f"{seconds * 1000:g} ms"
+
+
+def _num(x: float) -> str:
+    return str(int(x)) if x == int(x) else f"{x:g}"
 
 
 def _cell(text: str) -> str:
@@ -28,7 +32,7 @@ def _signal_row(s: SignalDef) -> str:
         values = ", ".join(f"{k} {v}" for k, v in s.choices.items())
         rng = f"{{{values}}}"
     else:
-        rng = f"{s.minimum:g} .. {s.maximum:g}"
+        rng = f"{_num(s.minimum)} .. {_num(s.maximum)}"
     desc = s.comment
     if s.name in E2E_SIGNALS:
         desc = "E2E P11 CRC (byte 0)" if s.start == 0 else f"E2E P11 alive counter 0..{MAX_COUNTER}"
@@ -49,7 +53,11 @@ def _message_section(m: MessageDef) -> list[str]:
         "",
         f"- id 0x{m.frame_id:03X} ({m.frame_id}), {m.length} bytes, sender {', '.join(m.senders)},"
         f" receivers {', '.join(m.receivers) or '-'}",
-        f"- period {_ms(m.cycle_time)}, timeout {_ms(m.timeout)}, E2E {e2e}",
+        (
+            f"- period {_ms(m.cycle_time)}, timeout {_ms(m.timeout)}, E2E {e2e}"
+            if m.cycle_time is not None
+            else f"- sent on event (no period, no timeout), E2E {e2e}"
+        ),
         "",
         "| signal | bits | type | scale | offset | unit | range | description |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
@@ -82,7 +90,11 @@ def _busload_section(protocol: Protocol) -> list[str]:
         f"| {sum(x.payload_bytes_per_s for x in loads):g} | "
         f"| {sum(x.bits_per_s_worst for x in loads):g} |"
     )
-    lines += ["", "| bit rate | load, no stuffing | load, worst-case stuffing |", "| --- | --- | --- |"]
+    lines += [
+        "",
+        "| bit rate | load, no stuffing | load, worst-case stuffing |",
+        "| --- | --- | --- |",
+    ]
     for rate in BITRATES:
         lines.append(
             f"| {rate // 1000} kbit/s | {100 * bus_load(protocol, rate, False):.1f} % "
@@ -107,8 +119,8 @@ and acted on by no node.
 
 | bits | field | content |
 | --- | --- | --- |
-| 0..7 (byte 0) | `e2e_crc` | CRC-8/SAE-J1850 over DataID low byte, DataID high byte, then bytes 1..n-1 |
-| 8..11 (byte 1, low nibble) | `e2e_counter` | alive counter 0..{MAX_COUNTER}, +1 per frame sent, {MAX_COUNTER} -> 0; 15 is invalid |
+| 0..7 | `e2e_crc` | CRC-8/SAE-J1850 of: DataID low, DataID high, bytes 1..n-1 |
+| 8..11 | `e2e_counter` | alive counter 0..{MAX_COUNTER}, +1 per frame, then 0; 15 invalid |
 | 12.. | payload | the message's signals |
 
 - CRC-8/SAE-J1850: poly 0x1D, init 0xFF, no reflection, xorout 0xFF; check value 0x4B
@@ -127,7 +139,10 @@ and acted on by no node.
 
 Checks in this order; each frame gets exactly one status (`firmware_protocol.FrameStatus`;
 the C helper `walker_e2e_p11_verify` / `walker_e2e_p11_sequence` gives the same).
-No check raises; values of a frame that is not fresh are never delivered.
+No check raises; values of a frame that is not fresh are never delivered. In AUTOSAR
+terms (`E2E_P11Check`, MaxDeltaCounter = 14): `OK` is OK, `SKIPPED` is OKSOMELOST,
+`REPEATED` is REPEATED, `CRC_ERROR` is ERROR; WRONGSEQUENCE cannot occur, the
+application judges `lost` itself.
 
 | status | condition | values delivered | counter state |
 | --- | --- | --- | --- |
@@ -146,8 +161,9 @@ message is reported `SKIPPED` with the discarded frames counted as lost.
 
 Each cyclic message has a period (`GenMsgCycleTime`) and a receiver timeout
 (`GenMsgTimeoutTime`, ms), both DBC attributes. A receiver that has had no fresh frame of
-a message for its timeout treats the message as lost (`Receiver.expired(now)` in Python).
-The brake node enters its own fallback when `BrakeCommand` times out (50 ms, five periods).
+a message for its timeout treats the message as lost (`Receiver.expired(now)` in Python);
+the brake node enters its own fallback when `BrakeCommand` times out. Event messages
+(`GenMsgSendType` = Event) have neither.
 """
 
 
@@ -175,7 +191,8 @@ def render(protocol: Protocol) -> str:
     comments = {n.name: n.comment or "" for n in protocol.database.nodes}
     for node, node_id in protocol.nodes.items():
         lines.append(
-            f"| {node} | {node_id} | 0x{HEARTBEAT_BASE_ID + node_id:03X} | {_cell(comments[node])} |"
+            f"| {node} | {node_id} | 0x{HEARTBEAT_BASE_ID + node_id:03X} "
+            f"| {_cell(comments[node])} |"
         )
     lines += [
         "",
@@ -186,9 +203,10 @@ def render(protocol: Protocol) -> str:
     ]
     for m in protocol.messages:
         data_id = f"0x{m.e2e_data_id:04X}" if m.e2e_data_id is not None else "-"
+        period = _ms(m.cycle_time) if m.cycle_time is not None else "event"
         lines.append(
             f"| [{m.name}](#{m.name.lower()}-0x{m.frame_id:03x}) | 0x{m.frame_id:03X} | {m.length} "
-            f"| {', '.join(m.senders)} | {', '.join(m.receivers) or '-'} | {_ms(m.cycle_time)} "
+            f"| {', '.join(m.senders)} | {', '.join(m.receivers) or '-'} | {period} "
             f"| {_ms(m.timeout)} | {data_id} |"
         )
     lines += ["", E2E_TEXT, "## Message reference", ""]

@@ -99,7 +99,8 @@ class Receiver:
         self._states = {m.frame_id: _State(m) for m in self.protocol.messages}
         self._by_name = {s.message.name: s for s in self._states.values()}
         self._watched = tuple(
-            s for s in self._states.values()
+            s
+            for s in self._states.values()
             if s.message.cycle_time is not None and node in s.message.receivers
         )
         self.unknown = 0
@@ -129,8 +130,9 @@ class Receiver:
                 return self._count(st, FrameStatus.CRC_ERROR, arbitration_id, None, "")
             counter = data[1] & 0x0F
             if counter > MAX_COUNTER:
-                return self._count(st, FrameStatus.OUT_OF_RANGE, arbitration_id, counter,
-                                   "e2e_counter")
+                return self._count(
+                    st, FrameStatus.OUT_OF_RANGE, arbitration_id, counter, "e2e_counter"
+                )
         signals, bad = st.codec.decode(data)
         if bad is not None:
             return self._count(st, FrameStatus.OUT_OF_RANGE, arbitration_id, counter, bad)
@@ -165,7 +167,8 @@ class Receiver:
         A message never received (with a timestamp) counts as expired.
         """
         return tuple(
-            s.message.name for s in self._watched
+            s.message.name
+            for s in self._watched
             if s.last_fresh is None or now - s.last_fresh > s.message.timeout  # type: ignore[operator]
         )
 
@@ -176,6 +179,4 @@ class Receiver:
 
     def stats(self) -> dict[str, MessageStats]:
         """Snapshot of the per-message counts (unknown ids: :attr:`unknown`)."""
-        return {
-            n: MessageStats(n, dict(s.counts), s.lost) for n, s in self._by_name.items()
-        }
+        return {n: MessageStats(n, dict(s.counts), s.lost) for n, s in self._by_name.items()}

@@ -698,6 +698,8 @@ struct walker_heartbeat_pc_t {
     uint8_t e2e_counter;
 
     /**
+     * CANopen-style node id of the sender (must match the CAN id - 0x700).
+     *
      * Range: 1..1 (1..1 -)
      * Scale: 1
      * Offset: 0
@@ -705,6 +707,8 @@ struct walker_heartbeat_pc_t {
     uint8_t node_id;
 
     /**
+     * NMT-like state of the sender.
+     *
      * Range: 0..127 (0..127 -)
      * Scale: 1
      * Offset: 0
@@ -735,6 +739,8 @@ struct walker_heartbeat_encoder_t {
     uint8_t e2e_counter;
 
     /**
+     * CANopen-style node id of the sender (must match the CAN id - 0x700).
+     *
      * Range: 2..2 (2..2 -)
      * Scale: 1
      * Offset: 0
@@ -742,6 +748,8 @@ struct walker_heartbeat_encoder_t {
     uint8_t node_id;
 
     /**
+     * NMT-like state of the sender.
+     *
      * Range: 0..127 (0..127 -)
      * Scale: 1
      * Offset: 0
@@ -772,6 +780,8 @@ struct walker_heartbeat_force_t {
     uint8_t e2e_counter;
 
     /**
+     * CANopen-style node id of the sender (must match the CAN id - 0x700).
+     *
      * Range: 3..3 (3..3 -)
      * Scale: 1
      * Offset: 0
@@ -779,6 +789,8 @@ struct walker_heartbeat_force_t {
     uint8_t node_id;
 
     /**
+     * NMT-like state of the sender.
+     *
      * Range: 0..127 (0..127 -)
      * Scale: 1
      * Offset: 0
@@ -809,6 +821,8 @@ struct walker_heartbeat_brake_t {
     uint8_t e2e_counter;
 
     /**
+     * CANopen-style node id of the sender (must match the CAN id - 0x700).
+     *
      * Range: 4..4 (4..4 -)
      * Scale: 1
      * Offset: 0
@@ -816,6 +830,8 @@ struct walker_heartbeat_brake_t {
     uint8_t node_id;
 
     /**
+     * NMT-like state of the sender.
+     *
      * Range: 0..127 (0..127 -)
      * Scale: 1
      * Offset: 0
@@ -846,6 +862,8 @@ struct walker_heartbeat_hmi_t {
     uint8_t e2e_counter;
 
     /**
+     * CANopen-style node id of the sender (must match the CAN id - 0x700).
+     *
      * Range: 5..5 (5..5 -)
      * Scale: 1
      * Offset: 0
@@ -853,6 +871,8 @@ struct walker_heartbeat_hmi_t {
     uint8_t node_id;
 
     /**
+     * NMT-like state of the sender.
+     *
      * Range: 0..127 (0..127 -)
      * Scale: 1
      * Offset: 0
