@@ -27,7 +27,7 @@ from cantools.database.can import Database
 from cantools.database.can import Message as CantoolsMessage
 from cantools.database.can import Signal as CantoolsSignal
 
-from .e2e import MAX_COUNTER
+from .e2e import MAX_COUNTER, p11_crc
 
 DBC_PATH = Path(__file__).with_name("walker.dbc")
 """The single source of truth of the walker CAN protocol."""
@@ -248,6 +248,16 @@ class Protocol:
         data_ids = [m.e2e_data_id for m in self.messages if m.protected]
         if len(set(data_ids)) != len(data_ids):
             raise ProtocolError("E2E DataIDs must be unique")
+        # The CRC is affine: two DataIDs give different CRCs for every payload of a length
+        # iff they do for the all-zero payload. Then a frame is never accepted for another
+        # message of the same length (masquerade).
+        seen: dict[tuple[int, int], str] = {}
+        for m in self.messages:
+            if m.e2e_data_id is not None:
+                key = (m.length, p11_crc(bytes(m.length), m.e2e_data_id))
+                if key in seen:
+                    raise ProtocolError(f"{m.name} and {seen[key]}: DataIDs collide in the CRC")
+                seen[key] = m.name
         node_ids = list(self.nodes.values())
         if len(set(node_ids)) != len(node_ids) or not all(1 <= n <= 127 for n in node_ids):
             raise ProtocolError("node ids must be unique and in 1..127")

@@ -119,12 +119,15 @@ and acted on by no node.
 
 | bits | field | content |
 | --- | --- | --- |
-| 0..7 | `e2e_crc` | CRC-8/SAE-J1850 of: DataID low, DataID high, bytes 1..n-1 |
+| 0..7 | `e2e_crc` | CRC (poly 0x1D) of: DataID low, DataID high, bytes 1..n-1 |
 | 8..11 | `e2e_counter` | alive counter 0..{MAX_COUNTER}, +1 per frame, then 0; 15 invalid |
 | 12.. | payload | the message's signals |
 
-- CRC-8/SAE-J1850: poly 0x1D, init 0xFF, no reflection, xorout 0xFF; check value 0x4B
-  for the ASCII bytes `123456789`.
+- CRC: the CRC-8/SAE-J1850 polynomial 0x1D, no reflection (CRC-8/SAE-J1850 proper:
+  init 0xFF, xorout 0xFF, check value 0x4B for the ASCII bytes `123456789`). As in
+  AUTOSAR, which chains `Crc_CalculateCRC8(.., StartValue 0xFF, IsFirstCall FALSE)` over
+  the DataID and data and xors the result with 0xFF, the effective register start is
+  0x00 and there is no final xor.
 - The 16-bit DataID (DBC attribute `E2EDataID`, unique per message) is not sent; it
   makes a frame of one message fail the CRC of any other (masquerade).
 - Counter: the sender's first frame carries 0. The receiver takes the difference

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from .codec import MessageCodec, Value
-from .crc import XOROUT, crc8_update
+from .crc import crc8_update
 from .database import MessageDef, Protocol, load
 from .e2e import COUNTER_MODULUS, MAX_COUNTER, data_id_seed
 
@@ -126,7 +126,7 @@ class Receiver:
         seed = st.seed
         counter = None
         if seed is not None:
-            if crc8_update(seed, data[1:]) ^ XOROUT != data[0]:
+            if crc8_update(seed, data[1:]) != data[0]:
                 return self._count(st, FrameStatus.CRC_ERROR, arbitration_id, None, "")
             counter = data[1] & 0x0F
             if counter > MAX_COUNTER:

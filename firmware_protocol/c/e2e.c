@@ -35,9 +35,10 @@ uint8_t walker_e2e_p11_crc(const uint8_t *data, size_t len, uint16_t data_id)
 
     id[0] = (uint8_t)(data_id & 0xFFu);
     id[1] = (uint8_t)(data_id >> 8);
-    crc = walker_crc8_update(CRC8_INIT, id, 2u);
-    crc = walker_crc8_update(crc, &data[1], len - 1u);
-    return (uint8_t)(crc ^ CRC8_XOROUT);
+    /* AUTOSAR: Crc_CalculateCRC8(.., 0xFF, FALSE) chained, then ^ 0xFF; i.e. the
+     * register starts at 0x00 and there is no final xor. */
+    crc = walker_crc8_update(0x00u, id, 2u);
+    return walker_crc8_update(crc, &data[1], len - 1u);
 }
 
 void walker_e2e_p11_protect(uint8_t *data, size_t len, uint16_t data_id, uint8_t counter)

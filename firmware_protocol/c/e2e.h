@@ -3,8 +3,9 @@
  * @brief AUTOSAR E2E Profile 11 (DataIDMode BOTH) for the walker CAN protocol.
  *
  * Hand-written companion of the cantools-generated walker.h / walker.c. Frame layout
- * (see docs/protocol.md): byte 0 = CRC-8/SAE-J1850 over (DataID low byte, DataID
- * high byte, data bytes 1..n-1), register initialised with 0xFF, final xor 0xFF;
+ * (see docs/protocol.md): byte 0 = CRC with the SAE-J1850 polynomial 0x1D over
+ * (DataID low byte, DataID high byte, data bytes 1..n-1), register starting at 0x00,
+ * no final xor (AUTOSAR's chained Crc_CalculateCRC8 calls);
  * byte 1 bits 0..3 = alive counter 0..14 (15 is invalid). DataIDs, periods and
  * timeouts come from walker_protocol.h, generated from walker.dbc.
  *

@@ -1,0 +1,47 @@
+"""Hypothesis strategies for the walker messages, derived from the DBC definitions."""
+
+from __future__ import annotations
+
+from hypothesis import strategies as st
+
+from firmware_protocol import MessageDef, SignalDef
+
+
+def signal_values(s: SignalDef) -> st.SearchStrategy[float | int]:
+    """Any valid physical value of ``s`` (ends of the range included)."""
+    if s.choices:
+        return st.sampled_from(sorted(s.choices))
+    if s.is_integer:
+        return st.integers(s.raw_min, s.raw_max)
+    return st.floats(s.minimum, s.maximum, allow_nan=False, allow_infinity=False)
+
+
+def message_values(m: MessageDef) -> st.SearchStrategy[dict[str, float | int]]:
+    """A full, valid payload of ``m``."""
+    return st.fixed_dictionaries({s.name: signal_values(s) for s in m.payload_signals})
+
+
+def narrow_signals(m: MessageDef) -> list[SignalDef]:
+    """Signals whose bit width can hold raw values outside their DBC range / VAL_ table."""
+    out = []
+    for s in m.payload_signals:
+        lo = -(1 << (s.length - 1)) if s.signed else 0
+        hi = (1 << (s.length - 1)) - 1 if s.signed else (1 << s.length) - 1
+        n_valid = len(s.choices) if s.choices else s.raw_max - s.raw_min + 1
+        if n_valid < hi - lo + 1:
+            out.append(s)
+    return out
+
+
+def invalid_raw(s: SignalDef) -> st.SearchStrategy[int]:
+    """Raw values of ``s`` that fit its bits but are outside its range or VAL_ table."""
+    lo = -(1 << (s.length - 1)) if s.signed else 0
+    hi = (1 << (s.length - 1)) - 1 if s.signed else (1 << s.length) - 1
+    if s.choices:
+        return st.integers(lo, hi).filter(lambda r: r not in s.choices)
+    parts = []
+    if s.raw_min > lo:
+        parts.append(st.integers(lo, s.raw_min - 1))
+    if s.raw_max < hi:
+        parts.append(st.integers(s.raw_max + 1, hi))
+    return st.one_of(parts)
