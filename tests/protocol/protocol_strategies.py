@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import random
+
 from hypothesis import strategies as st
 
 from firmware_protocol import MessageDef, SignalDef
@@ -45,3 +47,16 @@ def invalid_raw(s: SignalDef) -> st.SearchStrategy[int]:
     if s.raw_max < hi:
         parts.append(st.integers(s.raw_max + 1, hi))
     return st.one_of(parts)
+
+
+def random_values(m: MessageDef, rng: random.Random) -> dict[str, float | int]:
+    """A valid payload of ``m`` from a seeded generator (range ends drawn often)."""
+    out: dict[str, float | int] = {}
+    for s in m.payload_signals:
+        if s.choices:
+            out[s.name] = rng.choice(sorted(s.choices))
+        elif s.is_integer:
+            out[s.name] = rng.choice([s.raw_min, s.raw_max, rng.randint(s.raw_min, s.raw_max)])
+        else:
+            out[s.name] = rng.choice([s.minimum, s.maximum, rng.uniform(s.minimum, s.maximum)])
+    return out
