@@ -30,7 +30,7 @@ def round_half_away(x: float) -> int:
 class MessageCodec:
     """Encoder / decoder of one message's payload signals (the E2E header excluded)."""
 
-    __slots__ = ("_fields", "_names", "data_id", "definition", "length", "name")
+    __slots__ = ("_fields", "_names", "_signals", "data_id", "definition", "length", "name")
 
     def __init__(self, definition: MessageDef) -> None:
         self.definition = definition
@@ -58,7 +58,8 @@ class MessageCodec:
                 )
             )
         self._fields = tuple(fields)
-        self._names = frozenset(s.name for s in definition.payload_signals)
+        self._signals = definition.payload_signals
+        self._names = frozenset(s.name for s in self._signals)
 
     def decode(self, data: bytes | bytearray | memoryview) -> tuple[dict[str, Value], str | None]:
         """Physical values of the payload signals of a frame of the right length.
@@ -91,7 +92,7 @@ class MessageCodec:
             unknown = sorted(set(signals) - self._names)
             raise EncodeError(f"{self.name}: missing signals {missing}, unknown {unknown}")
         out = {}
-        for s in self.definition.payload_signals:
+        for s in self._signals:
             out[s.name] = _raw(s, signals[s.name], self.name)
         return out
 

@@ -204,9 +204,7 @@ def _sequence_fn(m: MessageDef, seq: list[SeqFrame]) -> list[str]:
     ]
     for i, f in enumerate(seq):
         lines.append(f"    s = classify_{n}(&st, f{i}, {len(f.data)}u, &lost);")
-        lines.append(
-            f'    report_status("{m.name}", {i}, s, lost, ST_{f.status.name}, {f.lost});'
-        )
+        lines.append(f'    report_status("{m.name}", {i}, s, lost, ST_{f.status.name}, {f.lost});')
     lines += ["}", ""]
     return lines
 

@@ -30,9 +30,18 @@ def c_run(proto: Protocol, tmp_path_factory: pytest.TempPathFactory):
     (tmp / "vectors.inc").write_text(render(proto, vectors, sequences))
     exe = tmp / "test_vectors"
     build = subprocess.run(
-        [GCC, *CFLAGS, f"-I{C_DIR}", f"-I{tmp}", *(str(C_DIR / s) for s in SOURCES),
-         "-lm", "-o", str(exe)],
-        capture_output=True, text=True,
+        [
+            GCC,
+            *CFLAGS,
+            f"-I{C_DIR}",
+            f"-I{tmp}",
+            *(str(C_DIR / s) for s in SOURCES),
+            "-lm",
+            "-o",
+            str(exe),
+        ],
+        capture_output=True,
+        text=True,
     )
     assert build.returncode == 0, build.stderr
     run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60)
@@ -72,7 +81,8 @@ def test_c_classifies_like_python(c_run) -> None:
             _, name, idx, status, lost = line.split()
             got[(name, int(idx))] = (status, int(lost))
     want = {
-        (name, i): (f.status.name, f.lost) for name, seq in sequences.items()
+        (name, i): (f.status.name, f.lost)
+        for name, seq in sequences.items()
         for i, f in enumerate(seq)
     }
     assert got == want

@@ -26,8 +26,13 @@ def test_daemon_signals_present(proto: Protocol) -> None:
 
 
 def test_periods_and_timeouts_from_dbc(proto: Protocol) -> None:
-    expected_period = {"EncoderData": 0.01, "HandleForce": 0.01, "BrakeCommand": 0.01,
-                       "BrakeStatus": 0.02, "ControllerStatus": 0.1}
+    expected_period = {
+        "EncoderData": 0.01,
+        "HandleForce": 0.01,
+        "BrakeCommand": 0.01,
+        "BrakeStatus": 0.02,
+        "ControllerStatus": 0.1,
+    }
     for name, period in expected_period.items():
         m = proto.message(name)
         assert m.cycle_time == pytest.approx(period)
@@ -63,7 +68,11 @@ def test_heartbeats_follow_node_ids(proto: Protocol) -> None:
         assert dict(nid.choices) == {node_id: node}
         state = proto.enum(hb.name, "state")
         assert (state.BOOT_UP, state.STOPPED, state.OPERATIONAL, state.PRE_OPERATIONAL) == (
-            0, 4, 5, 127)  # CANopen NMT heartbeat states
+            0,
+            4,
+            5,
+            127,
+        )  # CANopen NMT heartbeat states
 
 
 def test_resolutions_and_ranges(proto: Protocol) -> None:
@@ -126,8 +135,11 @@ def _broken(tmp_path: Path, old: str, new: str) -> Path:
         ('BA_ "E2EDataID" BO_ 256 2561;', 'BA_ "E2EDataID" BO_ 256 2562;', "unique"),
         ('BA_ "GenMsgTimeoutTime" BO_ 256 50;', "", "timeout"),
         ("SG_ force : 16|16@1-", "SG_ force : 23|16@0-", "little-endian"),
-        ("SG_ e2e_counter : 8|4@1+ (1,0) [0|14] \"\" BRAKE", 
-         "SG_ e2e_counter : 8|4@1+ (1,0) [0|15] \"\" BRAKE", "P11"),
+        (
+            'SG_ e2e_counter : 8|4@1+ (1,0) [0|14] "" BRAKE',
+            'SG_ e2e_counter : 8|4@1+ (1,0) [0|15] "" BRAKE',
+            "P11",
+        ),
     ],
 )
 def test_loader_rejects_broken_dbc(tmp_path: Path, old: str, new: str, message: str) -> None:

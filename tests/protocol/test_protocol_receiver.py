@@ -71,8 +71,12 @@ def test_unprotected_message_has_no_counter(proto: Protocol) -> None:
     for _ in range(2):
         frame = rx.decode(*tx.encode("ControllerStatus", values))
         assert frame.status is FrameStatus.OK and frame.counter is None
-    assert frame.signals == {"mode": 2, "fallback_reason": 0, "waypoint_index": 7,
-                             "passive_index": 3}
+    assert frame.signals == {
+        "mode": 2,
+        "fallback_reason": 0,
+        "waypoint_index": 7,
+        "passive_index": 3,
+    }
 
 
 def test_sender_counter_wraps_and_failed_encode_keeps_it(proto: Protocol) -> None:
@@ -91,8 +95,9 @@ def test_sender_counter_wraps_and_failed_encode_keeps_it(proto: Protocol) -> Non
 
 def test_signal_types(proto: Protocol) -> None:
     tx, rx = E2ESender(proto), Receiver(proto)
-    enc = rx.decode(*tx.encode("EncoderData", {"fault_r": 0, "fault_l": 1, "counts_r": -5,
-                                               "counts_l": 8388607}))
+    enc = rx.decode(
+        *tx.encode("EncoderData", {"fault_r": 0, "fault_l": 1, "counts_r": -5, "counts_l": 8388607})
+    )
     assert enc.signals == {"fault_r": 0, "fault_l": 1, "counts_r": -5, "counts_l": 8388607}
     assert all(isinstance(v, int) for v in enc.signals.values())
     force = rx.decode(*tx.encode("HandleForce", FORCE))

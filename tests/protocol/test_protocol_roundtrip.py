@@ -192,5 +192,8 @@ def test_encode_input_errors(proto: Protocol) -> None:
     with pytest.raises(EncodeError):
         encode("BrakeCommand", ok)  # protected message needs a counter
     with pytest.raises(EncodeError):
-        encode("ControllerStatus", {"mode": 1, "fallback_reason": 0, "waypoint_index": 0,
-                                    "passive_index": 0}, 3)
+        encode(
+            "ControllerStatus",
+            {"mode": 1, "fallback_reason": 0, "waypoint_index": 0, "passive_index": 0},
+            3,
+        )
