@@ -263,10 +263,10 @@ def algorithm1(state: State, F: float, target: Pose, pl: Planner) -> Decision:
     b = pl.params.b
     if state.v - b * abs(state.w) <= 0.0:
         return constant(pl, Reason.WHEEL_SPEED)
-    traj = fit_to_target(state, target, pl)
-    if traj is None:
-        return constant(pl, Reason.DEGENERATE_PATH)
-    with np.errstate(all="ignore"):
+    with np.errstate(all="ignore"):  # non-finite intermediate values are caught below
+        traj = fit_to_target(state, target, pl)
+        if traj is None:
+            return constant(pl, Reason.DEGENERATE_PATH)
         st0 = candidate_stats(traj, np.ones(1), F, pl)
         p0, v0, w0 = float(st0.p[0]), float(st0.v[0]), float(st0.w[0])
         dec = inc = None

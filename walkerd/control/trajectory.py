@@ -29,6 +29,8 @@ HERMITE = np.array([
 ])
 # d/dtau of each basis polynomial, as coefficients of tau^0..tau^4.
 HERMITE_D1 = HERMITE[:, 1:] * np.arange(1, 6)
+HERMITE.setflags(write=False)
+HERMITE_D1.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,7 @@ _DERIV = np.zeros((3, 5, 5))
 _DERIV[0] = np.diag(np.arange(1.0, 6.0)).T
 _DERIV[1, 1:, :4] = np.diag([2.0, 6.0, 12.0, 20.0])
 _DERIV[2, 2:, :3] = np.diag([6.0, 24.0, 60.0])
+_DERIV.setflags(write=False)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,50 @@
+# walkerd configuration. SI units everywhere, angles in radians.
+# Defaults are the paper's Section V values; every key is validated on load
+# (walkerd/config.py): an unknown key, a wrong type or an out-of-range value is an error.
+
+robot:                 # the walker model of eqs. (4)-(10)
+  m: 50.0              # mass, kg
+  I: 11.56             # yaw moment of inertia about the rear-axle centre, kg m^2
+  r: 0.0616            # wheel radius, m
+  b: 0.34              # half the distance between the rear wheels, m
+
+controller:            # Algorithm 1 and the planner (Section IV)
+  v_bar: 0.3           # walking speed limit, m/s
+  w_bar: 0.2           # turning speed limit, rad/s
+  F_min: 0.1           # below this push force the gains are Kc, N
+  v_min: 0.03          # below this speed the gains are Kc, m/s
+  Kc: [0.08, 0.08]     # constant damping gains (K_r, K_l), N m s/rad (the safe state)
+  p_min: 0.1           # lower bound of the passive index (21): slow down below it
+  p_max: 0.3           # upper bound of the passive index: speed up above it
+  beta: 0.9            # speed up only while v < beta v_bar and |w| < beta w_bar; in (0.5, 1)
+  rho_d: 0.9           # slow-down ratio, s = rho_d^n; in (0, 1)
+  rho_i: 1.1           # speed-up ratio, s = rho_i^n; > 1
+  n_max: 100           # most scaling iterations
+  # alpha: time constant of the speed scaling (18), s. The paper gives none. It sets how
+  # fast a scaled plan reaches its new speed s v: the acceleration applied now is
+  # (s - 1) v / alpha. 1 s lets the walker go from rest to 0.27 m/s within a few seconds
+  # while keeping the passive index within [p_min, p_max] at 2-20 N pushes; much shorter
+  # values make the gains jump between replans, much longer ones make the speed-up and
+  # slow-down branches too weak to hold v_bar and w_bar.
+  alpha: 1.0
+  replan_period_s: 0.25  # replan period dt, s (Section V)
+  window_s: 2.0        # look-ahead window over which Algorithm 1 tests p, v and |w|, s
+  window_samples: 41   # samples in that window (50 ms apart)
+  tf_grid: 24          # candidates per pass of the t_f search of (16) (three passes)
+  quadrature_nodes: 16 # Gauss-Legendre nodes for the integral of (16)
+
+path:                  # Dubins waypoints and the stop criterion
+  # turning_radius: the Dubins radius, m. The paper gives none. Bounds (NOTES.md):
+  # above I / (m b) = 0.68 m (m b - I |k| > 0) and at least v_bar / w_bar = 1.5 m. At the
+  # 1.5 m bound the S-shape arrives at its first waypoint turning too hard and too slow;
+  # 2.0 m leaves |w| = v / R = 0.135 rad/s at 0.27 m/s, a third below w_bar, and gives the
+  # RSL word with the two waypoints of Section V.
+  turning_radius: 2.0
+  switch_distance_m: 0.25  # advance to the next waypoint within this distance, m
+  hold_distance_m: 0.25    # this close to the goal, sample the last plan instead of replanning, m
+  goal_tolerance_m: 0.05   # goal reached within this distance (or on crossing the goal line), m
+
+brake:                 # the servo brakes, wheel side
+  K_max: 5.0           # largest gain ever commanded, N m s/rad
+  torque_max_Nm: 12.0  # largest brake torque at the wheel, N m (servo torque x gear)
+  gear_ratio: 2.5      # servo-to-wheel gear (Section II)

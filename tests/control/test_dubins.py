@@ -1,0 +1,85 @@
+"""Dubins paths: every word lands on the goal (by independent numeric integration), the
+shortest is chosen, and the S-shape gives RSL with the paper's two waypoints."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from walkerd.control.dubins import DubinsError, all_paths, shortest_path, waypoints
+
+poses = st.tuples(st.floats(-10, 10), st.floats(-10, 10), st.floats(-math.pi, math.pi))
+
+
+def integrate(path, n: int = 4000) -> tuple[float, float, float]:  # noqa: ANN001
+    """RK4 of x' = cos th, y' = sin th, th' = k along each segment (k = +-1/R or 0)."""
+    x, y, th = path.start
+    for kind, seg in zip(path.word, path.lengths, strict=True):
+        k = {"L": 1.0 / path.radius, "R": -1.0 / path.radius, "S": 0.0}[kind]
+        h = seg / n
+        for _ in range(n):
+            def f(t: float) -> tuple[float, float]:
+                return math.cos(t), math.sin(t)
+            a, b, c = f(th), f(th + 0.5 * h * k), f(th + h * k)
+            x += h / 6 * (a[0] + 4 * b[0] + c[0])
+            y += h / 6 * (a[1] + 4 * b[1] + c[1])
+            th += h * k
+    return x, y, th
+
+
+@given(poses, poses, st.floats(0.5, 3.0))
+@settings(max_examples=25)
+def test_every_word_reaches_the_goal(start: tuple, goal: tuple, radius: float) -> None:
+    paths = all_paths(start, goal, radius)
+    assert {"LSL", "RSR"} <= {p.word for p in paths}  # these two always exist
+    for p in paths:
+        x, y, th = integrate(p, n=400)
+        assert math.hypot(x - goal[0], y - goal[1]) < 1e-6, p.word
+        assert abs(math.remainder(th - goal[2], 2 * math.pi)) < 1e-9, p.word
+        assert all(seg >= 0 for seg in p.lengths)
+    best = shortest_path(start, goal, radius)
+    assert best.length == min(p.length for p in paths)
+    assert best.length >= math.hypot(goal[0] - start[0], goal[1] - start[1]) - 1e-9
+
+
+def test_straight_ahead_is_a_straight_line() -> None:
+    p = shortest_path((0.0, 0.0, 0.3), (5 * math.cos(0.3), 5 * math.sin(0.3), 0.3), 2.0)
+    assert p.length == pytest.approx(5.0)
+    assert p.lengths[0] == pytest.approx(0.0, abs=1e-9)
+    assert p.lengths[2] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_half_turn_is_a_half_circle() -> None:
+    p = shortest_path((0.0, 0.0, 0.0), (0.0, 4.0, math.pi), 2.0)
+    assert p.length == pytest.approx(2.0 * math.pi)
+
+
+def test_s_shape_is_rsl_with_two_waypoints() -> None:
+    """NOTES.md: from (0, 0, pi/2) to (6, 6, pi/2) with a radius under 3 m the word is RSL,
+    whose two arc/straight junctions are the paper's two waypoints."""
+    start, goal = (0.0, 0.0, math.pi / 2), (6.0, 6.0, math.pi / 2)
+    for radius in (1.5, 2.0, 2.5):
+        p = shortest_path(start, goal, radius)
+        assert p.word == "RSL"
+        wps = waypoints(start, goal, radius)
+        assert len(wps) == 3 and wps[-1] == goal
+        # Independent construction for R = 2: centres at (R, 0) and (6 - R, 6); the straight
+        # is tangent to both circles (inner tangent, by symmetry through (3, 3)).
+    wps = waypoints(start, goal, 2.0)
+    c1, c2 = np.array([2.0, 0.0]), np.array([4.0, 6.0])
+    for wp, c in zip(wps[:2], (c1, c2), strict=True):
+        assert math.dist(wp[:2], c) == pytest.approx(2.0)
+    mid = (np.array(wps[0][:2]) + np.array(wps[1][:2])) / 2
+    np.testing.assert_allclose(mid, [3.0, 3.0], atol=1e-12)
+    assert wps[0][2] == pytest.approx(wps[1][2])  # the straight keeps its heading
+
+
+def test_bad_input_is_a_clear_error() -> None:
+    with pytest.raises(DubinsError, match="radius"):
+        shortest_path((0, 0, 0), (1, 1, 0), 0.0)
+    with pytest.raises(DubinsError, match="finite"):
+        shortest_path((0, 0, float("nan")), (1, 1, 0), 1.0)

@@ -1,0 +1,60 @@
+"""Waypoint switching, the stop criterion and plan holding (walkerd.control.guidance)."""
+
+from __future__ import annotations
+
+import math
+
+from walkerd.config import PathConfig
+from walkerd.control.algorithm1 import Planner, Reason
+from walkerd.control.guidance import GuidanceState, Mode, advance, step
+from walkerd.control.model import State
+
+PATH = PathConfig()
+ROUTE = ((0.0, 2.0, math.pi / 2), (2.0, 4.0, 0.0), (5.0, 4.0, 0.0))
+
+
+def test_advances_past_waypoint_line_and_within_switch_distance() -> None:
+    gs = GuidanceState.with_route(ROUTE)
+    assert advance(gs, State(0.0, 1.0, math.pi / 2, 0.2, 0.0), PATH).index == 0
+    # Within switch_distance_m of the first waypoint.
+    assert advance(gs, State(0.1, 1.8, math.pi / 2, 0.2, 0.0), PATH).index == 1
+    # Past the first waypoint's line (y >= 2) though far to the side of it.
+    assert advance(gs, State(1.0, 2.01, math.pi / 2, 0.2, 0.0), PATH).index == 1
+
+
+def test_goal_line_crossing_is_the_stop_criterion() -> None:
+    gs = GuidanceState.with_route(ROUTE)
+    gs = advance(gs, State(4.0, 4.0, 0.0, 0.2, 0.0), PATH)
+    assert gs.index == 2 and not gs.reached
+    gs = advance(gs, State(5.0001, 4.3, 0.0, 0.2, 0.0), PATH)
+    assert gs.reached
+
+
+def test_reached_is_kc_and_latched(planner: Planner) -> None:
+    gs = GuidanceState.with_route(ROUTE)
+    gs, cmd = step(gs, 0.0, State(5.2, 4.0, 0.0, 0.25, 0.0), 10.0, True, planner, PATH)
+    assert cmd.mode is Mode.REACHED and cmd.reason is Reason.GOAL_REACHED
+    assert (cmd.K_r, cmd.K_l) == planner.Kc
+    # Even when pushed back before the line, it stays reached until a new route is given.
+    gs, cmd = step(gs, 0.25, State(4.0, 4.0, 0.0, 0.25, 0.0), 10.0, True, planner, PATH)
+    assert cmd.mode is Mode.REACHED
+
+
+def test_no_route_is_kc(planner: Planner) -> None:
+    _, cmd = step(GuidanceState(), 0.0, State(0, 0, 0, 0.2, 0), 10.0, True, planner, PATH)
+    assert cmd.reason is Reason.NO_GOAL and (cmd.K_r, cmd.K_l) == planner.Kc
+
+
+def test_held_plan_is_sampled_between_replans(planner: Planner) -> None:
+    gs = GuidanceState.with_route(ROUTE)
+    s0 = State(0.0, 0.0, math.pi / 2, 0.2, 0.0)
+    gs, c0 = step(gs, 0.0, s0, 10.0, True, planner, PATH)
+    assert c0.replanned and c0.mode is Mode.GUIDE and gs.plan is not None
+    gs1, c1 = step(gs, 0.1, s0, 10.0, False, planner, PATH)
+    assert not c1.replanned and c1.reason is Reason.HOLDING and gs1.plan is gs.plan
+    ev = gs.plan.sample(0.1, planner.params)
+    assert (c1.K_r, c1.K_l) == (min(float(ev.K_r), planner.K_max),
+                                min(float(ev.K_l), planner.K_max))
+    # A pull between replans: Kc at once, and the held plan is dropped.
+    gs2, c2 = step(gs, 0.1, s0, -3.0, False, planner, PATH)
+    assert c2.reason is Reason.LOW_FORCE and gs2.plan is None
