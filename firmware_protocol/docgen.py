@@ -132,7 +132,7 @@ and acted on by no node.
   makes a frame of one message fail the CRC of any other (masquerade).
 - Counter: the sender's first frame carries 0. The receiver takes the difference
   modulo {COUNTER_MODULUS} to the last accepted counter: 1 is OK, 0 is a repeat, k > 1
-  means k - 1 frames lost. More than {MAX_COUNTER - 1} consecutive losses wrap around and
+  means k - 1 frames lost. {MAX_COUNTER} or more consecutive losses wrap around and
   are caught by the message timeout instead.
 - Cross-checked in the tests against the AUTOSAR Profile 11 example vectors (DataID
   0x123, eight zero bytes: CRC 0xCC with counter 0, 0x91 with counter 1) and against

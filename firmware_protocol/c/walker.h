@@ -502,7 +502,7 @@ struct walker_brake_status_t {
     uint8_t mode;
 
     /**
-     * Braking torque applied at the right wheel (estimated from servo current), opposing motion.
+     * Braking torque applied at the right wheel (estimated from servo current); positive when it opposes forward rolling.
      *
      * Range: -32000..32000 (-32..32 N.m)
      * Scale: 0.001
@@ -511,7 +511,7 @@ struct walker_brake_status_t {
     int16_t torque_r;
 
     /**
-     * Braking torque applied at the left wheel (estimated from servo current), opposing motion.
+     * Braking torque applied at the left wheel (estimated from servo current); positive when it opposes forward rolling.
      *
      * Range: -32000..32000 (-32..32 N.m)
      * Scale: 0.001
@@ -538,6 +538,8 @@ struct walker_brake_status_t {
     uint8_t fallback_reason;
 
     /**
+     * Latched: right servo fault (no response, stall or position error).
+     *
      * Range: 0..1 (0..1 -)
      * Scale: 1
      * Offset: 0
@@ -545,6 +547,8 @@ struct walker_brake_status_t {
     uint8_t fault_servo_r;
 
     /**
+     * Latched: left servo fault (no response, stall or position error).
+     *
      * Range: 0..1 (0..1 -)
      * Scale: 1
      * Offset: 0
@@ -552,6 +556,8 @@ struct walker_brake_status_t {
     uint8_t fault_servo_l;
 
     /**
+     * Latched: servo current above its limit.
+     *
      * Range: 0..1 (0..1 -)
      * Scale: 1
      * Offset: 0
@@ -559,6 +565,8 @@ struct walker_brake_status_t {
     uint8_t fault_overcurrent;
 
     /**
+     * Latched: servo or driver over temperature.
+     *
      * Range: 0..1 (0..1 -)
      * Scale: 1
      * Offset: 0
@@ -566,6 +574,8 @@ struct walker_brake_status_t {
     uint8_t fault_overtemperature;
 
     /**
+     * Latched: supply voltage below the servo minimum.
+     *
      * Range: 0..1 (0..1 -)
      * Scale: 1
      * Offset: 0
@@ -573,6 +583,8 @@ struct walker_brake_status_t {
     uint8_t fault_undervoltage;
 
     /**
+     * Latched: servo position sensor implausible.
+     *
      * Range: 0..1 (0..1 -)
      * Scale: 1
      * Offset: 0
