@@ -15,7 +15,11 @@ from firmware_protocol.e2e import (
     p11_protect,
 )
 
-e2e = pytest.importorskip("e2e", reason="autosar-e2e (test reference) not installed")
+try:  # reference implementation for the cross-checks (test dependency only)
+    import e2e
+except ImportError:  # pragma: no cover
+    e2e = None
+needs_e2e = pytest.mark.skipif(e2e is None, reason="autosar-e2e (test reference) not installed")
 
 
 def test_crc8_sae_j1850_check_value() -> None:
@@ -53,11 +57,13 @@ def test_counter_wraps_after_14() -> None:
     assert counter_delta(2, 14) == 3
 
 
+@needs_e2e
 @given(st.binary(min_size=0, max_size=64))
 def test_crc_matches_autosar_e2e(data: bytes) -> None:
     assert crc8_sae_j1850(data) == e2e.crc.calculate_crc8(data)
 
 
+@needs_e2e
 @given(
     payload=st.binary(min_size=2, max_size=8),
     data_id=st.integers(0, 0xFFFF),
@@ -74,6 +80,7 @@ def test_p11_matches_autosar_e2e(payload: bytes, data_id: int, counter: int) -> 
     assert p11_crc(ours, data_id) == ours[0]
 
 
+@needs_e2e
 def test_autosar_e2e_counter_wraps_like_ours() -> None:
     frame = bytearray(8)
     seen = []
