@@ -17,7 +17,7 @@ from walkerd.control.reference import algorithm1_plain
 any_float = st.floats(allow_nan=True, allow_infinity=True, width=64)
 
 
-def situations():  # noqa: ANN201 - a hypothesis strategy
+def situations():
     """Plausible guidance situations: state, force, a target ahead."""
     return st.tuples(st.floats(-math.pi, math.pi), st.floats(0.03, 0.6),
                      st.floats(-0.25, 0.25), st.floats(0.3, 8.0), st.floats(-1.3, 1.3),
@@ -93,7 +93,7 @@ def test_any_input_gives_safe_gains(planner: Planner, s: tuple, F: float, target
 def test_plausible_input_gives_safe_gains(planner: Planner, sit: tuple) -> None:
     *_, d = decide(planner, *sit)
     assert math.isfinite(d.K_r) and math.isfinite(d.K_l)
-    assert 0.0 <= min(d.K_r, d.K_l) and max(d.K_r, d.K_l) <= planner.K_max
+    assert min(d.K_r, d.K_l) >= 0.0 and max(d.K_r, d.K_l) <= planner.K_max
     if d.reason is Reason.GUIDING:
         assert d.plan is not None and d.p >= 0.0
     else:

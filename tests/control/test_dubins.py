@@ -15,7 +15,7 @@ from walkerd.control.dubins import DubinsError, all_paths, shortest_path, waypoi
 poses = st.tuples(st.floats(-10, 10), st.floats(-10, 10), st.floats(-math.pi, math.pi))
 
 
-def integrate(path, n: int = 4000) -> tuple[float, float, float]:  # noqa: ANN001
+def integrate(path, n: int = 4000) -> tuple[float, float, float]:
     """RK4 of x' = cos th, y' = sin th, th' = k along each segment (k = +-1/R or 0)."""
     x, y, th = path.start
     for kind, seg in zip(path.word, path.lengths, strict=True):

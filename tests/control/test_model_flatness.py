@@ -17,7 +17,7 @@ from walkerd.control.trajectory import Boundary, FlatTrajectory, TimeTransform, 
 P = WalkerParams(m=50.0, I=11.56, r=0.0616, b=0.34)
 
 
-def plan_strategy():  # noqa: ANN201 - a hypothesis strategy
+def plan_strategy():
     """Random plans: start heading, speed, turn rate, a target ahead and its heading."""
     return st.tuples(st.floats(-math.pi, math.pi), st.floats(0.1, 0.5), st.floats(-0.15, 0.15),
                      st.floats(1.0, 5.0), st.floats(-0.6, 0.6), st.floats(-0.6, 0.6),
@@ -62,7 +62,7 @@ def test_flatness_maps_agree_with_finite_differences(plan: tuple) -> None:
     traj = make_traj(*plan)
     t = np.linspace(0.1 * traj.tf, 0.9 * traj.tf, 9)
     h = 1e-4
-    th, v, w, vd, wd = flat_to_state(*traj.derivatives(t))
+    _, v, w, vd, wd = flat_to_state(*traj.derivatives(t))
     thp, vp, wp, _, _ = flat_to_state(*traj.derivatives(t + h))
     thm, vm, wm, _, _ = flat_to_state(*traj.derivatives(t - h))
     np.testing.assert_allclose(np.unwrap(np.stack([thm, thp]), axis=0)[1] - np.unwrap(

@@ -42,7 +42,7 @@ def test_boundary_conditions_hold_exactly(b: tuple, tf: float) -> None:
         np.testing.assert_allclose([d[0][0], d[3][0]], vel, atol=1e-9)
         np.testing.assert_allclose([d[1][0], d[4][0]], acc, atol=1e-9)
     # Eq. (14): end speed v(0), end turn rate 0, both end accelerations along the path zero.
-    th, v, w, vd, _ = flat_to_state(*traj.derivatives(np.array([0.0, tf])))
+    _, v, w, vd, _ = flat_to_state(*traj.derivatives(np.array([0.0, tf])))
     v0 = b[3]
     np.testing.assert_allclose(v, [v0, v0], rtol=1e-9)
     np.testing.assert_allclose(vd, [0.0, 0.0], atol=1e-9)

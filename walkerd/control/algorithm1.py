@@ -39,6 +39,7 @@ from walkerd.control.trajectory import (
     TimeTransform,
     optimal_tf,
     scale_derivatives,
+    scale_speeds,
     time_transform,
 )
 
@@ -125,12 +126,11 @@ def candidate_stats(traj: FlatTrajectory, s: np.ndarray, F: float, pl: Planner
                     ) -> CandidateStats:
     """Evaluate all candidates ``s`` (shape (N,)) over the window in one pass.
 
-    Eqs. (17)-(20) on the grid ``s[:, None] x window[None, :]``, then (11), (9) and (21);
+    Eqs. (17)-(20) on the grid ``s[:, None] x window[None, :]``, with (11), (9) and (21);
     samples past the plan's end (``u(t) > t_f``) are left out of the tests.
     """
-    u, u1, u2, u3 = time_transform(s[:, None], pl.alpha, pl.window, pl.window_e)
-    d = scale_derivatives(traj.derivatives(u), u1, u2, u3)
-    v, w, v_dot, w_dot = speeds(*d)
+    u, u1, u2, _ = time_transform(s[:, None], pl.alpha, pl.window, pl.window_e)
+    v, w, v_dot, w_dot = scale_speeds(*speeds(*traj.derivatives(u)), u1, u2)
     T_r, T_l = contact_forces(v_dot, w_dot, F, pl.params)
     p = passive_index(T_r, T_l, F)
     w_abs = np.abs(w)

@@ -204,3 +204,16 @@ def scale_derivatives(d: tuple[np.ndarray, ...], u1: np.ndarray, u2: np.ndarray,
     u1cu = u1sq * u1
     return (a1 * u1, a2 * u1sq + a1 * u2, a3 * u1cu + a2 * k2 + a1 * u3,
             b1 * u1, b2 * u1sq + b1 * u2, b3 * u1cu + b2 * k2 + b1 * u3)
+
+
+def scale_speeds(v: np.ndarray, w: np.ndarray, v_dot: np.ndarray, w_dot: np.ndarray,
+                 u1: np.ndarray, u2: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Eqs. (20) and (11) combined: the states of ``y(u(t))`` from those of ``y`` at ``u``.
+
+    ``v^s = u' v``, ``w^s = u' w`` (the path's curvature is unchanged), ``v^s' = u'^2 v' +
+    u'' v`` and ``w^s' = u'^2 w' + u'' w``. Identical to evaluating (11) on (20)'s scaled
+    derivatives, with fewer operations (the third derivative of ``u`` cancels).
+    """
+    u1sq = u1 * u1
+    return u1 * v, u1 * w, u1sq * v_dot + u2 * v, u1sq * w_dot + u2 * w

@@ -1,0 +1,138 @@
+"""Section V reproduced in closed loop (the acceptance of issue 2), plus other poses and a
+plant that differs from the model by 30 %."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from walkerd.config import WalkerConfig
+from walkerd.control.algorithm1 import Reason
+from walkerd.sim.scenario import ForceSpec, PlantSpec, Scenario, load_scenario
+from walkerd.sim.simulator import SimResult, simulate
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+_cache: dict[str, SimResult] = {}
+
+
+def run(name: str, cfg: WalkerConfig) -> SimResult:
+    if name not in _cache:
+        _cache[name] = simulate(load_scenario(SCENARIOS / f"{name}.yaml"), cfg)
+    return _cache[name]
+
+
+def assert_passive(res: SimResult) -> None:
+    s = res.summary
+    assert s["min_gain"] >= 0.0
+    assert s["max_forward_torque_Nm"] <= 0.0
+    assert s["max_brake_power_W"] <= 0.0
+
+
+def path_distance(a: SimResult, b: SimResult) -> float:
+    """Largest distance from a point of a's path (until the goal) to b's path."""
+    def pts(r: SimResult) -> np.ndarray:
+        upto = r.trace["t"] <= r.summary["time_s"]
+        return np.c_[r.trace["x"][upto], r.trace["y"][upto]]
+    A, B = pts(a), pts(b)
+    d2 = ((A[:, None, :] - B[None, :, :]) ** 2).sum(-1)
+    return float(np.sqrt(d2.min(axis=1)).max())
+
+
+def test_s_shape_10N_meets_section_v(cfg: WalkerConfig) -> None:
+    res = run("s-shape", cfg)
+    s = res.summary
+    assert s["reached"]
+    assert s["goal_error_m"] <= 0.10
+    assert s["heading_error_rad"] <= 0.05
+    assert_passive(res)
+    assert s["max_abs_w_radps"] <= 0.2
+    assert 0.24 <= s["mean_speed_mps"] <= 0.30
+    assert s["waypoints"] == 2
+    # The path follows the Dubins path closely (Fig. 5(a): "almost overlapped").
+    assert res.dubins_path is not None
+    d = np.sqrt(((np.c_[res.trace["x"], res.trace["y"]][:, None, :]
+                  - res.dubins_path[None, :, :2]) ** 2).sum(-1)).min(axis=1)
+    upto = res.trace["t"] <= s["time_s"]
+    assert float(d[upto].max()) < 0.15
+
+
+@pytest.mark.parametrize("fp", [2, 5, 20])
+def test_force_variants_overlap_the_10N_path(cfg: WalkerConfig, fp: int) -> None:
+    res = run(f"s-shape-{fp}N", cfg)
+    assert res.summary["reached"]
+    assert_passive(res)
+    assert path_distance(res, run("s-shape", cfg)) <= 0.15
+
+
+def test_push_pull_push_is_stable_and_passive(cfg: WalkerConfig) -> None:
+    res = run("push-pull-push", cfg)
+    tr, s = res.trace, res.summary
+    assert s["reached"]
+    assert_passive(res)
+    c = cfg.controller
+    # While the user pulls (12-15 s) and rests (15-17 s), from the first controller sample
+    # inside that span on, the gains are Kc.
+    pulled = (tr["t"] >= 12.0 + c.replan_period_s + 1e-6) & (tr["t"] < 17.0)
+    assert np.all(tr["F"][pulled] < c.F_min) and pulled.sum() >= 400
+    assert np.all(tr["K_r"][pulled] == c.Kc[0]) and np.all(tr["K_l"][pulled] == c.Kc[1])
+    assert set(tr["reason"][pulled]) <= {Reason.LOW_FORCE.value, Reason.LOW_SPEED.value}
+    # The walker slowed under the pull and picked up again.
+    during = (tr["t"] > 13.0) & (tr["t"] < 17.0)
+    assert tr["v"][during].min() < 0.1
+    assert s["max_abs_w_radps"] <= 0.2
+
+
+@pytest.mark.parametrize(("start", "goal"), [
+    ((0.0, 0.0, 0.0), (8.0, 3.0, 0.0)),
+    ((0.0, 0.0, math.pi / 2), (-5.0, 6.0, math.pi / 2)),
+    ((1.0, 1.0, 0.3), (6.0, -4.0, -1.2)),
+    ((0.0, 0.0, math.pi / 2), (6.0, 6.0, 0.0)),
+])
+def test_other_poses_reach_their_goals(cfg: WalkerConfig, start: tuple, goal: tuple) -> None:
+    base = load_scenario(SCENARIOS / "s-shape.yaml")
+    res = simulate(dataclasses.replace(base, start=start, goal=goal), cfg)
+    s = res.summary
+    assert s["reached"] and s["goal_error_m"] <= 0.10 and s["heading_error_rad"] <= 0.05
+    assert_passive(res)
+
+
+@pytest.mark.parametrize("k", [0.7, 1.3])
+def test_plant_mismatch_30_percent_reaches_goal(cfg: WalkerConfig, k: float) -> None:
+    base = load_scenario(SCENARIOS / "s-shape.yaml")
+    sc = dataclasses.replace(base, plant=PlantSpec(m=50.0 * k, I=11.56 * k))
+    res = simulate(sc, cfg)
+    s = res.summary
+    assert s["reached"] and s["goal_error_m"] <= 0.10 and s["heading_error_rad"] <= 0.05
+    assert_passive(res)
+
+
+def test_encoder_odometry_and_force_noise_still_reach(cfg: WalkerConfig) -> None:
+    base = load_scenario(SCENARIOS / "s-shape.yaml")
+    sc = dataclasses.replace(base, sensors=dataclasses.replace(
+        base.sensors, encoder_cpr=4096, force_noise_N=0.5, seed=7))
+    res = simulate(sc, cfg)
+    assert res.summary["reached"] and res.summary["goal_error_m"] <= 0.15
+    assert_passive(res)
+
+
+def test_controller_at_10ms_with_replan_every_0_25s(cfg: WalkerConfig) -> None:
+    base = load_scenario(SCENARIOS / "s-shape.yaml")
+    sc = dataclasses.replace(base, controller=dataclasses.replace(base.controller,
+                                                                  period_s=0.01))
+    res = simulate(sc, cfg)
+    s = res.summary
+    assert s["reached"] and s["goal_error_m"] <= 0.10 and s["heading_error_rad"] <= 0.05
+    assert_passive(res)
+    assert s["controller_ticks"] > 20 * s["replans"]
+
+
+def test_simulation_is_deterministic(cfg: WalkerConfig) -> None:
+    sc: Scenario = load_scenario(SCENARIOS / "s-shape-5N.yaml")
+    sc = dataclasses.replace(sc, force=ForceSpec(f_p=5.0), duration_s=8.0)
+    a, b = simulate(sc, cfg), simulate(sc, cfg)
+    for k in ("x", "y", "K_r", "K_l"):
+        np.testing.assert_array_equal(a.trace[k], b.trace[k])
