@@ -58,6 +58,14 @@ static inline uint8_t pack_left_shift_u32(
     return (uint8_t)((uint8_t)(value << shift) & mask);
 }
 
+static inline uint8_t pack_right_shift_u8(
+    uint8_t value,
+    uint8_t shift,
+    uint8_t mask)
+{
+    return (uint8_t)((uint8_t)(value >> shift) & mask);
+}
+
 static inline uint8_t pack_right_shift_u16(
     uint16_t value,
     uint8_t shift,
@@ -72,6 +80,14 @@ static inline uint8_t pack_right_shift_u32(
     uint8_t mask)
 {
     return (uint8_t)((uint8_t)(value >> shift) & mask);
+}
+
+static inline uint8_t unpack_left_shift_u8(
+    uint8_t value,
+    uint8_t shift,
+    uint8_t mask)
+{
+    return (uint8_t)((uint8_t)(value & mask) << shift);
 }
 
 static inline uint16_t unpack_left_shift_u16(
@@ -1314,20 +1330,25 @@ int walker_controller_status_pack(
     const struct walker_controller_status_t *src_p,
     size_t size)
 {
-    if (size < 5u) {
+    uint16_t passive_index;
+
+    if (size < 6u) {
         return (-EINVAL);
     }
 
-    memset(&dst_p[0], 0, 5);
+    memset(&dst_p[0], 0, 6);
 
     dst_p[0] |= pack_left_shift_u8(src_p->mode, 0u, 0x0fu);
     dst_p[0] |= pack_left_shift_u8(src_p->fallback_reason, 4u, 0xf0u);
-    dst_p[1] |= pack_left_shift_u16(src_p->waypoint_index, 0u, 0xffu);
-    dst_p[2] |= pack_right_shift_u16(src_p->waypoint_index, 8u, 0xffu);
-    dst_p[3] |= pack_left_shift_u16(src_p->passive_index, 0u, 0xffu);
-    dst_p[4] |= pack_right_shift_u16(src_p->passive_index, 8u, 0xffu);
+    dst_p[1] |= pack_right_shift_u8(src_p->fallback_reason, 4u, 0x01u);
+    dst_p[1] |= pack_left_shift_u8(src_p->passive_valid, 1u, 0x02u);
+    dst_p[2] |= pack_left_shift_u16(src_p->waypoint_index, 0u, 0xffu);
+    dst_p[3] |= pack_right_shift_u16(src_p->waypoint_index, 8u, 0xffu);
+    passive_index = (uint16_t)src_p->passive_index;
+    dst_p[4] |= pack_left_shift_u16(passive_index, 0u, 0xffu);
+    dst_p[5] |= pack_right_shift_u16(passive_index, 8u, 0xffu);
 
-    return (5);
+    return (6);
 }
 
 int walker_controller_status_unpack(
@@ -1335,16 +1356,21 @@ int walker_controller_status_unpack(
     const uint8_t *src_p,
     size_t size)
 {
-    if (size < 5u) {
+    uint16_t passive_index;
+
+    if (size < 6u) {
         return (-EINVAL);
     }
 
     dst_p->mode = unpack_right_shift_u8(src_p[0], 0u, 0x0fu);
     dst_p->fallback_reason = unpack_right_shift_u8(src_p[0], 4u, 0xf0u);
-    dst_p->waypoint_index = unpack_right_shift_u16(src_p[1], 0u, 0xffu);
-    dst_p->waypoint_index |= unpack_left_shift_u16(src_p[2], 8u, 0xffu);
-    dst_p->passive_index = unpack_right_shift_u16(src_p[3], 0u, 0xffu);
-    dst_p->passive_index |= unpack_left_shift_u16(src_p[4], 8u, 0xffu);
+    dst_p->fallback_reason |= unpack_left_shift_u8(src_p[1], 4u, 0x01u);
+    dst_p->passive_valid = unpack_right_shift_u8(src_p[1], 1u, 0x02u);
+    dst_p->waypoint_index = unpack_right_shift_u16(src_p[2], 0u, 0xffu);
+    dst_p->waypoint_index |= unpack_left_shift_u16(src_p[3], 8u, 0xffu);
+    passive_index = unpack_right_shift_u16(src_p[4], 0u, 0xffu);
+    passive_index |= unpack_left_shift_u16(src_p[5], 8u, 0xffu);
+    dst_p->passive_index = (int16_t)passive_index;
 
     return (0);
 }
@@ -1370,12 +1396,12 @@ double walker_controller_status_mode_decode(uint8_t value)
 
 bool walker_controller_status_mode_is_in_range(uint8_t value)
 {
-    return (value <= 5u);
+    return (value <= 4u);
 }
 
 bool walker_controller_status_mode_is_in_phys_range(double value)
 {
-    return ((value >= 0.0) && (value <= 5.0));
+    return ((value >= 0.0) && (value <= 4.0));
 }
 
 uint8_t walker_controller_status_fallback_reason_encode(double value)
@@ -1390,12 +1416,32 @@ double walker_controller_status_fallback_reason_decode(uint8_t value)
 
 bool walker_controller_status_fallback_reason_is_in_range(uint8_t value)
 {
-    return (value <= 9u);
+    return (value <= 23u);
 }
 
 bool walker_controller_status_fallback_reason_is_in_phys_range(double value)
 {
-    return ((value >= 0.0) && (value <= 9.0));
+    return ((value >= 0.0) && (value <= 23.0));
+}
+
+uint8_t walker_controller_status_passive_valid_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double walker_controller_status_passive_valid_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool walker_controller_status_passive_valid_is_in_range(uint8_t value)
+{
+    return (value <= 1u);
+}
+
+bool walker_controller_status_passive_valid_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 1.0));
 }
 
 uint16_t walker_controller_status_waypoint_index_encode(double value)
@@ -1420,26 +1466,24 @@ bool walker_controller_status_waypoint_index_is_in_phys_range(double value)
     return ((value >= 0.0) && (value <= 65535.0));
 }
 
-uint16_t walker_controller_status_passive_index_encode(double value)
+int16_t walker_controller_status_passive_index_encode(double value)
 {
-    return (uint16_t)(cantools_unsigned_from_double(round(value)));
+    return (int16_t)(round(value / 0.001));
 }
 
-double walker_controller_status_passive_index_decode(uint16_t value)
+double walker_controller_status_passive_index_decode(int16_t value)
 {
-    return ((double)value);
+    return ((double)value * 0.001);
 }
 
-bool walker_controller_status_passive_index_is_in_range(uint16_t value)
+bool walker_controller_status_passive_index_is_in_range(int16_t value)
 {
-    (void)value;
-
-    return (true);
+    return ((value >= -32000) && (value <= 32000));
 }
 
 bool walker_controller_status_passive_index_is_in_phys_range(double value)
 {
-    return ((value >= 0.0) && (value <= 65535.0));
+    return ((value >= -32.0) && (value <= 32.0));
 }
 
 int walker_heartbeat_pc_pack(

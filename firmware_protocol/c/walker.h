@@ -65,7 +65,7 @@ extern "C" {
 #define WALKER_HANDLE_FORCE_LENGTH (4u)
 #define WALKER_BRAKE_STATUS_LENGTH (8u)
 #define WALKER_GOAL_COMMAND_LENGTH (8u)
-#define WALKER_CONTROLLER_STATUS_LENGTH (5u)
+#define WALKER_CONTROLLER_STATUS_LENGTH (6u)
 #define WALKER_HEARTBEAT_PC_LENGTH (4u)
 #define WALKER_HEARTBEAT_ENCODER_LENGTH (4u)
 #define WALKER_HEARTBEAT_FORCE_LENGTH (4u)
@@ -129,23 +129,36 @@ extern "C" {
 #define WALKER_BRAKE_STATUS_FALLBACK_REASON_ENCODER_TIMEOUT_CHOICE (3u)
 #define WALKER_BRAKE_STATUS_FALLBACK_REASON_INTERNAL_FAULT_CHOICE (4u)
 
-#define WALKER_CONTROLLER_STATUS_MODE_INIT_CHOICE (0u)
-#define WALKER_CONTROLLER_STATUS_MODE_IDLE_CHOICE (1u)
-#define WALKER_CONTROLLER_STATUS_MODE_GUIDE_CHOICE (2u)
-#define WALKER_CONTROLLER_STATUS_MODE_DAMP_CHOICE (3u)
-#define WALKER_CONTROLLER_STATUS_MODE_HOLD_CHOICE (4u)
-#define WALKER_CONTROLLER_STATUS_MODE_FAULT_CHOICE (5u)
+#define WALKER_CONTROLLER_STATUS_MODE_STARTING_CHOICE (0u)
+#define WALKER_CONTROLLER_STATUS_MODE_STANDBY_CHOICE (1u)
+#define WALKER_CONTROLLER_STATUS_MODE_GUIDING_CHOICE (2u)
+#define WALKER_CONTROLLER_STATUS_MODE_REACHED_CHOICE (3u)
+#define WALKER_CONTROLLER_STATUS_MODE_FAULT_CHOICE (4u)
 
 #define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_NONE_CHOICE (0u)
-#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_ENCODER_TIMEOUT_CHOICE (1u)
-#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_FORCE_TIMEOUT_CHOICE (2u)
-#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_BRAKE_STATUS_TIMEOUT_CHOICE (3u)
-#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_E2_E_ERROR_CHOICE (4u)
-#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_OUT_OF_RANGE_CHOICE (5u)
-#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_BRAKE_FAULT_CHOICE (6u)
-#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_BRAKE_FALLBACK_CHOICE (7u)
-#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_PLAN_INFEASIBLE_CHOICE (8u)
-#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_HEARTBEAT_LOST_CHOICE (9u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_HOLDING_CHOICE (1u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_LOW_FORCE_CHOICE (2u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_LOW_SPEED_CHOICE (3u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_WHEEL_SPEED_CHOICE (4u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_NO_GOAL_CHOICE (5u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_GOAL_REACHED_CHOICE (6u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_DEGENERATE_PATH_CHOICE (7u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_INFEASIBLE_CHOICE (8u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_NUMERIC_CHOICE (9u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_NON_FINITE_INPUT_CHOICE (10u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_STARTING_CHOICE (11u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_ENCODER_TIMEOUT_CHOICE (12u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_FORCE_TIMEOUT_CHOICE (13u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_BRAKE_STATUS_TIMEOUT_CHOICE (14u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_E2_E_ERROR_CHOICE (15u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_OUT_OF_RANGE_CHOICE (16u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_BRAKE_FAULT_CHOICE (17u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_BRAKE_FALLBACK_CHOICE (18u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_CONTROLLER_EXCEPTION_CHOICE (19u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_REPLAN_OVER_BUDGET_CHOICE (20u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_FAULT_LATCHED_CHOICE (21u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_SHUTDOWN_CHOICE (22u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_SENSOR_INVALID_CHOICE (23u)
 
 #define WALKER_HEARTBEAT_PC_NODE_ID_PC_CHOICE (1u)
 
@@ -238,6 +251,7 @@ extern "C" {
 #define WALKER_GOAL_COMMAND_THETA_NAME "theta"
 #define WALKER_CONTROLLER_STATUS_MODE_NAME "mode"
 #define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_NAME "fallback_reason"
+#define WALKER_CONTROLLER_STATUS_PASSIVE_VALID_NAME "passive_valid"
 #define WALKER_CONTROLLER_STATUS_WAYPOINT_INDEX_NAME "waypoint_index"
 #define WALKER_CONTROLLER_STATUS_PASSIVE_INDEX_NAME "passive_index"
 #define WALKER_HEARTBEAT_PC_E2E_CRC_NAME "e2e_crc"
@@ -651,22 +665,31 @@ struct walker_goal_command_t {
  */
 struct walker_controller_status_t {
     /**
-     * Controller mode.
+     * walkerd mode: STARTING and STANDBY and REACHED and FAULT command Kc; GUIDING commands Algorithm 1.
      *
-     * Range: 0..5 (0..5 -)
+     * Range: 0..4 (0..4 -)
      * Scale: 1
      * Offset: 0
      */
     uint8_t mode;
 
     /**
-     * Why the controller is in fallback (NONE otherwise).
+     * Why the gains are what they are (NONE: Algorithm 1 guiding).
      *
-     * Range: 0..9 (0..9 -)
+     * Range: 0..23 (0..23 -)
      * Scale: 1
      * Offset: 0
      */
     uint8_t fallback_reason;
+
+    /**
+     * 1 when passive_index holds the passive index (21) of the gains now.
+     *
+     * Range: 0..1 (0..1 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t passive_valid;
 
     /**
      * Index of the current waypoint of the plan.
@@ -678,13 +701,13 @@ struct walker_controller_status_t {
     uint16_t waypoint_index;
 
     /**
-     * Passive index reported by the controller.
+     * Passive index (21) of the gains applied now, clipped to the range.
      *
-     * Range: 0..65535 (0..65535 -)
-     * Scale: 1
+     * Range: -32000..32000 (-32..32 -)
+     * Scale: 0.001
      * Offset: 0
      */
-    uint16_t passive_index;
+    int16_t passive_index;
 };
 
 /**
@@ -2798,6 +2821,46 @@ bool walker_controller_status_fallback_reason_is_in_phys_range(double value);
  *
  * @return Encoded signal.
  */
+uint8_t walker_controller_status_passive_valid_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_controller_status_passive_valid_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_controller_status_passive_valid_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_controller_status_passive_valid_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
 uint16_t walker_controller_status_waypoint_index_encode(double value);
 
 /**
@@ -2838,7 +2901,7 @@ bool walker_controller_status_waypoint_index_is_in_phys_range(double value);
  *
  * @return Encoded signal.
  */
-uint16_t walker_controller_status_passive_index_encode(double value);
+int16_t walker_controller_status_passive_index_encode(double value);
 
 /**
  * Decode given signal by applying scaling and offset.
@@ -2847,7 +2910,7 @@ uint16_t walker_controller_status_passive_index_encode(double value);
  *
  * @return Decoded signal.
  */
-double walker_controller_status_passive_index_decode(uint16_t value);
+double walker_controller_status_passive_index_decode(int16_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -2856,7 +2919,7 @@ double walker_controller_status_passive_index_decode(uint16_t value);
  *
  * @return true if in range, false otherwise.
  */
-bool walker_controller_status_passive_index_is_in_range(uint16_t value);
+bool walker_controller_status_passive_index_is_in_range(int16_t value);
 
 /**
  * Check that given physical value is in allowed range before encoding.

@@ -67,15 +67,17 @@ def test_unknown_and_extended_ids(proto: Protocol) -> None:
 
 def test_unprotected_message_has_no_counter(proto: Protocol) -> None:
     tx, rx = E2ESender(proto), Receiver(proto)
-    values = {"mode": "GUIDE", "fallback_reason": "NONE", "waypoint_index": 7, "passive_index": 3}
+    values = {"mode": "GUIDING", "fallback_reason": "NONE", "passive_valid": 1,
+              "waypoint_index": 7, "passive_index": 0.25}
     for _ in range(2):
         frame = rx.decode(*tx.encode("ControllerStatus", values))
         assert frame.status is FrameStatus.OK and frame.counter is None
     assert frame.signals == {
         "mode": 2,
         "fallback_reason": 0,
+        "passive_valid": 1,
         "waypoint_index": 7,
-        "passive_index": 3,
+        "passive_index": 0.25,
     }
 
 
