@@ -84,6 +84,11 @@ def _ahead(pos: tuple[float, float], wp: Pose) -> float:
     return (pos[0] - wp[0]) * math.cos(wp[2]) + (pos[1] - wp[1]) * math.sin(wp[2])
 
 
+def goal_reached(x: float, y: float, goal: Pose, tolerance: float) -> bool:
+    """The stop criterion: past the goal line, or within ``tolerance`` (m) of the goal."""
+    return _ahead((x, y), goal) >= 0.0 or math.dist((x, y), goal[:2]) <= tolerance
+
+
 def advance(gs: GuidanceState, state: State, path: PathConfig) -> GuidanceState:
     """Move past every waypoint already reached; mark the goal reached (stop criterion)."""
     idx, last = gs.index, len(gs.route) - 1
@@ -96,8 +101,7 @@ def advance(gs: GuidanceState, state: State, path: PathConfig) -> GuidanceState:
             break
     reached = gs.reached
     if not reached and idx == last:
-        goal = gs.route[last]
-        reached = _ahead(pos, goal) >= 0.0 or math.dist(pos, goal[:2]) <= path.goal_tolerance_m
+        reached = goal_reached(state.x, state.y, gs.route[last], path.goal_tolerance_m)
     if idx != gs.index or reached != gs.reached:
         return replace(gs, index=idx, reached=reached, plan=None if idx != gs.index else gs.plan)
     return gs

@@ -1,0 +1,103 @@
+"""The CAN adapter: python-can on one side, ``(frame_id, data)`` pairs on the other.
+
+Only this module converts python-can messages. The bus is built from walkerd's own
+configuration alone (``ignore_config=True``: no ``~/can.conf`` or environment merged in),
+with kernel receive filters that admit only the protocol's ids where the interface
+supports them (SocketCAN does; python-can filters in software elsewhere).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import can
+
+# Never allowed: its traffic leaves the machine.
+FORBIDDEN_INTERFACES = frozenset({"udp_multicast"})
+
+
+class BusError(RuntimeError):
+    """The bus cannot be opened or used (one line, for the command line)."""
+
+
+@dataclass(frozen=True)
+class RxFrame:
+    """A received frame: arbitration id, payload, and python-can's flags."""
+
+    frame_id: int
+    data: bytes
+    is_extended_id: bool = False
+    is_error_frame: bool = False
+    is_remote_frame: bool = False
+
+
+def open_bus(interface: str, channel: str, *, receive_ids: Iterable[int] | None = None,
+             bitrate: int | None = None, receive_own_messages: bool = False) -> can.BusABC:
+    """Open a python-can bus; raise :class:`BusError` with one clear line on failure.
+
+    ``receive_ids``: standard ids to admit (exact-match filters); ``None`` admits all.
+    """
+    if interface in FORBIDDEN_INTERFACES:
+        raise BusError(f"bus interface {interface!r} is not allowed (its traffic leaves "
+                       "the machine)")
+    filters = None
+    if receive_ids is not None:
+        filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False}
+                   for i in sorted(set(receive_ids))]
+    kwargs: dict[str, object] = {"ignore_config": True,
+                                 "receive_own_messages": receive_own_messages}
+    if bitrate is not None and interface not in ("socketcan", "virtual"):
+        kwargs["bitrate"] = bitrate
+    try:
+        bus = can.Bus(interface=interface, channel=channel, can_filters=filters, **kwargs)
+    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
+        raise BusError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
+    return bus
+
+
+class CanPort:
+    """Frames in and out of one python-can bus, without blocking.
+
+    ``drain()`` returns every frame already received; ``send()`` writes one frame and
+    reports failure (a full transmit queue, bus-off) as ``False`` instead of raising, so the
+    caller's loop never dies on a bus error; failures are counted.
+    """
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+        self.send_errors = 0
+        self.error_frames = 0
+        self.last_error: str | None = None
+
+    def drain(self, limit: int = 10_000) -> list[RxFrame]:
+        """Every frame waiting (at most ``limit``, so a flood cannot stall a tick)."""
+        out: list[RxFrame] = []
+        recv = self.bus.recv
+        while len(out) < limit:
+            try:
+                msg = recv(timeout=0.0)
+            except (can.CanError, OSError) as exc:
+                self.last_error = str(exc)
+                break
+            if msg is None:
+                break
+            if msg.is_error_frame:
+                self.error_frames += 1
+            out.append(RxFrame(msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
+                               msg.is_error_frame, msg.is_remote_frame))
+        return out
+
+    def send(self, frame_id: int, data: bytes, timeout: float = 0.0) -> bool:
+        """Send one standard frame; ``False`` (counted) when the bus refuses it."""
+        msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
+        try:
+            self.bus.send(msg, timeout=timeout)
+        except (can.CanError, OSError) as exc:
+            self.send_errors += 1
+            self.last_error = str(exc)
+            return False
+        return True
+
+    def close(self) -> None:
+        self.bus.shutdown()
