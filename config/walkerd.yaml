@@ -48,3 +48,23 @@ brake:                 # the servo brakes, wheel side
   K_max: 5.0           # largest gain ever commanded, N m s/rad
   torque_max_Nm: 12.0  # largest brake torque at the wheel, N m (servo torque x gear)
   gear_ratio: 2.5      # servo-to-wheel gear (Section II)
+
+bus:                   # the CAN bus, as python-can names it (walkerd reads no python-can config)
+  interface: socketcan # python-can interface (virtual for tests and the demo)
+  channel: can0
+  bitrate: 500000      # bit/s; set on the link by systemd-networkd, not by walkerd
+
+daemon:                # the real-time loop (walkerd run)
+  tick_period_s: 0.01      # loop period on absolute deadlines, s
+  replan_budget_s: 0.005   # CPU time a replan may take; over it the last plan (or Kc) is kept, s
+  fault_clear_s: 1.0       # a fault latches (Kc) until all inputs are healthy this long, s
+  max_lost_frames: 3       # frames a message's E2E counter may skip before it counts as an error
+  status_period_s: 0.1     # ControllerStatus period, s
+  heartbeat_period_s: 0.1  # Heartbeat_PC period, s
+  health_period_s: 10.0    # period of the health log line, s
+  speed_window_frames: 4   # encoder frames (at the node's own period) over which v, w are estimated
+  control_socket: /run/walkerd/control.sock  # local control socket (walkerd goal / status); null: none
+  record: null             # path of a tick recording (JSON lines) for bit-identical replay; null: off
+  start_pose: [0.0, 0.0, 0.0]  # pose where odometry starts [x m, y m, theta rad]
+  goal: null               # goal pose at start-up [x m, y m, theta rad]; null: wait for one
+  log_format: json         # json (journald) or console

@@ -17,7 +17,7 @@ import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 import yaml
 
@@ -226,13 +226,47 @@ class BrakeConfig:
 
 
 @dataclass(frozen=True)
+class BusConfig:
+    """The CAN bus, as python-can names it (nothing is read from python-can's own config)."""
+
+    interface: str = "socketcan"
+    channel: str = "can0"
+    bitrate: int = bounded(500_000, 10_000, 1_000_000, doc="bit/s (set up outside walkerd)")
+
+
+@dataclass(frozen=True)
+class DaemonConfig:
+    """The real-time loop, its watchdogs and its interfaces."""
+
+    tick_period_s: float = bounded(0.01, 0.001, 1.0, doc="loop period, s")
+    replan_budget_s: float = bounded(0.005, 0.0001, 1.0,
+                                     doc="CPU time a replan may take, s; over it: last plan")
+    fault_clear_s: float = bounded(1.0, 0.0, 600.0,
+                                   doc="a fault latches until inputs are healthy this long, s")
+    max_lost_frames: int = bounded(3, 0, 14,
+                                   doc="frames a counter may skip before it is an E2E error")
+    status_period_s: float = bounded(0.1, 0.01, 10.0, doc="ControllerStatus period, s")
+    heartbeat_period_s: float = bounded(0.1, 0.01, 10.0, doc="Heartbeat_PC period, s")
+    health_period_s: float = bounded(10.0, 0.1, 3600.0, doc="health log line period, s")
+    speed_window_frames: int = bounded(4, 1, 50,
+                                       doc="encoder frames over which v and w are estimated")
+    control_socket: str | None = "/run/walkerd/control.sock"
+    record: str | None = None          # tick recording (JSON lines), opt-in
+    start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)  # odometry origin (x m, y m, rad)
+    goal: tuple[float, float, float] | None = None   # goal pose at start-up (x m, y m, theta rad)
+    log_format: Literal["json", "console"] = "json"
+
+
+@dataclass(frozen=True)
 class WalkerConfig:
-    """The whole controller configuration (``config/walkerd.yaml``)."""
+    """The whole configuration (``config/walkerd.yaml``)."""
 
     robot: RobotConfig = field(default_factory=RobotConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     path: PathConfig = field(default_factory=PathConfig)
     brake: BrakeConfig = field(default_factory=BrakeConfig)
+    bus: BusConfig = field(default_factory=BusConfig)
+    daemon: DaemonConfig = field(default_factory=DaemonConfig)
 
 
 def validate(cfg: WalkerConfig, source: str) -> WalkerConfig:
@@ -248,6 +282,13 @@ def validate(cfg: WalkerConfig, source: str) -> WalkerConfig:
            f"must be at least v_bar / w_bar = {c.v_bar / c.w_bar:.3f} m, got {p.turning_radius}")
     _cross(source, "controller.Kc", max(c.Kc) <= br.K_max,
            f"Kc {list(c.Kc)} must not exceed brake.K_max ({br.K_max})")
+    _cross(source, "controller.v_min", c.v_min < c.v_bar,
+           f"v_min ({c.v_min}) must be below v_bar ({c.v_bar})")
+    d = cfg.daemon
+    _cross(source, "daemon.replan_budget_s", d.replan_budget_s < d.tick_period_s,
+           f"must be below daemon.tick_period_s ({d.tick_period_s}), got {d.replan_budget_s}")
+    _cross(source, "bus.interface", cfg.bus.interface != "udp_multicast",
+           "udp_multicast is not allowed: its traffic leaves the machine")
     return cfg
 
 

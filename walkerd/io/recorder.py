@@ -1,0 +1,85 @@
+"""Tick recordings: the tick inputs (time, raw frames, commands, measured replan costs) and
+outputs, as JSON lines, so that a recorded run replays bit-identically (floats are written
+with ``repr``, which round-trips exactly).
+
+Line 1 is a header ``{"walkerd_recording": 1, "config": {...}}``; then one object per tick:
+``{"t": ..., "frames": [[id, "hex"], ...], "commands": [[kind, pose], ...], "costs": [...],
+"out": {"K_r": ..., "K_l": ..., "mode": ..., "reason": ...}}``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+from walkerd.io.bus import RxFrame
+from walkerd.tick import Command, TickOutput
+
+FORMAT = 1
+
+
+class RecordingError(ValueError):
+    """A recording cannot be read (one line, for the command line)."""
+
+
+class Recorder:
+    """Appends one JSON line per tick to ``path``; flushes at every health interval."""
+
+    def __init__(self, path: str | Path, config: Any) -> None:
+        self.fh: IO[str] = Path(path).open("w", encoding="utf-8")  # noqa: SIM115 - held open
+        self.fh.write(json.dumps({"walkerd_recording": FORMAT,
+                                  "config": dataclasses.asdict(config)}) + "\n")
+
+    def write(self, t: float, raw: list[RxFrame], commands: tuple[Command, ...],
+              costs: list[float], out: TickOutput) -> None:
+        self.fh.write(json.dumps({
+            "t": t,
+            "frames": [[f.frame_id, f.data.hex()] for f in raw],
+            "commands": [[c.kind, list(c.pose) if c.pose else None] for c in commands],
+            "costs": costs,
+            "out": {"K_r": out.K_r, "K_l": out.K_l, "mode": out.mode.value,
+                    "reason": out.reason},
+        }) + "\n")
+
+    def flush(self) -> None:
+        self.fh.flush()
+
+    def close(self) -> None:
+        self.fh.close()
+
+
+@dataclasses.dataclass(frozen=True)
+class RecordedTick:
+    t: float
+    frames: tuple[RxFrame, ...]
+    commands: tuple[Command, ...]
+    costs: tuple[float, ...]
+    out: dict[str, Any]
+
+
+def read(path: str | Path) -> tuple[dict[str, Any], Iterator[RecordedTick]]:
+    """The header's config mapping and an iterator over the ticks."""
+    try:
+        fh = Path(path).open(encoding="utf-8")  # noqa: SIM115 - closed by the iterator
+        header = json.loads(fh.readline())
+    except (OSError, ValueError) as exc:
+        raise RecordingError(f"{path}: not a walkerd recording: {exc}") from exc
+    if not isinstance(header, dict) or header.get("walkerd_recording") != FORMAT:
+        raise RecordingError(f"{path}: not a walkerd recording (format {FORMAT})")
+
+    def ticks() -> Iterator[RecordedTick]:
+        with fh:
+            for n, line in enumerate(fh, start=2):
+                try:
+                    d = json.loads(line)
+                    yield RecordedTick(
+                        float(d["t"]),
+                        tuple(RxFrame(int(i), bytes.fromhex(h)) for i, h in d["frames"]),
+                        tuple(Command(k, tuple(p) if p else None) for k, p in d["commands"]),
+                        tuple(float(c) for c in d["costs"]), d["out"])
+                except (ValueError, KeyError, TypeError) as exc:
+                    raise RecordingError(f"{path}: line {n}: {exc}") from exc
+    return header["config"], ticks()
