@@ -31,6 +31,12 @@ Schema (every key optional unless said; units SI, angles in radians)::
     controller:
       period_s: null                    # controller sample period, s (default: replan period)
     duration_s: 150                     # simulated time limit, s
+    faults:                             # walker-plant only (walker-sim ignores them): faults
+      - kind: corrupt_crc               # injected into the emulated nodes' frames; kinds
+        node: force                     # and parameters in walkerd/sim/faults.py
+        start_s: 5.0                    # window start, s of scenario time
+        duration_s: 1.0                 # window length, s (default: the rest of the run)
+        every: 2                        # per-frame kinds: every k-th frame only
 """
 
 from __future__ import annotations
@@ -42,6 +48,7 @@ from pathlib import Path
 from typing import Literal
 
 from walkerd.config import ConfigError, bounded, build, read_yaml
+from walkerd.sim.faults import FaultSpec
 from walkerd.sim.force import PaperForce, PushPullPush, StepForce, TableForce
 
 Pose = tuple[float, float, float]
@@ -112,6 +119,7 @@ class Scenario:
     sensors: SensorSpec = field(default_factory=SensorSpec)
     controller: ControllerSpec = field(default_factory=ControllerSpec)
     duration_s: float = bounded(150.0, 0.0, 1e5, lo_open=True)
+    faults: tuple[FaultSpec, ...] = ()   # walker-plant's fault injection
     base_dir: str = "."   # where relative files (force CSV) are found; set by the loader
 
     def __post_init__(self) -> None:

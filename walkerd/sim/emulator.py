@@ -1,0 +1,313 @@
+"""The plant emulator: the walker and its three firmware nodes on a CAN bus.
+
+:class:`PlantEmulator` plays the encoder, force-sensor and brake nodes over a
+:class:`~walkerd.io.bus.CanPort`, against the walker dynamics of eq. (9) integrated with
+:class:`~walkerd.sim.plant.Plant` (RK4, 1 ms, brake saturation, wheel slip). Time comes only
+from :meth:`PlantEmulator.advance_to`; there is no wall clock inside, and every random effect
+is seeded (``sensors.seed``), so a run with the same calls is identical.
+
+**Time.** The world moves on a 1 ms grid of *ticks*; tick ``k`` is absolute time
+``start_time + k h`` and scenario time ``k h`` (force profile, fault windows). At each tick,
+in this order:
+
+1. *Brake node, receive.* The port is drained; ``BrakeCommand`` frames are classified by a
+   :class:`firmware_protocol.Receiver` (node ``BRAKE``), other ids are ignored. A frame is
+   taken at the first tick processed after it was sent. A fresh command is applied:
+   ``GUIDE`` and ``DAMP`` the sent ``K_r``, ``K_l``; ``RELEASE`` zero gains; ``HOLD`` the
+   holding gain of :func:`hold_gain` on both wheels (the stiffest viscous gain the 1 kHz
+   integration resolves; with the torque limit it stands for the DBC's "static holding
+   torque torque_limit": the walker creeps at a fraction of a mm/s below it). The torque
+   limit is ``min(brake.torque_max_Nm, torque_limit)``.
+2. *Brake node, timeout.* With no fresh command for longer than ``BrakeCommand``'s DBC
+   timeout (and from boot until the first one) the node runs its own fallback: ``Kc`` of the
+   config on both wheels, its own torque limit ``brake.torque_max_Nm``, ``BrakeStatus``
+   reporting mode ``DAMP``, ``fallback_active`` 1 and ``fallback_reason``
+   ``COMMAND_TIMEOUT``, or ``COMMAND_E2E_ERROR`` when ``BrakeCommand`` frames did arrive
+   within the timeout but none was valid (CRC, length, range or repeated counter). So a
+   killed daemon leaves the walker damped.
+3. *User.* The stop criterion (:func:`~walkerd.control.guidance.goal_reached` on the true
+   pose, for the scenario's goal or last waypoint, ``path.goal_tolerance_m``) is tested;
+   once met (:attr:`reached_at`) the user stops pushing for good.
+4. *Nodes, transmit.* Each node's cyclic messages go out at their DBC cycle times with a
+   fixed phase (:data:`PHASE_MS`, ms after each period start), through the fault injector
+   (:mod:`walkerd.sim.faults`). ``EncoderData``: ``floor(angle / 2 pi * CountsPerRev)`` of
+   the accumulated wheel angles (slip included), wrapped to int24 (the DBC's
+   ``CountsPerRev``, not the scenario's ``encoder_cpr``, which is walker-sim's).
+   ``HandleForce``: the user's force plus ``force_bias_N`` plus Gaussian noise
+   ``force_noise_N`` (one draw per sample, drawn even when a fault withholds the frame),
+   clipped to the DBC range with ``saturated`` set at or beyond it, ``valid`` 1.
+   ``BrakeStatus``: applied mode, torques (positive opposing forward rolling), fallback.
+   Heartbeats: node id, ``OPERATIONAL``.
+5. A :meth:`trace` row every 10 ms, then one RK4 step with the gains applied.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import replace
+
+import numpy as np
+
+from firmware_protocol import FrameStatus, Receiver, load
+from walkerd.config import WalkerConfig
+from walkerd.control.guidance import goal_reached
+from walkerd.io.bus import CanPort
+from walkerd.sim.faults import Transmitter, node_messages
+from walkerd.sim.plant import Plant, PlantState
+from walkerd.sim.scenario import Scenario
+from walkerd.sim.simulator import plant_for
+
+TRACE_COLUMNS = ("t", "x", "y", "theta", "v", "w", "F", "K_r", "K_l", "tau_r", "tau_l",
+                 "brake_fallback")
+TRACE_TICKS = 10   # a trace row every 10 ms
+
+PHASE_MS = {"EncoderData": 0, "HandleForce": 1, "BrakeStatus": 2, "Heartbeat_ENCODER": 3,
+            "Heartbeat_FORCE": 4, "Heartbeat_BRAKE": 5}
+"""Send phase of each node message within its period, ms: deterministic staggering."""
+
+_INVALID_COMMAND = frozenset({FrameStatus.CRC_ERROR, FrameStatus.WRONG_LENGTH,
+                              FrameStatus.OUT_OF_RANGE, FrameStatus.REPEATED})
+
+
+def hold_gain(plant: Plant) -> float:
+    """The ``HOLD`` gain (N m s/rad): ``min(m r^2, I r^2 / b^2) / (2 h)``, the gain whose
+    stiffest mode has ``lambda h = 1`` in the RK4 step (stable and resolved)."""
+    p = plant.params
+    return min(p.m * p.r**2, p.I * p.r**2 / p.b**2) / (2.0 * plant.h)
+
+
+class _User:
+    """The user's push: the scenario's profile until the goal is reached, then nothing."""
+
+    def __init__(self, profile: Callable[[float], float]) -> None:
+        self.profile, self.stopped = profile, False
+
+    def __call__(self, t: float) -> float:
+        return 0.0 if self.stopped else self.profile(t)
+
+
+class PlantEmulator:
+    """The walker and its encoder, force and brake nodes on ``port`` (module docstring).
+
+    Public state: :attr:`state` (true :class:`PlantState`), :attr:`applied` (gains applied
+    now, N m s/rad), :attr:`torque_limit` (N m), :attr:`brake_fallback`, :attr:`reached_at`
+    (absolute time the stop criterion was met), :attr:`gain_log` (every change of the
+    applied gains: ``(t, K_r, K_l, source)``, source ``"command"`` or ``"timeout"``; the
+    first entry is the boot fallback), :attr:`time` (absolute time of the last tick
+    processed), :attr:`fallback_time` (s spent in the brake node's fallback).
+    """
+
+    def __init__(self, port: CanPort, scenario: Scenario, cfg: WalkerConfig, *,
+                 start_time: float = 0.0) -> None:
+        self.port, self.scenario, self.cfg = port, scenario, cfg
+        self.start_time = float(start_time)
+        self.proto = proto = load()
+        self.plant = plant_for(scenario, cfg)
+        self.h = self.plant.h
+        self._plants: dict[float, Plant] = {}
+        self._user = _User(scenario.force_profile())
+        route = scenario.waypoints if scenario.waypoints is not None else (scenario.goal,)
+        self.goal = tuple(map(float, route[-1]))  # type: ignore[arg-type]
+        self._rng = np.random.default_rng(scenario.sensors.seed)
+        self._tx = Transmitter(scenario.faults, scenario.sensors.seed, proto, self.h)
+        self._rx = Receiver(proto, node="BRAKE")
+        cmd = proto.message("BrakeCommand")
+        self._cmd_id = cmd.frame_id
+        self._timeout_k = round(cmd.timeout / self.h)  # type: ignore[operator]
+        self._modes = proto.enum("BrakeCommand", "mode")
+        sig = proto.message("EncoderData").signal("counts_r")
+        self.counts_per_rev = int(sig.attributes["CountsPerRev"])
+        self._counts_mod = 1 << sig.length
+        fsig = proto.message("HandleForce").signal("force")
+        self._force_range = (fsig.minimum, fsig.maximum)
+        tsig = proto.message("BrakeStatus").signal("torque_r")
+        self._torque_range = (tsig.minimum, tsig.maximum)
+        self._schedule = []
+        for name in node_messages("all", proto):
+            period = round(proto.message(name).cycle_time / self.h)  # type: ignore[operator]
+            self._schedule.append((name, period, PHASE_MS.get(name, 0) % period))
+        self._node_ids = {f"Heartbeat_{n}": n for n in ("ENCODER", "FORCE", "BRAKE")}
+
+        self.state = PlantState(*scenario.start, 0.0, 0.0)
+        self._k = 0
+        self._done = False        # tick self._k processed
+        self._last_cmd_k: int | None = None
+        self._last_bad_k: int | None = None
+        self._cmd_mode = "DAMP"
+        self._cmd: Mapping[str, float | int] = {}
+        Kc = cfg.controller.Kc
+        self.applied: tuple[float, float] = (float(Kc[0]), float(Kc[1]))
+        self.torque_limit = cfg.brake.torque_max_Nm
+        self.brake_fallback = True
+        self.fallback_reason = "COMMAND_TIMEOUT"
+        self.reached_at: float | None = None
+        self.gain_log: list[tuple[float, float, float, str]] = [
+            (self.start_time, *self.applied, "timeout")]
+        self.commands = 0         # fresh BrakeCommand frames received
+        self._fallback_ticks = 0
+        self._rows: list[tuple[float, ...]] = []
+
+    # -- time ----------------------------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        """Absolute time (s) of the current tick."""
+        return self.start_time + self._k * self.h
+
+    @property
+    def fallback_time(self) -> float:
+        """Time (s) the brake node has spent in its own fallback."""
+        return self._fallback_ticks * self.h
+
+    def advance_to(self, t: float) -> None:
+        """Advance the world to absolute time ``t`` (s) in 1 ms steps (module docstring).
+
+        Every tick up to and including the last one at or before ``t`` is processed; a
+        ``t`` in the past does nothing.
+        """
+        target = math.floor((t - self.start_time) / self.h + 1e-6)
+        while self._k < target:
+            if not self._done:
+                self._tick()
+            self._step()
+        if self._k == target and not self._done:
+            self._tick()
+
+    def _limited(self) -> Plant:
+        """The plant with the torque limit applied now."""
+        lim = self.torque_limit
+        plant = self._plants.get(lim)
+        if plant is None:
+            plant = self._plants[lim] = replace(self.plant, torque_max=lim)
+        return plant
+
+    def _step(self) -> None:
+        self._limited().advance(self.state, *self.applied, self._user, self._k * self.h, 1)
+        if self.brake_fallback:
+            self._fallback_ticks += 1
+        self._k += 1
+        self._done = False
+
+    def _tick(self) -> None:
+        k, t, tau = self._k, self.time, self._k * self.h
+        self._receive(k, t)
+        self._brake_law(k, t)
+        ps = self.state
+        if self.reached_at is None and goal_reached(ps.x, ps.y, self.goal,  # type: ignore[arg-type]
+                                                    self.cfg.path.goal_tolerance_m):
+            self.reached_at = t
+            self._user.stopped = True
+        for name, period, phase in self._schedule:
+            if k % period == phase:
+                self._tx.produce(k, name, self._signals(name, tau))
+        for fid, data in self._tx.release(k):
+            self.port.send(fid, data)
+        if k % TRACE_TICKS == 0:
+            tr, tl = self._torques()
+            self._rows.append((t, ps.x, ps.y, ps.theta, ps.v, ps.w, self._user(tau),
+                               *self.applied, tr, tl, float(self.brake_fallback)))
+        self._done = True
+
+    # -- brake node ----------------------------------------------------------------------
+
+    def _receive(self, k: int, t: float) -> None:
+        for fr in self.port.drain():
+            if fr.frame_id != self._cmd_id or fr.is_extended_id or fr.is_error_frame \
+                    or fr.is_remote_frame:
+                continue
+            f = self._rx.decode(fr.frame_id, fr.data, timestamp=t)
+            if f.fresh:
+                self.commands += 1
+                self._last_cmd_k = k
+                self._cmd_mode = self._modes(f.signals["mode"]).name
+                self._cmd = f.signals
+            elif f.status in _INVALID_COMMAND:
+                self._last_bad_k = k
+
+    def _brake_law(self, k: int, t: float) -> None:
+        if self._last_cmd_k is None or k - self._last_cmd_k > self._timeout_k:
+            bad = self._last_bad_k is not None and k - self._last_bad_k <= self._timeout_k
+            self.fallback_reason = "COMMAND_E2E_ERROR" if bad else "COMMAND_TIMEOUT"
+            self.brake_fallback = True
+            Kc = self.cfg.controller.Kc
+            gains, lim, source = (float(Kc[0]), float(Kc[1])), self.cfg.brake.torque_max_Nm, \
+                "timeout"
+        else:
+            self.brake_fallback, self.fallback_reason = False, "NONE"
+            c, mode = self._cmd, self._cmd_mode
+            lim = min(self.cfg.brake.torque_max_Nm, float(c["torque_limit"]))
+            if mode == "RELEASE":
+                gains = (0.0, 0.0)
+            elif mode == "HOLD":
+                g = hold_gain(self.plant)
+                gains = (g, g)
+            else:
+                gains = (float(c["K_r"]), float(c["K_l"]))
+            source = "command"
+        self.torque_limit = lim
+        if gains != self.applied or source != self.gain_log[-1][3]:
+            self.applied = gains
+            self.gain_log.append((t, *gains, source))
+
+    def _torques(self) -> tuple[float, float]:
+        """Applied wheel torques now (N m, negative opposing forward rolling)."""
+        return self._limited().torques(*self.applied, self.state.v, self.state.w)
+
+    # -- node frames ---------------------------------------------------------------------
+
+    def _signals(self, name: str, tau: float) -> dict[str, float | int | str]:
+        ps = self.state
+        if name == "EncoderData":
+            return {"fault_r": 0, "fault_l": 0, "counts_r": self._counts(ps.wheel_r),
+                    "counts_l": self._counts(ps.wheel_l)}
+        if name == "HandleForce":
+            sn = self.scenario.sensors
+            F = self._user(tau) + sn.force_bias_N
+            if sn.force_noise_N > 0:
+                F += float(self._rng.normal(0.0, sn.force_noise_N))
+            lo, hi = self._force_range
+            return {"valid": 1, "saturated": int(not lo < F < hi), "force": min(max(F, lo), hi)}
+        if name == "BrakeStatus":
+            tr, tl = self._torques()
+            lo, hi = self._torque_range
+            return {"mode": "DAMP" if self.brake_fallback else self._cmd_mode,
+                    "torque_r": min(max(-tr, lo), hi), "torque_l": min(max(-tl, lo), hi),
+                    "fallback_active": int(self.brake_fallback),
+                    "fallback_reason": self.fallback_reason, "fault_servo_r": 0,
+                    "fault_servo_l": 0, "fault_overcurrent": 0, "fault_overtemperature": 0,
+                    "fault_undervoltage": 0, "fault_position_sensor": 0}
+        node = self._node_ids[name]
+        return {"node_id": node, "state": "OPERATIONAL"}
+
+    def _counts(self, angle: float) -> int:
+        c = math.floor(angle / (2.0 * math.pi) * self.counts_per_rev)
+        half = self._counts_mod // 2
+        return (c + half) % self._counts_mod - half
+
+    # -- results -------------------------------------------------------------------------
+
+    def trace(self) -> dict[str, np.ndarray]:
+        """Rows every 10 ms (columns :data:`TRACE_COLUMNS`; ``t`` absolute, s)."""
+        rows = self._rows
+        return {c: np.array([r[i] for r in rows], dtype=float)
+                for i, c in enumerate(TRACE_COLUMNS)}
+
+    def frames_sent(self) -> dict[str, int]:
+        """Frames produced per node message (before drops), and the flood frames."""
+        return {**self._tx.produced, "flood": self._tx.flooded}
+
+    def summary(self) -> dict[str, object]:
+        """Final pose, whether and when (s after start) the goal was reached, fallback time."""
+        ps = self.state
+        return {
+            "final_pose": [ps.x, ps.y, ps.theta],
+            "reached": self.reached_at is not None,
+            "reached_at_s": None if self.reached_at is None
+            else self.reached_at - self.start_time,
+            "time_s": self._k * self.h,
+            "brake_fallback_s": self.fallback_time,
+            "brake_fallback_now": self.brake_fallback,
+            "commands_received": self.commands,
+            "send_errors": self.port.send_errors,
+        }

@@ -1,0 +1,355 @@
+"""Fault injection for the plant emulator (``walker-plant``): fault specs and the faulty
+transmit side of the three firmware nodes.
+
+A scenario lists its faults under ``faults:`` (schema in :mod:`walkerd.sim.scenario`). Each
+is a :class:`FaultSpec` acting on the frames one node sends (``encoder``: ``EncoderData``,
+``Heartbeat_ENCODER``; ``force``: ``HandleForce``, ``Heartbeat_FORCE``; ``brake``:
+``BrakeStatus``, ``Heartbeat_BRAKE``; ``all``: the three), optionally on one ``message``
+only, during the window ``start_s <= t < start_s + duration_s`` of scenario time (seconds
+since the emulator's start, on the 1 ms grid). Faults change what goes on the wire, never
+the plant: a brake node whose transmitter is silent still brakes.
+
+Kinds and their parameters (a parameter given to a kind that does not use it is an error):
+
+==================  ========================================================================
+``silent``          The node sends nothing (nor releases delayed frames); its alive
+                    counters stand still, so its first frame after the window is ``OK``.
+``drop``            Frames lost on the bus: not sent, but the sender's counter advances,
+                    so the next frame that arrives is ``SKIPPED`` (``lost`` = frames dropped).
+``freeze``          Values frozen at the last frame before the window, sent with fresh
+                    counters and CRCs (``OK`` frames, stale values: frozen encoder counts
+                    look like a stopped walker; no distance is lost after the window, the
+                    counts are accumulated).
+``repeat_counter``  The counter does not advance: the frame carries the previous frame's
+                    counter (new values, valid CRC), ``REPEATED``. ``duplicate: true``
+                    instead sends every frame twice, the copy ``REPEATED``.
+``skip_counter``    The counter jumps ``extra`` (1..13, default 1) steps more: ``SKIPPED``
+                    with ``lost = extra`` although nothing was lost.
+``corrupt_crc``     Byte 0 (the E2E CRC, docs/protocol.md) xored with ``xor`` (default
+                    0xFF) after encoding: ``CRC_ERROR``. The counter advances.
+``wrong_dlc``       The frame sent with ``dlc`` data bytes (0..8, zero padded; default one
+                    byte short): ``WRONG_LENGTH``. A message already ``dlc`` long is
+                    unaffected.
+``out_of_range``    A raw value outside the signal's DBC range (or VAL_ table), with a valid
+                    CRC: ``OUT_OF_RANGE``. ``signal`` names it; by default the message's
+                    first payload signal that has such a raw pattern (``HandleForce``
+                    ``force`` raw 20001, ``BrakeStatus`` ``mode`` 4, heartbeats ``node_id``
+                    0), else the E2E counter 15 (``EncoderData``: its counts use the whole
+                    int24 range). The raw pattern is ``raw_max + 1`` when the signal's width
+                    allows it, else ``raw_min - 1``; for a VAL_ table the smallest raw
+                    value not in it.
+``nan``             The node's measurement is NaN. ``nan_as: pattern`` (default): the
+                    measured signals carry the most negative raw pattern of their width,
+                    outside the DBC range (``HandleForce``: ``force`` raw -32768 and
+                    ``valid`` 0; ``BrakeStatus``: ``torque_r``, ``torque_l`` raw -32768),
+                    classified ``OUT_OF_RANGE``. ``nan_as: flag``: ``HandleForce`` sends
+                    ``valid`` 0 and ``force`` 0 (an ``OK`` frame the reader must not use).
+                    ``EncoderData`` (either way): ``fault_r`` = ``fault_l`` = 1 and the
+                    counts held at the last good frame. Heartbeats are unaffected.
+``delay``           Frames produced in the window are sent ``delay_s`` later (required),
+                    in order; later frames queue behind them (a transmit FIFO), so the
+                    backlog goes out at once ``delay_s`` after the window; counters are
+                    those of production, so the reader sees ``OK`` frames, late.
+``flood``           Frames with the unknown id ``flood_id`` (default 0x7FF, must not be in
+                    the DBC; 8 zero bytes) at ``rate_hz`` (required, up to 20000 /s):
+                    ``UNKNOWN_ID``. ``node`` and ``message`` do not matter.
+==================  ========================================================================
+
+Per-frame kinds (``drop``, ``repeat_counter``, ``skip_counter``, ``corrupt_crc``,
+``wrong_dlc``, ``out_of_range``, ``nan``) hit every frame of an affected message in the
+window, or with ``every: k`` only its k-th, 2k-th, ... frame in the window, and with
+``probability: p`` each such frame with probability ``p`` (a generator seeded from the
+scenario's ``sensors.seed`` and the fault's index: runs are reproducible).
+
+Everything counts in 1 ms ticks (integers), so a run is deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from firmware_protocol import MessageCodec, MessageDef, Protocol, SignalDef, Value, load
+from firmware_protocol.e2e import COUNTER_BYTE, CRC_BYTE, MAX_COUNTER, next_counter, p11_crc
+from walkerd.config import bounded
+
+FaultKind = Literal["silent", "drop", "freeze", "repeat_counter", "skip_counter", "corrupt_crc",
+                    "wrong_dlc", "out_of_range", "nan", "delay", "flood"]
+NodeName = Literal["encoder", "force", "brake", "all"]
+
+PER_FRAME_KINDS = frozenset({"drop", "repeat_counter", "skip_counter", "corrupt_crc",
+                             "wrong_dlc", "out_of_range", "nan"})
+NODES = ("encoder", "force", "brake")
+COUNTER_SIGNAL = "e2e_counter"
+DEFAULT_FLOOD_ID = 0x7FF
+FOREVER_S = 1e5
+
+# Which kind uses which optional parameter (the others must stay unset).
+_PARAMS: dict[str, frozenset[str]] = {
+    "every": PER_FRAME_KINDS, "probability": PER_FRAME_KINDS,
+    "extra": frozenset({"skip_counter"}), "duplicate": frozenset({"repeat_counter"}),
+    "xor": frozenset({"corrupt_crc"}), "dlc": frozenset({"wrong_dlc"}),
+    "signal": frozenset({"out_of_range"}), "nan_as": frozenset({"nan"}),
+    "delay_s": frozenset({"delay"}), "rate_hz": frozenset({"flood"}),
+    "flood_id": frozenset({"flood"}),
+}
+
+
+def node_messages(node: str, proto: Protocol | None = None) -> tuple[str, ...]:
+    """Cyclic messages sent by emulated ``node`` (``encoder``, ``force``, ``brake``, ``all``)."""
+    proto = proto or load()
+    nodes = NODES if node == "all" else (node,)
+    wanted = {n.upper() for n in nodes}
+    return tuple(m.name for m in proto.messages
+                 if m.cycle_time is not None and len(m.senders) == 1 and m.senders[0] in wanted)
+
+
+def out_of_range_raw(sig: SignalDef) -> int | None:
+    """A raw value of ``sig``'s width outside its DBC range or VAL_ table, or None if none."""
+    lo_bits = -(1 << (sig.length - 1)) if sig.signed else 0
+    hi_bits = (1 << (sig.length - 1)) - 1 if sig.signed else (1 << sig.length) - 1
+    if sig.choices:
+        return next((r for r in range(lo_bits, hi_bits + 1) if r not in sig.choices), None)
+    if sig.raw_max < hi_bits:
+        return sig.raw_max + 1
+    if sig.raw_min > lo_bits:
+        return sig.raw_min - 1
+    return None
+
+
+def default_out_of_range_signal(msg: MessageDef) -> str:
+    """The signal ``out_of_range`` corrupts by default (module docstring)."""
+    for s in msg.payload_signals:
+        if out_of_range_raw(s) is not None:
+            return s.name
+    return COUNTER_SIGNAL
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    """One injected fault (kinds and parameters: the module docstring)."""
+
+    kind: FaultKind
+    node: NodeName = "all"
+    start_s: float = bounded(0.0, 0.0, FOREVER_S, doc="window start, s of scenario time")
+    duration_s: float = bounded(FOREVER_S, 0.0, FOREVER_S, lo_open=True,
+                                doc="window length, s (default: the rest of the run)")
+    message: str | None = None
+    every: int | None = bounded(None, 1, 1_000_000, doc="only every k-th frame in the window")
+    probability: float | None = bounded(None, 0.0, 1.0, lo_open=True,
+                                        doc="each such frame with this probability")
+    extra: int | None = bounded(None, 1, MAX_COUNTER - 1, doc="skip_counter: extra steps")
+    duplicate: bool | None = None
+    xor: int | None = bounded(None, 1, 255, doc="corrupt_crc: xor mask of byte 0")
+    dlc: int | None = bounded(None, 0, 8, doc="wrong_dlc: data bytes sent")
+    signal: str | None = None
+    nan_as: Literal["pattern", "flag"] | None = None
+    delay_s: float | None = bounded(None, 0.0, 60.0, lo_open=True, doc="delay: hold-back, s")
+    rate_hz: float | None = bounded(None, 0.0, 20_000.0, lo_open=True,
+                                    doc="flood: unknown-id frames per second")
+    flood_id: int | None = bounded(None, 0, 0x7FF, doc="flood: the unknown 11-bit id")
+
+    def __post_init__(self) -> None:
+        for param, kinds in _PARAMS.items():
+            if getattr(self, param) is not None and self.kind not in kinds:
+                raise ValueError(f"'{param}' does not apply to a {self.kind} fault")
+        proto = load()
+        names = node_messages(self.node, proto)
+        if self.message is not None and self.message not in names:
+            raise ValueError(f"message {self.message!r} is not sent by node {self.node!r} "
+                             f"(its messages: {', '.join(names)})")
+        if self.kind == "delay" and self.delay_s is None:
+            raise ValueError("a delay fault needs 'delay_s'")
+        if self.kind == "flood":
+            if self.rate_hz is None:
+                raise ValueError("a flood fault needs 'rate_hz'")
+            if proto.get(self.flood_frame_id) is not None:
+                raise ValueError(f"flood_id 0x{self.flood_frame_id:03X} is a protocol id "
+                                 f"({proto.message(self.flood_frame_id).name})")
+        if self.signal is not None:
+            usable = [m for m in self.messages(proto)
+                      if (self.signal == COUNTER_SIGNAL and proto.message(m).protected)
+                      or any(s.name == self.signal and out_of_range_raw(s) is not None
+                             for s in proto.message(m).payload_signals)]
+            if not usable:
+                raise ValueError(f"signal {self.signal!r} of {', '.join(self.messages(proto))} "
+                                 "has no raw value outside its range")
+
+    @property
+    def flood_frame_id(self) -> int:
+        return DEFAULT_FLOOD_ID if self.flood_id is None else self.flood_id
+
+    def messages(self, proto: Protocol | None = None) -> tuple[str, ...]:
+        """The messages this fault acts on."""
+        if self.message is not None:
+            return (self.message,)
+        return node_messages(self.node, proto)
+
+
+@dataclass
+class _Active:
+    """Run-time state of one fault: its window in ticks, frame counts, generator."""
+
+    spec: FaultSpec
+    start_k: int
+    end_k: int
+    messages: frozenset[str]
+    rng: np.random.Generator
+    seen: dict[str, int] = field(default_factory=dict)
+    flood_sent: int = 0
+
+    def on(self, k: int) -> bool:
+        return self.start_k <= k < self.end_k
+
+    def hits(self, name: str) -> bool:
+        """Whether this per-frame fault hits the next frame of ``name`` (in the window)."""
+        n = self.seen.get(name, 0) + 1
+        self.seen[name] = n
+        s = self.spec
+        if s.every is not None and n % s.every:
+            return False
+        return s.probability is None or bool(self.rng.random() < s.probability)
+
+
+class Transmitter:
+    """The transmit side of the emulated nodes: E2E counters, fault injection, delay queues.
+
+    :meth:`produce` takes the true physical ``signals`` of a frame due at tick ``k`` (1 ms
+    ticks of scenario time); :meth:`release` returns every ``(frame_id, data)`` to put on the
+    bus at tick ``k``, in order. Frames are encoded with :class:`MessageCodec` (raw control
+    of counter and values) and edited as bytes after encoding.
+    """
+
+    def __init__(self, faults: Sequence[FaultSpec], seed: int, proto: Protocol | None = None,
+                 h: float = 1e-3) -> None:
+        self.proto = proto or load()
+        self.h = h
+        names = node_messages("all", self.proto)
+        self._codecs = {n: MessageCodec(self.proto.message(n)) for n in names}
+        self._counter = dict.fromkeys(names, 0)
+        self._last_counter: dict[str, int | None] = dict.fromkeys(names, None)
+        self._good: dict[str, Mapping[str, Value | str]] = {}
+        self._queue: dict[str, deque[tuple[int, int, bytes]]] = {n: deque() for n in names}
+        self._out: list[tuple[int, bytes]] = []
+        self._faults = [
+            _Active(f, round(f.start_s / h), round(f.start_s / h) + round(f.duration_s / h),
+                    frozenset(f.messages(self.proto)), np.random.default_rng([seed, i + 1]))
+            for i, f in enumerate(faults)]
+        self.produced = dict.fromkeys(names, 0)
+        self.dropped = dict.fromkeys(names, 0)
+        self.flooded = 0
+
+    def _active(self, k: int, name: str) -> list[_Active]:
+        return [f for f in self._faults if name in f.messages and f.on(k)]
+
+    def produce(self, k: int, name: str, signals: Mapping[str, Value | str]) -> None:
+        """Encode the frame of message ``name`` due at tick ``k`` and apply the faults."""
+        faults = self._active(k, name)
+        kinds = {f.spec.kind for f in faults}
+        if "silent" in kinds:
+            return
+        self.produced[name] += 1
+        codec = self._codecs[name]
+        msg = codec.definition
+        frozen = "freeze" in kinds and name in self._good
+        if frozen:
+            signals = self._good[name]
+        counter = self._counter[name]
+        advance, drop, duplicate, counter15, nan = True, False, False, False, None
+        xor, dlc = 0, None
+        oor: list[str] = []
+        for f in faults:
+            s = f.spec
+            if s.kind not in PER_FRAME_KINDS or not f.hits(name):
+                continue
+            if s.kind == "drop":
+                drop = True
+            elif s.kind == "repeat_counter":
+                if s.duplicate:
+                    duplicate = True
+                elif self._last_counter[name] is not None:
+                    counter, advance = self._last_counter[name], False
+            elif s.kind == "skip_counter":
+                counter = (counter + (s.extra or 1)) % (MAX_COUNTER + 1)
+            elif s.kind == "corrupt_crc":
+                xor ^= 0xFF if s.xor is None else s.xor
+            elif s.kind == "wrong_dlc":
+                dlc = msg.length - 1 if s.dlc is None else s.dlc
+            elif s.kind == "out_of_range":
+                oor.append(s.signal or default_out_of_range_signal(msg))
+            elif s.kind == "nan":
+                nan = s.nan_as or "pattern"
+        if not frozen and nan is None:
+            self._good[name] = signals
+        raw = codec.raw(signals)
+        if nan is not None:
+            self._nan(name, raw, nan)
+        for sig in oor:
+            if sig == COUNTER_SIGNAL:
+                counter15 = msg.protected
+            elif sig in raw:
+                pattern = out_of_range_raw(msg.signal(sig))
+                if pattern is not None:
+                    raw[sig] = pattern
+        data = bytearray(codec.pack(raw, counter if msg.protected else None))
+        if msg.protected:
+            self._last_counter[name] = counter
+            if advance:
+                self._counter[name] = next_counter(counter)
+            if counter15:
+                data[COUNTER_BYTE] |= 0x0F
+                data[CRC_BYTE] = p11_crc(data, msg.e2e_data_id)  # type: ignore[arg-type]
+        data[CRC_BYTE] ^= xor
+        if dlc is not None:
+            data = data[:dlc] + bytes(max(0, dlc - len(data)))
+        if drop:
+            self.dropped[name] += 1
+            return
+        frames = [bytes(data)] * (2 if duplicate else 1)
+        delay = max((round(f.spec.delay_s / self.h) for f in faults
+                     if f.spec.kind == "delay" and f.spec.delay_s is not None), default=0)
+        q = self._queue[name]
+        if delay or q:
+            q.extend((k + delay, msg.frame_id, d) for d in frames)
+        else:
+            self._out.extend((msg.frame_id, d) for d in frames)
+
+    def _nan(self, name: str, raw: dict[str, int], mode: str) -> None:
+        """A NaN measurement on the wire (module docstring)."""
+        if name == "EncoderData":
+            good = self._good.get(name)
+            if good is not None:
+                held = self._codecs[name].raw(good)
+                raw["counts_r"], raw["counts_l"] = held["counts_r"], held["counts_l"]
+            raw["fault_r"] = raw["fault_l"] = 1
+        elif name == "HandleForce":
+            raw["valid"] = 0
+            sig = self._codecs[name].definition.signal("force")
+            raw["force"] = 0 if mode == "flag" else -(1 << (sig.length - 1))
+        elif name == "BrakeStatus":
+            for s in ("torque_r", "torque_l"):
+                raw[s] = -(1 << (self._codecs[name].definition.signal(s).length - 1))
+
+    def release(self, k: int) -> list[tuple[int, bytes]]:
+        """Frames to send at tick ``k``: this tick's, due delayed ones, flood frames."""
+        out, self._out = self._out, []
+        for name, q in self._queue.items():
+            if not q or any(f.spec.kind == "silent" for f in self._active(k, name)):
+                continue
+            while q and q[0][0] <= k:
+                _, fid, data = q.popleft()
+                out.append((fid, data))
+        for f in self._faults:
+            if f.spec.kind == "flood" and f.on(k):
+                rate = f.spec.rate_hz or 0.0
+                due = math.floor((k - f.start_k) * self.h * rate + 1e-9) + 1
+                while f.flood_sent < due:
+                    out.append((f.spec.flood_frame_id, bytes(8)))
+                    f.flood_sent += 1
+                    self.flooded += 1
+        return out
