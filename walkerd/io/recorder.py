@@ -2,7 +2,8 @@
 outputs, as JSON lines, so that a recorded run replays bit-identically (floats are written
 with ``repr``, which round-trips exactly).
 
-Line 1 is a header ``{"walkerd_recording": 1, "config": {...}}``; then one object per tick:
+Line 1 is a header ``{"walkerd_recording": 1, "config": {...}, "route": [...], "goal": ...}``
+(the route and goal the daemon starts with); then one object per tick:
 ``{"t": ..., "frames": [[id, "hex"], ...], "commands": [[kind, pose], ...], "costs": [...],
 "out": {"K_r": ..., "K_l": ..., "mode": ..., "reason": ...}}``.
 """
@@ -28,10 +29,18 @@ class RecordingError(ValueError):
 class Recorder:
     """Appends one JSON line per tick to ``path``; flushes at every health interval."""
 
-    def __init__(self, path: str | Path, config: Any) -> None:
+    def __init__(self, path: str | Path) -> None:
+        self.path = str(path)
         self.fh: IO[str] = Path(path).open("w", encoding="utf-8")  # noqa: SIM115 - held open
+        self.started = False
+
+    def header(self, config: Any, route: Any, goal: Any) -> None:
+        """Write the header: the configuration and the starting route and goal."""
         self.fh.write(json.dumps({"walkerd_recording": FORMAT,
-                                  "config": dataclasses.asdict(config)}) + "\n")
+                                  "config": dataclasses.asdict(config),
+                                  "route": [list(w) for w in route],
+                                  "goal": list(goal) if goal else None}) + "\n")
+        self.started = True
 
     def write(self, t: float, raw: list[RxFrame], commands: tuple[Command, ...],
               costs: list[float], out: TickOutput) -> None:
@@ -61,7 +70,7 @@ class RecordedTick:
 
 
 def read(path: str | Path) -> tuple[dict[str, Any], Iterator[RecordedTick]]:
-    """The header's config mapping and an iterator over the ticks."""
+    """The header (config mapping, route, goal) and an iterator over the ticks."""
     try:
         fh = Path(path).open(encoding="utf-8")  # noqa: SIM115 - closed by the iterator
         header = json.loads(fh.readline())
@@ -82,4 +91,4 @@ def read(path: str | Path) -> tuple[dict[str, Any], Iterator[RecordedTick]]:
                         tuple(float(c) for c in d["costs"]), d["out"])
                 except (ValueError, KeyError, TypeError) as exc:
                     raise RecordingError(f"{path}: line {n}: {exc}") from exc
-    return header["config"], ticks()
+    return header, ticks()

@@ -1,0 +1,74 @@
+"""``walkerd demo``: the daemon and the plant emulator on a built-in virtual bus.
+
+The S-shape walk (or ``--scenario FILE``, any walker-sim scenario) in simulated time, or in
+real time with ``--realtime`` and a live status line; the summary (the same object as
+``walker-sim --json``) and the plots at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from walkerd.config import ConfigError, load_config
+from walkerd.logsetup import configure, silence
+from walkerd.sim.cli import SUMMARY_HELP, format_summary, write_trace
+from walkerd.sim.scenario import load_scenario
+
+DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "s-shape.yaml"
+
+
+def add_subparser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="daemon + plant emulator on a virtual bus",
+                       description=__doc__.split("\n")[0], epilog=SUMMARY_HELP,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO,
+                   help="walker-sim scenario (default: scenarios/s-shape.yaml)")
+    p.add_argument("--config", type=Path, default=None, help="config YAML")
+    p.add_argument("--realtime", action="store_true", help="run in real time, status line")
+    p.add_argument("--out", type=Path, default=Path("out/demo"),
+                   help="directory for trace.csv, summary.json and plots (default out/demo)")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--record", help="write the daemon's tick recording to this file")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    from walkerd.demo import print_status, run_demo
+
+    try:
+        cfg = load_config(args.config)
+        sc = load_scenario(args.scenario)
+    except ConfigError as exc:
+        print(f"walkerd: {exc}", file=sys.stderr)
+        return 2
+    if args.realtime:
+        configure("console", stream=sys.stderr)
+    else:
+        silence()
+    res = run_demo(sc, cfg, realtime=args.realtime, record=args.record,
+                   status=print_status if args.realtime else None)
+    if args.realtime:
+        sys.stderr.write("\n")
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+        write_trace(res, args.out / "trace.csv")  # type: ignore[arg-type]
+        (args.out / "summary.json").write_text(json.dumps(res.summary, indent=2) + "\n")
+        if not args.no_plots:
+            from walkerd.sim.plots import write_plots
+            write_plots(res, args.out, f"{sc.name} (daemon over CAN)")  # type: ignore[arg-type]
+    except OSError as exc:
+        print(f"walkerd: {args.out}: cannot write output: {exc.strerror or exc}",
+              file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(res.summary))
+    else:
+        print(f"{sc.name} through walkerd over the virtual bus:")
+        print(format_summary(res.summary))
+        print(f"wrote {args.out}/trace.csv, summary.json"
+              + ("" if args.no_plots else ", path.png, torques.png, states.png"))
+    return 0 if res.summary["reached"] else 1

@@ -1,0 +1,179 @@
+"""``walkerd demo``: the daemon and the plant emulator together on a built-in virtual bus.
+
+The daemon's loop runs exactly as in production (:class:`walkerd.loop.Loop`), over
+python-can's in-process ``virtual`` interface, against the emulator's three firmware nodes.
+In simulated time (default) the emulator is a hook of the :class:`~walkerd.io.clock.SimClock`,
+so the walk runs much faster than real time and the same way every time; with
+``realtime=True`` the emulator runs in its own thread on the monotonic clock.
+
+The summary has the same keys as ``walker-sim --json`` (:func:`walkerd.sim.simulator.summarize`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from firmware_protocol import Protocol, load
+from walkerd.config import WalkerConfig
+from walkerd.control.guidance import GuidanceState
+from walkerd.io.bus import CanPort, open_bus
+from walkerd.io.clock import Clock, MonotonicClock, SimClock
+from walkerd.io.recorder import Recorder
+from walkerd.loop import Loop
+from walkerd.sim.emulator import PlantEmulator
+from walkerd.sim.plant import PlantState
+from walkerd.sim.scenario import Scenario
+from walkerd.sim.simulator import make_route, summarize
+from walkerd.tick import Env, Mode, TickOutput
+
+REST_SPEED = 0.005     # m/s: the walker is at rest
+_channels = itertools.count()
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    """The merged trace (emulator's physics, daemon's decisions), summary, route, and the
+    daemon's tick outputs."""
+
+    trace: dict[str, np.ndarray]
+    summary: dict[str, object]
+    route: tuple[tuple[float, float, float], ...]
+    dubins_path: np.ndarray | None
+    outputs: list[TickOutput]
+    loop: Loop
+
+
+def daemon_config(sc: Scenario, cfg: WalkerConfig) -> WalkerConfig:
+    """The daemon's config for a scenario: odometry starts at the scenario's start pose."""
+    return dataclasses.replace(cfg, daemon=dataclasses.replace(
+        cfg.daemon, start_pose=sc.start, goal=None, control_socket=None))
+
+
+def build_pair(sc: Scenario, cfg: WalkerConfig, clock: Clock, proto: Protocol, *,
+               channel: str | None = None, env: Env | None = None,
+               record: str | None = None,
+               on_tick: Callable[[TickOutput], Any] | None = None
+               ) -> tuple[Loop, PlantEmulator]:
+    """A daemon loop and an emulator on one fresh virtual channel, the route already set."""
+    channel = channel or f"walkerd-demo-{next(_channels)}"
+    ids = [m.frame_id for m in proto.messages]
+    dport = CanPort(open_bus("virtual", channel, receive_ids=ids))
+    pport = CanPort(open_bus("virtual", channel))
+    dcfg = daemon_config(sc, cfg)
+    route, _ = make_route(sc, cfg)
+    loop = Loop(dcfg, dport, clock, proto, env=env, on_tick=on_tick,
+                recorder=Recorder(record) if record else None)
+    loop.state = dataclasses.replace(loop.state, guidance=GuidanceState.with_route(route),
+                                     goal=route[-1], route_pending=False)
+    emu = PlantEmulator(pport, sc, cfg, start_time=clock.now())
+    return loop, emu
+
+
+def run_demo(sc: Scenario, cfg: WalkerConfig, *, realtime: bool = False,
+             record: str | None = None, env: Env | None = None,
+             status: Callable[[str], Any] | None = None) -> DemoResult:
+    """Walk scenario ``sc`` through the bus; deterministic unless ``realtime``."""
+    proto = load()
+    outputs: list[TickOutput] = []
+    clock: Clock = MonotonicClock() if realtime else SimClock()
+    loop, emu = build_pair(sc, cfg, clock, proto, env=env, record=record,
+                           on_tick=outputs.append)
+    t0 = clock.now()
+    reached: list[float] = []
+
+    def done() -> bool:
+        out = loop.last
+        if out is not None and out.mode is Mode.REACHED and not reached:
+            reached.append(out.t - t0)
+        return bool(reached) and emu.reached_at is not None and abs(emu.state.v) < REST_SPEED
+
+    stop_thread = threading.Event()
+    if realtime:
+        def world() -> None:
+            while not stop_thread.is_set():
+                emu.advance_to(clock.now())
+                time.sleep(0.001)
+        th = threading.Thread(target=world, name="walker-plant", daemon=True)
+        th.start()
+    else:
+        assert isinstance(clock, SimClock)
+        clock.hooks.append(emu.advance_to)
+    next_line = [0.0]
+
+    def stop() -> bool:
+        if status is not None and clock.now() >= next_line[0]:
+            next_line[0] = clock.now() + 0.5
+            o, st = loop.last, emu.state
+            if o is not None:
+                status(f"t={clock.now() - t0:6.2f} s  mode={o.mode.value:<8} "
+                       f"x={st.x:5.2f} y={st.y:5.2f} v={st.v:4.2f} K=({o.K_r:.3f}, {o.K_l:.3f})")
+        return done()
+
+    try:
+        loop.run(stop=stop, until=t0 + sc.duration_s)
+    finally:
+        stop_thread.set()
+        loop.port.close()
+        emu.port.close()
+    route = tuple(loop.state.guidance.route)
+    trace = merge_trace(emu.trace(), outputs, t0)
+    summary = summarize_demo(trace, emu.state, reached[0] if reached else None, route,
+                             loop, outputs, t0)
+    _, dpath = make_route(sc, cfg)
+    return DemoResult(trace, summary, route, dpath, outputs, loop)
+
+
+MODE_NAMES = {Mode.GUIDING: "guide", Mode.REACHED: "reached"}
+
+
+def merge_trace(phys: dict[str, np.ndarray], outputs: list[TickOutput], t0: float
+                ) -> dict[str, np.ndarray]:
+    """The emulator's rows with the daemon's latest decision at each row's time."""
+    tt = np.array([o.t - t0 for o in outputs])
+    idx = np.searchsorted(tt, phys["t"] - t0 if outputs else phys["t"], side="right") - 1
+    valid = idx >= 0
+    idx = np.maximum(idx, 0)
+    pick = [outputs[i] for i in idx] if outputs else []
+    trace = dict(phys)
+    trace["t"] = phys["t"] - t0
+    trace["p"] = np.array([o.p for o in pick]) if pick else np.array([])
+    trace["mode"] = np.array([MODE_NAMES.get(o.mode, "damp") if v else "damp"
+                              for o, v in zip(pick, valid, strict=True)])
+    trace["reason"] = np.array([o.reason.lower() for o in pick])
+    trace["waypoint"] = np.array([o.waypoint for o in pick])
+    return trace
+
+
+def summarize_demo(trace: dict[str, np.ndarray], end: PlantState, reached_t: float | None,
+                   route: tuple, loop: Loop, outputs: list[TickOutput], t0: float
+                   ) -> dict[str, object]:
+    """walker-sim's summary of a demo run: the pose is the emulator's (true) pose at the
+    tick the daemon met the stop criterion; ``fallback_ticks`` counts the daemon's ticks
+    on ``Kc`` before it."""
+    reached_at = None
+    if reached_t is not None:
+        i = min(int(np.searchsorted(trace["t"], reached_t)), trace["t"].size - 1)
+        reached_at = (reached_t, PlantState(float(trace["x"][i]), float(trace["y"][i]),
+                                            float(trace["theta"][i]), float(trace["v"][i]),
+                                            float(trace["w"][i])))
+    t_stop = reached_t if reached_t is not None else math.inf
+    fallback = sum(1 for o in outputs
+                   if o.t - t0 < t_stop and o.mode not in (Mode.GUIDING, Mode.REACHED))
+    return summarize(trace, end, reached_at, route, loop.state.replans, fallback,
+                     loop.stats.ticks, float(trace["t"][-1]))
+
+
+def print_status(line: str) -> None:
+    """The live status line of ``walkerd demo --realtime``."""
+    sys.stderr.write("\r" + line)
+    sys.stderr.flush()

@@ -1,0 +1,331 @@
+"""The real-time loop: the only place time advances.
+
+Each tick, on absolute deadlines of a monotonic clock: drain every received frame, decode
+and classify it (E2E), read operator commands, run the pure :func:`walkerd.tick.step`,
+write the brake command, publish status and heartbeat when due, notify systemd, record.
+A tick that misses its deadline is counted, logged (rate-limited) and skipped ahead, never
+queued up. The clock and the bus are injected: a monotonic clock and SocketCAN in
+production, a simulated clock and python-can's virtual bus in tests and the demo.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import structlog
+
+from firmware_protocol import E2ESender, FrameStatus, Protocol, Receiver
+from walkerd.config import WalkerConfig
+from walkerd.io.bus import CanPort, RxFrame
+from walkerd.io.clock import Clock
+from walkerd.io.control_socket import ControlServer, Request
+from walkerd.io.recorder import Recorder
+from walkerd.io.sdnotify import Notifier
+from walkerd.tick import Command, DaemonState, Env, Mode, TickInput, TickOutput, step
+
+log = structlog.get_logger("walkerd")
+
+WARN_EVERY_S = 5.0     # rate limit of repeated warnings (overruns, bus errors)
+
+
+class Window:
+    """A fixed-size ring of floats (no growth over a run) with percentiles."""
+
+    def __init__(self, n: int) -> None:
+        self.buf = np.zeros(n)
+        self.n = 0
+        self.i = 0
+
+    def add(self, x: float) -> None:
+        self.buf[self.i] = x
+        self.i = (self.i + 1) % self.buf.size
+        self.n = min(self.n + 1, self.buf.size)
+
+    def stats(self) -> dict[str, float]:
+        if not self.n:
+            return {"p50": math.nan, "p99": math.nan, "max": math.nan}
+        a = self.buf[: self.n]
+        p50, p99 = np.percentile(a, [50, 99])
+        return {"p50": float(p50), "p99": float(p99), "max": float(a.max())}
+
+    def clear(self) -> None:
+        self.n = self.i = 0
+
+
+@dataclass
+class LoopStats:
+    """Counters of the whole run, and windows since the last health line."""
+
+    ticks: int = 0
+    overruns: int = 0
+    late_ticks: int = 0
+    error_frames: int = 0
+    send_failures: int = 0
+    lateness: Window = field(default_factory=lambda: Window(4096))
+    exec_wall: Window = field(default_factory=lambda: Window(4096))
+    exec_cpu: Window = field(default_factory=lambda: Window(4096))
+
+
+class RateLimit:
+    """At most one event per ``every`` seconds per key; counts the suppressed ones."""
+
+    def __init__(self, every: float) -> None:
+        self.every = every
+        self.last: dict[str, float] = {}
+        self.suppressed: dict[str, int] = {}
+
+    def __call__(self, key: str, now: float) -> int | None:
+        """``None`` to stay quiet, else the number suppressed since the last one."""
+        if now - self.last.get(key, -math.inf) < self.every:
+            self.suppressed[key] = self.suppressed.get(key, 0) + 1
+            return None
+        self.last[key] = now
+        return self.suppressed.pop(key, 0)
+
+
+class Loop:
+    """walkerd's loop over one CAN port. ``run()`` until stopped; ``shutdown()`` commands Kc.
+
+    ``guide`` replaces the guidance step (for fault-injection tests); ``on_tick`` is called
+    with each :class:`TickOutput` (the demo and tests collect them).
+    """
+
+    def __init__(self, cfg: WalkerConfig, port: CanPort, clock: Clock, proto: Protocol, *,
+                 notifier: Notifier | None = None, control: ControlServer | None = None,
+                 recorder: Recorder | None = None, env: Env | None = None,
+                 on_tick: Callable[[TickOutput], Any] | None = None) -> None:
+        self.cfg, self.port, self.clock, self.proto = cfg, port, clock, proto
+        self.env = env or Env.build(cfg, proto)
+        self.rx = Receiver(proto, node="PC")
+        self.tx = E2ESender(proto)
+        self.notifier = notifier or Notifier({})
+        self.control = control
+        self.recorder = recorder
+        self.on_tick = on_tick
+        self.state = DaemonState.initial(cfg)
+        self.period = cfg.daemon.tick_period_s
+        self.stats = LoopStats()
+        self.limit = RateLimit(WARN_EVERY_S)
+        self.last: TickOutput | None = None
+        self.ready = False
+        self.stopping = False
+        self._commands: list[Command] = []
+        self._costs: list[float] = []
+        self._next_status = self._next_heartbeat = self._next_ping = -math.inf
+        self._next_health = math.inf
+        self._health_t0 = 0.0
+        self._frames_at_health: dict[str, tuple[int, int]] = {}
+
+    # -- the tick ---------------------------------------------------------------------------
+
+    def _meter(self, fn: Callable[[], Any]) -> tuple[Any, float]:
+        c0 = self.clock.cpu()
+        result = fn()
+        cost = self.clock.cpu() - c0
+        self._costs.append(cost)
+        return result, cost
+
+    def tick(self, deadline: float) -> TickOutput:
+        """One tick scheduled at ``deadline`` (s)."""
+        clock = self.clock
+        now = clock.now()
+        c0 = clock.cpu()
+        raw = self.port.drain()
+        self.stats.error_frames += sum(f.is_error_frame for f in raw)
+        frames = decode_raw(self.rx, raw, now)
+        if self.control is not None:
+            self.control.poll(self._handle)
+        commands, self._commands = tuple(self._commands), []
+        self._costs = []
+        self.state, out = step(self.state, TickInput(now, frames, commands), self.env,
+                               self._meter)
+        self._send_brake(out)
+        self._publish(now, out)
+        if self.recorder is not None:
+            self.recorder.write(now, [f for f in raw if not f.is_error_frame], commands,
+                                self._costs, out)
+        self._notify(now, out)
+        self._log_events(out)
+        self.last = out
+        if self.on_tick is not None:
+            self.on_tick(out)
+        st = self.stats
+        st.ticks += 1
+        st.lateness.add(now - deadline)
+        st.exec_wall.add(clock.now() - now)
+        st.exec_cpu.add(clock.cpu() - c0)
+        if now >= self._next_health:
+            self._health(now)
+        return out
+
+    def _send_brake(self, out: TickOutput) -> None:
+        frame = self.tx.encode("BrakeCommand", {
+            "mode": out.brake_mode, "K_r": out.K_r, "K_l": out.K_l,
+            "torque_limit": self.cfg.brake.torque_max_Nm})
+        if not self.port.send(frame.arbitration_id, frame.data):
+            self.stats.send_failures += 1
+            n = self.limit("send", out.t)
+            if n is not None:
+                log.warning("bus_send_failed", error=self.port.last_error, suppressed=n)
+
+    def _publish(self, now: float, out: TickOutput) -> None:
+        d = self.cfg.daemon
+        if now >= self._next_status:
+            self._next_status = now + d.status_period_s
+            p = out.p if math.isfinite(out.p) else 0.0
+            frame = self.tx.encode("ControllerStatus", {
+                "mode": out.mode.value, "fallback_reason": out.reason,
+                "passive_valid": int(math.isfinite(out.p)), "waypoint_index": out.waypoint,
+                "passive_index": min(max(p, -32.0), 32.0)})
+            self.port.send(frame.arbitration_id, frame.data)
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = now + d.heartbeat_period_s
+            state = "PRE_OPERATIONAL" if out.mode is Mode.STARTING else "OPERATIONAL"
+            frame = self.tx.encode("Heartbeat_PC", {"node_id": 1, "state": state})
+            self.port.send(frame.arbitration_id, frame.data)
+
+    def _notify(self, now: float, out: TickOutput) -> None:
+        n = self.notifier
+        if not n.enabled:
+            self.ready = self.ready or out.mode is not Mode.STARTING
+            return
+        if not self.ready and out.mode is not Mode.STARTING:
+            self.ready = True
+            n.notify(ready=1, status=f"mode {out.mode.value}")
+        elif self.last is not None and out.mode is not self.last.mode:
+            n.notify(status=f"mode {out.mode.value} ({out.reason})")
+        if self.ready and out.healthy and now >= self._next_ping:
+            self._next_ping = now + n.ping_every
+            n.notify(watchdog=1)
+
+    def _log_events(self, out: TickOutput) -> None:
+        for name, fields in out.events:
+            if name in ("fault", "controller_exception", "numeric"):
+                log.error(name, t=out.t, mode=out.mode.value, **fields)
+            elif name == "replan_over_budget":
+                n = self.limit(name, out.t)
+                if n is not None:
+                    log.warning(name, t=out.t, suppressed=n, **fields)
+            else:
+                log.info(name, t=out.t, **fields)
+
+    def _handle(self, req: Request) -> dict[str, Any]:
+        if req.verb == "goal":
+            self._commands.append(Command("goal", req.pose))
+        elif req.verb in ("reset", "clear"):
+            self._commands.append(Command("reset" if req.verb == "reset" else "clear_goal"))
+        elif req.verb == "status":
+            return {"ok": True, **self.status()}
+        elif req.verb == "config":
+            return {"ok": True, "config": dataclasses.asdict(self.cfg)}
+        return {"ok": True}
+
+    def status(self) -> dict[str, Any]:
+        """The daemon's status object (``walkerd status``)."""
+        out, s = self.last, self.state
+        est = s.estimate.state() if s.estimate is not None else None
+        return {
+            "mode": out.mode.value if out else s.mode.value,
+            "reason": out.reason if out else s.reason,
+            "K": [out.K_r, out.K_l] if out else None,
+            "pose": list(est[:3]) if est else None,
+            "speed": [est.v, est.w] if est else None,
+            "goal": list(s.goal) if s.goal else None,
+            "waypoint": s.guidance.index, "route": [list(w) for w in s.guidance.route],
+            "replans": s.replans, "replans_over_budget": s.over_budget,
+            "controller_exceptions": s.exceptions,
+            "ticks": self.stats.ticks, "overruns": self.stats.overruns,
+            "frames": frame_counts(self.rx),
+        }
+
+    # -- health -----------------------------------------------------------------------------
+
+    def _health(self, now: float) -> None:
+        st = self.stats
+        span = now - self._health_t0
+        frames = {}
+        for name, m in self.rx.stats().items():
+            total = sum(m.counts.values())
+            good = m.counts[FrameStatus.OK] + m.counts[FrameStatus.SKIPPED]
+            t0, g0 = self._frames_at_health.get(name, (0, 0))
+            if total - t0:
+                frames[name] = {"received": total - t0, "rejected": (total - t0) - (good - g0)}
+            self._frames_at_health[name] = (total, good)
+        frames["unknown_id"] = {"received": self.rx.unknown}
+        log.info("health", t=now, tick_rate_hz=st.lateness.n / span if span > 0 else None,
+                 lateness_s=st.lateness.stats(), exec_s=st.exec_wall.stats(),
+                 cpu_s=st.exec_cpu.stats(), overruns=st.overruns, ticks=st.ticks,
+                 error_frames=st.error_frames, send_failures=st.send_failures, frames=frames,
+                 mode=self.last.mode.value if self.last else None)
+        st.lateness.clear()
+        st.exec_wall.clear()
+        st.exec_cpu.clear()
+        self._health_t0 = now
+        self._next_health = now + self.cfg.daemon.health_period_s
+
+    # -- running ----------------------------------------------------------------------------
+
+    def next_deadline(self, deadline: float) -> float:
+        """The next deadline after ``deadline``, skipping (and counting) missed ones."""
+        nd = deadline + self.period
+        now = self.clock.now()
+        if now > nd:
+            missed = math.floor((now - nd) / self.period) + 1
+            nd += missed * self.period
+            self.stats.overruns += missed
+            self.stats.late_ticks += 1
+            n = self.limit("overrun", now)
+            if n is not None:
+                log.warning("tick_overrun", t=now, missed=missed, overruns=self.stats.overruns,
+                            suppressed=n)
+        return nd
+
+    def run(self, stop: Callable[[], bool] = lambda: False, until: float | None = None
+            ) -> None:
+        """Tick until ``stop()`` is true or the clock reaches ``until``; then shut down."""
+        deadline = self.clock.now()
+        if self.recorder is not None and not self.recorder.started:
+            self.recorder.header(self.cfg, self.state.guidance.route, self.state.goal)
+        self._health_t0 = deadline
+        self._next_health = deadline + self.cfg.daemon.health_period_s
+        try:
+            while not stop() and (until is None or deadline < until - 1e-12):
+                self.tick(deadline)
+                deadline = self.next_deadline(deadline)
+                self.clock.sleep_until(deadline)
+        finally:
+            self.shutdown()
+
+    def shutdown(self) -> None:
+        """Command ``Kc`` (DAMP), tell systemd, close the recording. Idempotent."""
+        if self.stopping:
+            return
+        self.stopping = True
+        self.notifier.notify(stopping=1, status="stopping: brakes on Kc")
+        kc = self.env.planner.Kc
+        frame = self.tx.encode("BrakeCommand", {"mode": "DAMP", "K_r": kc[0], "K_l": kc[1],
+                                                "torque_limit": self.cfg.brake.torque_max_Nm})
+        self.port.send(frame.arbitration_id, frame.data, timeout=0.05)
+        log.info("stopped", ticks=self.stats.ticks, overruns=self.stats.overruns,
+                 replans=self.state.replans)
+        if self.recorder is not None:
+            self.recorder.close()
+
+
+def frame_counts(rx: Receiver) -> dict[str, dict[str, int]]:
+    """Frames per message and status since start, frames lost, and unknown ids."""
+    out = {m.name: {**{st.name.lower(): n for st, n in m.counts.items() if n}, "lost": m.lost}
+           for m in rx.stats().values()}
+    out["unknown_id"] = {"received": rx.unknown}
+    return out
+
+
+def decode_raw(rx: Receiver, raw: list[RxFrame], t: float) -> tuple:
+    """Decode raw frames (error frames left out) at time ``t``: the loop and replay."""
+    return tuple(rx.decode(f.frame_id, f.data, timestamp=t, is_extended_id=f.is_extended_id)
+                 for f in raw if not f.is_error_frame)
