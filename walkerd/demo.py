@@ -26,7 +26,7 @@ import numpy as np
 from firmware_protocol import Protocol, load
 from walkerd.config import WalkerConfig
 from walkerd.control.guidance import GuidanceState
-from walkerd.io.bus import CanPort, open_bus
+from walkerd.io.bus import CanPort, open_bus, open_port
 from walkerd.io.clock import Clock, MonotonicClock, SimClock
 from walkerd.io.recorder import Recorder
 from walkerd.loop import Loop
@@ -67,7 +67,7 @@ def build_pair(sc: Scenario, cfg: WalkerConfig, clock: Clock, proto: Protocol, *
     """A daemon loop and an emulator on one fresh virtual channel, the route already set."""
     channel = channel or f"walkerd-demo-{next(_channels)}"
     ids = [m.frame_id for m in proto.messages]
-    dport = CanPort(open_bus("virtual", channel, receive_ids=ids))
+    dport = open_port("virtual", channel, receive_ids=ids)
     pport = CanPort(open_bus("virtual", channel))
     dcfg = daemon_config(sc, cfg)
     route, _ = make_route(sc, cfg)

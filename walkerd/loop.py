@@ -270,34 +270,37 @@ class Loop:
 
     # -- running ----------------------------------------------------------------------------
 
-    def next_deadline(self, deadline: float) -> float:
-        """The next deadline after ``deadline``, skipping (and counting) missed ones."""
-        nd = deadline + self.period
+    def next_index(self, k: int, t0: float) -> int:
+        """The index of the next deadline ``t0 + k * period`` after tick ``k``, skipping (and
+        counting) every deadline already missed. Deadlines are computed from the index, so
+        they do not drift."""
+        nk = k + 1
         now = self.clock.now()
-        if now > nd:
-            missed = math.floor((now - nd) / self.period) + 1
-            nd += missed * self.period
+        if now > t0 + nk * self.period:
+            missed = math.floor((now - (t0 + nk * self.period)) / self.period) + 1
+            nk += missed
             self.stats.overruns += missed
             self.stats.late_ticks += 1
             n = self.limit("overrun", now)
             if n is not None:
                 log.warning("tick_overrun", t=now, missed=missed, overruns=self.stats.overruns,
                             suppressed=n)
-        return nd
+        return nk
 
     def run(self, stop: Callable[[], bool] = lambda: False, until: float | None = None
             ) -> None:
         """Tick until ``stop()`` is true or the clock reaches ``until``; then shut down."""
-        deadline = self.clock.now()
+        t0 = self.clock.now()
         if self.recorder is not None and not self.recorder.started:
             self.recorder.header(self.cfg, self.state.guidance.route, self.state.goal)
-        self._health_t0 = deadline
-        self._next_health = deadline + self.cfg.daemon.health_period_s
+        self._health_t0 = t0
+        self._next_health = t0 + self.cfg.daemon.health_period_s
+        k = 0
         try:
-            while not stop() and (until is None or deadline < until - 1e-12):
-                self.tick(deadline)
-                deadline = self.next_deadline(deadline)
-                self.clock.sleep_until(deadline)
+            while not stop() and (until is None or t0 + k * self.period < until - 1e-9):
+                self.tick(t0 + k * self.period)
+                k = self.next_index(k, t0)
+                self.clock.sleep_until(t0 + k * self.period)
         finally:
             self.shutdown()
 

@@ -16,7 +16,7 @@ import structlog
 
 from firmware_protocol import load
 from walkerd.config import ConfigError, load_config, validate
-from walkerd.io.bus import BusError, CanPort, open_bus
+from walkerd.io.bus import BusError, open_port
 from walkerd.io.clock import MonotonicClock
 from walkerd.io.control_socket import ControlError, ControlServer
 from walkerd.io.recorder import Recorder
@@ -58,9 +58,9 @@ def main(args: argparse.Namespace) -> int:
     log = structlog.get_logger("walkerd")
     proto = load()
     try:
-        port = CanPort(open_bus(cfg.bus.interface, cfg.bus.channel,
-                                receive_ids=[m.frame_id for m in proto.messages],
-                                bitrate=cfg.bus.bitrate))
+        port = open_port(cfg.bus.interface, cfg.bus.channel,
+                         receive_ids=[m.frame_id for m in proto.messages],
+                         bitrate=cfg.bus.bitrate)
     except BusError as exc:
         print(f"walkerd: {exc}", file=sys.stderr)
         return 2

@@ -1,9 +1,11 @@
 """The CAN adapter: python-can on one side, ``(frame_id, data)`` pairs on the other.
 
 Only this module converts python-can messages. The bus is built from walkerd's own
-configuration alone (``ignore_config=True``: no ``~/can.conf`` or environment merged in),
-with kernel receive filters that admit only the protocol's ids where the interface
-supports them (SocketCAN does; python-can filters in software elsewhere).
+configuration alone (``ignore_config=True``: no ``~/can.conf`` or environment merged in).
+Receive filters admit only the protocol's ids: in the kernel on SocketCAN, and in
+:class:`CanPort` itself on every other interface. (python-can's own software filtering is
+not used there: ``recv(timeout=0)`` gives up at the first frame it filters out, so a flood
+of foreign ids would leave the real frames queued and starve the loop.)
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ def open_bus(interface: str, channel: str, *, receive_ids: Iterable[int] | None 
         raise BusError(f"bus interface {interface!r} is not allowed (its traffic leaves "
                        "the machine)")
     filters = None
-    if receive_ids is not None:
+    if receive_ids is not None and interface == "socketcan":
         filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False}
                    for i in sorted(set(receive_ids))]
     kwargs: dict[str, object] = {"ignore_config": True,
@@ -59,22 +61,25 @@ def open_bus(interface: str, channel: str, *, receive_ids: Iterable[int] | None 
 class CanPort:
     """Frames in and out of one python-can bus, without blocking.
 
-    ``drain()`` returns every frame already received; ``send()`` writes one frame and
-    reports failure (a full transmit queue, bus-off) as ``False`` instead of raising, so the
-    caller's loop never dies on a bus error; failures are counted.
+    ``drain()`` returns every frame already received whose id is in ``accept_ids`` (all
+    when ``None``; error frames always), counting the others in ``filtered``; ``send()``
+    writes one frame and reports failure (a full transmit queue, bus-off) as ``False``
+    instead of raising, so the caller's loop never dies on a bus error.
     """
 
-    def __init__(self, bus: can.BusABC) -> None:
+    def __init__(self, bus: can.BusABC, accept_ids: Iterable[int] | None = None) -> None:
         self.bus = bus
+        self.accept = None if accept_ids is None else frozenset(accept_ids)
         self.send_errors = 0
         self.error_frames = 0
+        self.filtered = 0
         self.last_error: str | None = None
 
     def drain(self, limit: int = 10_000) -> list[RxFrame]:
-        """Every frame waiting (at most ``limit``, so a flood cannot stall a tick)."""
+        """Every frame waiting; at most ``limit`` read, so a flood cannot stall a tick."""
         out: list[RxFrame] = []
-        recv = self.bus.recv
-        while len(out) < limit:
+        recv, accept = self.bus.recv, self.accept
+        for _ in range(limit):
             try:
                 msg = recv(timeout=0.0)
             except (can.CanError, OSError) as exc:
@@ -84,6 +89,10 @@ class CanPort:
                 break
             if msg.is_error_frame:
                 self.error_frames += 1
+            elif accept is not None and (msg.is_extended_id
+                                         or msg.arbitration_id not in accept):
+                self.filtered += 1
+                continue
             out.append(RxFrame(msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
                                msg.is_error_frame, msg.is_remote_frame))
         return out
@@ -101,3 +110,10 @@ class CanPort:
 
     def close(self) -> None:
         self.bus.shutdown()
+
+
+def open_port(interface: str, channel: str, receive_ids: Iterable[int] | None = None,
+              bitrate: int | None = None) -> CanPort:
+    """:func:`open_bus` and a :class:`CanPort` that admits only ``receive_ids``."""
+    ids = None if receive_ids is None else list(receive_ids)
+    return CanPort(open_bus(interface, channel, receive_ids=ids, bitrate=bitrate), ids)

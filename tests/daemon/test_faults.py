@@ -1,0 +1,249 @@
+"""The fault matrix: one test per row, each asserting the reaction (Kc within one tick of the
+fault becoming detectable, and why) and the recovery, on the simulated clock (exact).
+
+In every row the commanded gains are never negative and never absent for longer than the
+brake node's command timeout (the emulator's brake node never falls back on its own)."""
+
+from __future__ import annotations
+
+import math
+import signal
+import threading
+
+import pytest
+
+from firmware_protocol import Receiver, load
+from walkerd.config import WalkerConfig
+from walkerd.control.guidance import step as guidance_step
+from walkerd.io.bus import CanPort, open_bus
+from walkerd.sim.faults import FaultSpec
+from walkerd.tick import Mode
+
+from .conftest import Run, scenario, walk
+
+T0, DUR = 8.0, 1.0          # fault window: the walker is guiding at about 0.27 m/s by then
+PROTO = load()
+TICK = 0.01
+
+
+def timeout(name: str) -> float:
+    return float(PROTO.message(name).timeout)
+
+
+def faulted(kind: str, until: float = 12.0, cfg: WalkerConfig | None = None,
+            **spec: object) -> Run:
+    assert cfg is not None
+    f = FaultSpec(kind=kind, start_s=T0, duration_s=spec.pop("duration_s", DUR),  # type: ignore
+                  **spec)  # type: ignore[arg-type]
+    return walk(scenario(faults=(f,)), cfg, until=until)
+
+
+def assert_always_safe(run: Run, cfg: WalkerConfig) -> None:
+    kc = cfg.controller.Kc
+    for o in run.outs:
+        assert math.isfinite(o.K_r) and math.isfinite(o.K_l)
+        assert 0.0 <= o.K_r <= cfg.brake.K_max and 0.0 <= o.K_l <= cfg.brake.K_max
+        if o.mode in (Mode.FAULT, Mode.STARTING):
+            assert (o.K_r, o.K_l) == kc
+    # Commands never absent longer than the brake node's timeout: it never fell back.
+    assert all(src == "command" for *_, src in run.emu.gain_log[1:])
+    assert not run.emu.brake_fallback
+
+
+def assert_fault_then_recovery(run: Run, cfg: WalkerConfig, reason: str, detect_by: float,
+                               healthy_from: tuple[float, float]) -> None:
+    """Fault ``reason`` first seen by ``detect_by``; back once healthy for fault_clear_s,
+    healthy from within the interval ``healthy_from`` (the first good frame after the
+    window arrives within a period or so)."""
+    before = run.between(T0 - 2.0, T0)
+    assert before and all(o.mode is Mode.GUIDING for o in before)
+    first = run.first(lambda o: o.mode is Mode.FAULT)
+    assert first is not None and first.reason == reason
+    assert T0 <= first.t <= detect_by + 1e-9, (first.t, detect_by)
+    assert (first.K_r, first.K_l) == cfg.controller.Kc
+    # Latched until healthy for fault_clear_s, then guiding again within a tick or two.
+    back = run.first(lambda o: o.mode is not Mode.FAULT, after=first.t)
+    assert back is not None
+    lo, hi = (h + cfg.daemon.fault_clear_s for h in healthy_from)
+    assert lo - 1e-9 <= back.t <= hi + TICK + 1e-9, (back.t, lo, hi)
+    assert run.first(lambda o: o.mode is Mode.GUIDING, after=back.t) is not None
+    assert_always_safe(run, cfg)
+
+
+@pytest.mark.parametrize(("node", "message", "reason"), [
+    ("encoder", "EncoderData", "ENCODER_TIMEOUT"),
+    ("force", "HandleForce", "FORCE_TIMEOUT"),
+    ("brake", "BrakeStatus", "BRAKE_STATUS_TIMEOUT"),
+])
+def test_node_silent(cfg: WalkerConfig, node: str, message: str, reason: str) -> None:
+    run = faulted("silent", node=node, cfg=cfg)
+    period = float(PROTO.message(message).cycle_time)
+    # The last frame came at most one period before T0; stale once older than the timeout.
+    assert_fault_then_recovery(run, cfg, reason, detect_by=T0 + timeout(message) + TICK,
+                               healthy_from=(T0 + DUR, T0 + DUR + period + TICK))
+    stale = run.first(lambda o: o.mode is Mode.FAULT)
+    assert stale.t >= T0 - period + timeout(message)
+
+
+def test_crc_errors(cfg: WalkerConfig) -> None:
+    run = faulted("corrupt_crc", node="force", message="HandleForce", duration_s=0.2, cfg=cfg)
+    assert_fault_then_recovery(run, cfg, "E2E_ERROR", detect_by=T0 + 0.01 + TICK,
+                               healthy_from=(T0 + 0.2, T0 + 0.2 + 0.01 + TICK))
+    assert run.loop.rx.stats()["HandleForce"].counts[
+        __import__("firmware_protocol").FrameStatus.CRC_ERROR] == 20
+
+
+def test_stuck_counter_times_out(cfg: WalkerConfig) -> None:
+    """Every frame with the previous counter: stale values, so the input times out."""
+    run = faulted("repeat_counter", node="encoder", message="EncoderData", cfg=cfg)
+    assert_fault_then_recovery(run, cfg, "ENCODER_TIMEOUT",
+                               detect_by=T0 + timeout("EncoderData") + TICK,
+                               healthy_from=(T0 + DUR, T0 + DUR + 0.01 + TICK))
+
+
+def test_duplicated_frames_are_counted_and_harmless(cfg: WalkerConfig) -> None:
+    run = faulted("repeat_counter", node="force", message="HandleForce", duplicate=True,
+                  cfg=cfg)
+    assert all(o.mode is Mode.GUIDING for o in run.between(T0 - 1, T0 + DUR + 1))
+    from firmware_protocol import FrameStatus
+    assert run.loop.rx.stats()["HandleForce"].counts[FrameStatus.REPEATED] == 100
+    assert_always_safe(run, cfg)
+
+
+def test_few_skipped_frames_are_counted_many_are_a_fault(cfg: WalkerConfig) -> None:
+    few = faulted("skip_counter", node="encoder", message="EncoderData", extra=1,
+                  duration_s=0.5, cfg=cfg)
+    assert all(o.mode is Mode.GUIDING for o in few.between(T0 - 1, T0 + 2))
+    assert few.loop.rx.stats()["EncoderData"].lost == 50
+    assert_always_safe(few, cfg)
+    many = faulted("skip_counter", node="encoder", message="EncoderData",
+                   extra=cfg.daemon.max_lost_frames + 1, duration_s=0.5, cfg=cfg)
+    assert_fault_then_recovery(many, cfg, "E2E_ERROR", detect_by=T0 + 0.01 + TICK,
+                               healthy_from=(T0 + 0.5, T0 + 0.5 + 0.01 + TICK))
+
+
+def test_dropped_frames_lose_no_distance(cfg: WalkerConfig) -> None:
+    """Every other encoder frame lost: SKIPPED by one, counts accumulated, the odometry
+    still agrees with the plant."""
+    run = faulted("drop", node="encoder", message="EncoderData", every=2, duration_s=3.0,
+                  cfg=cfg)
+    assert all(o.mode is Mode.GUIDING for o in run.between(T0, T0 + 3.0))
+    st, est = run.emu.state, run.loop.state.estimate.state()
+    assert math.hypot(st.x - est.x, st.y - est.y) < 0.01
+    assert_always_safe(run, cfg)
+
+
+def test_wrong_dlc(cfg: WalkerConfig) -> None:
+    run = faulted("wrong_dlc", node="brake", message="BrakeStatus", duration_s=0.1, cfg=cfg)
+    assert_fault_then_recovery(run, cfg, "E2E_ERROR", detect_by=T0 + 0.02 + TICK,
+                               healthy_from=(T0 + 0.1, T0 + 0.1 + 0.02 + TICK))
+
+
+@pytest.mark.parametrize(("nan_as", "reason"), [("pattern", "OUT_OF_RANGE"),
+                                                ("flag", "SENSOR_INVALID")])
+def test_nan_force(cfg: WalkerConfig, nan_as: str, reason: str) -> None:
+    run = faulted("nan", node="force", message="HandleForce", nan_as=nan_as, duration_s=0.3,
+                  cfg=cfg)
+    assert_fault_then_recovery(run, cfg, reason, detect_by=T0 + 0.01 + TICK,
+                               healthy_from=(T0 + 0.3, T0 + 0.3 + 0.01 + TICK))
+
+
+def test_out_of_range(cfg: WalkerConfig) -> None:
+    run = faulted("out_of_range", node="force", message="HandleForce", duration_s=0.3,
+                  cfg=cfg)
+    assert_fault_then_recovery(run, cfg, "OUT_OF_RANGE", detect_by=T0 + 0.01 + TICK,
+                               healthy_from=(T0 + 0.3, T0 + 0.3 + 0.01 + TICK))
+
+
+def test_unknown_id_flood(cfg: WalkerConfig) -> None:
+    """5000 unknown frames a second: filtered at the port (as the kernel filters do on
+    SocketCAN), every real frame still read in its tick, guidance unaffected."""
+    run = faulted("flood", rate_hz=5000.0, cfg=cfg)
+    assert all(o.mode is Mode.GUIDING for o in run.between(T0 - 1, T0 + DUR + 1))
+    sent = run.emu.frames_sent()["flood"]
+    assert 4900 <= sent <= 5100 and run.loop.port.filtered == sent
+    assert_always_safe(run, cfg)
+
+
+def test_controller_exception_gives_kc_for_that_tick(cfg: WalkerConfig) -> None:
+    def guide(gs, t, *a, **k):
+        if T0 <= t < T0 + 0.05:
+            raise RuntimeError("injected")
+        return guidance_step(gs, t, *a, **k)
+
+    run = walk(scenario(), cfg, until=10.0, env_guide=guide)
+    bad = [o for o in run.outs if o.reason == "CONTROLLER_EXCEPTION"]
+    assert len(bad) == 5 and all((o.K_r, o.K_l) == cfg.controller.Kc for o in bad)
+    assert [o.t for o in bad] == pytest.approx([T0 + i * TICK for i in range(5)])
+    after = run.first(lambda o: o.t >= T0 + 0.05)
+    assert after.mode is Mode.GUIDING
+    assert run.loop.state.exceptions == 5
+    assert_always_safe(run, cfg)
+
+
+def test_replan_over_budget_keeps_the_last_plan(cfg: WalkerConfig) -> None:
+    slow = 1.5 * cfg.daemon.tick_period_s   # over the budget, and over the whole tick
+    run_ref: list[Run] = []
+
+    def guide(gs, t, state, F, replan, pl, path):
+        out = guidance_step(gs, t, state, F, replan, pl, path)
+        if replan and T0 <= t < T0 + DUR and out[1].replanned:
+            run_ref[0].clock.charge(slow)   # this replan took 15 ms of CPU
+        return out
+
+    def attach(run: Run) -> None:
+        run_ref.append(run)
+
+    run = walk(scenario(), cfg, until=11.0, env_guide=guide, actions={0.0: attach})
+    over = [o for o in run.outs if o.reason == "REPLAN_OVER_BUDGET"]
+    assert len(over) >= 3 and run.loop.state.over_budget == len(over)
+    for o in over:   # the held plan's gains, not Kc
+        assert o.mode is Mode.GUIDING and (o.K_r, o.K_l) != cfg.controller.Kc
+    # Each slow replan overran the 10 ms tick by half a tick: one deadline missed each,
+    # counted and skipped ahead, not queued.
+    assert run.loop.stats.overruns == len(over)
+    ts = [o.t for o in run.outs]
+    assert all(abs(round(t / TICK) * TICK - t) < 1e-6 for t in ts)
+    assert run.first(lambda o: o.reason == "NONE", after=T0 + DUR) is not None
+    assert_always_safe(run, cfg)
+
+
+def test_daemon_killed_brake_node_falls_back_to_kc(cfg: WalkerConfig) -> None:
+    """The loop stops at T0 (as SIGKILL would stop it); the emulator's brake node applies Kc
+    once its command timeout passes, and the walker is damped."""
+    run = walk(scenario(), cfg, until=T0)
+    last_cmd = max(o.t for o in run.outs)
+    assert run.outs[-1].mode is Mode.GUIDING
+    run.emu.port = CanPort(open_bus("virtual", "walkerd-killed-test"))  # nobody is sending
+    v0 = run.emu.state.v
+    run.emu.advance_to(T0 + 2.0)
+    t_fb, kr, kl, _ = next(e for e in run.emu.gain_log[1:] if e[3] == "timeout")
+    assert (kr, kl) == cfg.controller.Kc
+    assert t_fb - last_cmd <= timeout("BrakeCommand") + 0.002
+    assert run.emu.brake_fallback and run.emu.state.v < v0
+    run.emu.port.close()
+
+
+def test_sigterm_commands_kc_before_exit(tmp_path, cfg: WalkerConfig) -> None:
+    """``walkerd run`` on a virtual bus: SIGTERM, then the last frame it sent is Kc, DAMP."""
+    from walkerd.commands import main
+
+    channel = "walkerd-sigterm-test"
+    watcher = CanPort(open_bus("virtual", channel))
+    timer = threading.Timer(0.5, signal.raise_signal, args=(signal.SIGTERM,))
+    timer.start()
+    try:
+        rc = main(["run", "--bus-interface", "virtual", "--bus-channel", channel,
+                   "--control-socket", str(tmp_path / "ctl.sock"), "--log-format", "json"])
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    assert rc == 0
+    rx = Receiver(PROTO, node="BRAKE")
+    cmds = [rx.decode(f.frame_id, f.data) for f in watcher.drain()
+            if f.frame_id == PROTO.message("BrakeCommand").frame_id]
+    watcher.close()
+    assert len(cmds) >= 10 and all(c.fresh for c in cmds)
+    last = cmds[-1].signals
+    assert last["mode"] == 2 and (last["K_r"], last["K_l"]) == pytest.approx(cfg.controller.Kc)

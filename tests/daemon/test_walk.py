@@ -1,0 +1,82 @@
+"""The S-shape through the bus: the offline acceptance, the offline trajectory, determinism
+and bit-identical replay."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from walkerd.config import WalkerConfig
+from walkerd.demo import run_demo
+from walkerd.replay import first_divergence
+from walkerd.sim.simulator import simulate
+from walkerd.tick import Mode
+
+from .conftest import Run, scenario
+
+
+def test_s_shape_through_the_bus_meets_section_v(s_shape_run: Run, cfg: WalkerConfig) -> None:
+    run = s_shape_run
+    reached = run.first(lambda o: o.mode is Mode.REACHED)
+    assert reached is not None
+    tr = run.emu.trace()
+    i = int(np.searchsorted(tr["t"], reached.t))
+    x, y, th = tr["x"][i], tr["y"][i], tr["theta"][i]
+    assert math.hypot(x - 6.0, y - 6.0) <= 0.10
+    assert abs(math.remainder(th - math.pi / 2, 2 * math.pi)) <= 0.05
+    upto = tr["t"] <= reached.t
+    assert np.max(np.abs(tr["w"][upto])) <= 0.2
+    guided = [o for o in run.outs if o.mode is Mode.GUIDING]
+    assert guided
+    # Passive throughout: gains never negative, brake torque never forward, power never in.
+    assert all(o.K_r >= 0 and o.K_l >= 0 for o in run.outs)
+    assert run.emu.state.max_forward_torque <= 0.0 and run.emu.state.max_brake_power <= 0.0
+    # The brake node never fell back to its own timeout after the boot.
+    assert [s for *_, s in run.emu.gain_log[1:]].count("timeout") == 0
+
+
+def test_trajectory_matches_walker_sim(s_shape_run: Run, cfg: WalkerConfig) -> None:
+    """Through the bus (10 ms ticks, odometry from counts) vs offline (true state, 0.25 s):
+    the two paths stay within a few centimetres."""
+    off = simulate(scenario(), cfg)
+    tr = s_shape_run.emu.trace()
+    A = np.c_[tr["x"], tr["y"]][tr["t"] <= off.summary["time_s"]]
+    B = np.c_[off.trace["x"], off.trace["y"]]
+    d = np.sqrt(((A[::5, None, :] - B[None, ::2, :]) ** 2).sum(-1)).min(axis=1)
+    assert float(d.max()) < 0.05
+
+
+def test_demo_summary_has_walker_sim_keys(cfg: WalkerConfig) -> None:
+    res = run_demo(scenario("s-shape-20N"), cfg)
+    off = simulate(scenario("s-shape-20N"), cfg)
+    assert set(res.summary) == set(off.summary)
+    assert res.summary["reached"] and res.summary["goal_error_m"] <= 0.10
+    assert abs(res.summary["mean_speed_mps"] - off.summary["mean_speed_mps"]) < 0.02
+
+
+def test_two_runs_give_identical_command_streams(cfg: WalkerConfig) -> None:
+    from .conftest import walk
+    a = walk(scenario(), cfg, until=6.0)
+    b = walk(scenario(), cfg, until=6.0)
+    ka = [(o.t, o.K_r, o.K_l, o.mode, o.reason) for o in a.outs]
+    kb = [(o.t, o.K_r, o.K_l, o.mode, o.reason) for o in b.outs]
+    assert len(ka) == 600 and ka == kb
+
+
+def test_recorded_run_replays_bit_identically(tmp_path: Path, cfg: WalkerConfig) -> None:
+    rec = tmp_path / "ticks.jsonl"
+    sc = scenario("push-pull-push", duration_s=20.0)
+    run_demo(sc, cfg, record=str(rec))
+    n, div = first_divergence(rec)
+    assert n == 2000 and div is None
+    # And a tampered recording is caught at the tampered tick.
+    lines = rec.read_text().splitlines()
+    import json
+    d = json.loads(lines[501])
+    d["out"]["K_r"] = d["out"]["K_r"] + 1e-12
+    lines[501] = json.dumps(d)
+    rec.write_text("\n".join(lines) + "\n")
+    n, div = first_divergence(rec)
+    assert div is not None and div.index == 500
