@@ -1,0 +1,208 @@
+"""The daemon's interfaces: sd_notify datagrams, the control socket, run-time goals, resets,
+and the command line's one-line errors."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+from firmware_protocol import E2ESender, load
+from walkerd.config import WalkerConfig
+from walkerd.io.control_socket import ControlServer, parse, request
+from walkerd.io.sdnotify import Notifier
+from walkerd.sim.faults import FaultSpec
+from walkerd.tick import Mode
+
+from .conftest import Run, scenario, walk
+
+PROTO = load()
+
+
+@pytest.fixture
+def notify_socket(tmp_path: Path):
+    path = str(tmp_path / "notify.sock")
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    s.bind(path)
+    s.setblocking(False)
+    yield path, s
+    s.close()
+
+
+def received(s: socket.socket) -> list[str]:
+    out = []
+    while True:
+        try:
+            out.append(s.recv(4096).decode())
+        except BlockingIOError:
+            return out
+
+
+def test_notifier_is_silent_without_notify_socket() -> None:
+    n = Notifier({})
+    assert not n.enabled and n.notify(ready=1) is False
+
+
+def test_sd_notify_ready_watchdog_status_stopping(cfg: WalkerConfig, notify_socket) -> None:
+    """READY=1 only once the first valid frames arrived (the tick leaving STARTING),
+    WATCHDOG=1 only after healthy ticks (none while in FAULT), STOPPING=1 at shutdown."""
+    path, s = notify_socket
+    log: list[tuple[float, list[str]]] = []
+
+    def attach(run: Run) -> None:
+        run.loop.notifier = Notifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "200000"})
+
+    def sample(run: Run) -> None:
+        log.append((run.clock.now(), received(s)))
+
+    actions = {0.0: attach, **{round(0.05 * i, 2): sample for i in range(1, 240)}}
+    f = FaultSpec(kind="silent", node="force", start_s=5.0, duration_s=3.0)
+    run = walk(scenario(faults=(f,)), cfg, until=12.0, actions=actions)
+    tail = received(s)
+    msgs = [(t, m) for t, ms in log for m in ms]
+    ready = [t for t, m in msgs if "READY=1" in m]
+    assert len(ready) == 1
+    first_ready_tick = run.first(lambda o: o.mode is not Mode.STARTING)
+    assert ready[0] >= first_ready_tick.t
+    pings = [t for t, m in msgs if m == "WATCHDOG=1"]
+    assert pings and min(pings) >= ready[0]
+    gaps = [b - a for a, b in itertools.pairwise(pings)]
+    fault = [o.t for o in run.outs if o.mode is Mode.FAULT]
+    assert fault
+    # No ping while faulted (from the first fault tick to the last), and pings resume.
+    assert not [t for t in pings if min(fault) + 0.06 <= t <= max(fault)]
+    assert any(t > max(fault) for t in pings)
+    assert max(gaps) > 1.0 and min(gaps) >= 0.05 - 1e-9   # every WATCHDOG_USEC / 4 at most
+    assert any("STATUS=mode FAULT" in m for _, m in msgs)
+    assert any("STOPPING=1" in m for m in tail)
+
+
+def test_control_socket_goal_status_reset(tmp_path: Path, cfg: WalkerConfig) -> None:
+    """A goal set at run time over the control socket is planned from the current pose and
+    reached; status reports it."""
+    path = str(tmp_path / "ctl.sock")
+    replies: dict[str, dict] = {}
+
+    def attach(run: Run) -> None:
+        run.loop.control = ControlServer(path)
+        run.loop.state = run.loop.state.__class__(goal=None)   # no goal yet: standby
+
+    def ask(line: str, key: str) -> None:
+        th = threading.Thread(target=lambda: replies.__setitem__(key, request(path, line)))
+        th.start()
+        return th
+
+    threads = []
+    actions = {0.0: attach,
+               2.0: lambda run: threads.append(ask("status", "before")),
+               3.0: lambda run: threads.append(ask("goal 2.0 3.0 1.5707963", "goal")),
+               3.5: lambda run: threads.append(ask("status", "after")),
+               3.6: lambda run: threads.append(ask("fly away", "bad"))}
+    sc = scenario(goal=(2.0, 3.0, math.pi / 2))
+    run = walk(sc, cfg, until=40.0, actions=actions, stop_at_rest=True)
+    for th in threads:
+        th.join(timeout=5)
+    run.loop.control.close()
+    assert replies["before"]["mode"] == "STANDBY" and replies["before"]["reason"] == "NO_GOAL"
+    assert replies["goal"] == {"ok": True}
+    assert replies["after"]["goal"] == [2.0, 3.0, 1.5707963]
+    assert replies["after"]["mode"] == "GUIDING"
+    assert not replies["bad"]["ok"] and "unknown request" in replies["bad"]["error"]
+    assert run.outs[-1].mode is Mode.REACHED
+    st = run.emu.state
+    assert math.hypot(st.x - 2.0, st.y - 3.0) < 0.4
+
+
+def test_goal_and_reset_over_can(cfg: WalkerConfig) -> None:
+    """A GoalCommand frame sets the goal; a NodeCommand CLEAR_FAULTS ends a latched fault
+    early once the inputs are healthy again."""
+    tx = E2ESender(PROTO)
+    f = FaultSpec(kind="corrupt_crc", node="force", message="HandleForce", start_s=6.0,
+                  duration_s=0.05)
+
+    def send(run: Run, name: str, sig: dict) -> None:
+        fr = tx.encode(name, sig)
+        run.emu.port.send(fr.arbitration_id, fr.data)
+
+    actions = {
+        0.0: lambda run: setattr(run.loop, "state", run.loop.state.__class__(goal=None)),
+        1.0: lambda run: send(run, "GoalCommand", {"x": 3.0, "y": 4.0, "theta": 1.0}),
+        6.5: lambda run: send(run, "NodeCommand", {"target_node": "PC",
+                                                   "command": "CLEAR_FAULTS"}),
+    }
+    run = walk(scenario(faults=(f,)), cfg, until=8.0, actions=actions)
+    assert run.loop.state.goal == pytest.approx((3.0, 4.0, 1.0))
+    assert run.first(lambda o: o.mode is Mode.GUIDING, after=1.0) is not None
+    fault = run.first(lambda o: o.mode is Mode.FAULT)
+    back = run.first(lambda o: o.mode is not Mode.FAULT, after=fault.t)
+    assert 6.5 <= back.t <= 6.52   # cleared by the reset, well before fault_clear_s
+
+
+def test_parse_requests() -> None:
+    assert parse("goal 1 2 0.5").pose == (1.0, 2.0, 0.5)
+    assert "X Y THETA" in parse("goal 1 2")
+    assert "finite" in parse("goal 1 nan 0")
+    assert parse("status").verb == "status"
+
+
+def run_cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "walkerd", *args],
+                          capture_output=True, text=True, timeout=60,
+                          env={**os.environ, **(env or {})})
+
+
+def test_check_config(tmp_path: Path) -> None:
+    root = Path(__file__).resolve().parents[2]
+    ok = run_cli("check-config", str(root / "config/walkerd.yaml"))
+    assert ok.returncode == 0 and ": ok" in ok.stdout
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("daemon: {tick_period_s: 0.01, replan_budget_s: 0.02}\n")
+    r = run_cli("check-config", str(bad))
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert f"{bad}: daemon.replan_budget_s: " in r.stderr
+
+
+def test_unavailable_bus_is_one_line_before_anything_is_sent(tmp_path: Path) -> None:
+    r = run_cli("run", "--bus-interface", "socketcan", "--bus-channel", "nosuchcan0",
+                "--control-socket", str(tmp_path / "c.sock"))
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert "cannot open CAN bus socketcan:nosuchcan0" in r.stderr and r.stdout == ""
+    r = run_cli("run", "--bus-interface", "udp_multicast")
+    assert r.returncode == 2 and "not allowed" in r.stderr
+
+
+def test_run_logs_json_and_stops_on_sigterm(tmp_path: Path, notify_socket) -> None:
+    path, s = notify_socket
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "walkerd", "run", "--bus-interface", "virtual",
+         "--bus-channel", "walkerd-cli-test", "--control-socket", str(tmp_path / "c.sock")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "NOTIFY_SOCKET": path})
+    try:
+        # Wait until the control socket answers, then ask for the status.
+        for _ in range(200):
+            try:
+                st = request(str(tmp_path / "c.sock"), "status")
+                break
+            except Exception:
+                import time
+                time.sleep(0.05)
+        assert st["mode"] == "STARTING"     # no firmware nodes on this bus
+        proc.terminate()
+        out, err = proc.communicate(timeout=20)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    events = [json.loads(line)["event"] for line in out.splitlines()]
+    assert events[0] == "start" and "stopped" in events and events[-1] == "exit"
+    msgs = received(s)
+    assert not any("READY=1" in m for m in msgs)      # never saw valid frames
+    assert any("STOPPING=1" in m for m in msgs)
