@@ -51,8 +51,11 @@ Kinds and their parameters (a parameter given to a kind that does not use it is 
                     backlog goes out at once ``delay_s`` after the window; counters are
                     those of production, so the reader sees ``OK`` frames, late.
 ``flood``           Frames with the unknown id ``flood_id`` (default 0x7FF, must not be in
-                    the DBC; 8 zero bytes) at ``rate_hz`` (required, up to 20000 /s):
-                    ``UNKNOWN_ID``. ``node`` and ``message`` do not matter.
+                    the DBC; 8 zero bytes) at ``rate_hz`` (required, up to 20000 /s; by
+                    the end of each 1 ms tick ``ceil(ticks * h * rate_hz)`` in all, from the
+                    window's first tick): ``UNKNOWN_ID``. ``node`` and ``message`` do not
+                    matter. (The virtual bus has no arbitration: a low flood id does not
+                    starve the other frames as it would on a real bus.)
 ==================  ========================================================================
 
 Per-frame kinds (``drop``, ``repeat_counter``, ``skip_counter``, ``corrupt_crc``,
@@ -347,7 +350,7 @@ class Transmitter:
         for f in self._faults:
             if f.spec.kind == "flood" and f.on(k):
                 rate = f.spec.rate_hz or 0.0
-                due = math.floor((k - f.start_k) * self.h * rate + 1e-9) + 1
+                due = math.ceil((k - f.start_k + 1) * self.h * rate - 1e-9)  # by tick end
                 while f.flood_sent < due:
                     out.append((f.spec.flood_frame_id, bytes(8)))
                     f.flood_sent += 1
