@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 from types import FrameType
 
+from firmware_protocol import load
 from walkerd.config import ConfigError, load_config
 from walkerd.io.bus import BusError, CanPort, open_bus
 from walkerd.sim.emulator import PlantEmulator
@@ -71,7 +72,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"walker-plant: {exc}", file=sys.stderr)
         return 2
     try:
-        bus = open_bus(args.bus_interface, args.bus_channel)
+        # The brake node listens to BrakeCommand only (kernel filters where supported).
+        bus = open_bus(args.bus_interface, args.bus_channel,
+                       receive_ids=[load().message("BrakeCommand").frame_id])
     except BusError as exc:
         print(f"walker-plant: {exc}", file=sys.stderr)
         return 2
