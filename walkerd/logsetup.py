@@ -26,7 +26,7 @@ def configure(fmt: Literal["json", "console"] = "json", stream: IO[str] | None =
         cache_logger_on_first_use=False)
 
 
-def silence() -> None:
-    """Drop every event below ERROR (the demo's simulated runs)."""
-    structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.ERROR),
+def silence(level: int = logging.ERROR) -> None:
+    """Drop every event below ``level`` (the demo's simulated runs, benchmarks)."""
+    structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(level),
                         logger_factory=structlog.PrintLoggerFactory(sys.stderr))

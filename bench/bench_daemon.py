@@ -1,0 +1,233 @@
+"""Benchmark of the daemon's real-time loop (issue 4), in real time on the virtual bus.
+
+Two phases in one run, each ``--seconds`` long (default 60), both with the plant emulator
+advancing in its own thread (the same background load):
+
+1. the floor: a bare loop on absolute 10 ms deadlines of the monotonic clock, doing nothing;
+2. walkerd's :class:`~walkerd.loop.Loop` at the default 10 ms tick with a replan every tick
+   (``replan_period_s`` = the tick), guiding along a long route so that it replans all along.
+
+The emulator thread shares the interpreter with the loop; the GIL switch interval is set
+to 0.5 ms (``sys.setswitchinterval``) so that the loop waits less for it behind the
+emulator's integration (a bench-only setting: the daemon runs alone in production).
+
+Reported: per-tick CPU time (``time.thread_time_ns``) and wall execution time, tick lateness
+(start of a tick after its deadline) p50/p99/max for both phases, overruns (deadlines
+missed and skipped), frame-to-setpoint latency (an encoder frame sent by the emulator to the
+brake command computed from it), replans, and memory (RSS) at the start, every 10 s, and at
+the end. Prints a table and writes JSON (default ``bench/results/daemon.json``).
+
+Run: ``.venv/bin/python bench/bench_daemon.py [--seconds 60]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import math
+import platform
+import sys
+import threading
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+from firmware_protocol import load
+from walkerd.config import load_config
+from walkerd.demo import build_pair
+from walkerd.io.clock import MonotonicClock
+from walkerd.logsetup import silence
+from walkerd.loop import LoopStats, Window
+from walkerd.sim.scenario import load_scenario
+from walkerd.tick import Mode
+
+ROOT = Path(__file__).resolve().parents[1]
+PERIOD = 0.01
+
+
+def rss_kib() -> int:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    return -1
+
+
+def pct(a: list[float] | np.ndarray) -> dict[str, float]:
+    a = np.asarray(a, dtype=float)
+    if a.size == 0:
+        return {"p50": math.nan, "p99": math.nan, "max": math.nan}
+    p50, p99 = np.percentile(a, [50, 99])
+    return {"p50": float(p50), "p99": float(p99), "max": float(a.max())}
+
+
+def start_world(emu, clock: MonotonicClock) -> tuple[threading.Event, threading.Thread]:
+    stop = threading.Event()
+
+    def world() -> None:
+        while not stop.is_set():
+            emu.advance_to(clock.now())
+            time.sleep(0.001)
+
+    th = threading.Thread(target=world, name="walker-plant", daemon=True)
+    th.start()
+    return stop, th
+
+
+def bare_loop(seconds: float) -> dict[str, object]:
+    """The floor: absolute deadlines, no work, skip-ahead like walkerd's loop."""
+    clock = MonotonicClock()
+    late, n_over = [], 0
+    t0 = clock.now()
+    k = 0
+    while t0 + k * PERIOD < t0 + seconds:
+        now = clock.now()
+        late.append(now - (t0 + k * PERIOD))
+        k += 1
+        now = clock.now()
+        if now > t0 + k * PERIOD:
+            missed = math.floor((now - (t0 + k * PERIOD)) / PERIOD) + 1
+            k += missed
+            n_over += missed
+        clock.sleep_until(t0 + k * PERIOD)
+    lat = np.array(late)
+    return {"ticks": len(late), "lateness_s": pct(lat), "overruns": n_over,
+            "late_over_period": float(np.mean(lat > PERIOD))}
+
+
+def walkerd_loop(seconds: float, cfg, sc) -> dict[str, object]:
+    proto = load()
+    clock = MonotonicClock()
+    replanned: list[bool] = []
+    faults: list[str] = []
+
+    def on_tick(out) -> None:
+        replanned.append(out.replanned)
+        if out.mode is Mode.FAULT:
+            faults.append(out.reason)
+
+    loop, emu = build_pair(sc, cfg, clock, proto, on_tick=on_tick)
+    n = int(seconds / PERIOD) + 100
+    loop.stats = LoopStats(lateness=Window(n), exec_wall=Window(n), exec_cpu=Window(n))
+    enc_id, cmd_id = proto.message("EncoderData").frame_id, proto.message("BrakeCommand").frame_id
+
+    # Instrumentation (bench only): when each encoder frame left the emulator, which ones
+    # the daemon drained this tick, and when the brake command computed from them left.
+    sent_at: dict[bytes, float] = {}
+    order: deque[bytes] = deque(maxlen=4096)
+    latency: list[float] = []
+    newest: list[bytes | None] = [None]
+    emu_send, d_drain, d_send = emu.port.send, loop.port.drain, loop.port.send
+
+    def emu_send_t(frame_id: int, data: bytes, timeout: float = 0.0) -> bool:
+        if frame_id == enc_id:
+            if len(order) == order.maxlen:
+                sent_at.pop(order[0], None)
+            order.append(data)
+            sent_at[data] = time.monotonic()
+        return emu_send(frame_id, data, timeout)
+
+    def drain_t(limit: int = 10_000):
+        frames = d_drain(limit)
+        encs = [f.data for f in frames if f.frame_id == enc_id]
+        newest[0] = encs[-1] if encs else None
+        return frames
+
+    def send_t(frame_id: int, data: bytes, timeout: float = 0.0) -> bool:
+        ok = d_send(frame_id, data, timeout)
+        if frame_id == cmd_id and newest[0] is not None and newest[0] in sent_at:
+            latency.append(time.monotonic() - sent_at[newest[0]])
+            newest[0] = None
+        return ok
+
+    emu.port.send, loop.port.drain, loop.port.send = emu_send_t, drain_t, send_t
+    rss: list[tuple[float, int]] = []
+    stop_world, th = start_world(emu, clock)
+    time.sleep(0.2)
+    t_start = clock.now()
+    next_rss = [t_start]
+
+    def stop() -> bool:
+        now = clock.now()
+        if now >= next_rss[0]:
+            rss.append((now - t_start, rss_kib()))
+            next_rss[0] = now + 10.0
+        return False
+
+    try:
+        loop.run(stop=stop, until=t_start + seconds)
+    finally:
+        stop_world.set()
+        th.join(timeout=2)
+    rss.append((clock.now() - t_start, rss_kib()))
+    st = loop.stats
+    cpu = st.exec_cpu.buf[: st.exec_cpu.n]
+    wall = st.exec_wall.buf[: st.exec_wall.n]
+    lat = st.lateness.buf[: st.lateness.n]
+    rp = np.array(replanned[: cpu.size], dtype=bool)
+    loop.port.close()
+    emu.port.close()
+    return {"ticks": st.ticks, "cpu_s": pct(cpu), "exec_wall_s": pct(wall),
+            "lateness_s": pct(lat), "overruns": st.overruns,
+            "late_over_period": float(np.mean(lat > PERIOD)),
+            "cpu_p99_fraction_of_period": float(np.percentile(cpu, 99) / PERIOD),
+            "frame_to_setpoint_s": pct(latency), "replans": loop.state.replans,
+            "replans_over_budget": loop.state.over_budget,
+            "guiding_at_end": loop.last is not None and loop.last.mode is Mode.GUIDING,
+            "cpu_replan_ticks_s": pct(cpu[rp]), "ticks_replanned": int(rp.sum()),
+            "cpu_p99_replan_fraction_of_period": float(np.percentile(cpu[rp], 99) / PERIOD)
+            if rp.any() else math.nan,
+            "fault_ticks": len(faults), "fault_reasons": sorted(set(faults)),
+            "rss_kib": rss}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seconds", type=float, default=60.0, help="length of each phase, s")
+    ap.add_argument("--out", type=Path, default=ROOT / "bench/results/daemon.json")
+    args = ap.parse_args()
+    silence(logging.CRITICAL)
+    sys.setswitchinterval(0.0005)
+    base = load_config(ROOT / "config/walkerd.yaml")
+    # Replan every tick; no health line (it would clear the windows the bench reads).
+    cfg = dataclasses.replace(
+        base, controller=dataclasses.replace(base.controller, replan_period_s=PERIOD),
+        daemon=dataclasses.replace(base.daemon, health_period_s=3600.0))
+    # A long route (about 27 m, 100 s at 0.27 m/s): guiding, and so replanning, throughout.
+    sc = dataclasses.replace(load_scenario(ROOT / "scenarios/s-shape.yaml"),
+                             goal=(10.0, 25.0, 1.5707963267948966), duration_s=1e4)
+    floor = bare_loop(args.seconds)
+    wd = walkerd_loop(args.seconds, cfg, sc)
+    result = {"machine": platform.platform(), "python": platform.python_version(),
+              "period_s": PERIOD, "seconds": args.seconds, "bare_loop": floor, "walkerd": wd}
+
+    def ms(d: dict[str, float]) -> str:
+        return " ".join(f"{d[k] * 1e3:8.3f}" for k in ("p50", "p99", "max"))
+
+    print(f"real-time loop at {PERIOD * 1e3:g} ms, {args.seconds:g} s per phase, replan every "
+          "tick; times in ms (p50 p99 max)")
+    print(f"{'bare loop lateness':<34} {ms(floor['lateness_s'])}   overruns {floor['overruns']}"
+          f", late > period {floor['late_over_period']:.1%}")
+    print(f"{'walkerd lateness':<34} {ms(wd['lateness_s'])}   overruns {wd['overruns']}"
+          f", late > period {wd['late_over_period']:.1%}")
+    print(f"{'walkerd CPU per tick':<34} {ms(wd['cpu_s'])}   p99 = "
+          f"{wd['cpu_p99_fraction_of_period']:.1%} of the period")
+    print(f"{'walkerd CPU, ticks that replanned':<34} {ms(wd['cpu_replan_ticks_s'])}   p99 = "
+          f"{wd['cpu_p99_replan_fraction_of_period']:.1%} of the period "
+          f"({wd['ticks_replanned']} ticks)")
+    print(f"{'walkerd wall execution per tick':<34} {ms(wd['exec_wall_s'])}")
+    print(f"{'frame-to-setpoint latency':<34} {ms(wd['frame_to_setpoint_s'])}")
+    print(f"ticks {wd['ticks']}, replans {wd['replans']} (over budget "
+          f"{wd['replans_over_budget']}), guiding at the end: {wd['guiding_at_end']}, "
+          f"ticks in FAULT {wd['fault_ticks']} {wd['fault_reasons']}")
+    print("RSS KiB over the run: " + ", ".join(f"{t:.0f}s {r}" for t, r in wd["rss_kib"]))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
