@@ -13,9 +13,10 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[test]'
 	touch $(STAMP)
 
-# The main job: the S-shape walk of the paper's Section V, summary printed, plots in out/.
+# The main job: the daemon and the plant emulator on a built-in virtual bus, walking the
+# S-shape of the paper's Section V in simulated time; summary printed, plots in out/demo/.
 demo: $(STAMP)
-	$(VENV)/bin/walker-sim scenarios/s-shape.yaml --out out/s-shape
+	$(VENV)/bin/walkerd demo --out out/demo
 
 test: $(STAMP)
 	$(PY) -m pytest
@@ -26,6 +27,7 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/bench_controller.py
 	$(PY) bench/bench_protocol.py
+	$(PY) bench/bench_daemon.py
 
 clean:
 	rm -rf $(VENV) out build *.egg-info
