@@ -29,7 +29,6 @@ import logging
 import math
 import platform
 import sys
-import threading
 import time
 from collections import deque
 from pathlib import Path
@@ -38,7 +37,7 @@ import numpy as np
 
 from firmware_protocol import load
 from walkerd.config import load_config
-from walkerd.demo import build_pair
+from walkerd.demo import build_pair, start_world
 from walkerd.io.clock import MonotonicClock
 from walkerd.logsetup import silence
 from walkerd.loop import LoopStats, Window
@@ -62,19 +61,6 @@ def pct(a: list[float] | np.ndarray) -> dict[str, float]:
         return {"p50": math.nan, "p99": math.nan, "max": math.nan}
     p50, p99 = np.percentile(a, [50, 99])
     return {"p50": float(p50), "p99": float(p99), "max": float(a.max())}
-
-
-def start_world(emu, clock: MonotonicClock) -> tuple[threading.Event, threading.Thread]:
-    stop = threading.Event()
-
-    def world() -> None:
-        while not stop.is_set():
-            emu.advance_to(clock.now())
-            time.sleep(0.001)
-
-    th = threading.Thread(target=world, name="walker-plant", daemon=True)
-    th.start()
-    return stop, th
 
 
 def bare_loop(seconds: float) -> dict[str, object]:
@@ -145,7 +131,7 @@ def walkerd_loop(seconds: float, cfg, sc) -> dict[str, object]:
 
     emu.port.send, loop.port.drain, loop.port.send = emu_send_t, drain_t, send_t
     rss: list[tuple[float, int]] = []
-    stop_world, th = start_world(emu, clock)
+    stop_world = start_world(emu, clock)
     time.sleep(0.2)
     t_start = clock.now()
     next_rss = [t_start]
@@ -160,8 +146,7 @@ def walkerd_loop(seconds: float, cfg, sc) -> dict[str, object]:
     try:
         loop.run(stop=stop, until=t_start + seconds)
     finally:
-        stop_world.set()
-        th.join(timeout=2)
+        stop_world()
     rss.append((clock.now() - t_start, rss_kib()))
     st = loop.stats
     cpu = st.exec_cpu.buf[: st.exec_cpu.n]

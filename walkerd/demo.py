@@ -79,6 +79,25 @@ def build_pair(sc: Scenario, cfg: WalkerConfig, clock: Clock, proto: Protocol, *
     return loop, emu
 
 
+def start_world(emu: PlantEmulator, clock: Clock) -> Callable[[], None]:
+    """Advance the emulator to ``clock.now()`` every millisecond in a thread (real time);
+    returns the function that stops it."""
+    stop = threading.Event()
+
+    def world() -> None:
+        while not stop.is_set():
+            emu.advance_to(clock.now())
+            time.sleep(0.001)
+
+    th = threading.Thread(target=world, name="walker-plant", daemon=True)
+    th.start()
+
+    def halt() -> None:
+        stop.set()
+        th.join(timeout=2.0)
+    return halt
+
+
 def run_demo(sc: Scenario, cfg: WalkerConfig, *, realtime: bool = False,
              record: str | None = None, env: Env | None = None,
              status: Callable[[str], Any] | None = None) -> DemoResult:
@@ -97,15 +116,8 @@ def run_demo(sc: Scenario, cfg: WalkerConfig, *, realtime: bool = False,
             reached.append(out.t - t0)
         return bool(reached) and emu.reached_at is not None and abs(emu.state.v) < REST_SPEED
 
-    stop_thread = threading.Event()
-    if realtime:
-        def world() -> None:
-            while not stop_thread.is_set():
-                emu.advance_to(clock.now())
-                time.sleep(0.001)
-        th = threading.Thread(target=world, name="walker-plant", daemon=True)
-        th.start()
-    else:
+    stop_world = start_world(emu, clock) if realtime else None
+    if not realtime:
         assert isinstance(clock, SimClock)
         clock.hooks.append(emu.advance_to)
     next_line = [0.0]
@@ -122,7 +134,8 @@ def run_demo(sc: Scenario, cfg: WalkerConfig, *, realtime: bool = False,
     try:
         loop.run(stop=stop, until=t0 + sc.duration_s)
     finally:
-        stop_thread.set()
+        if stop_world is not None:
+            stop_world()
         loop.port.close()
         emu.port.close()
     route = tuple(loop.state.guidance.route)

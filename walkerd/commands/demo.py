@@ -8,13 +8,12 @@ real time with ``--realtime`` and a live status line; the summary (the same obje
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from walkerd.config import ConfigError, load_config
 from walkerd.logsetup import configure, silence
-from walkerd.sim.cli import SUMMARY_HELP, format_summary, write_trace
+from walkerd.sim.cli import SUMMARY_HELP, report, write_outputs
 from walkerd.sim.scenario import load_scenario
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "s-shape.yaml"
@@ -54,21 +53,12 @@ def main(args: argparse.Namespace) -> int:
     if args.realtime:
         sys.stderr.write("\n")
     try:
-        args.out.mkdir(parents=True, exist_ok=True)
-        write_trace(res, args.out / "trace.csv")  # type: ignore[arg-type]
-        (args.out / "summary.json").write_text(json.dumps(res.summary, indent=2) + "\n")
-        if not args.no_plots:
-            from walkerd.sim.plots import write_plots
-            write_plots(res, args.out, f"{sc.name} (daemon over CAN)")  # type: ignore[arg-type]
+        write_outputs(res, args.out, f"{sc.name} (daemon over CAN)",  # type: ignore[arg-type]
+                      not args.no_plots)
     except OSError as exc:
         print(f"walkerd: {args.out}: cannot write output: {exc.strerror or exc}",
               file=sys.stderr)
         return 2
-    if args.json:
-        print(json.dumps(res.summary))
-    else:
-        print(f"{sc.name} through walkerd over the virtual bus:")
-        print(format_summary(res.summary))
-        print(f"wrote {args.out}/trace.csv, summary.json"
-              + ("" if args.no_plots else ", path.png, torques.png, states.png"))
+    report(res.summary, f"{sc.name} through walkerd over the virtual bus:", args.out,
+           not args.no_plots, args.json)
     return 0 if res.summary["reached"] else 1

@@ -48,6 +48,30 @@ def write_trace(res: SimResult, path: Path) -> None:
                         (x.item() if hasattr(x, "item") else x for x in row)])
 
 
+def write_outputs(res: SimResult, out: Path, title: str, plots: bool) -> None:
+    """``trace.csv``, ``summary.json`` and (with ``plots``) the PNGs into ``out``; raises
+    ``OSError``."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_trace(res, out / "trace.csv")
+    (out / "summary.json").write_text(json.dumps(res.summary, indent=2) + "\n")
+    if plots:
+        from walkerd.sim.plots import write_plots
+        write_plots(res, out, title)
+
+
+def report(summary: dict[str, object], heading: str, out: Path | None, plots: bool,
+           as_json: bool) -> None:
+    """Print the summary: one JSON object, or aligned lines and the files written."""
+    if as_json:
+        print(json.dumps(summary))
+        return
+    print(heading)
+    print(format_summary(summary))
+    if out is not None:
+        print(f"wrote {out}/trace.csv, summary.json"
+              + (", path.png, torques.png, states.png" if plots else ""))
+
+
 def format_summary(summary: dict[str, object]) -> str:
     """The summary as aligned ``key: value`` lines."""
     def fmt(v: object) -> str:
@@ -85,24 +109,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.out is not None:
         try:
-            args.out.mkdir(parents=True, exist_ok=True)
-            write_trace(res, args.out / "trace.csv")
-            (args.out / "summary.json").write_text(json.dumps(res.summary, indent=2) + "\n")
-            if not args.no_plots:
-                from walkerd.sim.plots import write_plots
-                write_plots(res, args.out, sc.name)
+            write_outputs(res, args.out, sc.name, not args.no_plots)
         except OSError as exc:
             print(f"walker-sim: {args.out}: cannot write output: {exc.strerror or exc}",
                   file=sys.stderr)
             return 2
-    if args.json:
-        print(json.dumps(res.summary))
-    else:
-        print(f"{sc.name}:")
-        print(format_summary(res.summary))
-        if args.out is not None:
-            print(f"wrote {args.out}/trace.csv, summary.json"
-                  + ("" if args.no_plots else ", path.png, torques.png, states.png"))
+    report(res.summary, f"{sc.name}:", args.out, not args.no_plots, args.json)
     return 0
 
 
