@@ -1,0 +1,72 @@
+"""The pure tick step under arbitrary input: any frames (valid or garbage, any order, any
+timing) and commands never raise and never give a gain that is negative, non-finite or
+above the brake limit; outside GUIDING the gains are Kc."""
+
+from __future__ import annotations
+
+import math
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from firmware_protocol import E2ESender, Receiver, load
+from walkerd.config import WalkerConfig, load_config
+from walkerd.tick import Command, DaemonState, Env, Mode, TickInput, step
+
+PROTO = load()
+CFG: WalkerConfig = load_config()
+ENV = Env.build(CFG, PROTO)
+IDS = [m.frame_id for m in PROTO.messages]
+
+
+def meter(fn):
+    return fn(), 0.0
+
+
+valid_frame = st.builds(
+    lambda name, vals: (name, vals),
+    st.sampled_from(["EncoderData", "HandleForce", "BrakeStatus", "GoalCommand"]),
+    st.fixed_dictionaries({
+        "counts_r": st.integers(-2**23, 2**23 - 1), "counts_l": st.integers(-2**23, 2**23 - 1),
+        "force": st.floats(-200, 200), "valid": st.integers(0, 1),
+        "x": st.floats(-100, 100), "y": st.floats(-100, 100), "theta": st.floats(-3.14, 3.14),
+        "fallback_active": st.integers(0, 1),
+    }))
+garbage = st.tuples(st.sampled_from([*IDS, 0x7FF, 0x123]), st.binary(min_size=0, max_size=8))
+commands = st.lists(st.builds(Command, st.sampled_from(["goal", "reset", "clear_goal", "x"]),
+                              st.one_of(st.none(), st.tuples(
+                                  st.floats(allow_nan=True, allow_infinity=True),
+                                  st.floats(-50, 50), st.floats(-4, 4)))), max_size=2)
+
+
+def encode(tx: E2ESender, name: str, vals: dict) -> tuple[int, bytes]:
+    msg = PROTO.message(name)
+    sig = {s.name: vals.get(s.name, 0) for s in msg.payload_signals}
+    if name == "HandleForce":
+        sig["saturated"] = 0
+    if name == "BrakeStatus":
+        sig.update(mode="GUIDE", fallback_reason="NONE", torque_r=-0.3, torque_l=-0.3)
+    fr = tx.encode(name, sig)
+    return fr.arbitration_id, fr.data
+
+
+@given(st.lists(st.tuples(st.floats(0.001, 0.2), st.lists(st.one_of(
+    valid_frame.map(lambda v: ("valid", v)), garbage.map(lambda g: ("raw", g))), max_size=6),
+    commands), min_size=1, max_size=40))
+@settings(max_examples=150)
+def test_any_input_sequence_is_safe(ticks: list) -> None:
+    rx, tx = Receiver(PROTO, node="PC"), E2ESender(PROTO)
+    s = DaemonState.initial(CFG)
+    t = 0.0
+    for dt, frames, cmds in ticks:
+        t += dt
+        decoded = []
+        for kind, item in frames:
+            fid, data = encode(tx, *item) if kind == "valid" else item
+            decoded.append(rx.decode(fid, data, timestamp=t))
+        s, out = step(s, TickInput(t, tuple(decoded), tuple(cmds)), ENV, meter)
+        assert math.isfinite(out.K_r) and math.isfinite(out.K_l)
+        assert 0.0 <= out.K_r <= CFG.brake.K_max and 0.0 <= out.K_l <= CFG.brake.K_max
+        if out.mode is not Mode.GUIDING:
+            assert (out.K_r, out.K_l) == CFG.controller.Kc
+            assert out.brake_mode == "DAMP"
