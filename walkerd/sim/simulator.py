@@ -150,8 +150,6 @@ def summarize(trace: dict[str, np.ndarray], end: PlantState,
     guided = upto & (trace["mode"] == Mode.GUIDE.value)
     p = trace["p"][guided]
     p = p[np.isfinite(p)]
-    wr = np.array([0.0])
-    del wr
     return {
         "reached": reached_at is not None,
         "final_pose": [at.x, at.y, at.theta],
