@@ -1,0 +1,98 @@
+"""Recording a bus to a log, and making logs from the daemon and the plant emulator.
+
+:class:`TapPort` wraps a :class:`~walkerd.io.bus.CanPort` and writes every frame it sends to
+one or more :class:`~walkerd.tuning.logs.LogWriter` s, stamped by a time function. Wrapping the
+daemon's port (stamped with the simulated clock) and the emulator's port (stamped with the
+emulator's 1 ms tick) gives the log a passive logger on the bus would have taken, in the order
+the frames were sent and with their simulated timestamps. :func:`capture_walk` runs a scenario
+that way (daemon loop and emulator on a fresh virtual channel, simulated time), writing CAN
+logs and, optionally, the daemon's own tick recording of the same run.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from firmware_protocol import load
+from walkerd.config import WalkerConfig
+from walkerd.demo import REST_SPEED, build_pair
+from walkerd.io.bus import CanPort, RxFrame
+from walkerd.io.clock import SimClock
+from walkerd.loop import Loop
+from walkerd.sim.emulator import PlantEmulator
+from walkerd.sim.scenario import Scenario
+from walkerd.tick import Mode, TickOutput
+from walkerd.tuning.logs import LogWriter
+
+
+class TapPort:
+    """A port that writes each frame it sends successfully to ``sinks``, at ``now()``."""
+
+    def __init__(self, port: CanPort, now: Callable[[], float], sinks: Sequence[LogWriter]
+                 ) -> None:
+        self.port, self.now, self.sinks = port, now, list(sinks)
+
+    def send(self, frame_id: int, data: bytes, timeout: float = 0.0) -> bool:
+        ok = self.port.send(frame_id, data, timeout)
+        if ok:
+            t = self.now()
+            for s in self.sinks:
+                s.write(t, frame_id, data)
+        return ok
+
+    def drain(self, limit: int = 10_000) -> list[RxFrame]:
+        return self.port.drain(limit)
+
+    def close(self) -> None:
+        self.port.close()
+
+    def __getattr__(self, name: str) -> Any:   # send_errors, filtered, last_error, ...
+        return getattr(self.port, name)
+
+
+@dataclass
+class CapturedWalk:
+    """The run behind a captured log: the daemon's tick outputs, the loop and the emulator
+    (true state, gain log, trace), and the files written."""
+
+    loop: Loop
+    emu: PlantEmulator
+    outputs: list[TickOutput] = field(default_factory=list)
+    files: list[str] = field(default_factory=list)
+
+
+def capture_walk(sc: Scenario, cfg: WalkerConfig, logs: Sequence[str | Path], *,
+                 record: str | Path | None = None, until: float | None = None,
+                 stop_at_rest: bool = True) -> CapturedWalk:
+    """Walk ``sc`` through the daemon and the emulator in simulated time, logging the bus to
+    every path in ``logs`` (format by suffix) and the daemon's ticks to ``record``.
+
+    Stops when the walker is at rest after the goal (``stop_at_rest``), or at ``until`` (s),
+    or at the scenario's time limit."""
+    proto = load()
+    clock = SimClock()
+    outputs: list[TickOutput] = []
+    loop, emu = build_pair(sc, cfg, clock, proto, record=str(record) if record else None,
+                           on_tick=outputs.append)
+    writers = [LogWriter(p, channel="vcan0") for p in logs]
+    loop.port = TapPort(loop.port, clock.now, writers)   # type: ignore[assignment]
+    emu.port = TapPort(emu.port, lambda: emu.time, writers)   # type: ignore[assignment]
+    clock.hooks.append(emu.advance_to)
+    end = min(until if until is not None else sc.duration_s, sc.duration_s)
+
+    def stop() -> bool:
+        return (stop_at_rest and emu.reached_at is not None and abs(emu.state.v) < REST_SPEED
+                and bool(outputs) and outputs[-1].mode is Mode.REACHED)
+
+    try:
+        loop.run(stop=stop, until=end)
+    finally:
+        loop.port.close()
+        emu.port.close()
+        for w in writers:
+            w.close()
+    files = [str(p) for p in logs] + ([str(record)] if record else [])
+    return CapturedWalk(loop, emu, outputs, files)
