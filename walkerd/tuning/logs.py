@@ -28,6 +28,9 @@ from walkerd.io.recorder import read as read_recording
 
 CAN_LOG_SUFFIXES = (".log", ".asc", ".blf")
 """CAN log formats read and written (by file name suffix)."""
+TIME_DIGITS = 6
+"""CAN log timestamps are rounded to 1 us, candump's resolution, so that each format's own
+representation (BLF: integer nanoseconds, truncated) gives the same times."""
 
 
 class LogError(ValueError):
@@ -115,7 +118,8 @@ def read_log(path: str | Path, proto: Protocol | None = None) -> BusLog:
             if msg.is_extended_id or fid not in known:
                 log.unknown_ids[fid] += 1
                 continue
-            log.frames.append(LoggedFrame(float(msg.timestamp), fid, bytes(msg.data),
+            log.frames.append(LoggedFrame(round(float(msg.timestamp), TIME_DIGITS), fid,
+                                          bytes(msg.data),
                                           bool(msg.is_extended_id)))
     except Exception as exc:  # python-can's readers raise anything on a corrupt file
         raise LogError(f"{path}: unreadable {p.suffix} log: {type(exc).__name__}: {exc}"
