@@ -1,0 +1,150 @@
+"""``walker-config``: dump, validate, diff and write walkerd configs; print a running daemon's
+effective config.
+
+Subcommands:
+
+  dump [FILE]                 the effective config (FILE's values over the defaults), every key
+  validate FILE...            check each file; one line per file
+  diff A [B]                  keys whose values differ (B default: the built-in defaults);
+                              A or B may be ``running`` (the daemon's, over --socket)
+  write OUT [--from FILE] [--set KEY=VALUE ...]   a complete, validated config file
+  running                     the running daemon's effective config (control socket)
+
+Exit codes: 0 done (diff: the configs are equal or the differences were printed, see
+--exit-code); 1 diff --exit-code found differences, or validate found an invalid file; 2 bad
+input (unreadable or invalid file for dump/diff/write, unreachable daemon), one line on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from walkerd.config import ConfigError, DaemonConfig, WalkerConfig, load_config
+from walkerd.io.control_socket import ControlError, request
+from walkerd.tuning import configs
+from walkerd.tuning.output import write_text
+
+PROG = "walker-config"
+DEFAULT_SOCKET = DaemonConfig().control_socket
+
+
+def running(socket: str) -> WalkerConfig:
+    reply = request(socket, "config")
+    if not reply.get("ok") or "config" not in reply:
+        raise ControlError(f"walkerd at {socket} gave no config: {reply.get('error')}")
+    return configs.from_dict(reply["config"], f"running daemon at {socket}")
+
+
+def _load(spec: str, socket: str) -> WalkerConfig:
+    return running(socket) if spec == "running" else load_config(spec)
+
+
+def _socket(args: argparse.Namespace) -> str:
+    return getattr(args, "socket", DEFAULT_SOCKET)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+                                 epilog=__doc__.split("\n\n", 1)[1],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sock = argparse.ArgumentParser(add_help=False)
+    sock.add_argument("--socket", default=DEFAULT_SOCKET,
+                      help=f"walkerd's control socket (default {DEFAULT_SOCKET})")
+    sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+    p = sub.add_parser("dump", help="print the effective config")
+    p.add_argument("file", nargs="?", help="config file (default: the built-in defaults)")
+    p.add_argument("--json", action="store_true", help="JSON instead of YAML")
+    p = sub.add_parser("validate", help="validate config files")
+    p.add_argument("files", nargs="+")
+    p.add_argument("--json", action="store_true", help="one JSON object: {file: error|null}")
+    p = sub.add_parser("diff", help="keys that differ between two configs", parents=[sock])
+    p.add_argument("a", help="config file, or 'running'")
+    p.add_argument("b", nargs="?", help="config file, or 'running' (default: built-in)")
+    p.add_argument("--json", action="store_true", help="[[key, a, b], ...]")
+    p.add_argument("--exit-code", action="store_true", help="exit 1 when they differ")
+    p = sub.add_parser("write", help="write a complete, validated config file")
+    p.add_argument("out", type=Path)
+    p.add_argument("--from", dest="src", help="start from this file (default: built-in)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="dotted key and YAML value, e.g. controller.v_bar=0.25; repeatable")
+    p = sub.add_parser("running", help="the running daemon's effective config",
+                       parents=[sock])
+    p.add_argument("--json", action="store_true", help="JSON instead of YAML")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return _run(args)
+    except (ConfigError, ControlError) as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return 2
+
+
+def _print_cfg(cfg: WalkerConfig, as_json: bool, header: str) -> None:
+    if as_json:
+        print(json.dumps(configs.as_dict(cfg)))
+    else:
+        sys.stdout.write(configs.to_yaml(cfg, header))
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.cmd == "dump":
+        _print_cfg(load_config(args.file), args.json,
+                   f"effective config of {args.file or '<defaults>'}")
+        return 0
+    if args.cmd == "running":
+        _print_cfg(running(args.socket), args.json, f"running daemon at {args.socket}")
+        return 0
+    if args.cmd == "validate":
+        results: dict[str, Any] = {}
+        for f in args.files:
+            try:
+                load_config(f)
+                results[f] = None
+            except ConfigError as exc:
+                results[f] = str(exc)
+        if args.json:
+            print(json.dumps(results))
+        else:
+            for f, err in results.items():
+                print(f"{f}: ok" if err is None else f"{err}")
+        return 1 if any(results.values()) else 0
+    if args.cmd == "diff":
+        a = _load(args.a, args.socket)
+        b = _load(args.b, args.socket) if args.b else load_config(None)
+        d = configs.diff(a, b)
+        if args.json:
+            print(json.dumps([list(x) for x in d]))
+        else:
+            for k, va, vb in d:
+                print(f"{k}: {va!r} -> {vb!r}")
+            if not d:
+                print("no differences")
+        return 1 if d and args.exit_code else 0
+    # write
+    cfg = load_config(args.src)
+    changes = {}
+    for s in args.set:
+        key, sep, value = s.partition("=")
+        if not sep:
+            raise ConfigError("--set", s, "expected KEY=VALUE")
+        changes[key.strip()] = configs.parse_value(value)
+    cfg = configs.override(cfg, changes, "--set")
+    try:
+        write_text(args.out, configs.to_yaml(cfg, f"written by walker-config from "
+                                             f"{args.src or '<defaults>'}"))
+    except OSError as exc:
+        print(f"{PROG}: {args.out}: cannot write: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
