@@ -1,0 +1,91 @@
+"""Reading the emulator-made logs back, and bad logs."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import pytest
+
+from firmware_protocol import load
+from walkerd.tuning.logs import LogError, find_gaps, read_log
+from walkerd.tuning.output import write_text, write_with
+from walkerd.tuning.progress import Progress
+
+from .conftest import Walk, drop_window
+
+
+def test_three_formats_hold_the_same_frames(walk: Walk) -> None:
+    logs = [read_log(p) for p in (walk.log, walk.asc, walk.blf)]
+    ref = [(f.t, f.frame_id, f.data) for f in logs[0].frames]
+    for lg in logs[1:]:
+        assert [(f.t, f.frame_id, f.data) for f in lg.frames] == ref
+    proto = load()
+    cmd = proto.message("BrakeCommand").frame_id
+    # One BrakeCommand per daemon tick, plus the one sent at shutdown.
+    assert sum(f.frame_id == cmd for f in logs[0].frames) == walk.run.loop.stats.ticks + 1
+    enc = proto.message("EncoderData").frame_id
+    assert sum(f.frame_id == enc for f in logs[0].frames) == \
+        walk.run.emu.frames_sent()["EncoderData"]
+    assert find_gaps(logs[0], proto) == []
+
+
+def test_recording_is_read_as_one(walk: Walk) -> None:
+    lg = read_log(walk.rec)
+    assert lg.kind == "recording" and len(lg.ticks) == walk.run.loop.stats.ticks
+
+
+@pytest.mark.parametrize("name, content, match", [
+    ("garbage.blf", b"\x00\x01not a blf" * 20, "unreadable .blf"),
+    ("garbage.log", b"this is not\na candump log\n", "unreadable .log"),
+    ("empty.asc", b"", "no frame of the walker protocol"),
+    ("foreign.log", b"(0.000000) vcan0 555#0102 R\n(0.010000) vcan0 556#01 R\n",
+     r"no frame of the walker protocol.*2 frames of unknown ids"),
+    ("walk.txt", b"(0.000000) vcan0 110#0102 R\n", "unknown log format"),
+])
+def test_bad_logs_are_one_clear_error(tmp_path: Path, name: str, content: bytes,
+                                      match: str) -> None:
+    p = tmp_path / name
+    p.write_bytes(content)
+    with pytest.raises(LogError, match=match) as ei:
+        read_log(p)
+    assert "\n" not in str(ei.value) and str(p) in str(ei.value)
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(LogError, match="no such file"):
+        read_log(tmp_path / "nope.log")
+
+
+def test_gaps_are_found(walk: Walk, tmp_path: Path) -> None:
+    gapped = tmp_path / "gap.log"
+    assert drop_window(walk.log, gapped, 10.0, 11.5) > 300
+    gaps = find_gaps(read_log(gapped), load())
+    names = {g.message for g in gaps}
+    assert {"EncoderData", "HandleForce", "BrakeStatus", "BrakeCommand"} <= names
+    for g in gaps:
+        assert 9.9 <= g.t0 < 10.0 and 11.5 <= g.t1 < 11.65
+
+
+def test_progress_bar_draws_only_when_enabled() -> None:
+    s = io.StringIO()
+    with Progress(4, "runs", stream=s) as bar:     # StringIO is not a terminal
+        bar.advance(4)
+    assert s.getvalue() == ""
+    s = io.StringIO()
+    with Progress(4, "runs", stream=s, enabled=True, min_interval=0) as bar:
+        bar.advance(2)
+        assert bar.line().startswith("[" + "#" * 15 + "." * 15 + "] 2/4 runs")
+        bar.advance(2)
+    assert "4/4 runs" in s.getvalue() and s.getvalue().endswith("\n")
+
+
+def test_output_is_complete_or_absent(tmp_path: Path) -> None:
+    def half(tmp: str) -> None:
+        Path(tmp).write_text("partial")
+        raise RuntimeError("interrupted")
+    with pytest.raises(RuntimeError):
+        write_with(tmp_path / "x.csv", half)
+    assert list(tmp_path.iterdir()) == []
+    write_text(tmp_path / "x.csv", "a,b\n")
+    assert [p.name for p in tmp_path.iterdir()] == ["x.csv"]
