@@ -1,0 +1,136 @@
+"""walker-tune: a tiny sweep in parallel, checked against direct simulations."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from walkerd.config import load_config
+from walkerd.sim.scenario import load_scenario
+from walkerd.sim.simulator import simulate
+from walkerd.tuning import metrics as mt
+from walkerd.tuning.configs import override
+from walkerd.tuning.sweep import main
+
+SHORT = """name: {name}
+start: [0.0, 0.0, 1.5707963267948966]
+goal: [1.0, 3.0, 1.5707963267948966]
+force: {{profile: paper, f_p: {f}}}
+duration_s: 40
+"""
+
+
+@pytest.fixture
+def scenarios(tmp_path: Path) -> list[Path]:
+    out = []
+    for name, f in (("short-10N", 10.0), ("short-5N", 5.0)):
+        p = tmp_path / f"{name}.yaml"
+        p.write_text(SHORT.format(name=name, f=f))
+        out.append(p)
+    return out
+
+
+def run(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, dict, str]:
+    code = main([str(a) for a in argv] + ["--json"])
+    out, err = capsys.readouterr()
+    return code, (json.loads(out) if out.strip() else {}), err
+
+
+def test_tiny_sweep_ranks_as_direct_simulation(scenarios: list[Path], tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "tune"
+    args = ["--param", "v_bar=0.25,0.3", "--param", "alpha=1.0",
+            *[x for s in scenarios for x in ("--scenario", s)], "--jobs", "2", "--out", out]
+    code, r, _ = run(capsys, *args)
+    assert code == 0 and r["candidates"] == 2 and r["failed"] == 0
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert [row["candidate"] for row in rows] == ["0", "1"]
+    # Independent reference: the same candidates simulated here, one by one.
+    base = load_config()
+    expect = {}
+    for i, v in enumerate((0.25, 0.3)):
+        cfg = override(base, {"controller.v_bar": v, "controller.alpha": 1.0})
+        per = []
+        for s in scenarios:
+            res = simulate(load_scenario(s), cfg)
+            per.append(mt.scenario_metrics(res.summary, res.trace, 0.27))
+        expect[i] = mt.aggregate(per, 0.05)
+    for row in rows:
+        e = expect[int(row["candidate"])]
+        assert float(row["score"]) == e["score"]
+        assert float(row["goal_error_m"]) == e["goal_error_m"]
+        assert int(row["reached"]) == e["reached"] == 2
+    best = min(expect, key=lambda i: expect[i]["score"])
+    assert r["best"]["candidate"] == best
+    cfg = load_config(out / "best.yaml")
+    assert cfg.controller.v_bar == (0.25, 0.3)[best] and cfg.controller.alpha == 1.0
+    assert (out / "summary.md").read_text().count("| yes |") == len(r["front"])
+    assert set(r["front"]) <= {0, 1} and r["front"]
+    for f in r["files"]:
+        assert Path(f).stat().st_size > 0
+    # Deterministic: the same sweep in one process gives the same table.
+    out2 = tmp_path / "tune2"
+    code2, _, _ = run(capsys, *args[:-4], "--jobs", "1", "--out", out2, "--no-plots")
+    assert code2 == 0
+    assert (out2 / "results.csv").read_text() == (out / "results.csv").read_text()
+
+
+def test_invalid_candidates_are_listed_not_hidden(scenarios: list[Path], tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "t"
+    # turning radius 1.0 m is below v_bar / w_bar = 1.5 m: walkerd would refuse that config.
+    code, r, _ = run(capsys, "--param", "turning_radius=1.0,2.0", "--scenario", scenarios[0],
+                     "--out", out, "--no-plots", "--jobs", "1")
+    assert code == 1 and r["failed"] == 1 and r["best"]["candidate"] == 1
+    rows = {row["candidate"]: row for row in csv.DictReader((out / "results.csv").open())}
+    assert rows["0"]["ok"] == "False" and "v_bar / w_bar" in rows["0"]["error"]
+    assert "1 of 2 candidates invalid or failed" in (out / "summary.md").read_text()
+
+
+def test_nothing_rankable_exits_2_without_output(scenarios: list[Path], tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "t"
+    code, r, err = run(capsys, "--param", "turning_radius=0.5,1.0", "--scenario", scenarios[0],
+                       "--out", out)
+    assert code == 2 and r == {} and "no candidate could be ranked" in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--param", "speed=1"], "NAME one of"),
+    (["--param", "v_bar=0.3:0.2"], "SPEC must be"),
+    (["--param", "v_bar=0.2:0.3"], "a grid needs value lists"),
+    ([], "nothing to sweep"),
+])
+def test_bad_arguments(argv: list[str], match: str, tmp_path: Path,
+                       capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = run(capsys, *argv, "--out", tmp_path / "t")
+    assert code == 2 and match in err
+
+
+def test_random_sampling_is_seeded() -> None:
+    from walkerd.tuning.sweep import candidates
+    a = candidates({"v_bar": (0.2, 0.3), "Kc": [0.05, 0.08]}, 5, seed=4)
+    assert a == candidates({"v_bar": (0.2, 0.3), "Kc": [0.05, 0.08]}, 5, seed=4)
+    assert all(0.2 <= c["v_bar"] <= 0.3 and c["Kc"] in (0.05, 0.08) for c in a)
+
+
+def test_score_and_front_by_hand() -> None:
+    per = [{"reached": True, "goal_error_m": 0.05, "heading_error_rad": 0.01,
+            "speed_error_mps": 0.03, "min_passive_index": 0.2, "torque_roughness_Nmps": 0.5,
+            "time_s": 30.0},
+           {"reached": False, "goal_error_m": 0.2, "heading_error_rad": 0.02,
+            "speed_error_mps": 0.01, "min_passive_index": 0.01, "torque_roughness_Nmps": 0.1,
+            "time_s": 60.0}]
+    a = mt.aggregate(per, p_floor=0.05)
+    want = 0.2 / 0.1 + 0.02 / 0.05 + 0.02 / 0.03 + 0.5 / 1.0 + 60 / 60 + 0.04 / 0.05 + 10
+    assert a["score"] == pytest.approx(want)
+    rows = [{"candidate": 0, **{k: 1.0 for k in mt.RANKED}},
+            {"candidate": 1, **{k: 2.0 for k in mt.RANKED},                   # dominated by 0
+             "min_passive_index": 0.5},                                        # (maximised)
+            {"candidate": 2, **{k: 1.0 for k in mt.RANKED}, "time_s": 0.5,
+             "goal_error_m": 3.0}]
+    assert mt.pareto_front(rows) == [0, 2]
