@@ -46,7 +46,7 @@ JSON_HELP = """output (printed; --json: one JSON object on stdout):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__,
                                  epilog=JSON_HELP,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("log", type=Path, help="CAN log (.log, .asc, .blf) or tick recording of "

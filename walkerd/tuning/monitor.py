@@ -38,7 +38,7 @@ JSON_HELP = """--json snapshot: {t, frames, messages: {NAME: {id, count, rate_hz
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__,
                                  epilog=JSON_HELP,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--interface", default="socketcan",

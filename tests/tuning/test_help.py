@@ -1,0 +1,24 @@
+"""Every tool's --help names its arguments, outputs and exit codes."""
+
+from __future__ import annotations
+
+import pytest
+
+from walkerd.tuning import config_tool, identify, monitor, replay_log, sweep
+
+
+@pytest.mark.parametrize("mod, words", [
+    (sweep, ["--param", "v_bar", "turning_radius", "replan_period", "score", "Pareto",
+             "--random", "--jobs", "best.yaml", "Exit codes"]),
+    (replay_log, ["LOG", "--scenario", "--goal", "first_divergence", "gaps", "Exit codes"]),
+    (monitor, ["--interface", "--channel", "--record", "--walkerd-socket", "Exit codes"]),
+    (identify, ["--straight", "--length", "force_offset_N", "ci95", "Exit codes"]),
+    (config_tool, ["dump", "validate", "diff", "write", "running", "Exit codes"]),
+])
+def test_help_is_complete(mod, words: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as ei:
+        mod.main(["--help"])
+    out = capsys.readouterr().out
+    assert ei.value.code == 0
+    for w in words:
+        assert w in out, w
