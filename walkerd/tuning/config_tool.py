@@ -43,10 +43,6 @@ def _load(spec: str, socket: str) -> WalkerConfig:
     return running(socket) if spec == "running" else load_config(spec)
 
 
-def _socket(args: argparse.Namespace) -> str:
-    return getattr(args, "socket", DEFAULT_SOCKET)
-
-
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
                                  epilog=__doc__.split("\n\n", 1)[1],
