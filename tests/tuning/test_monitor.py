@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import can
+import can.interfaces.virtual as virtual
 import pytest
 
 from firmware_protocol import load
@@ -51,7 +52,9 @@ def test_live_on_a_virtual_bus_with_record(walk: Walk, tmp_path: Path,
     channel = "walker-monitor-test"
 
     def play() -> None:
-        time.sleep(0.4)   # the monitor opens its bus first
+        deadline = time.monotonic() + 5.0     # wait until the monitor has opened its bus
+        while not virtual.channels.get(channel) and time.monotonic() < deadline:
+            time.sleep(0.01)
         bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
         for f in frames:
             bus.send(can.Message(arbitration_id=f.frame_id, data=f.data, is_extended_id=False))
@@ -61,7 +64,7 @@ def test_live_on_a_virtual_bus_with_record(walk: Walk, tmp_path: Path,
     th = threading.Thread(target=play)
     th.start()
     rec = tmp_path / "mon.log"
-    code = main(["--interface", "virtual", "--channel", channel, "--duration", "1.5",
+    code = main(["--interface", "virtual", "--channel", channel, "--duration", "2.0",
                  "--record", str(rec), "--json"])
     th.join()
     snap = json.loads(capsys.readouterr().out)
