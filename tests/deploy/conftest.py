@@ -16,8 +16,9 @@ VCAN_VM = REPO / "tools" / "vcan-vm"
 SYSTEMD = REPO / "systemd"
 DEPLOY = REPO / "deploy"
 
-BOOT_ENV = "WALKERD_VCAN_VM_BOOT"
-"""Set to 1 (as .ci/socketcan does) to run the tests that boot the QEMU guest."""
+SLOW_ENV = "WALKERD_SLOW_DEPLOY_TESTS"
+"""Set to 1 (as .ci/socketcan does) to run the tests that boot the QEMU guest or install
+into a throwaway chroot (minutes, not seconds)."""
 
 
 def load_vcan_vm() -> types.ModuleType:
@@ -36,10 +37,16 @@ def vcan_vm() -> types.ModuleType:
 
 
 @pytest.fixture
-def boot_allowed() -> None:
+def slow_deploy() -> None:
+    """Skip unless the slow deployment tests were asked for."""
+    if os.environ.get(SLOW_ENV) != "1":
+        pytest.skip(f"slow (a guest or a chroot install): set {SLOW_ENV}=1 "
+                    "(.ci/socketcan does)")
+
+
+@pytest.fixture
+def boot_allowed(slow_deploy: None) -> None:
     """Skip unless booting the guest was asked for (then its pieces must be there)."""
-    if os.environ.get(BOOT_ENV) != "1":
-        pytest.skip(f"boots a QEMU guest: set {BOOT_ENV}=1 (.ci/socketcan does)")
     if shutil.which("qemu-system-x86_64") is None:
-        pytest.fail(f"{BOOT_ENV}=1 but qemu-system-x86_64 is missing "
+        pytest.fail(f"{SLOW_ENV}=1 but qemu-system-x86_64 is missing "
                     "(apt-get install qemu-system-x86)")
