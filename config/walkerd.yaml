@@ -40,6 +40,12 @@ path:                  # Dubins waypoints and the stop criterion
   # 2.0 m leaves |w| = v / R = 0.135 rad/s at 0.27 m/s, a third below w_bar, and gives the
   # RSL word with the two waypoints of Section V.
   turning_radius: 2.0
+  # max_leg_m: a Dubins segment longer than this is split into equal legs, m. Each plan runs
+  # from the current state to the next waypoint; its start keeps the walker's turn rate, and
+  # over a long leg (a 26 m straight: a 96 s plan) that turn carries on and the walker drifts
+  # off the path. The S-shape's legs (at most 4.9 m) are not split.
+  max_leg_m: 5.0
+  workspace_m: 1000.0      # a goal with |x| or |y| beyond this is rejected (logged), m
   switch_distance_m: 0.25  # advance to the next waypoint within this distance, m
   hold_distance_m: 0.25    # this close to the goal, sample the last plan instead of replanning, m
   goal_tolerance_m: 0.05   # goal reached within this distance (or on crossing the goal line), m

@@ -206,6 +206,10 @@ class PathConfig:
     """Dubins waypoints and waypoint switching."""
 
     turning_radius: float = bounded(2.0, 0.0, 100.0, lo_open=True, doc="Dubins radius, m")
+    max_leg_m: float = bounded(5.0, 0.5, 1000.0,
+                               doc="Dubins segments longer than this are split, m")
+    workspace_m: float = bounded(1000.0, 1.0, 100_000.0,
+                                 doc="goals with |x| or |y| beyond this are rejected, m")
     switch_distance_m: float = bounded(0.25, 0.0, 10.0,
                                        doc="advance to the next waypoint within this, m")
     hold_distance_m: float = bounded(0.25, 0.0, 10.0,

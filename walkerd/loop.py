@@ -216,6 +216,9 @@ class Loop:
 
     def _handle(self, req: Request) -> dict[str, Any]:
         if req.verb == "goal":
+            lim = self.cfg.path.workspace_m
+            if req.pose is None or max(map(abs, req.pose[:2])) > lim:
+                return {"ok": False, "error": f"goal outside the workspace (|x|, |y| <= {lim} m)"}
             self._commands.append(Command("goal", req.pose))
         elif req.verb in ("reset", "clear"):
             self._commands.append(Command("reset" if req.verb == "reset" else "clear_goal"))

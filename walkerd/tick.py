@@ -204,7 +204,8 @@ def _content_faults(name: str, sig: Mapping[str, Any], faults: list[str]) -> boo
 
 
 def _route(pose: Pose, goal: Pose, env: Env) -> GuidanceState:
-    return GuidanceState.with_route(dubins.waypoints(pose, goal, env.cfg.path.turning_radius))
+    return GuidanceState.with_route(dubins.waypoints(pose, goal, env.cfg.path.turning_radius,
+                                                     env.cfg.path.max_leg_m))
 
 
 def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter
@@ -216,10 +217,19 @@ def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter
     reset = False
     goal, route_pending, gs = s.goal, s.route_pending, s.guidance
 
+    def take_goal(pose: Pose | None, source: str) -> None:
+        nonlocal goal, route_pending
+        lim = env.cfg.path.workspace_m
+        if pose is not None and all(map(math.isfinite, pose)) and max(map(abs, pose[:2])) <= lim:
+            goal, route_pending = pose, True
+            events.append(("goal", {"pose": list(pose), "source": source}))
+        else:
+            events.append(("goal_rejected", {"pose": None if pose is None else list(pose),
+                                              "source": source, "workspace_m": lim}))
+
     for c in inp.commands:
-        if c.kind == "goal" and c.pose is not None and all(map(math.isfinite, c.pose)):
-            goal, route_pending = c.pose, True
-            events.append(("goal", {"pose": list(c.pose), "source": "command"}))
+        if c.kind == "goal":
+            take_goal(c.pose, "command")
         elif c.kind == "clear_goal":
             goal, route_pending, gs = None, False, GuidanceState()
             events.append(("goal_cleared", {}))
@@ -240,9 +250,8 @@ def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter
                 est = (Estimate.start(d.start_pose, counts) if est is None
                        else est.update(counts, 1 + fr.lost, env.encoders, env.planner.params))
         elif name == "GoalCommand" and fr.fresh:
-            pose = (float(fr.signals["x"]), float(fr.signals["y"]), float(fr.signals["theta"]))
-            goal, route_pending = pose, True
-            events.append(("goal", {"pose": list(pose), "source": "can"}))
+            take_goal((float(fr.signals["x"]), float(fr.signals["y"]),
+                       float(fr.signals["theta"])), "can")
         elif (name == "NodeCommand" and fr.fresh and fr.signals.get("command") == 240
               and fr.signals.get("target_node") in (0, 1)):
             reset = True   # CLEAR_FAULTS to the PC (node 1) or to all nodes (0)
@@ -255,9 +264,13 @@ def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter
     brake = tracks["BrakeStatus"].signals
     brake_fallback = bool(brake and brake.get("fallback_active"))
     if route_pending and est is not None and goal is not None:
-        gs = _route(est.odometry.state()[:3], goal, env)
         route_pending = False
-        events.append(("route", {"waypoints": [list(w) for w in gs.route]}))
+        try:
+            gs = _route(est.odometry.state()[:3], goal, env)
+            events.append(("route", {"waypoints": [list(w) for w in gs.route]}))
+        except dubins.DubinsError as exc:
+            goal, gs = None, GuidanceState()
+            events.append(("goal_rejected", {"error": str(exc)}))
 
     base = replace(s, tracks=tracks, estimate=est, guidance=gs, goal=goal,
                    route_pending=route_pending)

@@ -83,3 +83,19 @@ def test_bad_input_is_a_clear_error() -> None:
         shortest_path((0, 0, 0), (1, 1, 0), 0.0)
     with pytest.raises(DubinsError, match="finite"):
         shortest_path((0, 0, float("nan")), (1, 1, 0), 1.0)
+
+
+def test_long_segments_are_split_into_equal_legs() -> None:
+    start, goal = (0.0, 0.0, math.pi / 2), (10.0, 25.0, math.pi / 2)
+    plain = waypoints(start, goal, 2.0)
+    split = waypoints(start, goal, 2.0, max_leg=5.0)
+    assert len(plain) == 3 and len(split) > len(plain)
+    assert split[-1] == goal
+    for w in plain:   # the junctions are still waypoints
+        assert any(math.dist(w[:2], s[:2]) < 1e-9 for s in split)
+    legs = [math.dist(a[:2], b[:2]) for a, b in zip((start, *split), split, strict=False)]
+    assert max(legs) <= 5.0 + 1e-9
+    p = shortest_path(start, goal, 2.0)
+    assert p.word == "RSL" and p.lengths[1] > 25.0   # the straight needs 6 legs
+    straight = [s for s in split if abs(s[2] - plain[0][2]) < 1e-12]
+    assert len(straight) == 7   # the arc's end and the ends of the 6 legs of the straight

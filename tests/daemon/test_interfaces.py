@@ -103,22 +103,22 @@ def test_control_socket_goal_status_reset(tmp_path: Path, cfg: WalkerConfig) -> 
     threads = []
     actions = {0.0: attach,
                2.0: lambda run: threads.append(ask("status", "before")),
-               3.0: lambda run: threads.append(ask("goal 2.0 3.0 1.5707963", "goal")),
+               3.0: lambda run: threads.append(ask("goal 2.0 8.0 1.5707963", "goal")),
                3.5: lambda run: threads.append(ask("status", "after")),
                3.6: lambda run: threads.append(ask("fly away", "bad"))}
-    sc = scenario(goal=(2.0, 3.0, math.pi / 2))
-    run = walk(sc, cfg, until=40.0, actions=actions, stop_at_rest=True)
+    sc = scenario(goal=(2.0, 8.0, math.pi / 2))
+    run = walk(sc, cfg, until=60.0, actions=actions, stop_at_rest=True)
     for th in threads:
         th.join(timeout=5)
     run.loop.control.close()
     assert replies["before"]["mode"] == "STANDBY" and replies["before"]["reason"] == "NO_GOAL"
     assert replies["goal"] == {"ok": True}
-    assert replies["after"]["goal"] == [2.0, 3.0, 1.5707963]
+    assert replies["after"]["goal"] == [2.0, 8.0, 1.5707963]
     assert replies["after"]["mode"] == "GUIDING"
     assert not replies["bad"]["ok"] and "unknown request" in replies["bad"]["error"]
     assert run.outs[-1].mode is Mode.REACHED
     st = run.emu.state
-    assert math.hypot(st.x - 2.0, st.y - 3.0) < 0.4
+    assert math.hypot(st.x - 2.0, st.y - 8.0) < 0.4
 
 
 def test_goal_and_reset_over_can(cfg: WalkerConfig) -> None:

@@ -70,3 +70,13 @@ def test_any_input_sequence_is_safe(ticks: list) -> None:
         if out.mode is not Mode.GUIDING:
             assert (out.K_r, out.K_l) == CFG.controller.Kc
             assert out.brake_mode == "DAMP"
+
+
+def test_goals_outside_the_workspace_are_rejected() -> None:
+    lim = CFG.path.workspace_m
+    s = DaemonState.initial(CFG)
+    for pose in ((lim * 1.01, 0.0, 0.0), (0.0, -1e300, 0.0), (1.0, float("nan"), 0.0)):
+        s2, out = step(s, TickInput(0.0, (), (Command("goal", pose),)), ENV, meter)
+        assert s2.goal is None and out.events[0][0] == "goal_rejected"
+    s2, out = step(s, TickInput(0.0, (), (Command("goal", (lim, -lim, 1.0)),)), ENV, meter)
+    assert s2.goal == (lim, -lim, 1.0) and s2.route_pending

@@ -91,6 +91,9 @@ def test_push_pull_push_is_stable_and_passive(cfg: WalkerConfig) -> None:
     ((0.0, 0.0, math.pi / 2), (-5.0, 6.0, math.pi / 2)),
     ((1.0, 1.0, 0.3), (6.0, -4.0, -1.2)),
     ((0.0, 0.0, math.pi / 2), (6.0, 6.0, 0.0)),
+    # A 26 m straight after a short arc: split into legs of at most path.max_leg_m (without
+    # the split the plan over the long leg keeps the arc's turn rate and drifts away).
+    ((0.0, 0.0, math.pi / 2), (10.0, 25.0, math.pi / 2)),
 ])
 def test_other_poses_reach_their_goals(cfg: WalkerConfig, start: tuple, goal: tuple) -> None:
     base = load_scenario(SCENARIOS / "s-shape.yaml")

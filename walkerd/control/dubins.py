@@ -19,6 +19,7 @@ from walkerd.control.model import State
 Word = Literal["LSL", "RSR", "LSR", "RSL", "RLR", "LRL"]
 WORDS: tuple[Word, ...] = ("LSL", "RSR", "LSR", "RSL", "RLR", "LRL")
 TWO_PI = 2.0 * math.pi
+MAX_LEGS = 10_000   # legs a segment may be split into (a bound on the route's size)
 
 
 class DubinsError(ValueError):
@@ -42,14 +43,22 @@ class DubinsPath:
         """Total length, m."""
         return sum(self.lengths)
 
-    def junctions(self, min_segment: float = 1e-9) -> list[Pose]:
-        """Poses at the end of every segment longer than ``min_segment`` (m), goal included."""
+    def junctions(self, min_segment: float = 1e-9, max_leg: float = math.inf) -> list[Pose]:
+        """Poses at the end of every segment longer than ``min_segment`` (m), goal included;
+        a segment longer than ``max_leg`` (m) also gets poses that split it into equal legs
+        no longer than that."""
         pose = self.start
         out: list[Pose] = []
         for kind, seg in zip(self.word, self.lengths, strict=True):
-            pose = _advance(pose, kind, seg, self.radius)
-            if seg > min_segment:
-                out.append(pose)
+            if seg <= min_segment:
+                pose = _advance(pose, kind, seg, self.radius)
+                continue
+            n = max(1, math.ceil(seg / max_leg - 1e-9))
+            if n > MAX_LEGS:
+                raise DubinsError(f"a {seg:.4g} m segment needs {n} legs of {max_leg} m "
+                                  f"(at most {MAX_LEGS})")
+            out.extend(_advance(pose, kind, seg * i / n, self.radius) for i in range(1, n + 1))
+            pose = out[-1]
         return out
 
     def sample(self, step: float = 0.05) -> np.ndarray:
@@ -154,14 +163,17 @@ def shortest_path(start: Pose, goal: Pose, radius: float) -> DubinsPath:
     return min(paths, key=lambda q: q.length)
 
 
-def waypoints(start: State | Pose, goal: Pose, radius: float) -> tuple[Pose, ...]:
+def waypoints(start: State | Pose, goal: Pose, radius: float, max_leg: float = math.inf
+              ) -> tuple[Pose, ...]:
     """Waypoints of the shortest Dubins path: its junction poses, the goal pose last.
 
-    The goal's heading is kept exactly as given (the path's own end heading differs from it
-    only by a multiple of 2 pi and rounding).
+    Segments longer than ``max_leg`` (m) are split into equal legs: a flat-output plan over a
+    long leg carries the walker's turn rate at its start for its whole, long, duration and
+    drifts off the path. The goal's heading is kept exactly as given (the path's own end
+    heading differs from it only by a multiple of 2 pi and rounding).
     """
     path = shortest_path((start[0], start[1], start[2]), goal, radius)
-    pts = path.junctions(min_segment=1e-6 * max(1.0, radius))
+    pts = path.junctions(min_segment=1e-6 * max(1.0, radius), max_leg=max_leg)
     inner = [(x, y, _wrap(th)) for x, y, th in pts[:-1]]
     return (*inner, (float(goal[0]), float(goal[1]), float(goal[2])))
 

@@ -48,7 +48,7 @@ def make_route(sc: Scenario, cfg: WalkerConfig) -> tuple[tuple[tuple[float, floa
     assert sc.goal is not None
     r = cfg.path.turning_radius
     path = dubins.shortest_path(sc.start, sc.goal, r)
-    return dubins.waypoints(sc.start, sc.goal, r), path.sample(0.05)
+    return dubins.waypoints(sc.start, sc.goal, r, cfg.path.max_leg_m), path.sample(0.05)
 
 
 def plant_for(sc: Scenario, cfg: WalkerConfig) -> Plant:
