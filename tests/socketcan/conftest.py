@@ -15,18 +15,18 @@ the test's tmp_path).
 from __future__ import annotations
 
 import os
-import re
-import shutil
-import signal
 import socket
-import subprocess
-import time
+import sys
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
-import can
 import pytest
+
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:       # the helpers (socketcan_harness.py), as in tests/protocol
+    sys.path.insert(0, str(HERE))
+
+from socketcan_harness import BusWatch, Candump  # noqa: E402
 
 CHANNEL = os.environ.get("WALKERD_VCAN", "vcan0")
 FORCED = os.environ.get("WALKERD_SOCKETCAN") == "1"
@@ -75,95 +75,6 @@ def artifacts(request: pytest.FixtureRequest, tmp_path: Path) -> Path:
     return out
 
 
-CAN_ERR_FLAG = 0x20000000
-CAN_EFF_MASK = 0x1FFFFFFF
-_LINE = re.compile(r"\((\d+\.\d+)\)\s+(\S+)\s+([0-9A-Fa-f]{3}|[0-9A-Fa-f]{8})#(R\d*|[0-9A-Fa-f]*)$")
-
-
-@dataclass(frozen=True)
-class LogFrame:
-    """One frame of a ``candump -L`` log."""
-
-    timestamp: float
-    channel: str
-    can_id: int
-    """Arbitration id; for an error frame, the error class bits (linux/can/error.h)."""
-    data: bytes
-    is_extended_id: bool
-    is_error_frame: bool
-    is_remote_frame: bool
-
-
-def parse_candump_log(text: str) -> list[LogFrame]:
-    """Frames of a ``candump -L`` log (classical CAN; an unknown line raises ValueError).
-
-    python-can's reader marks only bus-error-class frames as error frames, so the log is
-    read here: an 8-digit id with CAN_ERR_FLAG is an error frame of any class.
-    """
-    out = []
-    for n, line in enumerate(text.splitlines(), 1):
-        if not line.strip():
-            continue
-        m = _LINE.match(line.strip())
-        if m is None:
-            raise ValueError(f"candump log line {n}: {line!r}")
-        ts, channel, ident, payload = m.groups()
-        raw = int(ident, 16)
-        remote = payload.upper().startswith("R")
-        out.append(LogFrame(float(ts), channel, raw & CAN_EFF_MASK,
-                            b"" if remote else bytes.fromhex(payload),
-                            len(ident) == 8 and not raw & CAN_ERR_FLAG,
-                            bool(raw & CAN_ERR_FLAG), remote))
-    return out
-
-
-SYNC_ID = 0x7FF
-"""Id of the frames that show candump is recording (not in the protocol; dropped by stop())."""
-
-
-class Candump:
-    """``candump -L`` of one link, as its own process, writing a log file.
-
-    Started, it sends frames with :data:`SYNC_ID` until one shows in the log, so no frame
-    sent afterwards can be missed; :meth:`stop` drops those frames.
-    """
-
-    def __init__(self, channel: str, path: Path, errors: bool = False) -> None:
-        exe = shutil.which("candump")
-        if exe is None:
-            pytest.fail("candump not found (apt-get install can-utils)")
-        self.path = path
-        self._out = path.open("wb")
-        # -L: log format "(time) link id#data"; ",#FFFFFFFF": error frames too (error mask).
-        spec = f"{channel},#FFFFFFFF" if errors else channel
-        self.proc = subprocess.Popen([exe, "-L", spec], stdout=self._out,
-                                     stderr=subprocess.PIPE)
-        with can.Bus(interface="socketcan", channel=channel, ignore_config=True) as bus:
-            end = time.monotonic() + 30.0
-            while f"{SYNC_ID:03X}#".encode() not in path.read_bytes():
-                if self.proc.poll() is not None:
-                    pytest.fail(f"candump exited: {self.proc.stderr.read().decode().strip()}")
-                if time.monotonic() > end:
-                    pytest.fail("candump did not record within 30 s")
-                bus.send(can.Message(arbitration_id=SYNC_ID, is_extended_id=False,
-                                     data=b"sync"))
-                time.sleep(0.05)
-
-    def stop(self) -> list[LogFrame]:
-        """Stop recording; the frames of the log, sync frames dropped."""
-        if self.proc.poll() is None:
-            time.sleep(0.3)   # let the last frames reach it
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self._out.close()
-        return [f for f in parse_candump_log(self.path.read_text())
-                if f.is_error_frame or f.can_id != SYNC_ID]
-
-
 @pytest.fixture
 def candump(vcan: str, artifacts: Path) -> Iterator[Callable[..., Candump]]:
     """Start a recorder: ``candump(name="candump.log", errors=False)``."""
@@ -177,3 +88,10 @@ def candump(vcan: str, artifacts: Path) -> Iterator[Callable[..., Candump]]:
     yield start
     for c in started:
         c.stop()
+
+
+@pytest.fixture
+def bus_watch(vcan: str) -> Iterator[BusWatch]:
+    w = BusWatch(vcan)
+    yield w
+    w.close()
