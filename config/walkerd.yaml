@@ -65,6 +65,8 @@ daemon:                # the real-time loop (walkerd run)
   replan_budget_s: 0.005   # CPU time a replan may take; over it the last plan (or Kc) is kept, s
   fault_clear_s: 1.0       # a fault latches (Kc) until all inputs are healthy this long, s
   max_lost_frames: 3       # frames a message's E2E counter may skip before it counts as an error
+  max_plan_age_s: 1.0      # a held plan older than this (replans over budget) is not used: Kc, s
+  max_wheel_speed_rad_s: 100.0  # an encoder step implying a faster wheel is invalid (node reset), rad/s
   status_period_s: 0.1     # ControllerStatus period, s
   heartbeat_period_s: 0.1  # Heartbeat_PC period, s
   health_period_s: 10.0    # period of the health log line, s

@@ -35,6 +35,12 @@ def test_shipped_config_is_section_v() -> None:
     ("controller: {v_bar: true}\n", "controller.v_bar"),
     ("path: {turning_radius: 0.5}\n", "path.turning_radius"),
     ("brake: {K_max: 0.05}\n", "controller.Kc"),
+    # Beyond what BrakeCommand can carry (walker.dbc): K up to 10, torque_limit up to 40.
+    ("brake: {K_max: 20}\n", "brake.K_max"),
+    ("brake: {torque_max_Nm: 50}\n", "brake.torque_max_Nm"),
+    ("daemon: {max_plan_age_s: 0.1}\n", "daemon.max_plan_age_s"),
+    ("daemon: {max_lost_frames: 13}\n", "daemon.max_lost_frames"),
+    ("daemon: {fault_clear_s: 0}\n", "daemon.fault_clear_s"),
     ("robot: 3\n", "robot"),
     ("- 1\n", ""),
 ])

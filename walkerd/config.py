@@ -245,9 +245,13 @@ class DaemonConfig:
     tick_period_s: float = bounded(0.01, 0.001, 1.0, doc="loop period, s")
     replan_budget_s: float = bounded(0.005, 0.0001, 1.0,
                                      doc="CPU time a replan may take, s; over it: last plan")
-    fault_clear_s: float = bounded(1.0, 0.0, 600.0,
+    fault_clear_s: float = bounded(1.0, 0.1, 600.0,
                                    doc="a fault latches until inputs are healthy this long, s")
-    max_lost_frames: int = bounded(3, 0, 14,
+    max_plan_age_s: float = bounded(1.0, 0.001, 60.0,
+                                    doc="a held plan older than this is not used (Kc), s")
+    max_wheel_speed_rad_s: float = bounded(100.0, 1.0, 10_000.0,
+                                           doc="an encoder step implying more is invalid")
+    max_lost_frames: int = bounded(3, 0, 12,
                                    doc="frames a counter may skip before it is an E2E error")
     status_period_s: float = bounded(0.1, 0.01, 10.0, doc="ControllerStatus period, s")
     heartbeat_period_s: float = bounded(0.1, 0.01, 10.0, doc="Heartbeat_PC period, s")
@@ -288,7 +292,18 @@ def validate(cfg: WalkerConfig, source: str) -> WalkerConfig:
            f"Kc {list(c.Kc)} must not exceed brake.K_max ({br.K_max})")
     _cross(source, "controller.v_min", c.v_min < c.v_bar,
            f"v_min ({c.v_min}) must be below v_bar ({c.v_bar})")
+    # What the brake command can carry (walker.dbc): a gain or limit beyond it cannot be sent.
+    from firmware_protocol import load as load_protocol
+    cmd = load_protocol().message("BrakeCommand")
+    k_wire, tq_wire = cmd.signal("K_r").maximum, cmd.signal("torque_limit").maximum
+    _cross(source, "brake.K_max", br.K_max <= k_wire,
+           f"must not exceed what BrakeCommand carries ({k_wire} N m s/rad), got {br.K_max}")
+    _cross(source, "brake.torque_max_Nm", br.torque_max_Nm <= tq_wire,
+           f"must not exceed what BrakeCommand carries ({tq_wire} N m), got {br.torque_max_Nm}")
     d = cfg.daemon
+    _cross(source, "daemon.max_plan_age_s", d.max_plan_age_s >= c.replan_period_s,
+           f"must be at least controller.replan_period_s ({c.replan_period_s}), "
+           f"got {d.max_plan_age_s}")
     _cross(source, "daemon.replan_budget_s", d.replan_budget_s < d.tick_period_s,
            f"must be below daemon.tick_period_s ({d.tick_period_s}), got {d.replan_budget_s}")
     _cross(source, "bus.interface", cfg.bus.interface != "udp_multicast",

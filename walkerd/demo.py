@@ -34,7 +34,7 @@ from walkerd.sim.emulator import PlantEmulator
 from walkerd.sim.plant import PlantState
 from walkerd.sim.scenario import Scenario
 from walkerd.sim.simulator import make_route, summarize
-from walkerd.tick import Env, Mode, TickOutput
+from walkerd.tick import Env, GuideFn, Mode, TickOutput
 
 REST_SPEED = 0.005     # m/s: the walker is at rest
 _channels = itertools.count()
@@ -60,17 +60,21 @@ def daemon_config(sc: Scenario, cfg: WalkerConfig) -> WalkerConfig:
 
 
 def build_pair(sc: Scenario, cfg: WalkerConfig, clock: Clock, proto: Protocol, *,
-               channel: str | None = None, env: Env | None = None,
+               channel: str | None = None, guide: GuideFn | None = None,
                record: str | None = None,
                on_tick: Callable[[TickOutput], Any] | None = None
                ) -> tuple[Loop, PlantEmulator]:
-    """A daemon loop and an emulator on one fresh virtual channel, the route already set."""
+    """A daemon loop and an emulator on one fresh virtual channel, the route already set.
+
+    The daemon's config is :func:`daemon_config` of ``cfg`` (its odometry starts at the
+    scenario's start); ``guide`` replaces the guidance step (fault injection)."""
     channel = channel or f"walkerd-demo-{next(_channels)}"
     ids = [m.frame_id for m in proto.messages]
     dport = open_port("virtual", channel, receive_ids=ids)
     pport = CanPort(open_bus("virtual", channel))
     dcfg = daemon_config(sc, cfg)
     route, _ = make_route(sc, cfg)
+    env = Env.build(dcfg, proto, guide) if guide is not None else None
     loop = Loop(dcfg, dport, clock, proto, env=env, on_tick=on_tick,
                 recorder=Recorder(record) if record else None)
     loop.state = dataclasses.replace(loop.state, guidance=GuidanceState.with_route(route),
@@ -99,13 +103,13 @@ def start_world(emu: PlantEmulator, clock: Clock) -> Callable[[], None]:
 
 
 def run_demo(sc: Scenario, cfg: WalkerConfig, *, realtime: bool = False,
-             record: str | None = None, env: Env | None = None,
+             record: str | None = None, guide: GuideFn | None = None,
              status: Callable[[str], Any] | None = None) -> DemoResult:
     """Walk scenario ``sc`` through the bus; deterministic unless ``realtime``."""
     proto = load()
     outputs: list[TickOutput] = []
     clock: Clock = MonotonicClock() if realtime else SimClock()
-    loop, emu = build_pair(sc, cfg, clock, proto, env=env, record=record,
+    loop, emu = build_pair(sc, cfg, clock, proto, guide=guide, record=record,
                            on_tick=outputs.append)
     t0 = clock.now()
     reached: list[float] = []

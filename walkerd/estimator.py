@@ -39,6 +39,18 @@ class Estimate:
     def start(cls, pose: tuple[float, float, float], counts: tuple[int, int]) -> Estimate:
         return cls(Odometry.start(pose, 0.0, 0.0), counts, 0, ((0, 0.0, 0.0),))
 
+    def wheel_speed(self, counts: tuple[int, int], periods: int, enc: Encoders) -> float:
+        """The larger wheel speed (rad/s) the step to ``counts`` implies."""
+        k = 2.0 * math.pi / enc.counts_per_rev / (periods * enc.period)
+        return k * max(abs(enc.delta(counts[0], self.counts[0])),
+                       abs(enc.delta(counts[1], self.counts[1])))
+
+    def rebase(self, counts: tuple[int, int]) -> Estimate:
+        """The same pose, with ``counts`` as the new reference and no speed history."""
+        odo = self.odometry
+        return Estimate(Odometry(odo.x, odo.y, odo.theta, 0.0, 0.0, odo.wheel_r, odo.wheel_l),
+                        counts, self.seq, ((self.seq, odo.wheel_r, odo.wheel_l),))
+
     def update(self, counts: tuple[int, int], periods: int, enc: Encoders, p: WalkerParams
                ) -> Estimate:
         """Add one fresh frame, ``periods`` node periods after the previous one (>= 1)."""

@@ -26,7 +26,17 @@ from walkerd.io.clock import Clock
 from walkerd.io.control_socket import ControlServer, Request
 from walkerd.io.recorder import Recorder
 from walkerd.io.sdnotify import Notifier
-from walkerd.tick import Command, DaemonState, Env, Mode, TickInput, TickOutput, step
+from walkerd.tick import (
+    TIME_EPS,
+    Command,
+    DaemonState,
+    Env,
+    Mode,
+    TickInput,
+    TickOutput,
+    in_workspace,
+    step,
+)
 
 log = structlog.get_logger("walkerd")
 
@@ -62,6 +72,7 @@ class LoopStats:
     """Counters of the whole run, and windows since the last health line."""
 
     ticks: int = 0
+    tick_errors: int = 0
     overruns: int = 0
     late_ticks: int = 0
     error_frames: int = 0
@@ -117,6 +128,8 @@ class Loop:
         self._commands: list[Command] = []
         self._costs: list[float] = []
         self._next_status = self._next_heartbeat = self._next_ping = -math.inf
+        self._ticks_at_health = 0
+        self.published = {"ControllerStatus": 0, "Heartbeat_PC": 0}
         self._next_health = math.inf
         self._health_t0 = 0.0
         self._frames_at_health: dict[str, tuple[int, int]] = {}
@@ -131,10 +144,25 @@ class Loop:
         return result, cost
 
     def tick(self, deadline: float) -> TickOutput:
-        """One tick scheduled at ``deadline`` (s)."""
+        """One tick scheduled at ``deadline`` (s). Never raises: whatever fails in a tick
+        (an encode, the recorder's disk, a bug) gives ``Kc`` for that tick."""
         clock = self.clock
         now = clock.now()
         c0 = clock.cpu()
+        try:
+            out = self._tick(now)
+        except Exception as exc:  # the loop must not die: brakes on Kc, count, go on
+            out = self._failed_tick(now, exc)
+        st = self.stats
+        st.ticks += 1
+        st.lateness.add(now - deadline)
+        st.exec_wall.add(clock.now() - now)
+        st.exec_cpu.add(clock.cpu() - c0)
+        if now >= self._next_health:
+            self._health(now)
+        return out
+
+    def _tick(self, now: float) -> TickOutput:
         raw = self.port.drain()
         self.stats.error_frames += sum(f.is_error_frame for f in raw)
         frames = decode_raw(self.rx, raw, now)
@@ -154,13 +182,22 @@ class Loop:
         self.last = out
         if self.on_tick is not None:
             self.on_tick(out)
-        st = self.stats
-        st.ticks += 1
-        st.lateness.add(now - deadline)
-        st.exec_wall.add(clock.now() - now)
-        st.exec_cpu.add(clock.cpu() - c0)
-        if now >= self._next_health:
-            self._health(now)
+        return out
+
+    def _failed_tick(self, now: float, exc: Exception) -> TickOutput:
+        self.stats.tick_errors += 1
+        kc = self.env.planner.Kc
+        out = TickOutput(now, self.state.mode, "CONTROLLER_EXCEPTION", kc[0], kc[1], "DAMP",
+                         math.nan, self.state.guidance.index, False, 0.0, (), ())
+        try:
+            self._send_brake(out)
+        except Exception as send_exc:  # nothing more can be done here: the brake node's
+            exc = send_exc             # own timeout takes over
+        n = self.limit("tick_error", now)
+        if n is not None:
+            log.error("tick_error", t=now, error=f"{type(exc).__name__}: {exc}",
+                      tick_errors=self.stats.tick_errors, suppressed=n)
+        self.last = out
         return out
 
     def _send_brake(self, out: TickOutput) -> None:
@@ -173,21 +210,30 @@ class Loop:
             if n is not None:
                 log.warning("bus_send_failed", error=self.port.last_error, suppressed=n)
 
+    @staticmethod
+    def _next(due: float, now: float, period: float) -> float:
+        """The next due time after ``due``, on its own grid (no drift); after a stall, one
+        period from now."""
+        nxt = due + period
+        return nxt if nxt > now else now + period
+
     def _publish(self, now: float, out: TickOutput) -> None:
         d = self.cfg.daemon
-        if now >= self._next_status:
-            self._next_status = now + d.status_period_s
+        if now >= self._next_status - TIME_EPS:
+            self._next_status = self._next(self._next_status, now, d.status_period_s)
             p = out.p if math.isfinite(out.p) else 0.0
             frame = self.tx.encode("ControllerStatus", {
                 "mode": out.mode.value, "fallback_reason": out.reason,
                 "passive_valid": int(math.isfinite(out.p)), "waypoint_index": out.waypoint,
                 "passive_index": min(max(p, -32.0), 32.0)})
             self.port.send(frame.arbitration_id, frame.data)
-        if now >= self._next_heartbeat:
-            self._next_heartbeat = now + d.heartbeat_period_s
+            self.published["ControllerStatus"] += 1
+        if now >= self._next_heartbeat - TIME_EPS:
+            self._next_heartbeat = self._next(self._next_heartbeat, now, d.heartbeat_period_s)
             state = "PRE_OPERATIONAL" if out.mode is Mode.STARTING else "OPERATIONAL"
             frame = self.tx.encode("Heartbeat_PC", {"node_id": 1, "state": state})
             self.port.send(frame.arbitration_id, frame.data)
+            self.published["Heartbeat_PC"] += 1
 
     def _notify(self, now: float, out: TickOutput) -> None:
         n = self.notifier
@@ -216,9 +262,9 @@ class Loop:
 
     def _handle(self, req: Request) -> dict[str, Any]:
         if req.verb == "goal":
-            lim = self.cfg.path.workspace_m
-            if req.pose is None or max(map(abs, req.pose[:2])) > lim:
-                return {"ok": False, "error": f"goal outside the workspace (|x|, |y| <= {lim} m)"}
+            if not in_workspace(req.pose, self.cfg):
+                return {"ok": False, "error": "goal outside the workspace (|x|, |y| <= "
+                                              f"{self.cfg.path.workspace_m} m)"}
             self._commands.append(Command("goal", req.pose))
         elif req.verb in ("reset", "clear"):
             self._commands.append(Command("reset" if req.verb == "reset" else "clear_goal"))
@@ -260,10 +306,15 @@ class Loop:
                 frames[name] = {"received": total - t0, "rejected": (total - t0) - (good - g0)}
             self._frames_at_health[name] = (total, good)
         frames["unknown_id"] = {"received": self.rx.unknown}
-        log.info("health", t=now, tick_rate_hz=st.lateness.n / span if span > 0 else None,
+        ticks = st.ticks - self._ticks_at_health
+        self._ticks_at_health = st.ticks
+        if self.recorder is not None:
+            self.recorder.flush()
+        log.info("health", t=now, tick_rate_hz=ticks / span if span > 0 else None,
                  lateness_s=st.lateness.stats(), exec_s=st.exec_wall.stats(),
                  cpu_s=st.exec_cpu.stats(), overruns=st.overruns, ticks=st.ticks,
-                 error_frames=st.error_frames, send_failures=st.send_failures, frames=frames,
+                 error_frames=st.error_frames, send_failures=st.send_failures,
+                 tick_errors=st.tick_errors, frames=frames,
                  mode=self.last.mode.value if self.last else None)
         st.lateness.clear()
         st.exec_wall.clear()
@@ -314,9 +365,13 @@ class Loop:
         self.stopping = True
         self.notifier.notify(stopping=1, status="stopping: brakes on Kc")
         kc = self.env.planner.Kc
-        frame = self.tx.encode("BrakeCommand", {"mode": "DAMP", "K_r": kc[0], "K_l": kc[1],
-                                                "torque_limit": self.cfg.brake.torque_max_Nm})
-        self.port.send(frame.arbitration_id, frame.data, timeout=0.05)
+        try:
+            frame = self.tx.encode("BrakeCommand", {
+                "mode": "DAMP", "K_r": kc[0], "K_l": kc[1],
+                "torque_limit": self.cfg.brake.torque_max_Nm})
+            self.port.send(frame.arbitration_id, frame.data, timeout=0.05)
+        except Exception as exc:  # the brake node's own timeout applies Kc anyway
+            log.error("shutdown_send_failed", error=f"{type(exc).__name__}: {exc}")
         log.info("stopped", ticks=self.stats.ticks, overruns=self.stats.overruns,
                  replans=self.state.replans)
         if self.recorder is not None:

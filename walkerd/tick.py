@@ -58,11 +58,15 @@ class Mode(enum.Enum):
 INPUTS: dict[str, str] = {"EncoderData": "ENCODER_TIMEOUT", "HandleForce": "FORCE_TIMEOUT",
                           "BrakeStatus": "BRAKE_STATUS_TIMEOUT"}
 # A fault's reason ranks by this order when several are active at once.
-FAULT_ORDER = ("CONTROLLER_EXCEPTION", "BRAKE_FAULT", "E2E_ERROR", "OUT_OF_RANGE",
+FAULT_ORDER = ("BRAKE_FAULT", "E2E_ERROR", "OUT_OF_RANGE",
                "SENSOR_INVALID", "NON_FINITE_INPUT", "ENCODER_TIMEOUT", "FORCE_TIMEOUT",
                "BRAKE_STATUS_TIMEOUT", "BRAKE_FALLBACK")
 BRAKE_FAULT_BITS = ("fault_servo_r", "fault_servo_l", "fault_overcurrent",
                     "fault_overtemperature", "fault_undervoltage", "fault_position_sensor")
+
+# Time comparisons (staleness, fault clearing) allow for the rounding of float tick times: an
+# input exactly one timeout old is not stale yet.
+TIME_EPS = 1e-6
 
 Meter = Callable[[Callable[[], Any]], tuple[Any, float]]
 """Runs a callable and returns its result and the CPU time it took (s)."""
@@ -166,9 +170,12 @@ class TickOutput:
 
     @property
     def healthy(self) -> bool:
-        """A tick that ran as intended: no fault, no exception, within budget."""
-        return self.mode is not Mode.FAULT and self.reason not in (
-            "CONTROLLER_EXCEPTION", "REPLAN_OVER_BUDGET", "NUMERIC")
+        """The controller itself worked: no exception, no bad number, within its budget.
+
+        A FAULT caused by the inputs is the controller working as intended (it holds Kc
+        and says why): healthy, so that systemd's watchdog does not restart a daemon that
+        is handling a sensor fault (and lose its odometry)."""
+        return self.reason not in ("CONTROLLER_EXCEPTION", "REPLAN_OVER_BUDGET", "NUMERIC")
 
 
 def _check_frame(fr: Frame, max_lost: int, faults: list[str]) -> bool:
@@ -198,9 +205,13 @@ def _content_faults(name: str, sig: Mapping[str, Any], faults: list[str]) -> boo
     if name == "HandleForce" and (not sig.get("valid", 1) or sig.get("saturated")):
         faults.append("SENSOR_INVALID")
         return False
-    if name == "BrakeStatus" and any(sig.get(b) for b in BRAKE_FAULT_BITS):
-        faults.append("BRAKE_FAULT")
     return True
+
+
+def in_workspace(pose: Pose | None, cfg: WalkerConfig) -> bool:
+    """A goal walkerd accepts: finite, with ``|x|`` and ``|y|`` within ``path.workspace_m``."""
+    return (pose is not None and all(map(math.isfinite, pose))
+            and max(map(abs, pose[:2])) <= cfg.path.workspace_m)
 
 
 def _route(pose: Pose, goal: Pose, env: Env) -> GuidanceState:
@@ -219,13 +230,13 @@ def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter
 
     def take_goal(pose: Pose | None, source: str) -> None:
         nonlocal goal, route_pending
-        lim = env.cfg.path.workspace_m
-        if pose is not None and all(map(math.isfinite, pose)) and max(map(abs, pose[:2])) <= lim:
+        if in_workspace(pose, env.cfg):
             goal, route_pending = pose, True
-            events.append(("goal", {"pose": list(pose), "source": source}))
+            events.append(("goal", {"pose": list(pose), "source": source}))  # type: ignore
         else:
             events.append(("goal_rejected", {"pose": None if pose is None else list(pose),
-                                              "source": source, "workspace_m": lim}))
+                                              "source": source,
+                                              "workspace_m": env.cfg.path.workspace_m}))
 
     for c in inp.commands:
         if c.kind == "goal":
@@ -244,11 +255,21 @@ def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter
             if not (_check_frame(fr, d.max_lost_frames, faults)
                     and _content_faults(name, fr.signals, faults)):
                 continue
-            tracks[name] = Track(t, fr.signals)
             if name == "EncoderData":
                 counts = (int(fr.signals["counts_r"]), int(fr.signals["counts_l"]))
-                est = (Estimate.start(d.start_pose, counts) if est is None
-                       else est.update(counts, 1 + fr.lost, env.encoders, env.planner.params))
+                if est is None:
+                    est = Estimate.start(d.start_pose, counts)
+                elif est.wheel_speed(counts, 1 + fr.lost, env.encoders) > d.max_wheel_speed_rad_s:
+                    # A jump no wheel can make (the node restarted, its counts reset): not
+                    # motion. Take the new counts as the baseline, keep the pose, and fault.
+                    faults.append("SENSOR_INVALID")
+                    events.append(("encoder_jump", {"counts": list(counts),
+                                                    "last": list(est.counts)}))
+                    est = est.rebase(counts)
+                    continue
+                else:
+                    est = est.update(counts, 1 + fr.lost, env.encoders, env.planner.params)
+            tracks[name] = Track(t, fr.signals)
         elif name == "GoalCommand" and fr.fresh:
             take_goal((float(fr.signals["x"]), float(fr.signals["y"]),
                        float(fr.signals["theta"])), "can")
@@ -259,10 +280,12 @@ def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter
     started = all(tr.last is not None for tr in tracks.values())
     for name, why in INPUTS.items():
         last = tracks[name].last
-        if last is not None and t - last > env.timeouts[name]:
+        if last is not None and t - last > env.timeouts[name] + TIME_EPS:
             faults.append(why)
     brake = tracks["BrakeStatus"].signals
     brake_fallback = bool(brake and brake.get("fallback_active"))
+    if brake and any(brake.get(b) for b in BRAKE_FAULT_BITS):
+        faults.append("BRAKE_FAULT")   # from the last status, every tick, until it clears
     if route_pending and est is not None and goal is not None:
         route_pending = False
         try:
@@ -300,7 +323,7 @@ def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter
                    active=active)
     if s.mode is Mode.FAULT:
         since = t if s.healthy_since is None else s.healthy_since
-        if not (reset or t - since >= d.fault_clear_s):
+        if not (reset or t - since >= d.fault_clear_s - TIME_EPS):
             return out(replace(base, healthy_since=since), Mode.FAULT, s.reason, kc, math.nan)
         events.append(("fault_cleared", {"reason": s.reason,
                                          "by": "reset" if reset else "healthy"}))
@@ -320,10 +343,14 @@ def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter
         why = reason_name(cmd.reason)
         if cmd.replanned and cost > d.replan_budget_s:
             events.append(("replan_over_budget", {"cost_s": cost}))
-            base = replace(base, over_budget=base.over_budget + 1)
-            if gs.plan is None:
+            # Back off: the next attempt waits a replan period, as a successful one would.
+            base = replace(base, over_budget=base.over_budget + 1, last_replan=t)
+            if gs.plan is None or t - gs.plan_time > d.max_plan_age_s:
                 return out(base, Mode.STANDBY, "REPLAN_OVER_BUDGET", kc, math.nan, cost=cost)
-            (gs_new, cmd), _ = meter(lambda: guide(False))   # keep the last good plan
+            (gs_new, cmd), cost2 = meter(lambda: guide(False))   # keep the last good plan
+            if cmd.replanned and cost2 > d.replan_budget_s:   # (it had to plan anew: slow too)
+                return out(base, Mode.STANDBY, "REPLAN_OVER_BUDGET", kc, math.nan,
+                           cost=cost + cost2)
             why = "REPLAN_OVER_BUDGET"
         elif cmd.replanned:
             base = replace(base, replans=base.replans + 1, last_replan=t)

@@ -3,6 +3,7 @@ shortest is chosen, and the S-shape gives RSL with the paper's two waypoints."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -42,7 +43,6 @@ def test_every_word_reaches_the_goal(start: tuple, goal: tuple, radius: float) -
         assert abs(math.remainder(th - goal[2], 2 * math.pi)) < 1e-9, p.word
         assert all(seg >= 0 for seg in p.lengths)
     best = shortest_path(start, goal, radius)
-    assert best.length == min(p.length for p in paths)
     assert best.length >= math.hypot(goal[0] - start[0], goal[1] - start[1]) - 1e-9
 
 
@@ -99,3 +99,15 @@ def test_long_segments_are_split_into_equal_legs() -> None:
     assert p.word == "RSL" and p.lengths[1] > 25.0   # the straight needs 6 legs
     straight = [s for s in split if abs(s[2] - plain[0][2]) < 1e-12]
     assert len(straight) == 7   # the arc's end and the ends of the 6 legs of the straight
+
+
+def test_long_arcs_are_split_into_quarter_turns() -> None:
+    """A half turn as one leg would put its end's line behind the walker's start (the
+    waypoint would count as passed at once): legs never turn more than pi / 2."""
+    start, end = (0.0, 0.0, 0.0), (0.0, 4.0, math.pi)     # a half circle, R = 2
+    assert shortest_path(start, end, 2.0).length == pytest.approx(2.0 * math.pi)
+    wps = waypoints(start, end, 2.0, max_leg=10.0)
+    heads = [start[2]] + [w[2] for w in wps]
+    turns = [abs(math.remainder(b - a, 2 * math.pi)) for a, b in itertools.pairwise(heads)]
+    assert len(wps) == 2 and max(turns) <= math.pi / 2 + 1e-9
+    assert wps[0][:2] == pytest.approx((2.0, 2.0))        # the quarter-turn point

@@ -17,7 +17,7 @@ from walkerd.io.clock import SimClock
 from walkerd.loop import Loop
 from walkerd.sim.emulator import PlantEmulator
 from walkerd.sim.scenario import Scenario, load_scenario
-from walkerd.tick import Env, Mode, TickOutput
+from walkerd.tick import Mode, TickOutput
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -42,9 +42,8 @@ def walk(sc: Scenario, cfg: WalkerConfig, until: float, *, env_guide=None,
     """Run the daemon loop against the emulator until ``until`` (s) of simulated time."""
     proto = load()
     clock = SimClock()
-    env = Env.build(cfg, proto, guide=env_guide) if env_guide else None
     outs: list[TickOutput] = []
-    loop, emu = build_pair(sc, cfg, clock, proto, env=env, on_tick=outs.append)
+    loop, emu = build_pair(sc, cfg, clock, proto, guide=env_guide, on_tick=outs.append)
     clock.hooks.append(emu.advance_to)
     run = Run(loop, emu, clock, outs)
     pending = sorted((actions or {}).items())

@@ -181,31 +181,84 @@ def test_controller_exception_gives_kc_for_that_tick(cfg: WalkerConfig) -> None:
     assert_always_safe(run, cfg)
 
 
-def test_replan_over_budget_keeps_the_last_plan(cfg: WalkerConfig) -> None:
-    slow = 1.5 * cfg.daemon.tick_period_s   # over the budget, and over the whole tick
-    run_ref: list[Run] = []
+def slow_replans(cfg: WalkerConfig, t0: float, t1: float, cost: float, until: float) -> Run:
+    """A walk whose every Algorithm 1 run between t0 and t1 costs ``cost`` s of CPU."""
+    ref: list[Run] = []
 
     def guide(gs, t, state, F, replan, pl, path):
         out = guidance_step(gs, t, state, F, replan, pl, path)
-        if replan and T0 <= t < T0 + DUR and out[1].replanned:
-            run_ref[0].clock.charge(slow)   # this replan took 15 ms of CPU
+        if t0 <= t < t1 and out[1].replanned:
+            ref[0].clock.charge(cost)
         return out
 
-    def attach(run: Run) -> None:
-        run_ref.append(run)
+    return walk(scenario(), cfg, until=until, env_guide=guide, actions={0.0: ref.append})
 
-    run = walk(scenario(), cfg, until=11.0, env_guide=guide, actions={0.0: attach})
+
+def test_replan_over_budget_keeps_the_last_plan(cfg: WalkerConfig) -> None:
+    slow = 1.5 * cfg.daemon.tick_period_s   # over the budget, and over the whole tick
+    period = cfg.controller.replan_period_s
+    run = slow_replans(cfg, T0, T0 + 0.6, slow, until=11.0)
     over = [o for o in run.outs if o.reason == "REPLAN_OVER_BUDGET"]
-    assert len(over) >= 3 and run.loop.state.over_budget == len(over)
-    for o in over:   # the held plan's gains, not Kc
+    # Backed off: one attempt per replan period, not one per tick.
+    assert len(over) == pytest.approx(0.6 / period, abs=1) and run.loop.state.over_budget == \
+        len(over)
+    plan_t = [o.t for o in run.outs if o.replanned and o.reason == "NONE" and o.t < T0]
+    for o in over:   # the held plan's gains, not Kc, from a plan made before the slow spell
         assert o.mode is Mode.GUIDING and (o.K_r, o.K_l) != cfg.controller.Kc
+    assert run.loop.state.guidance.plan_time > T0 + 0.6   # replanning resumed afterwards
+    assert plan_t
     # Each slow replan overran the 10 ms tick by half a tick: one deadline missed each,
     # counted and skipped ahead, not queued.
     assert run.loop.stats.overruns == len(over)
     ts = [o.t for o in run.outs]
     assert all(abs(round(t / TICK) * TICK - t) < 1e-6 for t in ts)
-    assert run.first(lambda o: o.reason == "NONE", after=T0 + DUR) is not None
+    assert run.first(lambda o: o.reason == "NONE", after=T0 + 0.6) is not None
     assert_always_safe(run, cfg)
+
+
+def test_a_plan_too_old_to_hold_gives_kc(cfg: WalkerConfig) -> None:
+    """Replans over budget for longer than max_plan_age_s: the held plan ages out, Kc."""
+    run = slow_replans(cfg, T0, T0 + 3.0, 2 * cfg.daemon.replan_budget_s, until=13.0)
+    over = [o for o in run.outs if o.reason == "REPLAN_OVER_BUDGET"]
+    kc = [o for o in over if o.mode is Mode.STANDBY]
+    held = [o for o in over if o.mode is Mode.GUIDING]
+    assert held and kc
+    age = cfg.daemon.max_plan_age_s
+    # No plan is accepted in the slow spell, so the plan held was made before T0: never
+    # used past T0 + max_plan_age_s; after that every over-budget tick is Kc.
+    assert max(o.t for o in held) <= T0 + age + 1e-9
+    late = [o for o in over if o.t > T0 + age + 1e-9]
+    assert late and all(o.mode is Mode.STANDBY for o in late)
+    assert all((o.K_r, o.K_l) == cfg.controller.Kc for o in kc)
+    assert run.first(lambda o: o.reason == "NONE", after=T0 + 3.0) is not None
+    assert_always_safe(run, cfg)
+
+
+def test_a_failing_tick_gives_kc_and_the_loop_goes_on(cfg: WalkerConfig) -> None:
+    """A failure outside the controller (here the recorder's disk) costs that tick only."""
+    class FullDisk:
+        started = True
+
+        def write(self, t: float, *_: object) -> None:
+            if T0 <= t < T0 + 0.05:
+                raise OSError(28, "No space left on device")
+
+        def flush(self) -> None: ...
+        def close(self) -> None: ...
+
+    run = walk(scenario(), cfg, until=10.0,
+               actions={0.0: lambda r: setattr(r.loop, "recorder", FullDisk())})
+    assert run.loop.stats.tick_errors == 5
+    after = [o for o in run.outs if o.t >= T0 + 0.05]
+    assert after and after[0].mode is Mode.GUIDING
+    assert_always_safe(run, cfg)
+
+
+def test_status_and_heartbeat_keep_their_period(cfg: WalkerConfig) -> None:
+    """ControllerStatus and Heartbeat_PC on their own 100 ms grid: 100 each in 10 s."""
+    run = walk(scenario(), cfg, until=10.0)
+    assert run.loop.stats.ticks == 1000
+    assert run.loop.published == {"ControllerStatus": 100, "Heartbeat_PC": 100}
 
 
 def test_daemon_killed_brake_node_falls_back_to_kc(cfg: WalkerConfig) -> None:

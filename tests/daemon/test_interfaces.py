@@ -17,6 +17,7 @@ import pytest
 
 from firmware_protocol import E2ESender, load
 from walkerd.config import WalkerConfig
+from walkerd.control.guidance import step as guidance_step
 from walkerd.io.control_socket import ControlServer, parse, request
 from walkerd.io.sdnotify import Notifier
 from walkerd.sim.faults import FaultSpec
@@ -52,8 +53,9 @@ def test_notifier_is_silent_without_notify_socket() -> None:
 
 
 def test_sd_notify_ready_watchdog_status_stopping(cfg: WalkerConfig, notify_socket) -> None:
-    """READY=1 only once the first valid frames arrived (the tick leaving STARTING),
-    WATCHDOG=1 only after healthy ticks (none while in FAULT), STOPPING=1 at shutdown."""
+    """READY=1 only once the first valid frames arrived (the tick leaving STARTING);
+    WATCHDOG=1 only after healthy ticks: on while the daemon handles an input fault (FAULT,
+    Kc), off while the controller itself fails; STOPPING=1 at shutdown."""
     path, s = notify_socket
     log: list[tuple[float, list[str]]] = []
 
@@ -63,9 +65,14 @@ def test_sd_notify_ready_watchdog_status_stopping(cfg: WalkerConfig, notify_sock
     def sample(run: Run) -> None:
         log.append((run.clock.now(), received(s)))
 
+    def guide(gs, t, *a, **k):
+        if 9.0 <= t < 10.0:
+            raise RuntimeError("injected")
+        return guidance_step(gs, t, *a, **k)
+
     actions = {0.0: attach, **{round(0.05 * i, 2): sample for i in range(1, 240)}}
-    f = FaultSpec(kind="silent", node="force", start_s=5.0, duration_s=3.0)
-    run = walk(scenario(faults=(f,)), cfg, until=12.0, actions=actions)
+    f = FaultSpec(kind="silent", node="force", start_s=5.0, duration_s=2.0)
+    run = walk(scenario(faults=(f,)), cfg, until=12.0, actions=actions, env_guide=guide)
     tail = received(s)
     msgs = [(t, m) for t, ms in log for m in ms]
     ready = [t for t, m in msgs if "READY=1" in m]
@@ -74,13 +81,15 @@ def test_sd_notify_ready_watchdog_status_stopping(cfg: WalkerConfig, notify_sock
     assert ready[0] >= first_ready_tick.t
     pings = [t for t, m in msgs if m == "WATCHDOG=1"]
     assert pings and min(pings) >= ready[0]
-    gaps = [b - a for a, b in itertools.pairwise(pings)]
     fault = [o.t for o in run.outs if o.mode is Mode.FAULT]
-    assert fault
-    # No ping while faulted (from the first fault tick to the last), and pings resume.
-    assert not [t for t in pings if min(fault) + 0.06 <= t <= max(fault)]
-    assert any(t > max(fault) for t in pings)
-    assert max(gaps) > 1.0 and min(gaps) >= 0.05 - 1e-9   # every WATCHDOG_USEC / 4 at most
+    assert fault and min(fault) < 5.1 and max(fault) > 7.5
+    assert len([t for t in pings if min(fault) + 0.1 <= t <= max(fault)]) >= 30
+    failing = [o.t for o in run.outs if o.reason == "CONTROLLER_EXCEPTION"]
+    assert len(failing) == 100
+    assert not [t for t in pings if 9.0 + 0.06 <= t <= 10.0]   # one sample period of slack
+    assert any(t > 10.1 for t in pings)
+    gaps = [b - a for a, b in itertools.pairwise(pings)]
+    assert min(gaps) >= 0.05 - 1e-9   # at most every WATCHDOG_USEC / 4
     assert any("STATUS=mode FAULT" in m for _, m in msgs)
     assert any("STOPPING=1" in m for m in tail)
 

@@ -80,3 +80,31 @@ def test_recorded_run_replays_bit_identically(tmp_path: Path, cfg: WalkerConfig)
     rec.write_text("\n".join(lines) + "\n")
     n, div = first_divergence(rec)
     assert div is not None and div.index == 500
+
+
+def test_replay_reproduces_replans_over_budget(tmp_path: Path, cfg: WalkerConfig) -> None:
+    """The recorded CPU costs make replay take the same over-budget decisions, including
+    the ticks that call the meter twice (a slow replan, then the held plan)."""
+    from firmware_protocol import load
+    from walkerd.control.guidance import step as guidance_step
+    from walkerd.demo import build_pair
+    from walkerd.io.clock import SimClock
+
+    clock, proto = SimClock(), load()
+
+    def guide(gs, t, state, F, replan, pl, path):
+        out = guidance_step(gs, t, state, F, replan, pl, path)
+        if replan and out[1].replanned and int(t * 4) % 3 == 0:
+            clock.charge(0.007)   # every third replan period: over the 5 ms budget
+        return out
+
+    rec = tmp_path / "slow.jsonl"
+    loop, emu = build_pair(scenario(), cfg, clock, proto, guide=guide, record=str(rec))
+    clock.hooks.append(emu.advance_to)
+    loop.run(until=12.0)
+    loop.port.close()
+    emu.port.close()
+    assert loop.state.over_budget >= 10
+    n, div = first_divergence(rec)
+    assert div is None, div
+    assert n == loop.stats.ticks

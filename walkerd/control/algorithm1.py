@@ -139,7 +139,9 @@ def candidate_stats(traj: FlatTrajectory, s: np.ndarray, F: float, pl: Planner
         p, v, w_abs = np.where(inside, p, np.inf), np.where(inside, v, -np.inf), \
             np.where(inside, w_abs, -np.inf)
     K_r, K_l = gains(v[:, 0], w[:, 0], T_r[:, 0], T_l[:, 0], pl.params)
-    return CandidateStats(p.min(axis=1), v.max(axis=1), w_abs.max(axis=1), K_r, K_l, p[:, 0])
+    # fmin/fmax skip a NaN sample (a sample exactly at v = 0), as the paper's scalar loop does.
+    return CandidateStats(np.fmin.reduce(p, axis=1), np.fmax.reduce(v, axis=1),
+                          np.fmax.reduce(w_abs, axis=1), K_r, K_l, p[:, 0])
 
 
 def _first_false(cont: np.ndarray) -> int:
@@ -206,16 +208,6 @@ class Plan:
         u = np.minimum(u, self.trajectory.tf)
         d = scale_derivatives(self.trajectory.derivatives(u), u1, u2, u3)
         return evaluate(*d, self.F, params)
-
-    def duration(self) -> float:
-        """Time (s) the scaled plan takes to reach its end, from (19) by Newton's method."""
-        s, a, tf = self.transform.s, self.transform.alpha, self.trajectory.tf
-        t = tf / s
-        for _ in range(50):
-            e = math.exp(-t / a)
-            f = a * (1 - s) * (1 - e) + s * t - tf
-            t -= f / ((1 - s) * e + s)
-        return t
 
 
 @dataclass(frozen=True)

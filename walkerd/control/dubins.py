@@ -20,6 +20,7 @@ Word = Literal["LSL", "RSR", "LSR", "RSL", "RLR", "LRL"]
 WORDS: tuple[Word, ...] = ("LSL", "RSR", "LSR", "RSL", "RLR", "LRL")
 TWO_PI = 2.0 * math.pi
 MAX_LEGS = 10_000   # legs a segment may be split into (a bound on the route's size)
+MAX_LEG_TURN = math.pi / 2   # rad: a leg turning more could put its end's line behind its start
 
 
 class DubinsError(ValueError):
@@ -45,8 +46,8 @@ class DubinsPath:
 
     def junctions(self, min_segment: float = 1e-9, max_leg: float = math.inf) -> list[Pose]:
         """Poses at the end of every segment longer than ``min_segment`` (m), goal included;
-        a segment longer than ``max_leg`` (m) also gets poses that split it into equal legs
-        no longer than that."""
+        a segment longer than ``max_leg`` (m), or an arc turning more than a quarter turn,
+        also gets poses that split it into equal legs within both bounds."""
         pose = self.start
         out: list[Pose] = []
         for kind, seg in zip(self.word, self.lengths, strict=True):
@@ -54,6 +55,8 @@ class DubinsPath:
                 pose = _advance(pose, kind, seg, self.radius)
                 continue
             n = max(1, math.ceil(seg / max_leg - 1e-9))
+            if kind != "S":   # and no arc leg turns more than a quarter turn
+                n = max(n, math.ceil(seg / self.radius / MAX_LEG_TURN - 1e-9))
             if n > MAX_LEGS:
                 raise DubinsError(f"a {seg:.4g} m segment needs {n} legs of {max_leg} m "
                                   f"(at most {MAX_LEGS})")

@@ -126,10 +126,10 @@ def step(gs: GuidanceState, t: float, state: State, F: float, replan: bool, pl: 
         if held is not None:
             return gs, _command(held, _mode(held), gs, False)
     d = algorithm1(state, F, target, pl)
-    if d.plan is not None:
+    if d.plan is not None and d.reason is Reason.GUIDING:
         gs = replace(gs, plan=d.plan, plan_time=t, replans=gs.replans + 1)
-    elif d.reason in (Reason.LOW_FORCE, Reason.LOW_SPEED, Reason.WHEEL_SPEED):
-        gs = replace(gs, plan=None)  # a stop or a pull: the held plan no longer applies
+    else:   # Kc now (a stop, a pull, an infeasible plan): no plan to hold
+        gs = replace(gs, plan=None)
     return gs, _command(d, _mode(d), gs, d.plan is not None)
 
 
