@@ -76,12 +76,12 @@ def artifacts(request: pytest.FixtureRequest, tmp_path: Path) -> Path:
 
 
 @pytest.fixture
-def candump(vcan: str, artifacts: Path) -> Iterator[Callable[..., Candump]]:
+def candump(vcan: str, artifacts: Path, tmp_path: Path) -> Iterator[Callable[..., Candump]]:
     """Start a recorder: ``candump(name="candump.log", errors=False)``."""
     started: list[Candump] = []
 
     def start(name: str = "candump.log", errors: bool = False) -> Candump:
-        c = Candump(vcan, artifacts / name, errors)
+        c = Candump(vcan, tmp_path / name, errors, keep=artifacts / name)
         started.append(c)
         return c
 

@@ -80,11 +80,13 @@ class Candump:
     sent afterwards can be missed; :meth:`stop` drops those frames.
     """
 
-    def __init__(self, channel: str, path: Path, errors: bool = False) -> None:
+    def __init__(self, channel: str, path: Path, errors: bool = False,
+                 keep: Path | None = None) -> None:
         exe = shutil.which("candump")
         if exe is None:
             pytest.fail("candump not found (apt-get install can-utils)")
         self.path = path
+        self.keep = keep   # copied there when stopped (the log itself stays on a local disk)
         self._out = path.open("wb")
         # -L: log format "(time) link id#data"; ",#FFFFFFFF": error frames too (error mask).
         spec = f"{channel},#FFFFFFFF" if errors else channel
@@ -111,7 +113,10 @@ class Candump:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
-        self._out.close()
+        if not self._out.closed:
+            self._out.close()
+            if self.keep is not None and self.keep != self.path:
+                shutil.copyfile(self.path, self.keep)
         return [f for f in parse_candump_log(self.path.read_text())
                 if f.is_error_frame or f.can_id != SYNC_ID]
 
@@ -225,11 +230,18 @@ class Seen:
     signals: dict[str, Any]
 
 
-class BusWatch:
-    """Every frame on the link, decoded live with the protocol's Receiver (node PC)."""
+WATCHED = ("BrakeCommand", "BrakeStatus")
 
-    def __init__(self, channel: str) -> None:
-        self.bus = can.Bus(interface="socketcan", channel=channel, ignore_config=True)
+
+class BusWatch:
+    """The brake node's traffic on the link (kernel-filtered: the guest is slow), decoded
+    live with the protocol's Receiver; error frames are counted."""
+
+    def __init__(self, channel: str, names: tuple[str, ...] = WATCHED) -> None:
+        ids = [load().message(n).frame_id for n in names]
+        self.bus = can.Bus(interface="socketcan", channel=channel, ignore_config=True,
+                           can_filters=[{"can_id": i, "can_mask": 0x7FF, "extended": False}
+                                        for i in ids])
         self.rx = Receiver(load(), node="PC")
         self.seen: list[Seen] = []
         self.error_frames: list[float] = []
