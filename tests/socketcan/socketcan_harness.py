@@ -125,9 +125,12 @@ class Candump:
 
 BIN = Path(sys.executable).parent
 SLOW_GUEST = "VCAN_VM_SCRATCH" in os.environ
-"""Inside the tools/vcan-vm guest (TCG, some 30x slower than the host): a replan takes
-10-20 ms of CPU there, so the daemon ticks every 40 ms with a 35 ms replan budget instead of
-10 ms and 5 ms (still within BrakeCommand's 50 ms timeout). Everything else is production."""
+"""Inside the tools/vcan-vm guest (TCG, some 30x slower than the host) a replan takes 10-60 ms
+of CPU and a plain tick about 10 ms, so the daemon ticks every 40 ms with a 35 ms replan
+budget instead of 10 ms and 5 ms (still within BrakeCommand's 50 ms timeout), and a fault
+clears once the inputs are healthy for 0.1 s (``fault_clear_s``, instead of 1 s): a slow
+tick there now and then trips the brake node's timeout, and a latched second of Kc each
+time would stop the walk from being guided. Everything else is production."""
 
 
 def need_binaries(*names: str) -> dict[str, str]:
@@ -146,7 +149,7 @@ def write_config(path: Path, **daemon: object) -> Path:
     cfg = yaml.safe_load((REPO / "config" / "walkerd.yaml").read_text())
     settings: dict[str, object] = {"health_period_s": 1.0}
     if SLOW_GUEST:
-        settings |= {"tick_period_s": 0.04, "replan_budget_s": 0.035}
+        settings |= {"tick_period_s": 0.04, "replan_budget_s": 0.035, "fault_clear_s": 0.1}
     cfg.setdefault("daemon", {}).update(settings | daemon)
     path.write_text(yaml.safe_dump(cfg, sort_keys=False))
     return path
