@@ -9,7 +9,7 @@
 # $SCRATCH/.vcan-vm/rc. Then the guest powers off.
 #
 # /vcan-vm.conf sets: MODULES (load order), SCRATCH (host path), VCANS, ROOT_MODE (ro or
-# overlay), INIT (shell, or systemd for the --init systemd mode).
+# overlay).
 
 /bin/busybox mkdir -p /bin /sbin /usr/bin /usr/sbin /proc /sys /dev /host /lower /rw
 /bin/busybox --install -s
@@ -67,16 +67,6 @@ for v in $VCANS; do
     $IP link add dev "$v" type vcan || fail "cannot create $v"
     $IP link set up "$v" || fail "cannot bring $v up"
 done
-
-if [ "$INIT" = systemd ]; then
-    # Hand PID 1 to the host's systemd, on the overlay root (ROOT_MODE=overlay). The unit
-    # vcan-vm-command.service (written by tools/vcan-vm into the overlay) runs cmd.sh and
-    # powers the guest off.
-    umount "$R/proc" "$R/sys" "$R/dev/pts" "$R/dev/shm" "$R/dev" "$R/run" 2>/dev/null
-    echo "@@vcan-vm:begin@@"
-    exec switch_root "$R" /lib/systemd/systemd --log-target=console --log-level=warning \
-        --show-status=false
-fi
 
 echo "@@vcan-vm:begin@@"
 chroot "$R" /usr/bin/env -i /bin/sh "$SCRATCH/.vcan-vm/cmd.sh" </dev/null
