@@ -164,7 +164,14 @@ class Loop:
 
     def _tick(self, now: float) -> TickOutput:
         raw = self.port.drain()
-        self.stats.error_frames += sum(f.is_error_frame for f in raw)
+        errors = sum(f.is_error_frame for f in raw)
+        if errors:
+            self.stats.error_frames += errors
+            n = self.limit("error_frames", now)
+            if n is not None:
+                log.warning("bus_error_frames", t=now, error_frames=self.stats.error_frames,
+                            ids=sorted({f.frame_id for f in raw if f.is_error_frame}),
+                            suppressed=n)
         frames = decode_raw(self.rx, raw, now)
         if self.control is not None:
             self.control.poll(self._handle)
@@ -289,6 +296,8 @@ class Loop:
             "replans": s.replans, "replans_over_budget": s.over_budget,
             "controller_exceptions": s.exceptions,
             "ticks": self.stats.ticks, "overruns": self.stats.overruns,
+            "tick_errors": self.stats.tick_errors, "error_frames": self.stats.error_frames,
+            "send_failures": self.stats.send_failures,
             "frames": frame_counts(self.rx),
         }
 
