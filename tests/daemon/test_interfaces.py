@@ -215,3 +215,24 @@ def test_run_logs_json_and_stops_on_sigterm(tmp_path: Path, notify_socket) -> No
     msgs = received(s)
     assert not any("READY=1" in m for m in msgs)      # never saw valid frames
     assert any("STOPPING=1" in m for m in msgs)
+
+
+def test_error_frames_are_counted_logged_and_in_the_status(cfg: WalkerConfig) -> None:
+    import can
+    from structlog.testing import capture_logs
+
+    from walkerd.io.bus import open_bus
+
+    def inject(run: Run) -> None:
+        bus = open_bus("virtual", run.loop.port.bus.channel_id)
+        for _ in range(3):
+            bus.send(can.Message(arbitration_id=0x20000004, is_error_frame=True,
+                                 is_extended_id=True, data=bytes(8)))
+        bus.shutdown()
+
+    with capture_logs() as logs:
+        run = walk(scenario(), cfg, until=3.0, actions={2.0: inject})
+    st = run.loop.status()
+    assert st["error_frames"] == 3 and st["mode"] == "GUIDING"
+    warn = [e for e in logs if e["event"] == "bus_error_frames"]
+    assert len(warn) == 1 and warn[0]["error_frames"] == 3
