@@ -11,6 +11,7 @@ import socket
 import subprocess
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -96,7 +97,8 @@ def test_sd_notify_ready_watchdog_status_stopping(cfg: WalkerConfig, notify_sock
 
 def test_control_socket_goal_status_reset(tmp_path: Path, cfg: WalkerConfig) -> None:
     """A goal set at run time over the control socket is planned from the current pose and
-    reached; status reports it."""
+    reached; status reports it. Each request is answered at a set simulated time: the
+    client runs in a thread while the loop's own thread serves the socket, paused."""
     path = str(tmp_path / "ctl.sock")
     replies: dict[str, dict] = {}
 
@@ -104,27 +106,27 @@ def test_control_socket_goal_status_reset(tmp_path: Path, cfg: WalkerConfig) -> 
         run.loop.control = ControlServer(path)
         run.loop.state = run.loop.state.__class__(goal=None)   # no goal yet: standby
 
-    def ask(line: str, key: str) -> None:
-        th = threading.Thread(target=lambda: replies.__setitem__(key, request(path, line)))
-        th.start()
-        return th
+    def ask(line: str, key: str) -> Callable[[Run], None]:
+        def action(run: Run) -> None:
+            th = threading.Thread(target=lambda: replies.__setitem__(key, request(path, line)))
+            th.start()
+            while th.is_alive():
+                run.loop.control.poll(run.loop._handle)
+                th.join(timeout=0.01)
+        return action
 
-    threads = []
-    actions = {0.0: attach,
-               2.0: lambda run: threads.append(ask("status", "before")),
-               3.0: lambda run: threads.append(ask("goal 2.0 8.0 1.5707963", "goal")),
-               3.5: lambda run: threads.append(ask("status", "after")),
-               3.6: lambda run: threads.append(ask("fly away", "bad"))}
+    actions = {0.0: attach, 2.0: ask("status", "before"),
+               3.0: ask("goal 2.0 8.0 1.5707963", "goal"), 3.5: ask("status", "after"),
+               3.6: ask("fly away", "bad"), 3.7: ask("goal 5000 0 0", "far")}
     sc = scenario(goal=(2.0, 8.0, math.pi / 2))
     run = walk(sc, cfg, until=60.0, actions=actions, stop_at_rest=True)
-    for th in threads:
-        th.join(timeout=5)
     run.loop.control.close()
     assert replies["before"]["mode"] == "STANDBY" and replies["before"]["reason"] == "NO_GOAL"
     assert replies["goal"] == {"ok": True}
     assert replies["after"]["goal"] == [2.0, 8.0, 1.5707963]
     assert replies["after"]["mode"] == "GUIDING"
     assert not replies["bad"]["ok"] and "unknown request" in replies["bad"]["error"]
+    assert not replies["far"]["ok"] and "workspace" in replies["far"]["error"]
     assert run.outs[-1].mode is Mode.REACHED
     st = run.emu.state
     assert math.hypot(st.x - 2.0, st.y - 8.0) < 0.4
