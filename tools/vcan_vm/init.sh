@@ -9,7 +9,7 @@
 # $SCRATCH/.vcan-vm/rc. Then the guest powers off.
 #
 # /vcan-vm.conf sets: MODULES (load order), SCRATCH (host path), VCANS, ROOT_MODE (ro or
-# overlay).
+# overlay), KEEP (a host folder below /tmp, /var/tmp or /run to bind back in, or empty).
 
 /bin/busybox mkdir -p /bin /sbin /usr/bin /usr/sbin /proc /sys /dev /host /lower /rw
 /bin/busybox --install -s
@@ -51,10 +51,18 @@ mount -t devtmpfs devtmpfs "$R/dev"
 mkdir -p "$R/dev/pts" "$R/dev/shm" 2>/dev/null
 mount -t devpts devpts "$R/dev/pts"
 mount -t tmpfs -o mode=1777 shm "$R/dev/shm"
+if [ -n "$KEEP" ]; then
+    mkdir -p /hostview
+    mount --bind "$R" /hostview || fail "cannot keep a view of the host's root"
+fi
 for d in /tmp /var/tmp; do
     mount -t tmpfs -o mode=1777 tmp "$R$d"
 done
 mount -t tmpfs -o mode=0755 run "$R/run"
+if [ -n "$KEEP" ]; then
+    mkdir -p "$R$KEEP"
+    mount --bind "/hostview$KEEP" "$R$KEEP" || fail "cannot bind $KEEP into the guest"
+fi
 mkdir -p "$R$SCRATCH" 2>/dev/null
 mount -t 9p -o "$P9" scratch "$R$SCRATCH" || fail "cannot mount the scratch folder (9p)"
 hostname vcan-vm
