@@ -87,24 +87,30 @@ def bare_loop(seconds: float) -> dict[str, object]:
 def walkerd_loop(seconds: float, cfg, sc) -> dict[str, object]:
     proto = load()
     clock = MonotonicClock()
-    replanned: list[bool] = []
-    faults: list[str] = []
+    n_ticks = int(seconds / PERIOD) + 100
+    replanned = np.zeros(n_ticks, dtype=bool)       # preallocated: the bench must not grow
+    fault_reasons: set[str] = set()
+    counts = {"ticks": 0, "faults": 0}
 
     def on_tick(out) -> None:
-        replanned.append(out.replanned)
+        i = counts["ticks"]
+        if i < n_ticks:
+            replanned[i] = out.replanned
+        counts["ticks"] += 1
         if out.mode is Mode.FAULT:
-            faults.append(out.reason)
+            counts["faults"] += 1
+            fault_reasons.add(out.reason)
 
-    loop, emu = build_pair(sc, cfg, clock, proto, on_tick=on_tick)
-    n = int(seconds / PERIOD) + 100
-    loop.stats = LoopStats(lateness=Window(n), exec_wall=Window(n), exec_cpu=Window(n))
+    loop, emu = build_pair(sc, cfg, clock, proto, on_tick=on_tick, history=1000)
+    loop.stats = LoopStats(lateness=Window(n_ticks), exec_wall=Window(n_ticks),
+                           exec_cpu=Window(n_ticks))
     enc_id, cmd_id = proto.message("EncoderData").frame_id, proto.message("BrakeCommand").frame_id
 
     # Instrumentation (bench only): when each encoder frame left the emulator, which ones
     # the daemon drained this tick, and when the brake command computed from them left.
     sent_at: dict[bytes, float] = {}
-    order: deque[bytes] = deque(maxlen=4096)
-    latency: list[float] = []
+    order: deque[bytes] = deque(maxlen=256)        # bounded: fills within 3 s
+    latency = Window(n_ticks)
     newest: list[bytes | None] = [None]
     emu_send, d_drain, d_send = emu.port.send, loop.port.drain, loop.port.send
 
@@ -125,7 +131,7 @@ def walkerd_loop(seconds: float, cfg, sc) -> dict[str, object]:
     def send_t(frame_id: int, data: bytes, timeout: float = 0.0) -> bool:
         ok = d_send(frame_id, data, timeout)
         if frame_id == cmd_id and newest[0] is not None and newest[0] in sent_at:
-            latency.append(time.monotonic() - sent_at[newest[0]])
+            latency.add(time.monotonic() - sent_at[newest[0]])
             newest[0] = None
         return ok
 
@@ -152,21 +158,23 @@ def walkerd_loop(seconds: float, cfg, sc) -> dict[str, object]:
     cpu = st.exec_cpu.buf[: st.exec_cpu.n]
     wall = st.exec_wall.buf[: st.exec_wall.n]
     lat = st.lateness.buf[: st.lateness.n]
-    rp = np.array(replanned[: cpu.size], dtype=bool)
+    rp = replanned[: cpu.size]
     loop.port.close()
     emu.port.close()
     return {"ticks": st.ticks, "cpu_s": pct(cpu), "exec_wall_s": pct(wall),
             "lateness_s": pct(lat), "overruns": st.overruns,
             "late_over_period": float(np.mean(lat > PERIOD)),
             "cpu_p99_fraction_of_period": float(np.percentile(cpu, 99) / PERIOD),
-            "frame_to_setpoint_s": pct(latency), "replans": loop.state.replans,
+            "frame_to_setpoint_s": pct(latency.buf[: latency.n]),
+            "replans": loop.state.replans,
             "replans_over_budget": loop.state.over_budget,
             "guiding_at_end": loop.last is not None and loop.last.mode is Mode.GUIDING,
             "cpu_replan_ticks_s": pct(cpu[rp]), "ticks_replanned": int(rp.sum()),
             "cpu_p99_replan_fraction_of_period": float(np.percentile(cpu[rp], 99) / PERIOD)
             if rp.any() else math.nan,
-            "fault_ticks": len(faults), "fault_reasons": sorted(set(faults)),
-            "rss_kib": rss}
+            "fault_ticks": counts["faults"], "fault_reasons": sorted(fault_reasons),
+            "rss_kib": rss,
+            "rss_growth_after_10s_kib": rss[-1][1] - next(r for t, r in rss if t >= 9.9)}
 
 
 def main() -> None:
@@ -208,7 +216,8 @@ def main() -> None:
     print(f"ticks {wd['ticks']}, replans {wd['replans']} (over budget "
           f"{wd['replans_over_budget']}), guiding at the end: {wd['guiding_at_end']}, "
           f"ticks in FAULT {wd['fault_ticks']} {wd['fault_reasons']}")
-    print("RSS KiB over the run: " + ", ".join(f"{t:.0f}s {r}" for t, r in wd["rss_kib"]))
+    print("RSS KiB over the run: " + ", ".join(f"{t:.0f}s {r}" for t, r in wd["rss_kib"])
+          + f"; growth after 10 s: {wd['rss_growth_after_10s_kib']} KiB")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")

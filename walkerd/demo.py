@@ -62,8 +62,8 @@ def daemon_config(sc: Scenario, cfg: WalkerConfig) -> WalkerConfig:
 def build_pair(sc: Scenario, cfg: WalkerConfig, clock: Clock, proto: Protocol, *,
                channel: str | None = None, guide: GuideFn | None = None,
                record: str | None = None,
-               on_tick: Callable[[TickOutput], Any] | None = None
-               ) -> tuple[Loop, PlantEmulator]:
+               on_tick: Callable[[TickOutput], Any] | None = None,
+               history: int | None = None) -> tuple[Loop, PlantEmulator]:
     """A daemon loop and an emulator on one fresh virtual channel, the route already set.
 
     The daemon's config is :func:`daemon_config` of ``cfg`` (its odometry starts at the
@@ -79,7 +79,7 @@ def build_pair(sc: Scenario, cfg: WalkerConfig, clock: Clock, proto: Protocol, *
                 recorder=Recorder(record) if record else None)
     loop.state = dataclasses.replace(loop.state, guidance=GuidanceState.with_route(route),
                                      goal=route[-1], route_pending=False)
-    emu = PlantEmulator(pport, sc, cfg, start_time=clock.now())
+    emu = PlantEmulator(pport, sc, cfg, start_time=clock.now(), history=history)
     return loop, emu
 
 

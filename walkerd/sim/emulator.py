@@ -44,6 +44,7 @@ in this order:
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import replace
 
@@ -99,7 +100,9 @@ class PlantEmulator:
     """
 
     def __init__(self, port: CanPort, scenario: Scenario, cfg: WalkerConfig, *,
-                 start_time: float = 0.0) -> None:
+                 start_time: float = 0.0, history: int | None = None) -> None:
+        """``history``: keep only the last ``history`` trace rows and gain changes (a long
+        real-time run, whose memory must not grow); ``None`` keeps them all."""
         self.port, self.scenario, self.cfg = port, scenario, cfg
         self.start_time = float(start_time)
         self.proto = proto = load()
@@ -144,9 +147,12 @@ class PlantEmulator:
         self.reached_at: float | None = None
         self.gain_log: list[tuple[float, float, float, str]] = [
             (self.start_time, *self.applied, "timeout")]
+        if history is not None:
+            self.gain_log = deque(self.gain_log, maxlen=history)  # type: ignore[assignment]
         self.commands = 0         # fresh BrakeCommand frames received
         self._fallback_ticks = 0
-        self._rows: list[tuple[float, ...]] = []
+        self._rows: list[tuple[float, ...]] = (
+            [] if history is None else deque(maxlen=history))  # type: ignore[assignment]
 
     # -- time ----------------------------------------------------------------------------
 
