@@ -6,6 +6,7 @@ non-interactive Agg backend, so the daemon never needs it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -14,6 +15,7 @@ import numpy as np
 from walkerd.sim.simulator import SimResult
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
 
@@ -32,12 +34,7 @@ def write_plots(res: SimResult, out: Path, title: str) -> list[Path]:
         ax.plot(res.dubins_path[:, 0], res.dubins_path[:, 1], "--", color="0.5",
                 label="planned (Dubins)")
     ax.plot(tr["x"], tr["y"], "-", color="C0", label="actual")
-    wp = np.array(res.route)
-    ax.plot(wp[:-1, 0], wp[:-1, 1], "o", color="C3", label="waypoints")
-    ax.plot(wp[-1:, 0], wp[-1:, 1], "*", color="C2", markersize=12, label="goal")
-    ax.set(xlabel="x (m)", ylabel="y (m)", title=f"{title}: path", aspect="equal")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best")
+    draw_route(ax, res.route, title)
     files.append(_save(fig, out / "path.png"))
 
     fig, ax = plt.subplots(figsize=(8, 4))
@@ -59,6 +56,17 @@ def write_plots(res: SimResult, out: Path, title: str) -> list[Path]:
     axes[-1].set_xlabel("t (s)")
     files.append(_save(fig, out / "states.png"))
     return files
+
+
+def draw_route(ax: Axes, route: Sequence[Sequence[float]], title: str) -> None:
+    """Waypoints and goal on a path plot, with its axes, title, grid and legend."""
+    if len(route):
+        wp = np.asarray(route, dtype=float)
+        ax.plot(wp[:-1, 0], wp[:-1, 1], "o", color="C3", label="waypoints")
+        ax.plot(wp[-1:, 0], wp[-1:, 1], "*", color="C2", markersize=12, label="goal")
+    ax.set(xlabel="x (m)", ylabel="y (m)", title=f"{title}: path", aspect="equal")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
 
 
 def _save(fig: Figure, path: Path) -> Path:

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from walkerd.sim.plots import draw_route
 from walkerd.tuning.output import write_with
 
 
@@ -41,13 +42,7 @@ def replay_plots(rows: Sequence[Any], xy: np.ndarray, route: Sequence[Sequence[f
     fig, ax = plt.subplots(figsize=(6, 6))
     if xy.size:
         ax.plot(xy[:, 0], xy[:, 1], "-", color="C0", label="odometry (logged encoders)")
-    if route:
-        wp = np.asarray(route, dtype=float)
-        ax.plot(wp[:-1, 0], wp[:-1, 1], "o", color="C3", label="waypoints")
-        ax.plot(wp[-1:, 0], wp[-1:, 1], "*", color="C2", markersize=12, label="goal")
-    ax.set(xlabel="x (m)", ylabel="y (m)", title=f"{title}: path", aspect="equal")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best")
+    draw_route(ax, route or (), title)
     files.append(_save(fig, out / "path.png"))
 
     t = np.array([c.t for c in rows])
