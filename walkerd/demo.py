@@ -33,10 +33,9 @@ from walkerd.loop import Loop
 from walkerd.sim.emulator import PlantEmulator
 from walkerd.sim.plant import PlantState
 from walkerd.sim.scenario import Scenario
-from walkerd.sim.simulator import make_route, summarize
+from walkerd.sim.simulator import REST_SPEED, make_route, summarize
 from walkerd.tick import Env, GuideFn, Mode, TickOutput
 
-REST_SPEED = 0.005     # m/s: the walker is at rest
 _channels = itertools.count()
 
 

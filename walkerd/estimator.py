@@ -58,12 +58,11 @@ class Estimate:
         wr = self.odometry.wheel_r + enc.delta(counts[0], self.counts[0]) * k
         wl = self.odometry.wheel_l + enc.delta(counts[1], self.counts[1]) * k
         seq = self.seq + periods
-        odo = self.odometry.update(wr, wl, periods * enc.period, p)
         history = (*self.history, (seq, wr, wl))[-(enc.window + 1):]
         s0, r0, l0 = history[0]
         dt = (seq - s0) * enc.period
         v, w = body_speeds((wr - r0) / dt, (wl - l0) / dt, p) if dt > 0 else (0.0, 0.0)
-        odo = Odometry(odo.x, odo.y, odo.theta, float(v), float(w), wr, wl)
+        odo = self.odometry.update(wr, wl, periods * enc.period, p, (float(v), float(w)))
         return Estimate(odo, counts, seq, history)
 
     def state(self) -> State:

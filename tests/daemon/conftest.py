@@ -17,6 +17,7 @@ from walkerd.io.clock import SimClock
 from walkerd.loop import Loop
 from walkerd.sim.emulator import PlantEmulator
 from walkerd.sim.scenario import Scenario, load_scenario
+from walkerd.sim.simulator import REST_SPEED
 from walkerd.tick import Mode, TickOutput
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -51,7 +52,7 @@ def walk(sc: Scenario, cfg: WalkerConfig, until: float, *, env_guide=None,
     def stop() -> bool:
         while pending and clock.now() >= pending[0][0]:
             pending.pop(0)[1](run)
-        return stop_at_rest and emu.reached_at is not None and abs(emu.state.v) < 0.005 \
+        return stop_at_rest and emu.reached_at is not None and abs(emu.state.v) < REST_SPEED \
             and bool(outs) and outs[-1].mode is Mode.REACHED
 
     try:

@@ -31,16 +31,21 @@ class Odometry:
         """At rest at ``pose`` with the encoders reading ``wheel_r``, ``wheel_l`` (rad)."""
         return cls(pose[0], pose[1], pose[2], 0.0, 0.0, wheel_r, wheel_l)
 
-    def update(self, wheel_r: float, wheel_l: float, dt: float, p: WalkerParams) -> Odometry:
+    def update(self, wheel_r: float, wheel_l: float, dt: float, p: WalkerParams,
+               speeds: tuple[float, float] | None = None) -> Odometry:
         """Integrate the wheel motion since the last update (midpoint heading).
 
-        ``v`` and ``w`` are the mean speeds over ``dt`` (inverse of eq. (8)).
+        ``v`` and ``w`` are ``speeds`` if given (an estimate over a longer window), else the
+        mean speeds over ``dt`` (inverse of eq. (8)).
         """
         dr, dl = wheel_r - self.wheel_r, wheel_l - self.wheel_l
         ds = 0.5 * p.r * (dr + dl)
         dth = 0.5 * p.r * (dr - dl) / p.b
         mid = self.theta + 0.5 * dth
-        v, w = (ds / dt, dth / dt) if dt > 0 else (self.v, self.w)
+        if speeds is not None:
+            v, w = speeds
+        else:
+            v, w = (ds / dt, dth / dt) if dt > 0 else (self.v, self.w)
         return Odometry(self.x + ds * math.cos(mid), self.y + ds * math.sin(mid),
                         self.theta + dth, v, w, wheel_r, wheel_l)
 

@@ -61,12 +61,3 @@ class SimClock:
     def charge(self, dt: float) -> None:
         self._cpu += dt
         self.sleep_until(self.t + dt)
-
-
-def meter_for(clock: Clock) -> Callable[[Callable[[], Any]], tuple[Any, float]]:
-    """A meter (see :data:`walkerd.tick.Meter`) that measures CPU time on ``clock``."""
-    def meter(fn: Callable[[], Any]) -> tuple[Any, float]:
-        c0 = clock.cpu()
-        result = fn()
-        return result, clock.cpu() - c0
-    return meter
