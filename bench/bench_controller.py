@@ -25,10 +25,11 @@ from pathlib import Path
 import numpy as np
 
 from walkerd.config import load_config
-from walkerd.control.algorithm1 import Planner, algorithm1
+from walkerd.control.algorithm1 import algorithm1
 from walkerd.control.guidance import GuidanceState, step
 from walkerd.control.model import State
 from walkerd.control.reference import algorithm1_plain
+from walkerd.daemon.env import planner_for
 from walkerd.sim.scenario import load_scenario
 from walkerd.sim.simulator import simulate
 
@@ -40,7 +41,7 @@ def recorded_replans(cfg) -> list[tuple[State, float, tuple]]:
     res = simulate(load_scenario(ROOT / "scenarios/s-shape.yaml"), cfg)
     tr = res.trace
     period = cfg.controller.replan_period_s
-    pl = Planner.from_config(cfg)
+    pl = planner_for(cfg)
     gs = GuidanceState.with_route(res.route)
     out = []
     next_t = 0.0
@@ -81,7 +82,7 @@ def main() -> None:
 
     cfg = load_config(ROOT / "config/walkerd.yaml")
     cases = recorded_replans(cfg)
-    pl = Planner.from_config(cfg)
+    pl = planner_for(cfg)
     worst = dataclasses.replace(pl, v_bar=0.5 * pl.v_min)
     # Check the worst case really runs all n_max iterations.
     d = algorithm1(*cases[len(cases) // 2], worst)

@@ -4,7 +4,7 @@ Two phases in one run, each ``--seconds`` long (default 60), both with the plant
 advancing in its own thread (the same background load):
 
 1. the floor: a bare loop on absolute 10 ms deadlines of the monotonic clock, doing nothing;
-2. walkerd's :class:`~walkerd.loop.Loop` at the default 10 ms tick with a replan every tick
+2. walkerd's :class:`~walkerd.daemon.loop.Loop` at the default 10 ms tick with a replan every tick
    (``replan_period_s`` = the tick), guiding along a long route so that it replans all along.
 
 The emulator thread shares the interpreter with the loop; the GIL switch interval is set
@@ -37,12 +37,12 @@ import numpy as np
 
 from firmware_protocol import load
 from walkerd.config import load_config
-from walkerd.demo import build_pair, start_world
+from walkerd.daemon.stats import LoopStats, Window
+from walkerd.daemon.tick import Mode
 from walkerd.io.clock import MonotonicClock
-from walkerd.logsetup import silence
-from walkerd.loop import LoopStats, Window
+from walkerd.io.logsetup import silence
+from walkerd.rig.demo import build_pair, start_world
 from walkerd.sim.scenario import load_scenario
-from walkerd.tick import Mode
 
 ROOT = Path(__file__).resolve().parents[1]
 PERIOD = 0.01

@@ -8,6 +8,7 @@ from hypothesis import HealthCheck, settings
 
 from walkerd.config import WalkerConfig, load_config
 from walkerd.control.algorithm1 import Planner
+from walkerd.daemon.env import planner_for
 
 settings.register_profile("walkerd", deadline=None, derandomize=True, print_blob=True,
                           suppress_health_check=[HealthCheck.too_slow])
@@ -21,4 +22,4 @@ def cfg() -> WalkerConfig:
 
 @pytest.fixture(scope="session")
 def planner(cfg: WalkerConfig) -> Planner:
-    return Planner.from_config(cfg)
+    return planner_for(cfg)

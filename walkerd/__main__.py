@@ -2,6 +2,6 @@
 
 import sys
 
-from walkerd.commands import main
+from walkerd.cli.walkerd import main
 
 sys.exit(main())

@@ -12,13 +12,13 @@ import pytest
 
 from firmware_protocol import load
 from walkerd.config import WalkerConfig
-from walkerd.demo import build_pair
+from walkerd.daemon.loop import Loop
+from walkerd.daemon.tick import Mode, TickOutput
 from walkerd.io.clock import SimClock
-from walkerd.loop import Loop
-from walkerd.sim.emulator import PlantEmulator
+from walkerd.rig.demo import build_pair
+from walkerd.rig.emulator import PlantEmulator
 from walkerd.sim.scenario import Scenario, load_scenario
 from walkerd.sim.simulator import REST_SPEED
-from walkerd.tick import Mode, TickOutput
 
 ROOT = Path(__file__).resolve().parents[2]
 

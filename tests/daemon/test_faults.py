@@ -15,9 +15,9 @@ import pytest
 from firmware_protocol import Receiver, load
 from walkerd.config import WalkerConfig
 from walkerd.control.guidance import step as guidance_step
+from walkerd.daemon.tick import Mode
 from walkerd.io.bus import CanPort, open_bus
-from walkerd.sim.faults import FaultSpec
-from walkerd.tick import Mode
+from walkerd.rig.faults import FaultSpec
 
 from .conftest import Run, scenario, walk
 
@@ -279,7 +279,7 @@ def test_daemon_killed_brake_node_falls_back_to_kc(cfg: WalkerConfig) -> None:
 
 def test_sigterm_commands_kc_before_exit(tmp_path, cfg: WalkerConfig) -> None:
     """``walkerd run`` on a virtual bus: SIGTERM, then the last frame it sent is Kc, DAMP."""
-    from walkerd.commands import main
+    from walkerd.cli.walkerd import main
 
     channel = "walkerd-sigterm-test"
     watcher = CanPort(open_bus("virtual", channel))

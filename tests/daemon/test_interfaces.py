@@ -19,10 +19,10 @@ import pytest
 from firmware_protocol import E2ESender, load
 from walkerd.config import WalkerConfig
 from walkerd.control.guidance import step as guidance_step
+from walkerd.daemon.tick import Mode
 from walkerd.io.control_socket import ControlServer, parse, request
 from walkerd.io.sdnotify import Notifier
-from walkerd.sim.faults import FaultSpec
-from walkerd.tick import Mode
+from walkerd.rig.faults import FaultSpec
 
 from .conftest import Run, scenario, walk
 

@@ -9,7 +9,7 @@ from structlog.testing import capture_logs
 
 from walkerd.config import WalkerConfig
 from walkerd.control.guidance import step as guidance_step
-from walkerd.sim.faults import FaultSpec
+from walkerd.rig.faults import FaultSpec
 
 from .conftest import Run, scenario, walk
 

@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 
 from firmware_protocol import E2ESender, Receiver, load
 from walkerd.config import load_config
-from walkerd.tick import Command, DaemonState, Env, Mode, TickInput, step
+from walkerd.daemon.env import Env
+from walkerd.daemon.tick import Command, DaemonState, Mode, TickInput, step
 
 from .conftest import scenario, walk
 

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from walkerd.config import WalkerConfig
-from walkerd.demo import run_demo
-from walkerd.replay import first_divergence
+from walkerd.daemon.replay import first_divergence
+from walkerd.daemon.tick import Mode
+from walkerd.rig.demo import run_demo
 from walkerd.sim.simulator import simulate
-from walkerd.tick import Mode
 
 from .conftest import Run, scenario
 
@@ -87,8 +87,8 @@ def test_replay_reproduces_replans_over_budget(tmp_path: Path, cfg: WalkerConfig
     the ticks that call the meter twice (a slow replan, then the held plan)."""
     from firmware_protocol import load
     from walkerd.control.guidance import step as guidance_step
-    from walkerd.demo import build_pair
     from walkerd.io.clock import SimClock
+    from walkerd.rig.demo import build_pair
 
     clock, proto = SimClock(), load()
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from walkerd.sim.cli import main
+from walkerd.cli.walker_sim import main
 
 ROOT = Path(__file__).resolve().parents[2]
 SUMMARY_KEYS = {"reached", "final_pose", "goal_error_m", "heading_error_rad", "time_s",
@@ -75,10 +75,10 @@ def test_bad_config_is_one_clear_line(tmp_path: Path, capsys: pytest.CaptureFixt
 
 
 def test_console_script_runs_as_a_process(tmp_path: Path) -> None:
-    out = subprocess.run([sys.executable, "-m", "walkerd.sim.cli",
+    out = subprocess.run([sys.executable, "-m", "walkerd.cli.walker_sim",
                           str(ROOT / "scenarios/push-pull-push.yaml"), "--json"],
                          capture_output=True, text=True, check=True)
     assert json.loads(out.stdout)["reached"] is True
-    missing = subprocess.run([sys.executable, "-m", "walkerd.sim.cli", "nope.yaml"],
+    missing = subprocess.run([sys.executable, "-m", "walkerd.cli.walker_sim", "nope.yaml"],
                              capture_output=True, text=True)
     assert missing.returncode == 2 and "nope.yaml: cannot read file" in missing.stderr

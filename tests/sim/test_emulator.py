@@ -23,13 +23,13 @@ import numpy as np
 import pytest
 
 from firmware_protocol import E2ESender, FrameStatus, Receiver, load
+from walkerd.cli.walker_plant import main
 from walkerd.config import BrakeConfig, WalkerConfig, build
 from walkerd.control.guidance import goal_reached
-from walkerd.control.model import WalkerParams
+from walkerd.daemon.env import walker_params
 from walkerd.io.bus import CanPort, RxFrame, open_bus
-from walkerd.sim.emulator import PHASE_MS, PlantEmulator, hold_gain
+from walkerd.rig.emulator import PHASE_MS, PlantEmulator, hold_gain
 from walkerd.sim.plant import Plant, PlantState
-from walkerd.sim.plant_cli import main
 from walkerd.sim.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -121,7 +121,7 @@ def test_applied_gains_and_motion_match_the_offline_plant(ports, cfg: WalkerConf
     i1 = int(np.flatnonzero(np.isclose(row["t"], 1.0))[0])
     run(emu, pc, 2000, k_start=1001, before=cmd)
 
-    params = WalkerParams.from_config(cfg.robot)
+    params = walker_params(cfg.robot)
     F = sc.force_profile()
     ref = PlantState(*sc.start, 0.0, 0.0)
     Plant(params, min(cfg.brake.torque_max_Nm, w1["torque_limit"])).advance(
@@ -316,7 +316,7 @@ def test_user_stops_pushing_at_the_goal(ports, cfg: WalkerConfig, route: str) ->
     frames = run(emu, pc, 4000)
     # Reference: the offline plant on Kc (no commands) until the stop criterion holds.
     ref = PlantState(*sc.start, 0.0, 0.0)
-    plant = Plant(WalkerParams.from_config(cfg.robot), cfg.brake.torque_max_Nm)
+    plant = Plant(walker_params(cfg.robot), cfg.brake.torque_max_Nm)
     k = 0
     while not goal_reached(ref.x, ref.y, tuple(goal), cfg.path.goal_tolerance_m):
         plant.advance(ref, *cfg.controller.Kc, lambda _t: 12.0, k * H, 1)

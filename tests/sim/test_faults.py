@@ -19,8 +19,8 @@ import pytest
 from firmware_protocol import Frame, FrameStatus, Receiver, load
 from walkerd.config import ConfigError, WalkerConfig, build
 from walkerd.io.bus import CanPort, open_bus
-from walkerd.sim.emulator import PlantEmulator
-from walkerd.sim.faults import FaultSpec, node_messages
+from walkerd.rig.emulator import PlantEmulator
+from walkerd.rig.faults import FaultSpec, node_messages
 from walkerd.sim.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 
 from walkerd.config import WalkerConfig, load_config
-from walkerd.logsetup import silence
+from walkerd.io.logsetup import silence
+from walkerd.rig.capture import CapturedWalk, capture_walk
 from walkerd.sim.scenario import PlantSpec, Scenario, SensorSpec, load_scenario
-from walkerd.tuning.capture import CapturedWalk, capture_walk
 
 ROOT = Path(__file__).resolve().parents[2]
 TRUE_M, TRUE_I, TRUE_OFFSET = 60.0, 9.0, 1.5   # the config says 50 kg, 11.56 kg m^2, 0 N

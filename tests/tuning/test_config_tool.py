@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 import yaml
 
+from walkerd.cli.walker_config import main
 from walkerd.config import load_config
 from walkerd.io.control_socket import ControlServer
-from walkerd.tuning.config_tool import main
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from walkerd.cli.walker_identify import main
 from walkerd.config import load_config
-from walkerd.tuning.identify import main
 
 from .conftest import TRUE_I, TRUE_M, TRUE_OFFSET, Walk, drop_window
 

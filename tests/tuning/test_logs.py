@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from firmware_protocol import load
+from walkerd.io.atomic import write_text, write_with
 from walkerd.tuning.logs import LogError, find_gaps, read_log
-from walkerd.tuning.output import write_text, write_with
 from walkerd.tuning.progress import Progress
 
 from .conftest import Walk, drop_window

@@ -12,9 +12,9 @@ import can.interfaces.virtual as virtual
 import pytest
 
 from firmware_protocol import load
+from walkerd.cli.walker_monitor import main
 from walkerd.tuning.logs import read_log
-from walkerd.tuning.monitor import main
-from walkerd.tuning.monitoring import BusMonitor
+from walkerd.tuning.monitor import BusMonitor
 
 from .conftest import Walk
 

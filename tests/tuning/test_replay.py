@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 
 from firmware_protocol import MessageCodec, load
-from walkerd.tuning import reconstruct as rc
+from walkerd.cli.walker_replay import main
+from walkerd.tuning import log_replay as rc
 from walkerd.tuning.logs import read_log
-from walkerd.tuning.replay_log import main
 
 from .conftest import Walk, drop_window
 

@@ -22,7 +22,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from walkerd.config import WalkerConfig
 from walkerd.control.flatness import (
     FlatEval,
     contact_forces,
@@ -72,7 +71,8 @@ class Direction(enum.Enum):
 
 @dataclass(frozen=True)
 class Planner:
-    """The configuration compiled for the hot path (built once, then read only)."""
+    """The configuration compiled for the hot path (built once, then read only; from a config
+    by :func:`walkerd.daemon.env.planner_for`)."""
 
     params: WalkerParams
     v_bar: float
@@ -92,18 +92,6 @@ class Planner:
     rule: TfRule                # quadrature of (16)
     s_decrease: np.ndarray      # rho_d ** n, n = 1..n_max
     s_increase: np.ndarray      # rho_i ** n, n = 1..n_max
-
-    @classmethod
-    def from_config(cls, cfg: WalkerConfig) -> Planner:
-        c = cfg.controller
-        n = np.arange(1, c.n_max + 1, dtype=float)
-        window = np.linspace(0.0, c.window_s, c.window_samples)
-        return cls(params=WalkerParams.from_config(cfg.robot), v_bar=c.v_bar, w_bar=c.w_bar,
-                   F_min=c.F_min, v_min=c.v_min, Kc=c.Kc, K_max=cfg.brake.K_max,
-                   p_min=c.p_min, p_max=c.p_max, beta=c.beta, n_max=c.n_max, alpha=c.alpha,
-                   tf_grid=c.tf_grid, window=window, window_e=np.exp(-window / c.alpha),
-                   rule=TfRule.gauss_legendre(c.quadrature_nodes),
-                   s_decrease=c.rho_d ** n, s_increase=c.rho_i ** n)
 
 
 class CandidateStats(NamedTuple):

@@ -15,6 +15,7 @@ from typing import Literal
 import numpy as np
 
 from walkerd.control.model import State
+from walkerd.errors import WalkerdError
 
 Word = Literal["LSL", "RSR", "LSR", "RSL", "RLR", "LRL"]
 WORDS: tuple[Word, ...] = ("LSL", "RSR", "LSR", "RSL", "RLR", "LRL")
@@ -23,7 +24,7 @@ MAX_LEGS = 10_000   # legs a segment may be split into (a bound on the route's s
 MAX_LEG_TURN = math.pi / 2   # rad: a leg turning more could put its end's line behind its start
 
 
-class DubinsError(ValueError):
+class DubinsError(WalkerdError, ValueError):
     """No Dubins path: a non-finite pose or a non-positive radius."""
 
 

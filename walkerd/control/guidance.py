@@ -21,8 +21,8 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, replace
+from typing import Protocol
 
-from walkerd.config import PathConfig
 from walkerd.control.algorithm1 import (
     Decision,
     Plan,
@@ -35,6 +35,18 @@ from walkerd.control.algorithm1 import (
 from walkerd.control.model import State
 
 Pose = tuple[float, float, float]
+
+
+class RouteLimits(Protocol):
+    """The distances of waypoint switching and the stop criterion, m (the config's ``path``
+    section is one)."""
+
+    @property
+    def switch_distance_m(self) -> float: ...
+    @property
+    def hold_distance_m(self) -> float: ...
+    @property
+    def goal_tolerance_m(self) -> float: ...
 
 
 class Mode(enum.Enum):
@@ -89,7 +101,7 @@ def goal_reached(x: float, y: float, goal: Pose, tolerance: float) -> bool:
     return _ahead((x, y), goal) >= 0.0 or math.dist((x, y), goal[:2]) <= tolerance
 
 
-def advance(gs: GuidanceState, state: State, path: PathConfig) -> GuidanceState:
+def advance(gs: GuidanceState, state: State, path: RouteLimits) -> GuidanceState:
     """Move past every waypoint already reached; mark the goal reached (stop criterion)."""
     idx, last = gs.index, len(gs.route) - 1
     pos = (state.x, state.y)
@@ -108,7 +120,7 @@ def advance(gs: GuidanceState, state: State, path: PathConfig) -> GuidanceState:
 
 
 def step(gs: GuidanceState, t: float, state: State, F: float, replan: bool, pl: Planner,
-         path: PathConfig) -> tuple[GuidanceState, Command]:
+         path: RouteLimits) -> tuple[GuidanceState, Command]:
     """One controller step at time ``t`` (s) with the measured ``state`` and force ``F`` (N)."""
     if not gs.route:
         return gs, _command(constant(pl, Reason.NO_GOAL), Mode.DAMP, gs, False)

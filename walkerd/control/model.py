@@ -17,8 +17,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from walkerd.config import RobotConfig
-
 
 @dataclass(frozen=True)
 class WalkerParams:
@@ -28,10 +26,6 @@ class WalkerParams:
     I: float
     r: float
     b: float
-
-    @classmethod
-    def from_config(cls, c: RobotConfig) -> WalkerParams:
-        return cls(m=c.m, I=c.I, r=c.r, b=c.b)
 
 
 class State(NamedTuple):

@@ -15,11 +15,13 @@ from dataclasses import dataclass
 
 import can
 
+from walkerd.errors import WalkerdError
+
 # Never allowed: its traffic leaves the machine.
 FORBIDDEN_INTERFACES = frozenset({"udp_multicast"})
 
 
-class BusError(RuntimeError):
+class BusError(WalkerdError, RuntimeError):
     """The bus cannot be opened or used (one line, for the command line)."""
 
 

@@ -24,11 +24,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from walkerd.errors import WalkerdError
+
 MAX_REQUEST = 256
 MAX_PENDING_TICKS = 100
 
 
-class ControlError(RuntimeError):
+class ControlError(WalkerdError, RuntimeError):
     """The control socket cannot be opened or reached (one line, for the command line)."""
 
 

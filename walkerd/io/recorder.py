@@ -6,23 +6,29 @@ Line 1 is a header ``{"walkerd_recording": 1, "config": {...}, "route": [...], "
 (the route and goal the daemon starts with); then one object per tick:
 ``{"t": ..., "frames": [[id, "hex"], ...], "commands": [[kind, pose], ...], "costs": [...],
 "out": {"K_r": ..., "K_l": ..., "mode": ..., "reason": ...}}``.
+
+The records are plain data (a command is ``(kind, pose or None)``, an output a mapping): the
+daemon's tick types are turned into them and back by :mod:`walkerd.daemon.recording`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from walkerd.errors import WalkerdError
 from walkerd.io.bus import RxFrame
-from walkerd.tick import Command, TickOutput
 
 FORMAT = 1
 
+CommandRecord = tuple[str, tuple[float, ...] | None]
+"""An operator command as recorded: its kind and its pose (``None`` for none)."""
 
-class RecordingError(ValueError):
+
+class RecordingError(WalkerdError, ValueError):
     """A recording cannot be read (one line, for the command line)."""
 
 
@@ -34,23 +40,24 @@ class Recorder:
         self.fh: IO[str] = Path(path).open("w", encoding="utf-8")  # noqa: SIM115 - held open
         self.started = False
 
-    def header(self, config: Any, route: Any, goal: Any) -> None:
-        """Write the header: the configuration and the starting route and goal."""
+    def header(self, config: Mapping[str, Any], route: Sequence[Sequence[float]],
+               goal: Sequence[float] | None) -> None:
+        """Write the header: the configuration (as a mapping) and the starting route and goal."""
         self.fh.write(json.dumps({"walkerd_recording": FORMAT,
-                                  "config": dataclasses.asdict(config),
+                                  "config": config,
                                   "route": [list(w) for w in route],
                                   "goal": list(goal) if goal else None}) + "\n")
         self.started = True
 
-    def write(self, t: float, raw: list[RxFrame], commands: tuple[Command, ...],
-              costs: list[float], out: TickOutput) -> None:
+    def write(self, t: float, raw: Sequence[RxFrame], commands: Sequence[CommandRecord],
+              costs: Sequence[float], out: Mapping[str, Any]) -> None:
+        """One tick: its time (s), raw frames, commands, replan costs (s) and output."""
         self.fh.write(json.dumps({
             "t": t,
             "frames": [[f.frame_id, f.data.hex()] for f in raw],
-            "commands": [[c.kind, list(c.pose) if c.pose else None] for c in commands],
-            "costs": costs,
-            "out": {"K_r": out.K_r, "K_l": out.K_l, "mode": out.mode.value,
-                    "reason": out.reason},
+            "commands": [[kind, list(pose) if pose else None] for kind, pose in commands],
+            "costs": list(costs),
+            "out": dict(out),
         }) + "\n")
 
     def flush(self) -> None:
@@ -64,7 +71,7 @@ class Recorder:
 class RecordedTick:
     t: float
     frames: tuple[RxFrame, ...]
-    commands: tuple[Command, ...]
+    commands: tuple[CommandRecord, ...]
     costs: tuple[float, ...]
     out: dict[str, Any]
 
@@ -87,7 +94,7 @@ def read(path: str | Path) -> tuple[dict[str, Any], Iterator[RecordedTick]]:
                     yield RecordedTick(
                         float(d["t"]),
                         tuple(RxFrame(int(i), bytes.fromhex(h)) for i, h in d["frames"]),
-                        tuple(Command(k, tuple(p) if p else None) for k, p in d["commands"]),
+                        tuple((str(k), tuple(p) if p else None) for k, p in d["commands"]),
                         tuple(float(c) for c in d["costs"]), d["out"])
                 except (ValueError, KeyError, TypeError) as exc:
                     raise RecordingError(f"{path}: line {n}: {exc}") from exc

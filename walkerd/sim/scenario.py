@@ -33,7 +33,7 @@ Schema (every key optional unless said; units SI, angles in radians)::
     duration_s: 150                     # simulated time limit, s
     faults:                             # walker-plant only (walker-sim ignores them): faults
       - kind: corrupt_crc               # injected into the emulated nodes' frames; kinds
-        node: force                     # and parameters in walkerd/sim/faults.py
+        node: force                     # and parameters in walkerd/rig/faults.py
         start_s: 5.0                    # window start, s of scenario time
         duration_s: 1.0                 # window length, s (default: the rest of the run)
         every: 2                        # per-frame kinds: every k-th frame only
@@ -48,7 +48,7 @@ from pathlib import Path
 from typing import Literal
 
 from walkerd.config import ConfigError, bounded, build, read_yaml
-from walkerd.sim.faults import FaultSpec
+from walkerd.rig.faults import FaultSpec
 from walkerd.sim.force import PaperForce, PushPullPush, StepForce, TableForce
 
 Pose = tuple[float, float, float]

@@ -17,10 +17,10 @@ import numpy as np
 
 from walkerd.config import WalkerConfig
 from walkerd.control import dubins
-from walkerd.control.algorithm1 import Planner
 from walkerd.control.guidance import Command, GuidanceState, Mode, step
 from walkerd.control.model import State, WalkerParams
 from walkerd.control.odometry import Odometry
+from walkerd.daemon.env import planner_for
 from walkerd.sim.plant import Plant, PlantState
 from walkerd.sim.scenario import Scenario
 
@@ -72,7 +72,7 @@ class _User:
 def simulate(sc: Scenario, cfg: WalkerConfig) -> SimResult:
     """Run scenario ``sc`` with controller configuration ``cfg``; deterministic."""
     route, dpath = make_route(sc, cfg)
-    pl = Planner.from_config(cfg)
+    pl = planner_for(cfg)
     plant = plant_for(sc, cfg)
     model = pl.params
     period = sc.controller.period_s or cfg.controller.replan_period_s

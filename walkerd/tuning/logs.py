@@ -23,6 +23,7 @@ from typing import Any
 import can
 
 from firmware_protocol import Protocol, load
+from walkerd.errors import WalkerdError
 from walkerd.io.recorder import RecordedTick, RecordingError
 from walkerd.io.recorder import read as read_recording
 
@@ -33,7 +34,7 @@ TIME_DIGITS = 6
 representation (BLF: integer nanoseconds, truncated) gives the same times."""
 
 
-class LogError(ValueError):
+class LogError(WalkerdError, ValueError):
     """A log cannot be used (one line, for the command line)."""
 
 

@@ -1,130 +1,140 @@
-"""``walker-monitor``: a live view of the walker's bus.
+"""What ``walker-monitor`` shows: per-message counts, rates and E2E status, node heartbeats,
+walkerd's ControllerStatus, from frames fed one at a time (pure: time comes with each frame).
 
-Decoded frames per message with their rates (against the DBC period), E2E errors and lost
-frames, the nodes' heartbeats, walkerd's ControllerStatus and, with ``--walkerd-socket``, the
-daemon's own status over its control socket. ``--record FILE`` writes every frame to a CAN log
-at the same time (``.log`` candump, ``.asc``, ``.blf``; a ``.blf`` is complete only when the
-monitor stops). On a terminal the view is redrawn every ``--interval`` seconds; otherwise
-(and with ``--json``) one snapshot is printed at the end. Stops after ``--duration`` seconds,
-or on Ctrl-C.
-
-Exit codes: 0 done; 2 the bus (or the record file) could not be opened, one line on stderr.
+Rates are frames per second over the last ``window`` seconds (or since the message's first
+frame, if shorter). A node is ``alive`` while its heartbeat is younger than the heartbeat's
+DBC timeout.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
-import time
-from pathlib import Path
+from collections import Counter, deque
+from dataclasses import dataclass, field
 from typing import Any
 
-import can
+from firmware_protocol import FrameStatus, Protocol, Receiver
 
-from firmware_protocol import load
-from walkerd.io.bus import BusError, open_bus
-from walkerd.io.control_socket import ControlError, request
-from walkerd.tuning.logs import LogError, LogWriter
-from walkerd.tuning.monitoring import BusMonitor, render
-
-PROG = "walker-monitor"
-
-JSON_HELP = """--json snapshot: {t, frames, messages: {NAME: {id, count, rate_hz, nominal_hz, age_s,
-  e2e_errors, lost, statuses, signals}}, nodes: {NODE: {alive, state, age_s}}, walkerd
-  (last ControllerStatus signals), daemon_status (--walkerd-socket), e2e_errors, unknown_ids,
-  error_frames, recorded (frames written with --record)}
-"""
+E2E_ERRORS = (FrameStatus.CRC_ERROR, FrameStatus.WRONG_LENGTH, FrameStatus.OUT_OF_RANGE,
+              FrameStatus.REPEATED)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__,
-                                 epilog=JSON_HELP,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--interface", default="socketcan",
-                    help="python-can interface (default socketcan; udp_multicast is refused)")
-    ap.add_argument("--channel", default="can0", help="python-can channel (default can0)")
-    ap.add_argument("--bitrate", type=int, help="bit rate, for interfaces that set it")
-    ap.add_argument("--duration", type=float, help="stop after this many seconds")
-    ap.add_argument("--interval", type=float, default=1.0,
-                    help="redraw period, s (default 1)")
-    ap.add_argument("--record", type=Path, metavar="FILE",
-                    help="also write every frame to this CAN log")
-    ap.add_argument("--walkerd-socket", metavar="PATH",
-                    help="also show the daemon's status from its control socket")
-    ap.add_argument("--json", action="store_true", help="print one JSON snapshot at the end")
-    return ap
+@dataclass
+class _Msg:
+    times: deque[float] = field(default_factory=deque)
+    first: float | None = None
+    last: float | None = None
+    count: int = 0
+    statuses: Counter[str] = field(default_factory=Counter)
+    signals: dict[str, Any] = field(default_factory=dict)
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    proto = load()
-    try:
-        bus = open_bus(args.interface, args.channel, bitrate=args.bitrate)
-    except BusError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 2
-    try:
-        writer = LogWriter(args.record, channel=args.channel) if args.record else None
-    except LogError as exc:
-        bus.shutdown()
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 2
-    mon = BusMonitor(proto)
-    live = sys.stdout.isatty() and not args.json
-    t_end = time.monotonic() + args.duration if args.duration is not None else None
-    next_draw = time.monotonic() + args.interval
-    daemon: Any = None
-    try:
-        while t_end is None or time.monotonic() < t_end:
-            try:
-                msg = bus.recv(timeout=0.05)
-            except (can.CanError, OSError) as exc:
-                print(f"{PROG}: bus error: {exc}", file=sys.stderr)
-                msg = None
-                time.sleep(0.05)
-            if msg is not None:
-                mon.feed(msg.timestamp, msg.arbitration_id, bytes(msg.data),
-                         msg.is_extended_id, msg.is_error_frame)
-                if writer is not None:
-                    writer.write(msg.timestamp, msg.arbitration_id, bytes(msg.data),
-                                 msg.is_extended_id, msg.is_error_frame)
-            if time.monotonic() >= next_draw:
-                next_draw += args.interval
-                daemon = _daemon(args.walkerd_socket)
-                if live:
-                    snap = mon.snapshot(time.time())
-                    snap["daemon_status"] = daemon
-                    sys.stdout.write("\x1b[H\x1b[2J" + render(snap) + "\n")
-                    sys.stdout.flush()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        bus.shutdown()
-        if writer is not None:
-            writer.close()
-    if args.walkerd_socket:
-        daemon = _daemon(args.walkerd_socket)
-    snap = mon.snapshot(time.time())
-    snap["daemon_status"] = daemon
-    snap["recorded"] = writer.count if writer is not None else None
-    if args.json:
-        print(json.dumps(snap, default=str))
-    else:
-        print(render(snap))
-        if writer is not None:
-            print(f"recorded {writer.count} frames to {args.record}")
-    return 0
+class BusMonitor:
+    """Feed every frame (:meth:`feed`); :meth:`snapshot` at any time."""
+
+    def __init__(self, proto: Protocol, window: float = 1.0) -> None:
+        self.proto = proto
+        self.rx = Receiver(proto, node="PC")
+        self.window = window
+        self.msgs: dict[str, _Msg] = {m.name: _Msg() for m in proto.messages}
+        self.unknown: Counter[int] = Counter()
+        self.error_frames = 0
+        self.frames = 0
+        self._enums = {(m.name, s.name): s.choices for m in proto.messages for s in m.signals
+                       if s.choices}
+
+    def feed(self, t: float, frame_id: int, data: bytes, is_extended_id: bool = False,
+             is_error_frame: bool = False) -> None:
+        self.frames += 1
+        if is_error_frame:
+            self.error_frames += 1
+            return
+        fr = self.rx.decode(frame_id, data, timestamp=t, is_extended_id=is_extended_id)
+        if fr.name is None:
+            self.unknown[frame_id] += 1
+            return
+        m = self.msgs[fr.name]
+        m.count += 1
+        m.statuses[fr.status.value] += 1
+        m.first = t if m.first is None else m.first
+        m.last = t
+        m.times.append(t)
+        while m.times and m.times[0] < t - self.window:
+            m.times.popleft()
+        if fr.fresh:
+            m.signals = {k: self._enums.get((fr.name, k), {}).get(v, v)
+                         if isinstance(v, int) else v for k, v in fr.signals.items()}
+
+    def rate(self, name: str, now: float) -> float:
+        m = self.msgs[name]
+        if m.first is None:
+            return 0.0
+        recent = [x for x in m.times if x >= now - self.window]
+        span = min(self.window, max(now - m.first, 1e-9))
+        return len(recent) / span
+
+    def snapshot(self, now: float) -> dict[str, Any]:
+        stats = self.rx.stats()
+        messages = {}
+        for mdef in self.proto.messages:
+            m = self.msgs[mdef.name]
+            if not m.count:
+                continue
+            period = mdef.cycle_time
+            messages[mdef.name] = {
+                "id": f"0x{mdef.frame_id:03X}", "count": m.count,
+                "rate_hz": self.rate(mdef.name, now),
+                "nominal_hz": 1.0 / period if period else None,
+                "age_s": now - m.last if m.last is not None else None,
+                "e2e_errors": sum(m.statuses[s.value] for s in E2E_ERRORS),
+                "lost": stats[mdef.name].lost, "statuses": dict(m.statuses),
+                "signals": m.signals,
+            }
+        nodes = {}
+        for mdef in self.proto.messages:
+            if not mdef.name.startswith("Heartbeat_"):
+                continue
+            m = self.msgs[mdef.name]
+            age = now - m.last if m.last is not None else None
+            nodes[mdef.name.removeprefix("Heartbeat_")] = {
+                "alive": age is not None and age <= (mdef.timeout or 0.3),
+                "state": m.signals.get("state"), "age_s": age}
+        cs = self.msgs["ControllerStatus"].signals
+        return {"t": now, "frames": self.frames, "messages": messages, "nodes": nodes,
+                "walkerd": dict(cs) if cs else None,
+                "e2e_errors": sum(v["e2e_errors"] for v in messages.values()),
+                "unknown_ids": {f"0x{i:03X}": n for i, n in sorted(self.unknown.items())},
+                "error_frames": self.error_frames}
 
 
-def _daemon(path: str | None) -> Any:
-    if not path:
-        return None
-    try:
-        return request(path, "status", timeout=0.2)
-    except ControlError as exc:
-        return {"error": str(exc)}
+def render(snap: dict[str, Any]) -> str:
+    """The snapshot as a text screen."""
+    lines = [f"{'message':<20} {'id':>5} {'count':>7} {'rate':>7} {'nominal':>7} "
+             f"{'e2e err':>7} {'lost':>5}  last values"]
+    for name, m in snap["messages"].items():
+        sig = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                        for k, v in m["signals"].items()
+                        if not k.startswith(("fault_", "e2e_")))
+        nominal = f"{m['nominal_hz']:.0f}" if m["nominal_hz"] else "event"
+        lines.append(f"{name:<20} {m['id']:>5} {m['count']:>7} {m['rate_hz']:>7.1f} "
+                     f"{nominal:>7} {m['e2e_errors']:>7} {m['lost']:>5}  {sig[:70]}")
+    lines.append("nodes: " + "  ".join(
+        f"{n} {'alive' if v['alive'] else 'SILENT'}"
+        + (f" ({v['state']})" if v["state"] else "") for n, v in snap["nodes"].items()))
+    w = snap["walkerd"]
+    lines.append("walkerd: " + ("no ControllerStatus seen" if not w else
+                                f"mode {w.get('mode')}, reason {w.get('fallback_reason')}, "
+                                f"passive index {w.get('passive_index')}, waypoint "
+                                f"{w.get('waypoint_index')}"))
+    if snap.get("daemon_status"):
+        lines.append(f"walkerd status (socket): {json_short(snap['daemon_status'])}")
+    lines.append(f"frames {snap['frames']}, E2E errors {snap['e2e_errors']}, error frames "
+                 f"{snap['error_frames']}, unknown ids {snap['unknown_ids'] or 'none'}")
+    return "\n".join(lines)
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+def json_short(d: Any) -> str:
+    if isinstance(d, dict):
+        keep = {k: d[k] for k in ("mode", "reason", "K", "pose", "goal", "ticks", "overruns",
+                                  "error") if k in d}
+        return ", ".join(f"{k}={v}" for k, v in keep.items())
+    return str(d)

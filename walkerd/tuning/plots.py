@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from walkerd.io.atomic import write_with
 from walkerd.sim.plots import draw_route
-from walkerd.tuning.output import write_with
 
 
 def _plt() -> Any:

@@ -31,15 +31,15 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from firmware_protocol import Frame, FrameStatus, Protocol
+from firmware_protocol import Frame, FrameStatus
 from walkerd.config import WalkerConfig
 from walkerd.control import dubins
-from walkerd.control.algorithm1 import Planner, Reason
+from walkerd.control.algorithm1 import Reason
+from walkerd.control.estimator import Estimate
 from walkerd.control.guidance import Command as GuidanceCommand
 from walkerd.control.guidance import GuidanceState
 from walkerd.control.guidance import Mode as GuidanceMode
-from walkerd.control.guidance import step as guidance_step
-from walkerd.estimator import Encoders, Estimate
+from walkerd.daemon.env import INPUTS, Env
 
 Pose = tuple[float, float, float]
 
@@ -54,9 +54,6 @@ class Mode(enum.Enum):
     FAULT = "FAULT"
 
 
-# Inputs watched for freshness, and the reason each gives when stale.
-INPUTS: dict[str, str] = {"EncoderData": "ENCODER_TIMEOUT", "HandleForce": "FORCE_TIMEOUT",
-                          "BrakeStatus": "BRAKE_STATUS_TIMEOUT"}
 # A fault's reason ranks by this order when several are active at once.
 FAULT_ORDER = ("BRAKE_FAULT", "E2E_ERROR", "OUT_OF_RANGE",
                "SENSOR_INVALID", "NON_FINITE_INPUT", "ENCODER_TIMEOUT", "FORCE_TIMEOUT",
@@ -71,35 +68,9 @@ TIME_EPS = 1e-6
 Meter = Callable[[Callable[[], Any]], tuple[Any, float]]
 """Runs a callable and returns its result and the CPU time it took (s)."""
 
-GuideFn = Callable[..., tuple[GuidanceState, GuidanceCommand]]
-
-
 def reason_name(r: Reason) -> str:
     """The DBC name of a guidance reason (``GUIDING`` is ``NONE``: nothing to explain)."""
     return "NONE" if r is Reason.GUIDING else r.name
-
-
-@dataclass(frozen=True)
-class Env:
-    """What a tick needs besides its state and input: fixed by config and protocol."""
-
-    cfg: WalkerConfig
-    planner: Planner
-    encoders: Encoders
-    timeouts: Mapping[str, float]
-    guide: GuideFn = guidance_step
-
-    @classmethod
-    def build(cls, cfg: WalkerConfig, proto: Protocol, guide: GuideFn = guidance_step) -> Env:
-        enc = proto.message("EncoderData")
-        counts = enc.signal("counts_r")
-        return cls(cfg=cfg, planner=Planner.from_config(cfg),
-                   encoders=Encoders(counts_per_rev=int(counts.attributes["CountsPerRev"]),
-                                     period=float(enc.cycle_time),
-                                     window=cfg.daemon.speed_window_frames,
-                                     delta=counts.delta),
-                   timeouts={n: float(proto.message(n).timeout) for n in INPUTS},
-                   guide=guide)
 
 
 @dataclass(frozen=True)

@@ -24,9 +24,9 @@ from pathlib import Path
 from typing import Any
 
 from walkerd.config import ConfigError, DaemonConfig, WalkerConfig, load_config
+from walkerd.io.atomic import write_text
 from walkerd.io.control_socket import ControlError, request
-from walkerd.tuning import configs
-from walkerd.tuning.output import write_text
+from walkerd import config as wconfig
 
 PROG = "walker-config"
 DEFAULT_SOCKET = DaemonConfig().control_socket
@@ -36,7 +36,7 @@ def running(socket: str) -> WalkerConfig:
     reply = request(socket, "config")
     if not reply.get("ok") or "config" not in reply:
         raise ControlError(f"walkerd at {socket} gave no config: {reply.get('error')}")
-    return configs.from_dict(reply["config"], f"running daemon at {socket}")
+    return wconfig.from_dict(reply["config"], f"running daemon at {socket}")
 
 
 def _load(spec: str, socket: str) -> WalkerConfig:
@@ -84,9 +84,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def _print_cfg(cfg: WalkerConfig, as_json: bool, header: str) -> None:
     if as_json:
-        print(json.dumps(configs.as_dict(cfg)))
+        print(json.dumps(wconfig.as_dict(cfg)))
     else:
-        sys.stdout.write(configs.to_yaml(cfg, header))
+        sys.stdout.write(wconfig.to_yaml(cfg, header))
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -114,7 +114,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.cmd == "diff":
         a = _load(args.a, args.socket)
         b = _load(args.b, args.socket) if args.b else load_config(None)
-        d = configs.diff(a, b)
+        d = wconfig.diff(a, b)
         if args.json:
             print(json.dumps([list(x) for x in d]))
         else:
@@ -130,10 +130,10 @@ def _run(args: argparse.Namespace) -> int:
         key, sep, value = s.partition("=")
         if not sep:
             raise ConfigError("--set", s, "expected KEY=VALUE")
-        changes[key.strip()] = configs.parse_value(value)
-    cfg = configs.override(cfg, changes, "--set")
+        changes[key.strip()] = wconfig.parse_value(value)
+    cfg = wconfig.override(cfg, changes, "--set")
     try:
-        write_text(args.out, configs.to_yaml(cfg, f"written by walker-config from "
+        write_text(args.out, wconfig.to_yaml(cfg, f"written by walker-config from "
                                              f"{args.src or '<defaults>'}"))
     except OSError as exc:
         print(f"{PROG}: {args.out}: cannot write: {exc.strerror or exc}", file=sys.stderr)

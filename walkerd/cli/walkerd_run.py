@@ -16,13 +16,13 @@ import structlog
 
 from firmware_protocol import load
 from walkerd.config import ConfigError, load_config, validate
+from walkerd.daemon.loop import Loop
 from walkerd.io.bus import BusError, open_port
 from walkerd.io.clock import MonotonicClock
 from walkerd.io.control_socket import ControlError, ControlServer
+from walkerd.io.logsetup import configure
 from walkerd.io.recorder import Recorder
 from walkerd.io.sdnotify import Notifier
-from walkerd.logsetup import configure
-from walkerd.loop import Loop
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:

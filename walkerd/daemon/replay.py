@@ -2,12 +2,11 @@
 
 The recording holds each tick's time, raw frames, operator commands and the replan costs
 measured then; replay decodes the frames with a fresh :class:`firmware_protocol.Receiver`
-(deterministic), feeds the recorded costs to the meter, and runs :func:`walkerd.tick.step`.
+(deterministic), feeds the recorded costs to the meter, and runs :func:`walkerd.daemon.tick.step`.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -16,9 +15,11 @@ from typing import Any
 from firmware_protocol import Receiver, load
 from walkerd.config import WalkerConfig, build, validate
 from walkerd.control.guidance import GuidanceState
+from walkerd.daemon.env import Env
+from walkerd.daemon.recording import command_of, output_record, same_output
+from walkerd.daemon.tick import DaemonState, TickInput, TickOutput, step
+from walkerd.io.frames import decode_raw
 from walkerd.io.recorder import RecordedTick, RecordingError, read
-from walkerd.loop import decode_raw
-from walkerd.tick import DaemonState, Env, TickInput, TickOutput, step
 
 
 @dataclass(frozen=True)
@@ -29,10 +30,6 @@ class Divergence:
     t: float
     recorded: dict[str, Any]
     replayed: dict[str, Any]
-
-
-def _same(a: float, b: float) -> bool:
-    return a == b or (math.isnan(a) and math.isnan(b))
 
 
 def replay(path: str | Path) -> Iterator[tuple[RecordedTick, TickOutput]]:
@@ -57,7 +54,7 @@ def replay(path: str | Path) -> Iterator[tuple[RecordedTick, TickOutput]]:
             return fn(), next(costs, 0.0)
 
         state, out = step(state, TickInput(rec.t, decode_raw(rx, list(rec.frames), rec.t),
-                                           rec.commands), env, meter)
+                                           tuple(map(command_of, rec.commands))), env, meter)
         yield rec, out
 
 
@@ -65,9 +62,6 @@ def first_divergence(path: str | Path) -> tuple[int, Divergence | None]:
     """Ticks replayed, and the first divergence from the recording (``None``: identical)."""
     n = 0
     for n, (rec, out) in enumerate(replay(path), start=1):
-        got = {"K_r": out.K_r, "K_l": out.K_l, "mode": out.mode.value, "reason": out.reason}
-        want = rec.out
-        if not (_same(got["K_r"], want["K_r"]) and _same(got["K_l"], want["K_l"])
-                and got["mode"] == want["mode"] and got["reason"] == want["reason"]):
-            return n, Divergence(n - 1, rec.t, want, got)
+        if not same_output(rec.out, out):
+            return n, Divergence(n - 1, rec.t, rec.out, output_record(out))
     return n, None

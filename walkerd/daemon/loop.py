@@ -1,7 +1,7 @@
 """The real-time loop: the only place time advances.
 
 Each tick, on absolute deadlines of a monotonic clock: drain every received frame, decode
-and classify it (E2E), read operator commands, run the pure :func:`walkerd.tick.step`,
+and classify it (E2E), read operator commands, run the pure :func:`walkerd.daemon.tick.step`,
 write the brake command, publish status and heartbeat when due, notify systemd, record.
 A tick that misses its deadline is counted, logged (rate-limited) and skipped ahead, never
 queued up. The clock and the bus are injected: a monotonic clock and SocketCAN in
@@ -13,90 +13,37 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 import structlog
 
 from firmware_protocol import E2ESender, FrameStatus, Protocol, Receiver
 from walkerd.config import WalkerConfig
-from walkerd.io.bus import CanPort, RxFrame
-from walkerd.io.clock import Clock
-from walkerd.io.control_socket import ControlServer, Request
-from walkerd.io.recorder import Recorder
-from walkerd.io.sdnotify import Notifier
-from walkerd.tick import (
+from walkerd.daemon.env import Env
+from walkerd.daemon.recording import command_record, output_record
+from walkerd.daemon.stats import LoopStats, RateLimit
+from walkerd.daemon.tick import (
     TIME_EPS,
     Command,
     DaemonState,
-    Env,
     Mode,
     TickInput,
     TickOutput,
     in_workspace,
     step,
 )
+from walkerd.io.bus import CanPort
+from walkerd.io.clock import Clock
+from walkerd.io.control_socket import ControlServer, Request
+from walkerd.io.frames import decode_raw, frame_counts
+from walkerd.io.recorder import Recorder
+from walkerd.io.sdnotify import Notifier
 
 log = structlog.get_logger("walkerd")
 
 WARN_EVERY_S = 5.0     # rate limit of repeated warnings (overruns, bus errors)
 
 
-class Window:
-    """A fixed-size ring of floats (no growth over a run) with percentiles."""
-
-    def __init__(self, n: int) -> None:
-        self.buf = np.zeros(n)
-        self.n = 0
-        self.i = 0
-
-    def add(self, x: float) -> None:
-        self.buf[self.i] = x
-        self.i = (self.i + 1) % self.buf.size
-        self.n = min(self.n + 1, self.buf.size)
-
-    def stats(self) -> dict[str, float]:
-        if not self.n:
-            return {"p50": math.nan, "p99": math.nan, "max": math.nan}
-        a = self.buf[: self.n]
-        p50, p99 = np.percentile(a, [50, 99])
-        return {"p50": float(p50), "p99": float(p99), "max": float(a.max())}
-
-    def clear(self) -> None:
-        self.n = self.i = 0
-
-
-@dataclass
-class LoopStats:
-    """Counters of the whole run, and windows since the last health line."""
-
-    ticks: int = 0
-    tick_errors: int = 0
-    overruns: int = 0
-    late_ticks: int = 0
-    error_frames: int = 0
-    send_failures: int = 0
-    lateness: Window = field(default_factory=lambda: Window(4096))
-    exec_wall: Window = field(default_factory=lambda: Window(4096))
-    exec_cpu: Window = field(default_factory=lambda: Window(4096))
-
-
-class RateLimit:
-    """At most one event per ``every`` seconds per key; counts the suppressed ones."""
-
-    def __init__(self, every: float) -> None:
-        self.every = every
-        self.last: dict[str, float] = {}
-        self.suppressed: dict[str, int] = {}
-
-    def __call__(self, key: str, now: float) -> int | None:
-        """``None`` to stay quiet, else the number suppressed since the last one."""
-        if now - self.last.get(key, -math.inf) < self.every:
-            self.suppressed[key] = self.suppressed.get(key, 0) + 1
-            return None
-        self.last[key] = now
-        return self.suppressed.pop(key, 0)
 
 
 class Loop:
@@ -182,8 +129,9 @@ class Loop:
         self._send_brake(out)
         self._publish(now, out)
         if self.recorder is not None:
-            self.recorder.write(now, [f for f in raw if not f.is_error_frame], commands,
-                                self._costs, out)
+            self.recorder.write(now, [f for f in raw if not f.is_error_frame],
+                                [command_record(c) for c in commands], self._costs,
+                                output_record(out))
         self._notify(now, out)
         self._log_events(out)
         self.last = out
@@ -355,7 +303,8 @@ class Loop:
         """Tick until ``stop()`` is true or the clock reaches ``until``; then shut down."""
         t0 = self.clock.now()
         if self.recorder is not None and not self.recorder.started:
-            self.recorder.header(self.cfg, self.state.guidance.route, self.state.goal)
+            self.recorder.header(dataclasses.asdict(self.cfg), self.state.guidance.route,
+                                 self.state.goal)
         self._health_t0 = t0
         self._next_health = t0 + self.cfg.daemon.health_period_s
         k = 0
@@ -385,17 +334,3 @@ class Loop:
                  replans=self.state.replans)
         if self.recorder is not None:
             self.recorder.close()
-
-
-def frame_counts(rx: Receiver) -> dict[str, dict[str, int]]:
-    """Frames per message and status since start, frames lost, and unknown ids."""
-    out = {m.name: {**{st.name.lower(): n for st, n in m.counts.items() if n}, "lost": m.lost}
-           for m in rx.stats().values()}
-    out["unknown_id"] = {"received": rx.unknown}
-    return out
-
-
-def decode_raw(rx: Receiver, raw: list[RxFrame], t: float) -> tuple:
-    """Decode raw frames (error frames left out) at time ``t``: the loop and replay."""
-    return tuple(rx.decode(f.frame_id, f.data, timestamp=t, is_extended_id=f.is_extended_id)
-                 for f in raw if not f.is_error_frame)

@@ -10,7 +10,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from walkerd.commands import check_config, control, demo, replay, run
+from walkerd.cli import (
+    walkerd_check_config,
+    walkerd_control,
+    walkerd_demo,
+    walkerd_replay,
+    walkerd_run,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -18,7 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
         "Controller daemon of a passive walk-assist robot: braking gains by differential "
         "flatness, over CAN."))
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for mod in (run, demo, check_config, control, replay):
+    for mod in (walkerd_run, walkerd_demo, walkerd_check_config, walkerd_control, walkerd_replay):
         mod.add_subparser(sub)
     return ap
 

@@ -1,7 +1,7 @@
 """Running the controller offline on a log's inputs and comparing with what was sent.
 
-**Tick recordings** hold each tick's exact inputs: they go through :func:`walkerd.replay.replay`
-and must come out bit-identical (gains compared as floats, mode and reason as names).
+**Tick recordings** hold each tick's exact inputs: they go through
+:func:`walkerd.daemon.replay.replay` and must come out bit-identical (gains compared as floats, mode and reason as names).
 
 **CAN logs** do not say which frame landed in which tick, so the ticks are reconstructed:
 the PC sends one ``BrakeCommand`` per tick, right after the tick's step, so tick ``k`` is
@@ -29,7 +29,6 @@ sent ones. Limits, stated plainly:
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from typing import Any
@@ -39,10 +38,12 @@ import numpy as np
 from firmware_protocol import MessageCodec, Protocol, Receiver
 from walkerd.config import WalkerConfig, build, validate
 from walkerd.control.guidance import GuidanceState
+from walkerd.daemon.env import Env
+from walkerd.daemon.recording import same_output
+from walkerd.daemon.replay import replay as replay_recording
+from walkerd.daemon.tick import DaemonState, TickInput, TickOutput, step
 from walkerd.io.bus import RxFrame
-from walkerd.loop import decode_raw
-from walkerd.replay import replay as replay_recording
-from walkerd.tick import DaemonState, Env, TickInput, TickOutput, step
+from walkerd.io.frames import decode_raw
 from walkerd.tuning.logs import BusLog, LogError
 
 Pose = tuple[float, float, float]
@@ -128,7 +129,7 @@ def initial_state(cfg: WalkerConfig, route: tuple[Pose, ...] | None, goal: Pose 
 
 def replay_can(ticks: list[LogTick], cfg: WalkerConfig, proto: Protocol,
                state: DaemonState) -> Iterator[Compared]:
-    """Run :func:`walkerd.tick.step` on each reconstructed tick (replan cost 0)."""
+    """Run :func:`walkerd.daemon.tick.step` on each reconstructed tick (replan cost 0)."""
     env = Env.build(cfg, proto)
     rx = Receiver(proto, node="PC")
     codec = MessageCodec(proto.message("BrakeCommand"))
@@ -151,12 +152,11 @@ def replay_can(ticks: list[LogTick], cfg: WalkerConfig, proto: Protocol,
 
 
 def replay_rec(log: BusLog) -> Iterator[Compared]:
-    """A tick recording through :func:`walkerd.replay.replay`: agreement is bit for bit."""
+    """A tick recording through :func:`walkerd.daemon.replay.replay`: agreement is bit for bit."""
     try:
         for rec, out in replay_recording(log.path):
             want = rec.out
-            same = (_same(out.K_r, want["K_r"]) and _same(out.K_l, want["K_l"])
-                    and out.mode.value == want["mode"] and out.reason == want["reason"])
+            same = same_output(want, out)
             yield Compared(rec.t, "GUIDE" if want["mode"] == "GUIDING" else "DAMP",
                            (float(want["K_r"]), float(want["K_l"])), out,
                            (out.K_r, out.K_l), want["mode"], same)
@@ -170,10 +170,6 @@ def config_of_recording(log: BusLog) -> WalkerConfig:
         return validate(build(WalkerConfig, log.header["config"], log.path), log.path)
     except KeyError as exc:
         raise LogError(f"{log.path}: header has no {exc}") from exc
-
-
-def _same(a: float, b: float) -> bool:
-    return a == b or (math.isnan(a) and math.isnan(b))
 
 
 def is_shutdown(c: Compared, cfg: WalkerConfig) -> bool:

@@ -30,7 +30,7 @@ in this order:
    once met (:attr:`reached_at`) the user stops pushing for good.
 4. *Nodes, transmit.* Each node's cyclic messages go out at their DBC cycle times with a
    fixed phase (:data:`PHASE_MS`, ms after each period start), through the fault injector
-   (:mod:`walkerd.sim.faults`). ``EncoderData``: ``floor(angle / 2 pi * CountsPerRev)`` of
+   (:mod:`walkerd.rig.faults`). ``EncoderData``: ``floor(angle / 2 pi * CountsPerRev)`` of
    the accumulated wheel angles (slip included), wrapped to int24 (the DBC's
    ``CountsPerRev``, not the scenario's ``encoder_cpr``, which is walker-sim's).
    ``HandleForce``: the user's force plus ``force_bias_N`` plus Gaussian noise
@@ -54,7 +54,7 @@ from firmware_protocol import FrameStatus, Receiver, load
 from walkerd.config import WalkerConfig
 from walkerd.control.guidance import goal_reached
 from walkerd.io.bus import CanPort
-from walkerd.sim.faults import Transmitter, node_messages
+from walkerd.rig.faults import Transmitter, node_messages
 from walkerd.sim.plant import Plant, PlantState
 from walkerd.sim.scenario import Scenario
 from walkerd.sim.simulator import plant_for

@@ -1,6 +1,6 @@
 """``walker-plant``: the walker and its encoder, force and brake nodes on a CAN bus.
 
-Runs :class:`~walkerd.sim.emulator.PlantEmulator` for a scenario: in real time against the
+Runs :class:`~walkerd.rig.emulator.PlantEmulator` for a scenario: in real time against the
 monotonic clock (``advance_to(now)`` about every millisecond), or with ``--no-realtime`` as
 fast as the CPU allows (emulated time only, for smoke runs). Stops after ``--duration``
 seconds (default: the scenario's ``duration_s``) or on SIGTERM / SIGINT, then prints one
@@ -25,7 +25,7 @@ from types import FrameType
 from firmware_protocol import load
 from walkerd.config import ConfigError, load_config
 from walkerd.io.bus import BusError, CanPort, open_bus
-from walkerd.sim.emulator import PlantEmulator
+from walkerd.rig.emulator import PlantEmulator
 from walkerd.sim.scenario import load_scenario
 
 TICK_S = 1e-3
@@ -48,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--bus-channel", required=True, help="bus channel, e.g. vcan0")
     ap.add_argument("--scenario", required=True, type=Path,
                     help="scenario YAML (schema: walkerd/sim/scenario.py, faults: "
-                         "walkerd/sim/faults.py)")
+                         "walkerd/rig/faults.py)")
     ap.add_argument("--config", type=Path, default=None,
                     help="walkerd config YAML (default: built-in Section V values)")
     ap.add_argument("--duration", type=float, default=None,

@@ -18,13 +18,13 @@ from typing import Any
 
 from firmware_protocol import load
 from walkerd.config import WalkerConfig
-from walkerd.demo import REST_SPEED, build_pair
+from walkerd.daemon.loop import Loop
+from walkerd.daemon.tick import Mode, TickOutput
 from walkerd.io.bus import CanPort, RxFrame
 from walkerd.io.clock import SimClock
-from walkerd.loop import Loop
-from walkerd.sim.emulator import PlantEmulator
+from walkerd.rig.demo import REST_SPEED, build_pair
+from walkerd.rig.emulator import PlantEmulator
 from walkerd.sim.scenario import Scenario
-from walkerd.tick import Mode, TickOutput
 from walkerd.tuning.logs import LogWriter
 
 

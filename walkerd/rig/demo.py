@@ -1,7 +1,8 @@
 """``walkerd demo``: the daemon and the plant emulator together on a built-in virtual bus.
 
-The daemon's loop runs exactly as in production (:class:`walkerd.loop.Loop`), over
-python-can's in-process ``virtual`` interface, against the emulator's three firmware nodes.
+The daemon's loop runs exactly as in production (:class:`walkerd.daemon.loop.Loop`), over
+python-can's in-process ``virtual`` interface, against the emulator's three firmware nodes
+(the pair of :mod:`walkerd.rig.pair`).
 In simulated time (default) the emulator is a hook of the :class:`~walkerd.io.clock.SimClock`,
 so the walk runs much faster than real time and the same way every time; with
 ``realtime=True`` the emulator runs in its own thread on the monotonic clock.
@@ -11,32 +12,23 @@ The summary has the same keys as ``walker-sim --json`` (:func:`walkerd.sim.simul
 
 from __future__ import annotations
 
-import dataclasses
-import itertools
 import math
-import sys
-import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from firmware_protocol import Protocol, load
+from firmware_protocol import load
 from walkerd.config import WalkerConfig
-from walkerd.control.guidance import GuidanceState
-from walkerd.io.bus import CanPort, open_bus, open_port
+from walkerd.daemon.env import GuideFn
+from walkerd.daemon.loop import Loop
+from walkerd.daemon.tick import Mode, TickOutput
 from walkerd.io.clock import Clock, MonotonicClock, SimClock
-from walkerd.io.recorder import Recorder
-from walkerd.loop import Loop
-from walkerd.sim.emulator import PlantEmulator
+from walkerd.rig.pair import build_pair, start_world
 from walkerd.sim.plant import PlantState
 from walkerd.sim.scenario import Scenario
 from walkerd.sim.simulator import REST_SPEED, make_route, summarize
-from walkerd.tick import Env, GuideFn, Mode, TickOutput
-
-_channels = itertools.count()
 
 
 @dataclass(frozen=True)
@@ -50,55 +42,6 @@ class DemoResult:
     dubins_path: np.ndarray | None
     outputs: list[TickOutput]
     loop: Loop
-
-
-def daemon_config(sc: Scenario, cfg: WalkerConfig) -> WalkerConfig:
-    """The daemon's config for a scenario: odometry starts at the scenario's start pose."""
-    return dataclasses.replace(cfg, daemon=dataclasses.replace(
-        cfg.daemon, start_pose=sc.start, goal=None, control_socket=None))
-
-
-def build_pair(sc: Scenario, cfg: WalkerConfig, clock: Clock, proto: Protocol, *,
-               channel: str | None = None, guide: GuideFn | None = None,
-               record: str | None = None,
-               on_tick: Callable[[TickOutput], Any] | None = None,
-               history: int | None = None) -> tuple[Loop, PlantEmulator]:
-    """A daemon loop and an emulator on one fresh virtual channel, the route already set.
-
-    The daemon's config is :func:`daemon_config` of ``cfg`` (its odometry starts at the
-    scenario's start); ``guide`` replaces the guidance step (fault injection)."""
-    channel = channel or f"walkerd-demo-{next(_channels)}"
-    ids = [m.frame_id for m in proto.messages]
-    dport = open_port("virtual", channel, receive_ids=ids)
-    pport = CanPort(open_bus("virtual", channel))
-    dcfg = daemon_config(sc, cfg)
-    route, _ = make_route(sc, cfg)
-    env = Env.build(dcfg, proto, guide) if guide is not None else None
-    loop = Loop(dcfg, dport, clock, proto, env=env, on_tick=on_tick,
-                recorder=Recorder(record) if record else None)
-    loop.state = dataclasses.replace(loop.state, guidance=GuidanceState.with_route(route),
-                                     goal=route[-1], route_pending=False)
-    emu = PlantEmulator(pport, sc, cfg, start_time=clock.now(), history=history)
-    return loop, emu
-
-
-def start_world(emu: PlantEmulator, clock: Clock) -> Callable[[], None]:
-    """Advance the emulator to ``clock.now()`` every millisecond in a thread (real time);
-    returns the function that stops it."""
-    stop = threading.Event()
-
-    def world() -> None:
-        while not stop.is_set():
-            emu.advance_to(clock.now())
-            time.sleep(0.001)
-
-    th = threading.Thread(target=world, name="walker-plant", daemon=True)
-    th.start()
-
-    def halt() -> None:
-        stop.set()
-        th.join(timeout=2.0)
-    return halt
 
 
 def run_demo(sc: Scenario, cfg: WalkerConfig, *, realtime: bool = False,
@@ -187,9 +130,3 @@ def summarize_demo(trace: dict[str, np.ndarray], end: PlantState, reached_t: flo
                    if o.t - t0 < t_stop and o.mode not in (Mode.GUIDING, Mode.REACHED))
     return summarize(trace, end, reached_at, route, loop.state.replans, fallback,
                      loop.stats.ticks, float(trace["t"][-1]))
-
-
-def print_status(line: str) -> None:
-    """The live status line of ``walkerd demo --realtime``."""
-    sys.stderr.write("\r" + line)
-    sys.stderr.flush()

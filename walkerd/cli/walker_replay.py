@@ -3,7 +3,7 @@ commands that were sent.
 
 LOG is a walkerd tick recording (``walkerd run --record``, ``walkerd demo --record``): replayed
 bit for bit, or a CAN log (candump ``.log``, ``.asc``, ``.blf``): ticks reconstructed from the
-frames between consecutive ``BrakeCommand`` frames (docs/tuning.md, walkerd/tuning/reconstruct.py
+frames between consecutive ``BrakeCommand`` frames (docs/tuning.md, walkerd/tuning/log_replay.py
 for the limits). Reports the first divergence and gain-error statistics; with ``--out`` writes
 ``comparison.csv``, ``summary.json``, ``path.png`` and ``timeline.png``.
 
@@ -27,13 +27,13 @@ import numpy as np
 
 from firmware_protocol import Receiver, load
 from walkerd.config import ConfigError, WalkerConfig, load_config
-from walkerd.control.model import WalkerParams
 from walkerd.control.odometry import Odometry
+from walkerd.daemon.env import walker_params
+from walkerd.io.atomic import write_text
 from walkerd.sim.scenario import load_scenario
 from walkerd.sim.simulator import make_route
-from walkerd.tuning import reconstruct as rc
+from walkerd.tuning import log_replay as rc
 from walkerd.tuning.logs import BusLog, LogError, find_gaps, read_log
-from walkerd.tuning.output import write_text
 from walkerd.tuning.progress import Progress
 
 PROG = "walker-replay"
@@ -118,7 +118,7 @@ def path_and_torques(log: BusLog, cfg: WalkerConfig, proto: Any, start: tuple
     enc, bs = proto.message("EncoderData"), proto.message("BrakeStatus")
     sig = enc.signal("counts_r")
     k = 2 * math.pi / int(sig.attributes["CountsPerRev"])
-    p = WalkerParams.from_config(cfg.robot)
+    p = walker_params(cfg.robot)
     odo, last, xy = None, None, []
     tt, tr, tl = [], [], []
     for f in log.frames:

@@ -7,8 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from walkerd.daemon.replay import first_divergence
 from walkerd.io.recorder import RecordingError
-from walkerd.replay import first_divergence
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:

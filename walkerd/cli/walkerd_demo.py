@@ -12,8 +12,8 @@ import sys
 from pathlib import Path
 
 from walkerd.config import ConfigError, load_config
-from walkerd.logsetup import configure, silence
-from walkerd.sim.cli import SUMMARY_HELP, report, write_outputs
+from walkerd.io.logsetup import configure, silence
+from walkerd.sim.report import SUMMARY_HELP, report, write_outputs
 from walkerd.sim.scenario import load_scenario
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "s-shape.yaml"
@@ -36,7 +36,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from walkerd.demo import print_status, run_demo
+    from walkerd.rig.demo import run_demo
 
     try:
         cfg = load_config(args.config)
@@ -62,3 +62,9 @@ def main(args: argparse.Namespace) -> int:
     report(res.summary, f"{sc.name} through walkerd over the virtual bus:", args.out,
            not args.no_plots, args.json)
     return 0 if res.summary["reached"] else 1
+
+
+def print_status(line: str) -> None:
+    """The live status line of ``walkerd demo --realtime``."""
+    sys.stderr.write("\r" + line)
+    sys.stderr.flush()

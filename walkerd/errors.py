@@ -1,0 +1,26 @@
+"""walkerd's exceptions: one base, so that every command catches one thing and prints one line.
+
+Every error that walkerd raises for bad input or an unavailable resource derives from
+:class:`WalkerdError`, and its ``str()`` is one line that names the file, key or resource and
+the problem. The tree (each also derives from the builtin shown, for callers that catch it)::
+
+    WalkerdError
+     +-- ConfigError           walkerd.config           a config or scenario file (ValueError)
+     +-- DubinsError           walkerd.control.dubins   no route to that goal (ValueError)
+     +-- BusError              walkerd.io.bus           the CAN bus cannot be opened (RuntimeError)
+     +-- ControlError          walkerd.io.control_socket  the control socket (RuntimeError)
+     +-- RecordingError        walkerd.io.recorder      a tick recording (ValueError)
+     +-- LogError              walkerd.tuning.logs      a CAN log (ValueError)
+     +-- IdentificationError   walkerd.tuning.identify  too little excitation in a log (ValueError)
+
+:mod:`firmware_protocol` is shared with the firmware and knows nothing of walkerd: its
+``ProtocolError`` and ``EncodeError`` stand alone, and the command line catches them beside
+:class:`WalkerdError` (:mod:`walkerd.cli`). This module imports nothing, so the pure core
+may use it.
+"""
+
+from __future__ import annotations
+
+
+class WalkerdError(Exception):
+    """Bad input or an unavailable resource; ``str()`` is one line."""
