@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
+from walkerd.cli.walker_tune import main
 from walkerd.config import load_config, override
 from walkerd.sim.scenario import load_scenario
 from walkerd.sim.simulator import simulate
 from walkerd.tuning import metrics as mt
-from walkerd.cli.walker_tune import main
 
 SHORT = """name: {name}
 start: [0.0, 0.0, 1.5707963267948966]

@@ -23,10 +23,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from walkerd import config as wconfig
 from walkerd.config import ConfigError, DaemonConfig, WalkerConfig, load_config
 from walkerd.io.atomic import write_text
 from walkerd.io.control_socket import ControlError, request
-from walkerd import config as wconfig
 
 PROG = "walker-config"
 DEFAULT_SOCKET = DaemonConfig().control_socket

@@ -1,7 +1,8 @@
 """Running the controller offline on a log's inputs and comparing with what was sent.
 
 **Tick recordings** hold each tick's exact inputs: they go through
-:func:`walkerd.daemon.replay.replay` and must come out bit-identical (gains compared as floats, mode and reason as names).
+:func:`walkerd.daemon.replay.replay` and must come out bit-identical (gains compared as
+floats, mode and reason as names).
 
 **CAN logs** do not say which frame landed in which tick, so the ticks are reconstructed:
 the PC sends one ``BrakeCommand`` per tick, right after the tick's step, so tick ``k`` is
