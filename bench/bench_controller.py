@@ -68,8 +68,12 @@ def cpu_times_us(fn, cases, repeat: int) -> np.ndarray:
 
 
 def stats(a: np.ndarray) -> dict[str, float]:
-    return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)),
-            "max_us": float(a.max()), "n": int(a.size)}
+    return {
+        "median_us": float(np.median(a)),
+        "p99_us": float(np.percentile(a, 99)),
+        "max_us": float(a.max()),
+        "n": int(a.size),
+    }
 
 
 def main() -> None:
@@ -89,40 +93,57 @@ def main() -> None:
     assert d.plan is not None and d.plan.n == worst.n_max, d
     rows = {}
     for label, planner in (("worst case (n_max)", worst), ("as configured", pl)):
-        vec = cpu_times_us(lambda s, F, tgt, p=planner: algorithm1(s, F, tgt, p),
-                           cases, args.repeat)
-        plain = cpu_times_us(lambda s, F, tgt, p=planner: algorithm1_plain(s, F, tgt, p),
-                             cases, args.plain_repeat)
-        rows[label] = {"vectorised": stats(vec), "plain": stats(plain),
-                       "ratio_median": float(np.median(plain) / np.median(vec)),
-                       "ratio_p99": float(np.percentile(plain, 99) / np.percentile(vec, 99))}
+        vec = cpu_times_us(
+            lambda s, F, tgt, p=planner: algorithm1(s, F, tgt, p), cases, args.repeat
+        )
+        plain = cpu_times_us(
+            lambda s, F, tgt, p=planner: algorithm1_plain(s, F, tgt, p), cases, args.plain_repeat
+        )
+        rows[label] = {
+            "vectorised": stats(vec),
+            "plain": stats(plain),
+            "ratio_median": float(np.median(plain) / np.median(vec)),
+            "ratio_p99": float(np.percentile(plain, 99) / np.percentile(vec, 99)),
+        }
 
     sc = load_scenario(ROOT / "scenarios/s-shape.yaml")
     sims = []
     for _ in range(args.sims):
         t0, c0 = time.perf_counter(), time.process_time()
         res = simulate(sc, cfg)
-        sims.append((time.perf_counter() - t0, time.process_time() - c0,
-                     float(res.summary["rest_time_s"])))
+        sims.append(
+            (time.perf_counter() - t0, time.process_time() - c0, float(res.summary["rest_time_s"]))
+        )
     wall, cpu, walk = (float(np.median([s[i] for s in sims])) for i in range(3))
-    result = {"machine": platform.platform(), "python": platform.python_version(),
-              "replans_recorded": len(cases), "replan": rows,
-              "simulation": {"walk_s": walk, "wall_s": wall, "cpu_s": cpu,
-                             "realtime_factor_wall": walk / wall,
-                             "realtime_factor_cpu": walk / cpu}}
+    result = {
+        "machine": platform.platform(),
+        "python": platform.python_version(),
+        "replans_recorded": len(cases),
+        "replan": rows,
+        "simulation": {
+            "walk_s": walk,
+            "wall_s": wall,
+            "cpu_s": cpu,
+            "realtime_factor_wall": walk / wall,
+            "realtime_factor_cpu": walk / cpu,
+        },
+    }
 
-    print(f"one replan (t_f search + Algorithm 1), CPU time, {len(cases)} recorded S-shape "
-          "states")
+    print(f"one replan (t_f search + Algorithm 1), CPU time, {len(cases)} recorded S-shape states")
     print(f"{'case':<20} {'impl':<11} {'median us':>10} {'p99 us':>10} {'max us':>10}")
     for label, r in rows.items():
         for impl in ("vectorised", "plain"):
             s = r[impl]
-            print(f"{label:<20} {impl:<11} {s['median_us']:>10.0f} {s['p99_us']:>10.0f} "
-                  f"{s['max_us']:>10.0f}")
+            print(
+                f"{label:<20} {impl:<11} {s['median_us']:>10.0f} {s['p99_us']:>10.0f} "
+                f"{s['max_us']:>10.0f}"
+            )
         print(f"{'':<20} {'ratio':<11} {r['ratio_median']:>10.1f} {r['ratio_p99']:>10.1f}")
     sim = result["simulation"]
-    print(f"S-shape simulation: {sim['walk_s']:.1f} s of walking in {sim['wall_s']:.3f} s wall "
-          f"({sim['realtime_factor_wall']:.0f}x real time; CPU {sim['realtime_factor_cpu']:.0f}x)")
+    print(
+        f"S-shape simulation: {sim['walk_s']:.1f} s of walking in {sim['wall_s']:.3f} s wall "
+        f"({sim['realtime_factor_wall']:.0f}x real time; CPU {sim['realtime_factor_cpu']:.0f}x)"
+    )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")

@@ -80,15 +80,19 @@ def bare_loop(seconds: float) -> dict[str, object]:
             n_over += missed
         clock.sleep_until(t0 + k * PERIOD)
     lat = np.array(late)
-    return {"ticks": len(late), "lateness_s": pct(lat), "overruns": n_over,
-            "late_over_period": float(np.mean(lat > PERIOD))}
+    return {
+        "ticks": len(late),
+        "lateness_s": pct(lat),
+        "overruns": n_over,
+        "late_over_period": float(np.mean(lat > PERIOD)),
+    }
 
 
 def walkerd_loop(seconds: float, cfg, sc) -> dict[str, object]:
     proto = load()
     clock = MonotonicClock()
     n_ticks = int(seconds / PERIOD) + 100
-    replanned = np.zeros(n_ticks, dtype=bool)       # preallocated: the bench must not grow
+    replanned = np.zeros(n_ticks, dtype=bool)  # preallocated: the bench must not grow
     fault_reasons: set[str] = set()
     counts = {"ticks": 0, "faults": 0}
 
@@ -102,14 +106,15 @@ def walkerd_loop(seconds: float, cfg, sc) -> dict[str, object]:
             fault_reasons.add(out.reason)
 
     loop, emu = build_pair(sc, cfg, clock, proto, on_tick=on_tick, history=1000)
-    loop.stats = LoopStats(lateness=Window(n_ticks), exec_wall=Window(n_ticks),
-                           exec_cpu=Window(n_ticks))
+    loop.stats = LoopStats(
+        lateness=Window(n_ticks), exec_wall=Window(n_ticks), exec_cpu=Window(n_ticks)
+    )
     enc_id, cmd_id = proto.message("EncoderData").frame_id, proto.message("BrakeCommand").frame_id
 
     # Instrumentation (bench only): when each encoder frame left the emulator, which ones
     # the daemon drained this tick, and when the brake command computed from them left.
     sent_at: dict[bytes, float] = {}
-    order: deque[bytes] = deque(maxlen=256)        # bounded: fills within 3 s
+    order: deque[bytes] = deque(maxlen=256)  # bounded: fills within 3 s
     latency = Window(n_ticks)
     newest: list[bytes | None] = [None]
     emu_send, d_drain, d_send = emu.port.send, loop.port.drain, loop.port.send
@@ -161,20 +166,28 @@ def walkerd_loop(seconds: float, cfg, sc) -> dict[str, object]:
     rp = replanned[: cpu.size]
     loop.port.close()
     emu.port.close()
-    return {"ticks": st.ticks, "cpu_s": pct(cpu), "exec_wall_s": pct(wall),
-            "lateness_s": pct(lat), "overruns": st.overruns,
-            "late_over_period": float(np.mean(lat > PERIOD)),
-            "cpu_p99_fraction_of_period": float(np.percentile(cpu, 99) / PERIOD),
-            "frame_to_setpoint_s": pct(latency.buf[: latency.n]),
-            "replans": loop.state.replans,
-            "replans_over_budget": loop.state.over_budget,
-            "guiding_at_end": loop.last is not None and loop.last.mode is Mode.GUIDING,
-            "cpu_replan_ticks_s": pct(cpu[rp]), "ticks_replanned": int(rp.sum()),
-            "cpu_p99_replan_fraction_of_period": float(np.percentile(cpu[rp], 99) / PERIOD)
-            if rp.any() else math.nan,
-            "fault_ticks": counts["faults"], "fault_reasons": sorted(fault_reasons),
-            "rss_kib": rss,
-            "rss_growth_after_10s_kib": rss[-1][1] - next(r for t, r in rss if t >= 9.9)}
+    return {
+        "ticks": st.ticks,
+        "cpu_s": pct(cpu),
+        "exec_wall_s": pct(wall),
+        "lateness_s": pct(lat),
+        "overruns": st.overruns,
+        "late_over_period": float(np.mean(lat > PERIOD)),
+        "cpu_p99_fraction_of_period": float(np.percentile(cpu, 99) / PERIOD),
+        "frame_to_setpoint_s": pct(latency.buf[: latency.n]),
+        "replans": loop.state.replans,
+        "replans_over_budget": loop.state.over_budget,
+        "guiding_at_end": loop.last is not None and loop.last.mode is Mode.GUIDING,
+        "cpu_replan_ticks_s": pct(cpu[rp]),
+        "ticks_replanned": int(rp.sum()),
+        "cpu_p99_replan_fraction_of_period": float(np.percentile(cpu[rp], 99) / PERIOD)
+        if rp.any()
+        else math.nan,
+        "fault_ticks": counts["faults"],
+        "fault_reasons": sorted(fault_reasons),
+        "rss_kib": rss,
+        "rss_growth_after_10s_kib": rss[-1][1] - next(r for t, r in rss if t >= 9.9),
+    }
 
 
 def main() -> None:
@@ -187,37 +200,63 @@ def main() -> None:
     base = load_config(ROOT / "config/walkerd.yaml")
     # Replan every tick; no health line (it would clear the windows the bench reads).
     cfg = dataclasses.replace(
-        base, controller=dataclasses.replace(base.controller, replan_period_s=PERIOD),
-        daemon=dataclasses.replace(base.daemon, health_period_s=3600.0))
+        base,
+        controller=dataclasses.replace(base.controller, replan_period_s=PERIOD),
+        daemon=dataclasses.replace(base.daemon, health_period_s=3600.0),
+    )
     # A long route (about 27 m, 100 s at 0.27 m/s): guiding, and so replanning, throughout.
-    sc = dataclasses.replace(load_scenario(ROOT / "scenarios/s-shape.yaml"),
-                             goal=(10.0, 25.0, 1.5707963267948966), duration_s=1e4)
+    sc = dataclasses.replace(
+        load_scenario(ROOT / "scenarios/s-shape.yaml"),
+        goal=(10.0, 25.0, 1.5707963267948966),
+        duration_s=1e4,
+    )
     floor = bare_loop(args.seconds)
     wd = walkerd_loop(args.seconds, cfg, sc)
-    result = {"machine": platform.platform(), "python": platform.python_version(),
-              "period_s": PERIOD, "seconds": args.seconds, "bare_loop": floor, "walkerd": wd}
+    result = {
+        "machine": platform.platform(),
+        "python": platform.python_version(),
+        "period_s": PERIOD,
+        "seconds": args.seconds,
+        "bare_loop": floor,
+        "walkerd": wd,
+    }
 
     def ms(d: dict[str, float]) -> str:
         return " ".join(f"{d[k] * 1e3:8.3f}" for k in ("p50", "p99", "max"))
 
-    print(f"real-time loop at {PERIOD * 1e3:g} ms, {args.seconds:g} s per phase, replan every "
-          "tick; times in ms (p50 p99 max)")
-    print(f"{'bare loop lateness':<34} {ms(floor['lateness_s'])}   overruns {floor['overruns']}"
-          f", late > period {floor['late_over_period']:.1%}")
-    print(f"{'walkerd lateness':<34} {ms(wd['lateness_s'])}   overruns {wd['overruns']}"
-          f", late > period {wd['late_over_period']:.1%}")
-    print(f"{'walkerd CPU per tick':<34} {ms(wd['cpu_s'])}   p99 = "
-          f"{wd['cpu_p99_fraction_of_period']:.1%} of the period")
-    print(f"{'walkerd CPU, ticks that replanned':<34} {ms(wd['cpu_replan_ticks_s'])}   p99 = "
-          f"{wd['cpu_p99_replan_fraction_of_period']:.1%} of the period "
-          f"({wd['ticks_replanned']} ticks)")
+    print(
+        f"real-time loop at {PERIOD * 1e3:g} ms, {args.seconds:g} s per phase, replan every "
+        "tick; times in ms (p50 p99 max)"
+    )
+    print(
+        f"{'bare loop lateness':<34} {ms(floor['lateness_s'])}   overruns {floor['overruns']}"
+        f", late > period {floor['late_over_period']:.1%}"
+    )
+    print(
+        f"{'walkerd lateness':<34} {ms(wd['lateness_s'])}   overruns {wd['overruns']}"
+        f", late > period {wd['late_over_period']:.1%}"
+    )
+    print(
+        f"{'walkerd CPU per tick':<34} {ms(wd['cpu_s'])}   p99 = "
+        f"{wd['cpu_p99_fraction_of_period']:.1%} of the period"
+    )
+    print(
+        f"{'walkerd CPU, ticks that replanned':<34} {ms(wd['cpu_replan_ticks_s'])}   p99 = "
+        f"{wd['cpu_p99_replan_fraction_of_period']:.1%} of the period "
+        f"({wd['ticks_replanned']} ticks)"
+    )
     print(f"{'walkerd wall execution per tick':<34} {ms(wd['exec_wall_s'])}")
     print(f"{'frame-to-setpoint latency':<34} {ms(wd['frame_to_setpoint_s'])}")
-    print(f"ticks {wd['ticks']}, replans {wd['replans']} (over budget "
-          f"{wd['replans_over_budget']}), guiding at the end: {wd['guiding_at_end']}, "
-          f"ticks in FAULT {wd['fault_ticks']} {wd['fault_reasons']}")
-    print("RSS KiB over the run: " + ", ".join(f"{t:.0f}s {r}" for t, r in wd["rss_kib"])
-          + f"; growth after 10 s: {wd['rss_growth_after_10s_kib']} KiB")
+    print(
+        f"ticks {wd['ticks']}, replans {wd['replans']} (over budget "
+        f"{wd['replans_over_budget']}), guiding at the end: {wd['guiding_at_end']}, "
+        f"ticks in FAULT {wd['fault_ticks']} {wd['fault_reasons']}"
+    )
+    print(
+        "RSS KiB over the run: "
+        + ", ".join(f"{t:.0f}s {r}" for t, r in wd["rss_kib"])
+        + f"; growth after 10 s: {wd['rss_growth_after_10s_kib']} KiB"
+    )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")

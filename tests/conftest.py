@@ -10,8 +10,13 @@ from walkerd.config import WalkerConfig, load_config
 from walkerd.control.algorithm1 import Planner
 from walkerd.daemon.env import planner_for
 
-settings.register_profile("walkerd", deadline=None, derandomize=True, print_blob=True,
-                          suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile(
+    "walkerd",
+    deadline=None,
+    derandomize=True,
+    print_blob=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 settings.load_profile("walkerd")
 
 

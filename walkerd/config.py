@@ -38,11 +38,20 @@ class ConfigError(WalkerdError, ValueError):
         super().__init__(where + problem)
 
 
-def bounded(default: Any, lo: float | None = None, hi: float | None = None, *,
-            lo_open: bool = False, hi_open: bool = False, doc: str = "") -> Any:
+def bounded(
+    default: Any,
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    doc: str = "",
+) -> Any:
     """A dataclass field with a default and an inclusive (or open) numeric range."""
-    return field(default=default, metadata={"lo": lo, "hi": hi, "lo_open": lo_open,
-                                            "hi_open": hi_open, "doc": doc})
+    return field(
+        default=default,
+        metadata={"lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open, "doc": doc},
+    )
 
 
 def _check_range(value: float, meta: Mapping[str, Any]) -> str | None:
@@ -80,12 +89,15 @@ def _convert(value: Any, tp: Any, key: str, source: str, meta: Mapping[str, Any]
         if not isinstance(value, list | tuple):
             raise ConfigError(source, key, f"must be a list, got {type(value).__name__}")
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(v, args[0], f"{key}[{i}]", source, meta)
-                         for i, v in enumerate(value))
+            return tuple(
+                _convert(v, args[0], f"{key}[{i}]", source, meta) for i, v in enumerate(value)
+            )
         if len(value) != len(args):
             raise ConfigError(source, key, f"must have {len(args)} items, got {len(value)}")
-        return tuple(_convert(v, a, f"{key}[{i}]", source, meta)
-                     for i, (v, a) in enumerate(zip(value, args, strict=True)))
+        return tuple(
+            _convert(v, a, f"{key}[{i}]", source, meta)
+            for i, (v, a) in enumerate(zip(value, args, strict=True))
+        )
     if origin is typing.Literal:
         choices = typing.get_args(tp)
         if value not in choices:
@@ -150,8 +162,9 @@ def read_yaml(path: str | Path) -> Mapping[str, Any]:
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}: " if mark is not None else ""
-        raise ConfigError(source, "", f"{where}invalid YAML: "
-                          f"{getattr(exc, 'problem', None) or exc}") from exc
+        raise ConfigError(
+            source, "", f"{where}invalid YAML: {getattr(exc, 'problem', None) or exc}"
+        ) from exc
     if data is None:
         data = {}
     if not isinstance(data, Mapping):
@@ -173,8 +186,9 @@ class RobotConfig:
     """Walker parameters of eqs. (4)-(10), Section V values."""
 
     m: float = bounded(50.0, 0.0, 1000.0, lo_open=True, doc="mass, kg")
-    I: float = bounded(11.56, 0.0, 1000.0, lo_open=True,
-                       doc="yaw inertia about the rear-axle centre, kg m^2")
+    I: float = bounded(
+        11.56, 0.0, 1000.0, lo_open=True, doc="yaw inertia about the rear-axle centre, kg m^2"
+    )
     r: float = bounded(0.0616, 0.0, 1.0, lo_open=True, doc="wheel radius, m")
     b: float = bounded(0.34, 0.0, 2.0, lo_open=True, doc="half the wheel track, m")
 
@@ -187,8 +201,9 @@ class ControllerConfig:
     w_bar: float = bounded(0.2, 0.0, 2.0, lo_open=True, doc="turning speed limit, rad/s")
     F_min: float = bounded(0.1, 0.0, 100.0, doc="minimum push force for guidance, N")
     v_min: float = bounded(0.03, 0.0, 1.0, lo_open=True, doc="minimum speed for guidance, m/s")
-    Kc: tuple[float, float] = bounded((0.08, 0.08), 0.0, 100.0, lo_open=True,
-                                      doc="constant damping gains (K_r, K_l), N m s/rad")
+    Kc: tuple[float, float] = bounded(
+        (0.08, 0.08), 0.0, 100.0, lo_open=True, doc="constant damping gains (K_r, K_l), N m s/rad"
+    )
     p_min: float = bounded(0.1, 0.0, 0.5, hi_open=True, doc="minimum passive index")
     p_max: float = bounded(0.3, 0.0, 0.5, lo_open=True, doc="maximum passive index")
     beta: float = bounded(0.9, 0.5, 1.0, lo_open=True, hi_open=True, doc="speed-up margin")
@@ -208,16 +223,21 @@ class PathConfig:
     """Dubins waypoints and waypoint switching."""
 
     turning_radius: float = bounded(2.0, 0.0, 100.0, lo_open=True, doc="Dubins radius, m")
-    max_leg_m: float = bounded(5.0, 0.5, 1000.0,
-                               doc="Dubins segments longer than this are split, m")
-    workspace_m: float = bounded(1000.0, 1.0, 100_000.0,
-                                 doc="goals with |x| or |y| beyond this are rejected, m")
-    switch_distance_m: float = bounded(0.25, 0.0, 10.0,
-                                       doc="advance to the next waypoint within this, m")
-    hold_distance_m: float = bounded(0.25, 0.0, 10.0,
-                                     doc="stop replanning this close to the goal, m")
-    goal_tolerance_m: float = bounded(0.05, 0.0, 10.0,
-                                      doc="goal reached when this close to the goal, m")
+    max_leg_m: float = bounded(
+        5.0, 0.5, 1000.0, doc="Dubins segments longer than this are split, m"
+    )
+    workspace_m: float = bounded(
+        1000.0, 1.0, 100_000.0, doc="goals with |x| or |y| beyond this are rejected, m"
+    )
+    switch_distance_m: float = bounded(
+        0.25, 0.0, 10.0, doc="advance to the next waypoint within this, m"
+    )
+    hold_distance_m: float = bounded(
+        0.25, 0.0, 10.0, doc="stop replanning this close to the goal, m"
+    )
+    goal_tolerance_m: float = bounded(
+        0.05, 0.0, 10.0, doc="goal reached when this close to the goal, m"
+    )
 
 
 @dataclass(frozen=True)
@@ -225,10 +245,12 @@ class BrakeConfig:
     """The brake actuators' limits, wheel side."""
 
     K_max: float = bounded(5.0, 0.0, 100.0, lo_open=True, doc="largest gain, N m s/rad")
-    torque_max_Nm: float = bounded(12.0, 0.0, 1000.0, lo_open=True,
-                                   doc="largest brake torque at the wheel, N m")
-    gear_ratio: float = bounded(2.5, 0.0, 100.0, lo_open=True,
-                                doc="wheel turns per servo turn reciprocal (servo:wheel)")
+    torque_max_Nm: float = bounded(
+        12.0, 0.0, 1000.0, lo_open=True, doc="largest brake torque at the wheel, N m"
+    )
+    gear_ratio: float = bounded(
+        2.5, 0.0, 100.0, lo_open=True, doc="wheel turns per servo turn reciprocal (servo:wheel)"
+    )
 
 
 @dataclass(frozen=True)
@@ -245,25 +267,31 @@ class DaemonConfig:
     """The real-time loop, its watchdogs and its interfaces."""
 
     tick_period_s: float = bounded(0.01, 0.001, 1.0, doc="loop period, s")
-    replan_budget_s: float = bounded(0.005, 0.0001, 1.0,
-                                     doc="CPU time a replan may take, s; over it: last plan")
-    fault_clear_s: float = bounded(1.0, 0.1, 600.0,
-                                   doc="a fault latches until inputs are healthy this long, s")
-    max_plan_age_s: float = bounded(1.0, 0.001, 60.0,
-                                    doc="a held plan older than this is not used (Kc), s")
-    max_wheel_speed_rad_s: float = bounded(100.0, 1.0, 10_000.0,
-                                           doc="an encoder step implying more is invalid")
-    max_lost_frames: int = bounded(3, 0, 12,
-                                   doc="frames a counter may skip before it is an E2E error")
+    replan_budget_s: float = bounded(
+        0.005, 0.0001, 1.0, doc="CPU time a replan may take, s; over it: last plan"
+    )
+    fault_clear_s: float = bounded(
+        1.0, 0.1, 600.0, doc="a fault latches until inputs are healthy this long, s"
+    )
+    max_plan_age_s: float = bounded(
+        1.0, 0.001, 60.0, doc="a held plan older than this is not used (Kc), s"
+    )
+    max_wheel_speed_rad_s: float = bounded(
+        100.0, 1.0, 10_000.0, doc="an encoder step implying more is invalid"
+    )
+    max_lost_frames: int = bounded(
+        3, 0, 12, doc="frames a counter may skip before it is an E2E error"
+    )
     status_period_s: float = bounded(0.1, 0.01, 10.0, doc="ControllerStatus period, s")
     heartbeat_period_s: float = bounded(0.1, 0.01, 10.0, doc="Heartbeat_PC period, s")
     health_period_s: float = bounded(10.0, 0.1, 3600.0, doc="health log line period, s")
-    speed_window_frames: int = bounded(4, 1, 50,
-                                       doc="encoder frames over which v and w are estimated")
+    speed_window_frames: int = bounded(
+        4, 1, 50, doc="encoder frames over which v and w are estimated"
+    )
     control_socket: str | None = "/run/walkerd/control.sock"
-    record: str | None = None          # tick recording (JSON lines), opt-in
+    record: str | None = None  # tick recording (JSON lines), opt-in
     start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)  # odometry origin (x m, y m, rad)
-    goal: tuple[float, float, float] | None = None   # goal pose at start-up (x m, y m, theta rad)
+    goal: tuple[float, float, float] | None = None  # goal pose at start-up (x m, y m, theta rad)
     log_format: Literal["json", "console"] = "json"
 
 
@@ -282,34 +310,74 @@ class WalkerConfig:
 def validate(cfg: WalkerConfig, source: str) -> WalkerConfig:
     """Cross-field checks (NOTES.md: the turning-radius bounds)."""
     c, rb, p, br = cfg.controller, cfg.robot, cfg.path, cfg.brake
-    _cross(source, "controller.p_max", c.p_min < c.p_max,
-           f"p_min ({c.p_min}) must be below p_max ({c.p_max})")
+    _cross(
+        source,
+        "controller.p_max",
+        c.p_min < c.p_max,
+        f"p_min ({c.p_min}) must be below p_max ({c.p_max})",
+    )
     k_bound = rb.m * rb.b / rb.I
-    _cross(source, "path.turning_radius", p.turning_radius > 1.0 / k_bound,
-           f"must exceed I / (m b) = {1.0 / k_bound:.3f} m (m b - I |k| > 0), "
-           f"got {p.turning_radius}")
-    _cross(source, "path.turning_radius", p.turning_radius >= c.v_bar / c.w_bar - 1e-12,
-           f"must be at least v_bar / w_bar = {c.v_bar / c.w_bar:.3f} m, got {p.turning_radius}")
-    _cross(source, "controller.Kc", max(c.Kc) <= br.K_max,
-           f"Kc {list(c.Kc)} must not exceed brake.K_max ({br.K_max})")
-    _cross(source, "controller.v_min", c.v_min < c.v_bar,
-           f"v_min ({c.v_min}) must be below v_bar ({c.v_bar})")
+    _cross(
+        source,
+        "path.turning_radius",
+        p.turning_radius > 1.0 / k_bound,
+        f"must exceed I / (m b) = {1.0 / k_bound:.3f} m (m b - I |k| > 0), got {p.turning_radius}",
+    )
+    _cross(
+        source,
+        "path.turning_radius",
+        p.turning_radius >= c.v_bar / c.w_bar - 1e-12,
+        f"must be at least v_bar / w_bar = {c.v_bar / c.w_bar:.3f} m, got {p.turning_radius}",
+    )
+    _cross(
+        source,
+        "controller.Kc",
+        max(c.Kc) <= br.K_max,
+        f"Kc {list(c.Kc)} must not exceed brake.K_max ({br.K_max})",
+    )
+    _cross(
+        source,
+        "controller.v_min",
+        c.v_min < c.v_bar,
+        f"v_min ({c.v_min}) must be below v_bar ({c.v_bar})",
+    )
     # What the brake command can carry (walker.dbc): a gain or limit beyond it cannot be sent.
     from firmware_protocol import load as load_protocol
+
     cmd = load_protocol().message("BrakeCommand")
     k_wire, tq_wire = cmd.signal("K_r").maximum, cmd.signal("torque_limit").maximum
-    _cross(source, "brake.K_max", br.K_max <= k_wire,
-           f"must not exceed what BrakeCommand carries ({k_wire} N m s/rad), got {br.K_max}")
-    _cross(source, "brake.torque_max_Nm", br.torque_max_Nm <= tq_wire,
-           f"must not exceed what BrakeCommand carries ({tq_wire} N m), got {br.torque_max_Nm}")
+    _cross(
+        source,
+        "brake.K_max",
+        br.K_max <= k_wire,
+        f"must not exceed what BrakeCommand carries ({k_wire} N m s/rad), got {br.K_max}",
+    )
+    _cross(
+        source,
+        "brake.torque_max_Nm",
+        br.torque_max_Nm <= tq_wire,
+        f"must not exceed what BrakeCommand carries ({tq_wire} N m), got {br.torque_max_Nm}",
+    )
     d = cfg.daemon
-    _cross(source, "daemon.max_plan_age_s", d.max_plan_age_s >= c.replan_period_s,
-           f"must be at least controller.replan_period_s ({c.replan_period_s}), "
-           f"got {d.max_plan_age_s}")
-    _cross(source, "daemon.replan_budget_s", d.replan_budget_s < d.tick_period_s,
-           f"must be below daemon.tick_period_s ({d.tick_period_s}), got {d.replan_budget_s}")
-    _cross(source, "bus.interface", cfg.bus.interface != "udp_multicast",
-           "udp_multicast is not allowed: its traffic leaves the machine")
+    _cross(
+        source,
+        "daemon.max_plan_age_s",
+        d.max_plan_age_s >= c.replan_period_s,
+        f"must be at least controller.replan_period_s ({c.replan_period_s}), "
+        f"got {d.max_plan_age_s}",
+    )
+    _cross(
+        source,
+        "daemon.replan_budget_s",
+        d.replan_budget_s < d.tick_period_s,
+        f"must be below daemon.tick_period_s ({d.tick_period_s}), got {d.replan_budget_s}",
+    )
+    _cross(
+        source,
+        "bus.interface",
+        cfg.bus.interface != "udp_multicast",
+        "udp_multicast is not allowed: its traffic leaves the machine",
+    )
     return cfg
 
 
@@ -328,12 +396,14 @@ def load_config(path: str | Path | None = None) -> WalkerConfig:
 
 def as_dict(cfg: WalkerConfig) -> dict[str, Any]:
     """Plain nested mapping (tuples as lists), as a YAML file holds it."""
+
     def plain(v: Any) -> Any:
         if isinstance(v, dict):
             return {k: plain(x) for k, x in v.items()}
         if isinstance(v, list | tuple):
             return [plain(x) for x in v]
         return v
+
     return plain(dataclasses.asdict(cfg))
 
 
@@ -352,8 +422,9 @@ def from_dict(data: Mapping[str, Any], source: str) -> WalkerConfig:
     return validate(build(WalkerConfig, data, source), source)
 
 
-def override(cfg: WalkerConfig, changes: Mapping[str, Any], source: str = "<overrides>"
-             ) -> WalkerConfig:
+def override(
+    cfg: WalkerConfig, changes: Mapping[str, Any], source: str = "<overrides>"
+) -> WalkerConfig:
     """``cfg`` with dotted keys (``controller.v_bar``) set; validated. Raises ConfigError."""
     data = as_dict(cfg)
     for key, value in changes.items():

@@ -19,13 +19,20 @@ any_float = st.floats(allow_nan=True, allow_infinity=True, width=64)
 
 def situations():
     """Plausible guidance situations: state, force, a target ahead."""
-    return st.tuples(st.floats(-math.pi, math.pi), st.floats(0.03, 0.6),
-                     st.floats(-0.25, 0.25), st.floats(0.3, 8.0), st.floats(-1.3, 1.3),
-                     st.floats(-1.6, 1.6), st.floats(0.1, 40.0))
+    return st.tuples(
+        st.floats(-math.pi, math.pi),
+        st.floats(0.03, 0.6),
+        st.floats(-0.25, 0.25),
+        st.floats(0.3, 8.0),
+        st.floats(-1.3, 1.3),
+        st.floats(-1.6, 1.6),
+        st.floats(0.1, 40.0),
+    )
 
 
-def decide(planner: Planner, th: float, v: float, w: float, d: float, brg: float, dth: float,
-           F: float) -> tuple[State, tuple[float, float, float], Decision]:
+def decide(
+    planner: Planner, th: float, v: float, w: float, d: float, brg: float, dth: float, F: float
+) -> tuple[State, tuple[float, float, float], Decision]:
     state = State(0.0, 0.0, th, v, w)
     target = (d * math.cos(th + brg), d * math.sin(th + brg), th + dth)
     return state, target, algorithm1(state, F, target, planner)
@@ -48,8 +55,7 @@ def test_vectorised_equals_the_papers_loops(planner: Planner, sit: tuple) -> Non
 
 
 @given(st.floats(0.05, 0.25), st.floats(2.0, 30.0))
-def test_straight_line_speed_up_matches_closed_form(planner: Planner, v0: float, F: float
-                                                    ) -> None:
+def test_straight_line_speed_up_matches_closed_form(planner: Planner, v0: float, F: float) -> None:
     """Straight ahead at v0: the constant-speed plan is v = v0, p = 1/2. With the scaling
     s = rho_i^n, v'(t) = (s - 1) v0 e^{-t/alpha} / alpha and w = 0, so over the window
     p = 1/2 - m (s - 1) v0 / (2 F alpha) (its minimum, at t = 0) and
@@ -70,17 +76,19 @@ def test_straight_line_speed_up_matches_closed_form(planner: Planner, v0: float,
     assert d.plan is not None and d.plan.direction is Direction.INCREASE
     assert d.plan.n == n
     # K = T r^2 / (v0) with T = (F - m v'(0)) / 2 per wheel.
-    K = 0.5 * (F - m * (s - 1) * v0 / a) * pl.params.r ** 2 / v0
+    K = 0.5 * (F - m * (s - 1) * v0 / a) * pl.params.r**2 / v0
     assert d.K_r == pytest.approx(K, rel=2e-3)
     assert d.K_l == pytest.approx(K, rel=2e-3)
     assert d.p == pytest.approx(p, abs=2e-3)
 
 
-@given(st.tuples(any_float, any_float, any_float, any_float, any_float), any_float,
-       st.tuples(any_float, any_float, any_float))
+@given(
+    st.tuples(any_float, any_float, any_float, any_float, any_float),
+    any_float,
+    st.tuples(any_float, any_float, any_float),
+)
 @settings(max_examples=300)
-def test_any_input_gives_safe_gains(planner: Planner, s: tuple, F: float, target: tuple
-                                    ) -> None:
+def test_any_input_gives_safe_gains(planner: Planner, s: tuple, F: float, target: tuple) -> None:
     d = algorithm1(State(*s), F, target, planner)
     assert math.isfinite(d.K_r) and math.isfinite(d.K_l)
     assert 0.0 <= d.K_r <= planner.K_max and 0.0 <= d.K_l <= planner.K_max
@@ -100,19 +108,23 @@ def test_plausible_input_gives_safe_gains(planner: Planner, sit: tuple) -> None:
         assert (d.K_r, d.K_l) == planner.Kc
 
 
-@pytest.mark.parametrize(("state", "F", "target", "reason"), [
-    (State(0, 0, 0, 0.2, 0), 0.05, (3, 0, 0), Reason.LOW_FORCE),
-    (State(0, 0, 0, 0.2, 0), -4.0, (3, 0, 0), Reason.LOW_FORCE),
-    (State(0, 0, 0, 0.0, 0), 10.0, (3, 0, 0), Reason.LOW_SPEED),
-    (State(0, 0, 0, -0.2, 0), 10.0, (3, 0, 0), Reason.LOW_SPEED),
-    (State(0, 0, 0, 0.1, 0.5), 10.0, (3, 0, 0), Reason.WHEEL_SPEED),
-    (State(0, 0, float("nan"), 0.2, 0), 10.0, (3, 0, 0), Reason.NON_FINITE_INPUT),
-    (State(0, 0, 0, 0.2, 0), float("inf"), (3, 0, 0), Reason.NON_FINITE_INPUT),
-    (State(0, 0, 0, 0.2, 0), 10.0, (0, 0, 0), Reason.DEGENERATE_PATH),
-    (State(0, 0, 0, 0.2, 0), 10.0, (-3, 0, 0), Reason.DEGENERATE_PATH),
-])
-def test_singular_cases_give_kc_with_reason(planner: Planner, state: State, F: float,
-                                            target: tuple, reason: Reason) -> None:
+@pytest.mark.parametrize(
+    ("state", "F", "target", "reason"),
+    [
+        (State(0, 0, 0, 0.2, 0), 0.05, (3, 0, 0), Reason.LOW_FORCE),
+        (State(0, 0, 0, 0.2, 0), -4.0, (3, 0, 0), Reason.LOW_FORCE),
+        (State(0, 0, 0, 0.0, 0), 10.0, (3, 0, 0), Reason.LOW_SPEED),
+        (State(0, 0, 0, -0.2, 0), 10.0, (3, 0, 0), Reason.LOW_SPEED),
+        (State(0, 0, 0, 0.1, 0.5), 10.0, (3, 0, 0), Reason.WHEEL_SPEED),
+        (State(0, 0, float("nan"), 0.2, 0), 10.0, (3, 0, 0), Reason.NON_FINITE_INPUT),
+        (State(0, 0, 0, 0.2, 0), float("inf"), (3, 0, 0), Reason.NON_FINITE_INPUT),
+        (State(0, 0, 0, 0.2, 0), 10.0, (0, 0, 0), Reason.DEGENERATE_PATH),
+        (State(0, 0, 0, 0.2, 0), 10.0, (-3, 0, 0), Reason.DEGENERATE_PATH),
+    ],
+)
+def test_singular_cases_give_kc_with_reason(
+    planner: Planner, state: State, F: float, target: tuple, reason: Reason
+) -> None:
     d = algorithm1(state, F, target, planner)
     assert d.reason is reason
     assert (d.K_r, d.K_l) == planner.Kc and d.plan is None

@@ -23,8 +23,10 @@ def integrate(path, n: int = 4000) -> tuple[float, float, float]:
         k = {"L": 1.0 / path.radius, "R": -1.0 / path.radius, "S": 0.0}[kind]
         h = seg / n
         for _ in range(n):
+
             def f(t: float) -> tuple[float, float]:
                 return math.cos(t), math.sin(t)
+
             a, b, c = f(th), f(th + 0.5 * h * k), f(th + h * k)
             x += h / 6 * (a[0] + 4 * b[0] + c[0])
             y += h / 6 * (a[1] + 4 * b[1] + c[1])
@@ -91,23 +93,23 @@ def test_long_segments_are_split_into_equal_legs() -> None:
     split = waypoints(start, goal, 2.0, max_leg=5.0)
     assert len(plain) == 3 and len(split) > len(plain)
     assert split[-1] == goal
-    for w in plain:   # the junctions are still waypoints
+    for w in plain:  # the junctions are still waypoints
         assert any(math.dist(w[:2], s[:2]) < 1e-9 for s in split)
     legs = [math.dist(a[:2], b[:2]) for a, b in zip((start, *split), split, strict=False)]
     assert max(legs) <= 5.0 + 1e-9
     p = shortest_path(start, goal, 2.0)
-    assert p.word == "RSL" and p.lengths[1] > 25.0   # the straight needs 6 legs
+    assert p.word == "RSL" and p.lengths[1] > 25.0  # the straight needs 6 legs
     straight = [s for s in split if abs(s[2] - plain[0][2]) < 1e-12]
-    assert len(straight) == 7   # the arc's end and the ends of the 6 legs of the straight
+    assert len(straight) == 7  # the arc's end and the ends of the 6 legs of the straight
 
 
 def test_long_arcs_are_split_into_quarter_turns() -> None:
     """A half turn as one leg would put its end's line behind the walker's start (the
     waypoint would count as passed at once): legs never turn more than pi / 2."""
-    start, end = (0.0, 0.0, 0.0), (0.0, 4.0, math.pi)     # a half circle, R = 2
+    start, end = (0.0, 0.0, 0.0), (0.0, 4.0, math.pi)  # a half circle, R = 2
     assert shortest_path(start, end, 2.0).length == pytest.approx(2.0 * math.pi)
     wps = waypoints(start, end, 2.0, max_leg=10.0)
     heads = [start[2]] + [w[2] for w in wps]
     turns = [abs(math.remainder(b - a, 2 * math.pi)) for a, b in itertools.pairwise(heads)]
     assert len(wps) == 2 and max(turns) <= math.pi / 2 + 1e-9
-    assert wps[0][:2] == pytest.approx((2.0, 2.0))        # the quarter-turn point
+    assert wps[0][:2] == pytest.approx((2.0, 2.0))  # the quarter-turn point

@@ -53,8 +53,10 @@ def test_held_plan_is_sampled_between_replans(planner: Planner) -> None:
     gs1, c1 = step(gs, 0.1, s0, 10.0, False, planner, PATH)
     assert not c1.replanned and c1.reason is Reason.HOLDING and gs1.plan is gs.plan
     ev = gs.plan.sample(0.1, planner.params)
-    assert (c1.K_r, c1.K_l) == (min(float(ev.K_r), planner.K_max),
-                                min(float(ev.K_l), planner.K_max))
+    assert (c1.K_r, c1.K_l) == (
+        min(float(ev.K_r), planner.K_max),
+        min(float(ev.K_l), planner.K_max),
+    )
     # A pull between replans: Kc at once, and the held plan is dropped.
     gs2, c2 = step(gs, 0.1, s0, -3.0, False, planner, PATH)
     assert c2.reason is Reason.LOW_FORCE and gs2.plan is None

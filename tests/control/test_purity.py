@@ -7,9 +7,27 @@ from pathlib import Path
 
 import walkerd.control
 
-FORBIDDEN = {"time", "datetime", "threading", "asyncio", "socket", "select", "os", "sys", "io",
-             "pathlib", "logging", "structlog", "can", "random", "subprocess", "signal",
-             "firmware_protocol", "walkerd.io", "walkerd.sim"}
+FORBIDDEN = {
+    "time",
+    "datetime",
+    "threading",
+    "asyncio",
+    "socket",
+    "select",
+    "os",
+    "sys",
+    "io",
+    "pathlib",
+    "logging",
+    "structlog",
+    "can",
+    "random",
+    "subprocess",
+    "signal",
+    "firmware_protocol",
+    "walkerd.io",
+    "walkerd.sim",
+}
 CONTROL = Path(walkerd.control.__file__).parent
 
 
@@ -27,9 +45,13 @@ def test_control_imports_nothing_impure() -> None:
     files = sorted(CONTROL.glob("*.py"))
     assert len(files) >= 7
     for f in files:
-        bad = {n for n in imported(ast.parse(f.read_text()))
-               if n in FORBIDDEN or n.split(".")[0] in FORBIDDEN
-               or any(n.startswith(x + ".") for x in FORBIDDEN)}
+        bad = {
+            n
+            for n in imported(ast.parse(f.read_text()))
+            if n in FORBIDDEN
+            or n.split(".")[0] in FORBIDDEN
+            or any(n.startswith(x + ".") for x in FORBIDDEN)
+        }
         assert not bad, f"{f.name} imports {bad}"
 
 
@@ -40,5 +62,6 @@ def test_control_has_no_global_statements_or_mutable_module_state() -> None:
         for node in tree.body:
             if isinstance(node, ast.Assign | ast.AnnAssign):
                 value = node.value
-                assert not isinstance(value, ast.List | ast.Dict | ast.Set), \
+                assert not isinstance(value, ast.List | ast.Dict | ast.Set), (
                     f"{f.name}:{node.lineno} module-level mutable container"
+                )

@@ -19,15 +19,24 @@ from walkerd.control.trajectory import (
     scale_derivatives,
 )
 
-boundaries = st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-math.pi, math.pi),
-                       st.floats(0.05, 0.6), st.floats(-0.3, 0.3), st.floats(0.5, 6),
-                       st.floats(-1.0, 1.0), st.floats(-1.5, 1.5))
+boundaries = st.tuples(
+    st.floats(-5, 5),
+    st.floats(-5, 5),
+    st.floats(-math.pi, math.pi),
+    st.floats(0.05, 0.6),
+    st.floats(-0.3, 0.3),
+    st.floats(0.5, 6),
+    st.floats(-1.0, 1.0),
+    st.floats(-1.5, 1.5),
+)
 
 
-def make_bc(x0: float, y0: float, th0: float, v0: float, w0: float, d: float, brg: float,
-            dth: float) -> Boundary:
-    return Boundary.from_states(x0, y0, th0, v0, w0, x0 + d * math.cos(th0 + brg),
-                                y0 + d * math.sin(th0 + brg), th0 + dth)
+def make_bc(
+    x0: float, y0: float, th0: float, v0: float, w0: float, d: float, brg: float, dth: float
+) -> Boundary:
+    return Boundary.from_states(
+        x0, y0, th0, v0, w0, x0 + d * math.cos(th0 + brg), y0 + d * math.sin(th0 + brg), th0 + dth
+    )
 
 
 @given(boundaries, st.floats(1.0, 100.0))
@@ -58,13 +67,27 @@ def test_hermite_closed_form_is_the_papers_polynomial_15(b: tuple, tf: float) ->
     traj = FlatTrajectory.fit(bc, tf)
 
     def basis(t: float) -> np.ndarray:  # rows: value, d/dt, d2/dt2 of the six (15) terms
-        return np.array([
-            [1, t, t**2, t**3, t**3 * (t - tf), t**3 * (t - tf) ** 2],
-            [0, 1, 2 * t, 3 * t**2, 4 * t**3 - 3 * tf * t**2,
-             3 * t**2 * (t - tf) ** 2 + 2 * t**3 * (t - tf)],
-            [0, 0, 2, 6 * t, 12 * t**2 - 6 * tf * t,
-             6 * t * (t - tf) ** 2 + 12 * t**2 * (t - tf) + 2 * t**3],
-        ])
+        return np.array(
+            [
+                [1, t, t**2, t**3, t**3 * (t - tf), t**3 * (t - tf) ** 2],
+                [
+                    0,
+                    1,
+                    2 * t,
+                    3 * t**2,
+                    4 * t**3 - 3 * tf * t**2,
+                    3 * t**2 * (t - tf) ** 2 + 2 * t**3 * (t - tf),
+                ],
+                [
+                    0,
+                    0,
+                    2,
+                    6 * t,
+                    12 * t**2 - 6 * tf * t,
+                    6 * t * (t - tf) ** 2 + 12 * t**2 * (t - tf) + 2 * t**3,
+                ],
+            ]
+        )
 
     M = np.vstack([basis(0.0), basis(tf)])
     ts = np.linspace(0.0, tf, 11)

@@ -37,9 +37,15 @@ class Run:
         return next((o for o in self.outs if o.t >= after and pred(o)), None)
 
 
-def walk(sc: Scenario, cfg: WalkerConfig, until: float, *, env_guide=None,
-         actions: dict[float, Callable[[Run], None]] | None = None,
-         stop_at_rest: bool = False) -> Run:
+def walk(
+    sc: Scenario,
+    cfg: WalkerConfig,
+    until: float,
+    *,
+    env_guide=None,
+    actions: dict[float, Callable[[Run], None]] | None = None,
+    stop_at_rest: bool = False,
+) -> Run:
     """Run the daemon loop against the emulator until ``until`` (s) of simulated time."""
     proto = load()
     clock = SimClock()
@@ -52,8 +58,13 @@ def walk(sc: Scenario, cfg: WalkerConfig, until: float, *, env_guide=None,
     def stop() -> bool:
         while pending and clock.now() >= pending[0][0]:
             pending.pop(0)[1](run)
-        return stop_at_rest and emu.reached_at is not None and abs(emu.state.v) < REST_SPEED \
-            and bool(outs) and outs[-1].mode is Mode.REACHED
+        return (
+            stop_at_rest
+            and emu.reached_at is not None
+            and abs(emu.state.v) < REST_SPEED
+            and bool(outs)
+            and outs[-1].mode is Mode.REACHED
+        )
 
     try:
         loop.run(stop=stop, until=until)

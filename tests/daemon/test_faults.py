@@ -21,7 +21,7 @@ from walkerd.rig.faults import FaultSpec
 
 from .conftest import Run, scenario, walk
 
-T0, DUR = 8.0, 1.0          # fault window: the walker is guiding at about 0.27 m/s by then
+T0, DUR = 8.0, 1.0  # fault window: the walker is guiding at about 0.27 m/s by then
 PROTO = load()
 TICK = 0.01
 
@@ -30,11 +30,14 @@ def timeout(name: str) -> float:
     return float(PROTO.message(name).timeout)
 
 
-def faulted(kind: str, until: float = 12.0, cfg: WalkerConfig | None = None,
-            **spec: object) -> Run:
+def faulted(kind: str, until: float = 12.0, cfg: WalkerConfig | None = None, **spec: object) -> Run:
     assert cfg is not None
-    f = FaultSpec(kind=kind, start_s=T0, duration_s=spec.pop("duration_s", DUR),  # type: ignore
-                  **spec)  # type: ignore[arg-type]
+    f = FaultSpec(
+        kind=kind,
+        start_s=T0,
+        duration_s=spec.pop("duration_s", DUR),  # type: ignore
+        **spec,
+    )  # type: ignore[arg-type]
     return walk(scenario(faults=(f,)), cfg, until=until)
 
 
@@ -50,8 +53,9 @@ def assert_always_safe(run: Run, cfg: WalkerConfig) -> None:
     assert not run.emu.brake_fallback
 
 
-def assert_fault_then_recovery(run: Run, cfg: WalkerConfig, reason: str, detect_by: float,
-                               healthy_from: tuple[float, float]) -> None:
+def assert_fault_then_recovery(
+    run: Run, cfg: WalkerConfig, reason: str, detect_by: float, healthy_from: tuple[float, float]
+) -> None:
     """Fault ``reason`` first seen by ``detect_by``; back once healthy for fault_clear_s,
     healthy from within the interval ``healthy_from`` (the first good frame after the
     window arrives within a period or so)."""
@@ -70,63 +74,95 @@ def assert_fault_then_recovery(run: Run, cfg: WalkerConfig, reason: str, detect_
     assert_always_safe(run, cfg)
 
 
-@pytest.mark.parametrize(("node", "message", "reason"), [
-    ("encoder", "EncoderData", "ENCODER_TIMEOUT"),
-    ("force", "HandleForce", "FORCE_TIMEOUT"),
-    ("brake", "BrakeStatus", "BRAKE_STATUS_TIMEOUT"),
-])
+@pytest.mark.parametrize(
+    ("node", "message", "reason"),
+    [
+        ("encoder", "EncoderData", "ENCODER_TIMEOUT"),
+        ("force", "HandleForce", "FORCE_TIMEOUT"),
+        ("brake", "BrakeStatus", "BRAKE_STATUS_TIMEOUT"),
+    ],
+)
 def test_node_silent(cfg: WalkerConfig, node: str, message: str, reason: str) -> None:
     run = faulted("silent", node=node, cfg=cfg)
     period = float(PROTO.message(message).cycle_time)
     # The last frame came at most one period before T0; stale once older than the timeout.
-    assert_fault_then_recovery(run, cfg, reason, detect_by=T0 + timeout(message) + TICK,
-                               healthy_from=(T0 + DUR, T0 + DUR + period + TICK))
+    assert_fault_then_recovery(
+        run,
+        cfg,
+        reason,
+        detect_by=T0 + timeout(message) + TICK,
+        healthy_from=(T0 + DUR, T0 + DUR + period + TICK),
+    )
     stale = run.first(lambda o: o.mode is Mode.FAULT)
     assert stale.t >= T0 - period + timeout(message)
 
 
 def test_crc_errors(cfg: WalkerConfig) -> None:
     run = faulted("corrupt_crc", node="force", message="HandleForce", duration_s=0.2, cfg=cfg)
-    assert_fault_then_recovery(run, cfg, "E2E_ERROR", detect_by=T0 + 0.01 + TICK,
-                               healthy_from=(T0 + 0.2, T0 + 0.2 + 0.01 + TICK))
-    assert run.loop.rx.stats()["HandleForce"].counts[
-        __import__("firmware_protocol").FrameStatus.CRC_ERROR] == 20
+    assert_fault_then_recovery(
+        run,
+        cfg,
+        "E2E_ERROR",
+        detect_by=T0 + 0.01 + TICK,
+        healthy_from=(T0 + 0.2, T0 + 0.2 + 0.01 + TICK),
+    )
+    assert (
+        run.loop.rx.stats()["HandleForce"].counts[
+            __import__("firmware_protocol").FrameStatus.CRC_ERROR
+        ]
+        == 20
+    )
 
 
 def test_stuck_counter_times_out(cfg: WalkerConfig) -> None:
     """Every frame with the previous counter: stale values, so the input times out."""
     run = faulted("repeat_counter", node="encoder", message="EncoderData", cfg=cfg)
-    assert_fault_then_recovery(run, cfg, "ENCODER_TIMEOUT",
-                               detect_by=T0 + timeout("EncoderData") + TICK,
-                               healthy_from=(T0 + DUR, T0 + DUR + 0.01 + TICK))
+    assert_fault_then_recovery(
+        run,
+        cfg,
+        "ENCODER_TIMEOUT",
+        detect_by=T0 + timeout("EncoderData") + TICK,
+        healthy_from=(T0 + DUR, T0 + DUR + 0.01 + TICK),
+    )
 
 
 def test_duplicated_frames_are_counted_and_harmless(cfg: WalkerConfig) -> None:
-    run = faulted("repeat_counter", node="force", message="HandleForce", duplicate=True,
-                  cfg=cfg)
+    run = faulted("repeat_counter", node="force", message="HandleForce", duplicate=True, cfg=cfg)
     assert all(o.mode is Mode.GUIDING for o in run.between(T0 - 1, T0 + DUR + 1))
     from firmware_protocol import FrameStatus
+
     assert run.loop.rx.stats()["HandleForce"].counts[FrameStatus.REPEATED] == 100
     assert_always_safe(run, cfg)
 
 
 def test_few_skipped_frames_are_counted_many_are_a_fault(cfg: WalkerConfig) -> None:
-    few = faulted("skip_counter", node="encoder", message="EncoderData", extra=1,
-                  duration_s=0.5, cfg=cfg)
+    few = faulted(
+        "skip_counter", node="encoder", message="EncoderData", extra=1, duration_s=0.5, cfg=cfg
+    )
     assert all(o.mode is Mode.GUIDING for o in few.between(T0 - 1, T0 + 2))
     assert few.loop.rx.stats()["EncoderData"].lost == 50
     assert_always_safe(few, cfg)
-    many = faulted("skip_counter", node="encoder", message="EncoderData",
-                   extra=cfg.daemon.max_lost_frames + 1, duration_s=0.5, cfg=cfg)
-    assert_fault_then_recovery(many, cfg, "E2E_ERROR", detect_by=T0 + 0.01 + TICK,
-                               healthy_from=(T0 + 0.5, T0 + 0.5 + 0.01 + TICK))
+    many = faulted(
+        "skip_counter",
+        node="encoder",
+        message="EncoderData",
+        extra=cfg.daemon.max_lost_frames + 1,
+        duration_s=0.5,
+        cfg=cfg,
+    )
+    assert_fault_then_recovery(
+        many,
+        cfg,
+        "E2E_ERROR",
+        detect_by=T0 + 0.01 + TICK,
+        healthy_from=(T0 + 0.5, T0 + 0.5 + 0.01 + TICK),
+    )
 
 
 def test_dropped_frames_lose_no_distance(cfg: WalkerConfig) -> None:
     """Every other encoder frame lost: SKIPPED by one, counts accumulated, the odometry
     still agrees with the plant."""
-    run = faulted("drop", node="encoder", message="EncoderData", every=2, duration_s=3.0,
-                  cfg=cfg)
+    run = faulted("drop", node="encoder", message="EncoderData", every=2, duration_s=3.0, cfg=cfg)
     assert all(o.mode is Mode.GUIDING for o in run.between(T0, T0 + 3.0))
     st, est = run.emu.state, run.loop.state.estimate.state()
     assert math.hypot(st.x - est.x, st.y - est.y) < 0.01
@@ -135,24 +171,40 @@ def test_dropped_frames_lose_no_distance(cfg: WalkerConfig) -> None:
 
 def test_wrong_dlc(cfg: WalkerConfig) -> None:
     run = faulted("wrong_dlc", node="brake", message="BrakeStatus", duration_s=0.1, cfg=cfg)
-    assert_fault_then_recovery(run, cfg, "E2E_ERROR", detect_by=T0 + 0.02 + TICK,
-                               healthy_from=(T0 + 0.1, T0 + 0.1 + 0.02 + TICK))
+    assert_fault_then_recovery(
+        run,
+        cfg,
+        "E2E_ERROR",
+        detect_by=T0 + 0.02 + TICK,
+        healthy_from=(T0 + 0.1, T0 + 0.1 + 0.02 + TICK),
+    )
 
 
-@pytest.mark.parametrize(("nan_as", "reason"), [("pattern", "OUT_OF_RANGE"),
-                                                ("flag", "SENSOR_INVALID")])
+@pytest.mark.parametrize(
+    ("nan_as", "reason"), [("pattern", "OUT_OF_RANGE"), ("flag", "SENSOR_INVALID")]
+)
 def test_nan_force(cfg: WalkerConfig, nan_as: str, reason: str) -> None:
-    run = faulted("nan", node="force", message="HandleForce", nan_as=nan_as, duration_s=0.3,
-                  cfg=cfg)
-    assert_fault_then_recovery(run, cfg, reason, detect_by=T0 + 0.01 + TICK,
-                               healthy_from=(T0 + 0.3, T0 + 0.3 + 0.01 + TICK))
+    run = faulted(
+        "nan", node="force", message="HandleForce", nan_as=nan_as, duration_s=0.3, cfg=cfg
+    )
+    assert_fault_then_recovery(
+        run,
+        cfg,
+        reason,
+        detect_by=T0 + 0.01 + TICK,
+        healthy_from=(T0 + 0.3, T0 + 0.3 + 0.01 + TICK),
+    )
 
 
 def test_out_of_range(cfg: WalkerConfig) -> None:
-    run = faulted("out_of_range", node="force", message="HandleForce", duration_s=0.3,
-                  cfg=cfg)
-    assert_fault_then_recovery(run, cfg, "OUT_OF_RANGE", detect_by=T0 + 0.01 + TICK,
-                               healthy_from=(T0 + 0.3, T0 + 0.3 + 0.01 + TICK))
+    run = faulted("out_of_range", node="force", message="HandleForce", duration_s=0.3, cfg=cfg)
+    assert_fault_then_recovery(
+        run,
+        cfg,
+        "OUT_OF_RANGE",
+        detect_by=T0 + 0.01 + TICK,
+        healthy_from=(T0 + 0.3, T0 + 0.3 + 0.01 + TICK),
+    )
 
 
 def test_unknown_id_flood(cfg: WalkerConfig) -> None:
@@ -195,17 +247,18 @@ def slow_replans(cfg: WalkerConfig, t0: float, t1: float, cost: float, until: fl
 
 
 def test_replan_over_budget_keeps_the_last_plan(cfg: WalkerConfig) -> None:
-    slow = 1.5 * cfg.daemon.tick_period_s   # over the budget, and over the whole tick
+    slow = 1.5 * cfg.daemon.tick_period_s  # over the budget, and over the whole tick
     period = cfg.controller.replan_period_s
     run = slow_replans(cfg, T0, T0 + 0.6, slow, until=11.0)
     over = [o for o in run.outs if o.reason == "REPLAN_OVER_BUDGET"]
     # Backed off: one attempt per replan period, not one per tick.
-    assert len(over) == pytest.approx(0.6 / period, abs=1) and run.loop.state.over_budget == \
-        len(over)
+    assert len(over) == pytest.approx(0.6 / period, abs=1) and run.loop.state.over_budget == len(
+        over
+    )
     plan_t = [o.t for o in run.outs if o.replanned and o.reason == "NONE" and o.t < T0]
-    for o in over:   # the held plan's gains, not Kc, from a plan made before the slow spell
+    for o in over:  # the held plan's gains, not Kc, from a plan made before the slow spell
         assert o.mode is Mode.GUIDING and (o.K_r, o.K_l) != cfg.controller.Kc
-    assert run.loop.state.guidance.plan_time > T0 + 0.6   # replanning resumed afterwards
+    assert run.loop.state.guidance.plan_time > T0 + 0.6  # replanning resumed afterwards
     assert plan_t
     # Each slow replan overran the 10 ms tick by half a tick: one deadline missed each,
     # counted and skipped ahead, not queued.
@@ -236,6 +289,7 @@ def test_a_plan_too_old_to_hold_gives_kc(cfg: WalkerConfig) -> None:
 
 def test_a_failing_tick_gives_kc_and_the_loop_goes_on(cfg: WalkerConfig) -> None:
     """A failure outside the controller (here the recorder's disk) costs that tick only."""
+
     class FullDisk:
         started = True
 
@@ -246,8 +300,12 @@ def test_a_failing_tick_gives_kc_and_the_loop_goes_on(cfg: WalkerConfig) -> None
         def flush(self) -> None: ...
         def close(self) -> None: ...
 
-    run = walk(scenario(), cfg, until=10.0,
-               actions={0.0: lambda r: setattr(r.loop, "recorder", FullDisk())})
+    run = walk(
+        scenario(),
+        cfg,
+        until=10.0,
+        actions={0.0: lambda r: setattr(r.loop, "recorder", FullDisk())},
+    )
     assert run.loop.stats.tick_errors == 5
     after = [o for o in run.outs if o.t >= T0 + 0.05]
     assert after and after[0].mode is Mode.GUIDING
@@ -286,16 +344,30 @@ def test_sigterm_commands_kc_before_exit(tmp_path, cfg: WalkerConfig) -> None:
     timer = threading.Timer(0.5, signal.raise_signal, args=(signal.SIGTERM,))
     timer.start()
     try:
-        rc = main(["run", "--bus-interface", "virtual", "--bus-channel", channel,
-                   "--control-socket", str(tmp_path / "ctl.sock"), "--log-format", "json"])
+        rc = main(
+            [
+                "run",
+                "--bus-interface",
+                "virtual",
+                "--bus-channel",
+                channel,
+                "--control-socket",
+                str(tmp_path / "ctl.sock"),
+                "--log-format",
+                "json",
+            ]
+        )
     finally:
         timer.cancel()
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         signal.signal(signal.SIGINT, signal.default_int_handler)
     assert rc == 0
     rx = Receiver(PROTO, node="BRAKE")
-    cmds = [rx.decode(f.frame_id, f.data) for f in watcher.drain()
-            if f.frame_id == PROTO.message("BrakeCommand").frame_id]
+    cmds = [
+        rx.decode(f.frame_id, f.data)
+        for f in watcher.drain()
+        if f.frame_id == PROTO.message("BrakeCommand").frame_id
+    ]
     watcher.close()
     assert len(cmds) >= 10 and all(c.fresh for c in cmds)
     last = cmds[-1].signals

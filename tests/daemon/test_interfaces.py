@@ -87,10 +87,10 @@ def test_sd_notify_ready_watchdog_status_stopping(cfg: WalkerConfig, notify_sock
     assert len([t for t in pings if min(fault) + 0.1 <= t <= max(fault)]) >= 30
     failing = [o.t for o in run.outs if o.reason == "CONTROLLER_EXCEPTION"]
     assert len(failing) == 100
-    assert not [t for t in pings if 9.0 + 0.06 <= t <= 10.0]   # one sample period of slack
+    assert not [t for t in pings if 9.0 + 0.06 <= t <= 10.0]  # one sample period of slack
     assert any(t > 10.1 for t in pings)
     gaps = [b - a for a, b in itertools.pairwise(pings)]
-    assert min(gaps) >= 0.05 - 1e-9   # at most every WATCHDOG_USEC / 4
+    assert min(gaps) >= 0.05 - 1e-9  # at most every WATCHDOG_USEC / 4
     assert any("STATUS=mode FAULT" in m for _, m in msgs)
     assert any("STOPPING=1" in m for m in tail)
 
@@ -104,7 +104,7 @@ def test_control_socket_goal_status_reset(tmp_path: Path, cfg: WalkerConfig) -> 
 
     def attach(run: Run) -> None:
         run.loop.control = ControlServer(path)
-        run.loop.state = run.loop.state.__class__(goal=None)   # no goal yet: standby
+        run.loop.state = run.loop.state.__class__(goal=None)  # no goal yet: standby
 
     def ask(line: str, key: str) -> Callable[[Run], None]:
         def action(run: Run) -> None:
@@ -113,11 +113,17 @@ def test_control_socket_goal_status_reset(tmp_path: Path, cfg: WalkerConfig) -> 
             while th.is_alive():
                 run.loop.control.poll(run.loop._handle)
                 th.join(timeout=0.01)
+
         return action
 
-    actions = {0.0: attach, 2.0: ask("status", "before"),
-               3.0: ask("goal 2.0 8.0 1.5707963", "goal"), 3.5: ask("status", "after"),
-               3.6: ask("fly away", "bad"), 3.7: ask("goal 5000 0 0", "far")}
+    actions = {
+        0.0: attach,
+        2.0: ask("status", "before"),
+        3.0: ask("goal 2.0 8.0 1.5707963", "goal"),
+        3.5: ask("status", "after"),
+        3.6: ask("fly away", "bad"),
+        3.7: ask("goal 5000 0 0", "far"),
+    }
     sc = scenario(goal=(2.0, 8.0, math.pi / 2))
     run = walk(sc, cfg, until=60.0, actions=actions, stop_at_rest=True)
     run.loop.control.close()
@@ -136,8 +142,9 @@ def test_goal_and_reset_over_can(cfg: WalkerConfig) -> None:
     """A GoalCommand frame sets the goal; a NodeCommand CLEAR_FAULTS ends a latched fault
     early once the inputs are healthy again."""
     tx = E2ESender(PROTO)
-    f = FaultSpec(kind="corrupt_crc", node="force", message="HandleForce", start_s=6.0,
-                  duration_s=0.05)
+    f = FaultSpec(
+        kind="corrupt_crc", node="force", message="HandleForce", start_s=6.0, duration_s=0.05
+    )
 
     def send(run: Run, name: str, sig: dict) -> None:
         fr = tx.encode(name, sig)
@@ -146,15 +153,14 @@ def test_goal_and_reset_over_can(cfg: WalkerConfig) -> None:
     actions = {
         0.0: lambda run: setattr(run.loop, "state", run.loop.state.__class__(goal=None)),
         1.0: lambda run: send(run, "GoalCommand", {"x": 3.0, "y": 4.0, "theta": 1.0}),
-        6.5: lambda run: send(run, "NodeCommand", {"target_node": "PC",
-                                                   "command": "CLEAR_FAULTS"}),
+        6.5: lambda run: send(run, "NodeCommand", {"target_node": "PC", "command": "CLEAR_FAULTS"}),
     }
     run = walk(scenario(faults=(f,)), cfg, until=8.0, actions=actions)
     assert run.loop.state.goal == pytest.approx((3.0, 4.0, 1.0))
     assert run.first(lambda o: o.mode is Mode.GUIDING, after=1.0) is not None
     fault = run.first(lambda o: o.mode is Mode.FAULT)
     back = run.first(lambda o: o.mode is not Mode.FAULT, after=fault.t)
-    assert 6.5 <= back.t <= 6.52   # cleared by the reset, well before fault_clear_s
+    assert 6.5 <= back.t <= 6.52  # cleared by the reset, well before fault_clear_s
 
 
 def test_parse_requests() -> None:
@@ -165,9 +171,13 @@ def test_parse_requests() -> None:
 
 
 def run_cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "walkerd", *args],
-                          capture_output=True, text=True, timeout=60,
-                          env={**os.environ, **(env or {})})
+    return subprocess.run(
+        [sys.executable, "-m", "walkerd", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, **(env or {})},
+    )
 
 
 def test_check_config(tmp_path: Path) -> None:
@@ -182,8 +192,15 @@ def test_check_config(tmp_path: Path) -> None:
 
 
 def test_unavailable_bus_is_one_line_before_anything_is_sent(tmp_path: Path) -> None:
-    r = run_cli("run", "--bus-interface", "socketcan", "--bus-channel", "nosuchcan0",
-                "--control-socket", str(tmp_path / "c.sock"))
+    r = run_cli(
+        "run",
+        "--bus-interface",
+        "socketcan",
+        "--bus-channel",
+        "nosuchcan0",
+        "--control-socket",
+        str(tmp_path / "c.sock"),
+    )
     assert r.returncode == 2 and r.stderr.count("\n") == 1
     assert "cannot open CAN bus socketcan:nosuchcan0" in r.stderr and r.stdout == ""
     r = run_cli("run", "--bus-interface", "udp_multicast")
@@ -193,10 +210,23 @@ def test_unavailable_bus_is_one_line_before_anything_is_sent(tmp_path: Path) -> 
 def test_run_logs_json_and_stops_on_sigterm(tmp_path: Path, notify_socket) -> None:
     path, s = notify_socket
     proc = subprocess.Popen(
-        [sys.executable, "-m", "walkerd", "run", "--bus-interface", "virtual",
-         "--bus-channel", "walkerd-cli-test", "--control-socket", str(tmp_path / "c.sock")],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env={**os.environ, "NOTIFY_SOCKET": path})
+        [
+            sys.executable,
+            "-m",
+            "walkerd",
+            "run",
+            "--bus-interface",
+            "virtual",
+            "--bus-channel",
+            "walkerd-cli-test",
+            "--control-socket",
+            str(tmp_path / "c.sock"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "NOTIFY_SOCKET": path},
+    )
     try:
         # Wait until the control socket answers, then ask for the status.
         for _ in range(200):
@@ -205,8 +235,9 @@ def test_run_logs_json_and_stops_on_sigterm(tmp_path: Path, notify_socket) -> No
                 break
             except Exception:
                 import time
+
                 time.sleep(0.05)
-        assert st["mode"] == "STARTING"     # no firmware nodes on this bus
+        assert st["mode"] == "STARTING"  # no firmware nodes on this bus
         proc.terminate()
         out, err = proc.communicate(timeout=20)
     finally:
@@ -215,7 +246,7 @@ def test_run_logs_json_and_stops_on_sigterm(tmp_path: Path, notify_socket) -> No
     events = [json.loads(line)["event"] for line in out.splitlines()]
     assert events[0] == "start" and "stopped" in events and events[-1] == "exit"
     msgs = received(s)
-    assert not any("READY=1" in m for m in msgs)      # never saw valid frames
+    assert not any("READY=1" in m for m in msgs)  # never saw valid frames
     assert any("STOPPING=1" in m for m in msgs)
 
 
@@ -228,8 +259,14 @@ def test_error_frames_are_counted_logged_and_in_the_status(cfg: WalkerConfig) ->
     def inject(run: Run) -> None:
         bus = open_bus("virtual", run.loop.port.bus.channel_id)
         for _ in range(3):
-            bus.send(can.Message(arbitration_id=0x20000004, is_error_frame=True,
-                                 is_extended_id=True, data=bytes(8)))
+            bus.send(
+                can.Message(
+                    arbitration_id=0x20000004,
+                    is_error_frame=True,
+                    is_extended_id=True,
+                    data=bytes(8),
+                )
+            )
         bus.shutdown()
 
     with capture_logs() as logs:

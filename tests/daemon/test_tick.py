@@ -34,15 +34,36 @@ class Nodes:
         self.counts = [0, 0]
 
     def frame(self, name: str, t: float, **sig: object):
-        base = {"EncoderData": {"counts_r": self.counts[0], "counts_l": self.counts[1],
-                                "fault_r": 0, "fault_l": 0},
-                "HandleForce": {"force": 10.0, "valid": 1, "saturated": 0},
-                "BrakeStatus": {"mode": "DAMP", "torque_r": 0.0, "torque_l": 0.0,
-                                "fallback_active": 0, "fallback_reason": "NONE"}}[name]
+        base = {
+            "EncoderData": {
+                "counts_r": self.counts[0],
+                "counts_l": self.counts[1],
+                "fault_r": 0,
+                "fault_l": 0,
+            },
+            "HandleForce": {"force": 10.0, "valid": 1, "saturated": 0},
+            "BrakeStatus": {
+                "mode": "DAMP",
+                "torque_r": 0.0,
+                "torque_l": 0.0,
+                "fallback_active": 0,
+                "fallback_reason": "NONE",
+            },
+        }[name]
         if name == "BrakeStatus":
-            base.update({b: 0 for b in ("fault_servo_r", "fault_servo_l", "fault_overcurrent",
-                                        "fault_overtemperature", "fault_undervoltage",
-                                        "fault_position_sensor")})
+            base.update(
+                {
+                    b: 0
+                    for b in (
+                        "fault_servo_r",
+                        "fault_servo_l",
+                        "fault_overcurrent",
+                        "fault_overtemperature",
+                        "fault_undervoltage",
+                        "fault_position_sensor",
+                    )
+                }
+            )
         base.update(sig)
         fr = self.tx.encode(name, base)
         return self.rx.decode(fr.arbitration_id, fr.data, timestamp=t)
@@ -81,7 +102,7 @@ def test_input_is_stale_only_past_its_timeout() -> None:
 def test_reset_does_not_clear_a_brake_fault_that_persists() -> None:
     s, nodes = started()
     t = 0.0
-    for k in range(2, 40):          # brake status every 20 ms, with a servo fault bit set
+    for k in range(2, 40):  # brake status every 20 ms, with a servo fault bit set
         t = k * TICK
         frames = nodes.all(t, skip=() if k % 2 == 0 else ("BrakeStatus",), fault_servo_r=1)
         cmds = (Command("reset"),) if k in (21, 31) else ()
@@ -91,8 +112,14 @@ def test_reset_does_not_clear_a_brake_fault_that_persists() -> None:
     # The fault bit clears; a reset while healthy ends the fault at once.
     s, out = step(s, TickInput(t + TICK, nodes.all(t + TICK)), ENV, meter)
     assert out.mode is Mode.FAULT
-    s, out = step(s, TickInput(t + 2 * TICK, nodes.all(t + 2 * TICK, skip=("BrakeStatus",)),
-                               (Command("reset"),)), ENV, meter)
+    s, out = step(
+        s,
+        TickInput(
+            t + 2 * TICK, nodes.all(t + 2 * TICK, skip=("BrakeStatus",)), (Command("reset"),)
+        ),
+        ENV,
+        meter,
+    )
     assert out.mode is not Mode.FAULT
 
 
@@ -104,7 +131,7 @@ def test_encoder_reset_is_not_motion() -> None:
     s, out = step(s, TickInput(TICK, nodes.all(TICK)), ENV, meter)
     assert out.mode is Mode.FAULT and out.reason == "SENSOR_INVALID"
     assert s.estimate.state()[:3] == pose
-    nodes.counts = [5_000_100, -3_000_000]        # then a real step from the new baseline
+    nodes.counts = [5_000_100, -3_000_000]  # then a real step from the new baseline
     s, _ = step(s, TickInput(2 * TICK, nodes.all(2 * TICK)), ENV, meter)
     assert s.estimate.odometry.wheel_r == pytest.approx(100 * 2 * math.pi / 4096)
 
@@ -117,23 +144,33 @@ def guiding() -> tuple[DaemonState, float]:
     return run.loop.state, run.outs[-1].t
 
 
-garbage = st.tuples(st.sampled_from([m.frame_id for m in PROTO.messages] + [0x7FF]),
-                    st.binary(max_size=8))
+garbage = st.tuples(
+    st.sampled_from([m.frame_id for m in PROTO.messages] + [0x7FF]), st.binary(max_size=8)
+)
 
 
-@given(st.lists(st.tuples(
-    st.floats(0.001, 0.05),                                   # time to the next tick
-    st.lists(st.one_of(
-        st.tuples(st.just("enc"), st.integers(-40, 40), st.integers(-40, 40)),
-        st.tuples(st.just("force"), st.floats(-250, 250)),
-        st.tuples(st.just("brake"), st.integers(0, 1), st.integers(0, 1)),
-        st.tuples(st.just("raw"), garbage)), max_size=4),
-    st.floats(0.0, 0.02),                                     # the replan's CPU cost
-    st.lists(st.sampled_from(["reset", "clear_goal", "goal"]), max_size=1)),
-    min_size=1, max_size=30))
+@given(
+    st.lists(
+        st.tuples(
+            st.floats(0.001, 0.05),  # time to the next tick
+            st.lists(
+                st.one_of(
+                    st.tuples(st.just("enc"), st.integers(-40, 40), st.integers(-40, 40)),
+                    st.tuples(st.just("force"), st.floats(-250, 250)),
+                    st.tuples(st.just("brake"), st.integers(0, 1), st.integers(0, 1)),
+                    st.tuples(st.just("raw"), garbage),
+                ),
+                max_size=4,
+            ),
+            st.floats(0.0, 0.02),  # the replan's CPU cost
+            st.lists(st.sampled_from(["reset", "clear_goal", "goal"]), max_size=1),
+        ),
+        min_size=1,
+        max_size=30,
+    )
+)
 @settings(max_examples=80)
-def test_any_input_while_guiding_is_safe(guiding: tuple[DaemonState, float],
-                                         ticks: list) -> None:
+def test_any_input_while_guiding_is_safe(guiding: tuple[DaemonState, float], ticks: list) -> None:
     """From a guided walk: random encoder steps, forces (in and out of range), brake fault
     and fallback bits, garbage frames, replan costs (over budget and not) and commands."""
     s, t = guiding
@@ -151,16 +188,22 @@ def test_any_input_while_guiding_is_safe(guiding: tuple[DaemonState, float],
                 nodes.counts[1] += f[2]
                 decoded.append(nodes.frame("EncoderData", t))
             elif f[0] == "force":
-                decoded.append(nodes.frame("HandleForce", t, force=min(max(f[1], -200), 200),
-                                           saturated=int(abs(f[1]) > 200)))
+                decoded.append(
+                    nodes.frame(
+                        "HandleForce",
+                        t,
+                        force=min(max(f[1], -200), 200),
+                        saturated=int(abs(f[1]) > 200),
+                    )
+                )
             elif f[0] == "brake":
-                decoded.append(nodes.frame("BrakeStatus", t, fault_servo_l=f[1],
-                                           fallback_active=f[2]))
+                decoded.append(
+                    nodes.frame("BrakeStatus", t, fault_servo_l=f[1], fallback_active=f[2])
+                )
             else:
                 decoded.append(nodes.rx.decode(*f[1], timestamp=t))
         commands = tuple(Command(c, (3.0, 5.0, 1.0) if c == "goal" else None) for c in cmds)
-        s, out = step(s, TickInput(t, tuple(decoded), commands), ENV,
-                      lambda fn, c=cost: (fn(), c))
+        s, out = step(s, TickInput(t, tuple(decoded), commands), ENV, lambda fn, c=cost: (fn(), c))
         guided += out.mode is Mode.GUIDING
         assert math.isfinite(out.K_r) and math.isfinite(out.K_l)
         assert 0.0 <= out.K_r <= CFG.brake.K_max and 0.0 <= out.K_l <= CFG.brake.K_max

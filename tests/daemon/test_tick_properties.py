@@ -27,17 +27,33 @@ def meter(fn):
 valid_frame = st.builds(
     lambda name, vals: (name, vals),
     st.sampled_from(["EncoderData", "HandleForce", "BrakeStatus", "GoalCommand"]),
-    st.fixed_dictionaries({
-        "counts_r": st.integers(-2**23, 2**23 - 1), "counts_l": st.integers(-2**23, 2**23 - 1),
-        "force": st.floats(-200, 200), "valid": st.integers(0, 1),
-        "x": st.floats(-100, 100), "y": st.floats(-100, 100), "theta": st.floats(-3.14, 3.14),
-        "fallback_active": st.integers(0, 1),
-    }))
+    st.fixed_dictionaries(
+        {
+            "counts_r": st.integers(-(2**23), 2**23 - 1),
+            "counts_l": st.integers(-(2**23), 2**23 - 1),
+            "force": st.floats(-200, 200),
+            "valid": st.integers(0, 1),
+            "x": st.floats(-100, 100),
+            "y": st.floats(-100, 100),
+            "theta": st.floats(-3.14, 3.14),
+            "fallback_active": st.integers(0, 1),
+        }
+    ),
+)
 garbage = st.tuples(st.sampled_from([*IDS, 0x7FF, 0x123]), st.binary(min_size=0, max_size=8))
-commands = st.lists(st.builds(Command, st.sampled_from(["goal", "reset", "clear_goal", "x"]),
-                              st.one_of(st.none(), st.tuples(
-                                  st.floats(allow_nan=True, allow_infinity=True),
-                                  st.floats(-50, 50), st.floats(-4, 4)))), max_size=2)
+commands = st.lists(
+    st.builds(
+        Command,
+        st.sampled_from(["goal", "reset", "clear_goal", "x"]),
+        st.one_of(
+            st.none(),
+            st.tuples(
+                st.floats(allow_nan=True, allow_infinity=True), st.floats(-50, 50), st.floats(-4, 4)
+            ),
+        ),
+    ),
+    max_size=2,
+)
 
 
 def encode(tx: E2ESender, name: str, vals: dict) -> tuple[int, bytes]:
@@ -51,9 +67,22 @@ def encode(tx: E2ESender, name: str, vals: dict) -> tuple[int, bytes]:
     return fr.arbitration_id, fr.data
 
 
-@given(st.lists(st.tuples(st.floats(0.001, 0.2), st.lists(st.one_of(
-    valid_frame.map(lambda v: ("valid", v)), garbage.map(lambda g: ("raw", g))), max_size=6),
-    commands), min_size=1, max_size=40))
+@given(
+    st.lists(
+        st.tuples(
+            st.floats(0.001, 0.2),
+            st.lists(
+                st.one_of(
+                    valid_frame.map(lambda v: ("valid", v)), garbage.map(lambda g: ("raw", g))
+                ),
+                max_size=6,
+            ),
+            commands,
+        ),
+        min_size=1,
+        max_size=40,
+    )
+)
 @settings(max_examples=150)
 def test_any_input_sequence_is_safe(ticks: list) -> None:
     rx, tx = Receiver(PROTO, node="PC"), E2ESender(PROTO)

@@ -58,6 +58,7 @@ def test_demo_summary_has_walker_sim_keys(cfg: WalkerConfig) -> None:
 
 def test_two_runs_give_identical_command_streams(cfg: WalkerConfig) -> None:
     from .conftest import walk
+
     a = walk(scenario(), cfg, until=6.0)
     b = walk(scenario(), cfg, until=6.0)
     ka = [(o.t, o.K_r, o.K_l, o.mode, o.reason) for o in a.outs]
@@ -74,6 +75,7 @@ def test_recorded_run_replays_bit_identically(tmp_path: Path, cfg: WalkerConfig)
     # And a tampered recording is caught at the tampered tick.
     lines = rec.read_text().splitlines()
     import json
+
     d = json.loads(lines[501])
     d["out"]["K_r"] = d["out"]["K_r"] + 1e-12
     lines[501] = json.dumps(d)
@@ -95,7 +97,7 @@ def test_replay_reproduces_replans_over_budget(tmp_path: Path, cfg: WalkerConfig
     def guide(gs, t, state, F, replan, pl, path):
         out = guidance_step(gs, t, state, F, replan, pl, path)
         if replan and out[1].replanned and int(t * 4) % 3 == 0:
-            clock.charge(0.007)   # every third replan period: over the 5 ms budget
+            clock.charge(0.007)  # every third replan period: over the 5 ms budget
         return out
 
     rec = tmp_path / "slow.jsonl"

@@ -40,13 +40,13 @@ def vcan_vm() -> types.ModuleType:
 def slow_deploy() -> None:
     """Skip unless the slow deployment tests were asked for."""
     if os.environ.get(SLOW_ENV) != "1":
-        pytest.skip(f"slow (a guest or a chroot install): set {SLOW_ENV}=1 "
-                    "(.ci/socketcan does)")
+        pytest.skip(f"slow (a guest or a chroot install): set {SLOW_ENV}=1 (.ci/socketcan does)")
 
 
 @pytest.fixture
 def boot_allowed(slow_deploy: None) -> None:
     """Skip unless booting the guest was asked for (then its pieces must be there)."""
     if shutil.which("qemu-system-x86_64") is None:
-        pytest.fail(f"{SLOW_ENV}=1 but qemu-system-x86_64 is missing "
-                    "(apt-get install qemu-system-x86)")
+        pytest.fail(
+            f"{SLOW_ENV}=1 but qemu-system-x86_64 is missing (apt-get install qemu-system-x86)"
+        )

@@ -73,11 +73,23 @@ test ! -e /etc/walkerd && ! getent passwd walkerd >/dev/null && step purged
 """
 
 EXPECTED = [
-    "step: installed", "step: venv", "walkerd:/nonexistent:/usr/sbin/nologin",
-    "step: config", "step: config-shipped", "step: verify-clean", "enabled enabled ",
-    "step: network", "step: sysusers", "step: docs", "step: package True",
-    "step: reinstall-kept-config", "step: reinstall-new-config",
-    "step: removed", "step: disabled", "step: kept", "step: purged",
+    "step: installed",
+    "step: venv",
+    "walkerd:/nonexistent:/usr/sbin/nologin",
+    "step: config",
+    "step: config-shipped",
+    "step: verify-clean",
+    "enabled enabled ",
+    "step: network",
+    "step: sysusers",
+    "step: docs",
+    "step: package True",
+    "step: reinstall-kept-config",
+    "step: reinstall-new-config",
+    "step: removed",
+    "step: disabled",
+    "step: kept",
+    "step: purged",
 ]
 
 
@@ -89,39 +101,71 @@ def dependency_wheels(cache: Path) -> Path:
     if not (stamp.is_file() and stamp.read_text() == wanted and any(cache.glob("*.whl"))):
         shutil.rmtree(cache, ignore_errors=True)
         cache.mkdir(parents=True)
-        subprocess.run([sys.executable, "-m", "pip", "download", "-q", "--only-binary=:all:",
-                        "-d", str(cache), *deps], check=True)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pip",
+                "download",
+                "-q",
+                "--only-binary=:all:",
+                "-d",
+                str(cache),
+                *deps,
+            ],
+            check=True,
+        )
         stamp.write_text(wanted)
     return cache
 
 
-def overlay_chroot(script: str, binds: list[Path], env: dict[str, str], tmp: Path
-                   ) -> subprocess.CompletedProcess[str]:
+def overlay_chroot(
+    script: str, binds: list[Path], env: dict[str, str], tmp: Path
+) -> subprocess.CompletedProcess[str]:
     """Run ``script`` (bash) as root in a throwaway overlay chroot of the host's root."""
     mnt = tmp / "chroot"
     mnt.mkdir()
     return subprocess.run(
-        ["unshare", "--mount", "--propagation", "private", "sh", "-c", CHROOT, "chroot",
-         str(mnt), *map(str, binds)],
-        capture_output=True, text=True, timeout=600,
-        env={**env, "SCRIPT": script, "PATH": "/usr/sbin:/usr/bin:/sbin:/bin"})
+        [
+            "unshare",
+            "--mount",
+            "--propagation",
+            "private",
+            "sh",
+            "-c",
+            CHROOT,
+            "chroot",
+            str(mnt),
+            *map(str, binds),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**env, "SCRIPT": script, "PATH": "/usr/sbin:/usr/bin:/sbin:/bin"},
+    )
 
 
 def test_install_and_uninstall_in_a_chroot(slow_deploy: None, tmp_path: Path) -> None:
     if shutil.which("unshare") is None or not Path("/usr/bin/python3").exists():
         pytest.fail("needs unshare (util-linux) and Debian's /usr/bin/python3")
-    cache_root = Path(os.environ.get("WALKERD_VCAN_VM_CACHE")
-                      or Path.home() / ".cache" / "walkerd-vcan-vm")
+    cache_root = Path(
+        os.environ.get("WALKERD_VCAN_VM_CACHE") or Path.home() / ".cache" / "walkerd-vcan-vm"
+    )
     wh = tmp_path / "wheelhouse"
-    shutil.copytree(dependency_wheels(cache_root / "wheels"), wh,
-                    ignore=shutil.ignore_patterns("wheels.deps"))
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wh),
-                    str(REPO)], check=True, cwd=tmp_path)
+    shutil.copytree(
+        dependency_wheels(cache_root / "wheels"), wh, ignore=shutil.ignore_patterns("wheels.deps")
+    )
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wh), str(REPO)],
+        check=True,
+        cwd=tmp_path,
+    )
     logs = tmp_path / "logs"
     logs.mkdir()
     t0 = time.monotonic()
-    r = overlay_chroot(SCRIPT, [REPO, tmp_path],
-                       {"REPO": str(REPO), "WH": str(wh), "LOGS": str(logs)}, tmp_path)
+    r = overlay_chroot(
+        SCRIPT, [REPO, tmp_path], {"REPO": str(REPO), "WH": str(wh), "LOGS": str(logs)}, tmp_path
+    )
     print(f"install, reinstall, uninstall, purge: {time.monotonic() - t0:.0f} s")
     assert r.returncode == 0, r.stdout + r.stderr
     assert r.stdout.splitlines() == EXPECTED, r.stderr

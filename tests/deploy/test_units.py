@@ -21,8 +21,10 @@ UNIT = SYSTEMD / "walkerd.service"
 EXEC = "/opt/walkerd/venv/bin/walkerd"
 MAX_EXPOSURE = 2.0
 
-needs_analyze = pytest.mark.skipif(shutil.which("systemd-analyze") is None,
-                                   reason="systemd-analyze not found (apt-get install systemd)")
+needs_analyze = pytest.mark.skipif(
+    shutil.which("systemd-analyze") is None,
+    reason="systemd-analyze not found (apt-get install systemd)",
+)
 
 
 def unit_entries(path: Path) -> dict[str, list[tuple[str, str]]]:
@@ -69,8 +71,11 @@ def fake_root(tmp_path: Path) -> Path:
 @needs_analyze
 def test_systemd_analyze_verify_is_clean(tmp_path: Path) -> None:
     root = fake_root(tmp_path)
-    r = subprocess.run(["systemd-analyze", "verify", "--man=no", f"--root={root}",
-                        UNIT.name], capture_output=True, text=True)
+    r = subprocess.run(
+        ["systemd-analyze", "verify", "--man=no", f"--root={root}", UNIT.name],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0 and r.stdout + r.stderr == "", r.stdout + r.stderr
 
 
@@ -80,23 +85,38 @@ def test_systemd_analyze_verify_catches_a_typo(tmp_path: Path) -> None:
     root = fake_root(tmp_path)
     unit = root / "etc/systemd/system" / UNIT.name
     unit.write_text(unit.read_text().replace("WatchdogSec=", "WatchdogSecs="))
-    r = subprocess.run(["systemd-analyze", "verify", "--man=no", f"--root={root}",
-                        UNIT.name], capture_output=True, text=True)
+    r = subprocess.run(
+        ["systemd-analyze", "verify", "--man=no", f"--root={root}", UNIT.name],
+        capture_output=True,
+        text=True,
+    )
     assert "Unknown key 'WatchdogSecs'" in r.stdout + r.stderr
 
 
 @needs_analyze
 def test_security_exposure_at_most_2() -> None:
-    r = subprocess.run(["systemd-analyze", "security", "--offline=true", "--no-pager",
-                        str(UNIT)], capture_output=True, text=True)
+    r = subprocess.run(
+        ["systemd-analyze", "security", "--offline=true", "--no-pager", str(UNIT)],
+        capture_output=True,
+        text=True,
+    )
     m = re.search(r"Overall exposure level for walkerd\.service: (\d+\.\d+)", r.stdout)
     assert m, r.stdout + r.stderr
     exposure = float(m.group(1))
     print(f"walkerd.service exposure {exposure}")
     assert exposure <= MAX_EXPOSURE, r.stdout
-    r = subprocess.run(["systemd-analyze", "security", "--offline=true", "--no-pager",
-                        f"--threshold={int(MAX_EXPOSURE * 10)}", str(UNIT)],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            "systemd-analyze",
+            "security",
+            "--offline=true",
+            "--no-pager",
+            f"--threshold={int(MAX_EXPOSURE * 10)}",
+            str(UNIT),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0
 
 
@@ -111,8 +131,14 @@ def test_service_settings() -> None:
     assert one(e, "Unit", "StartLimitIntervalSec")
     exec_start = one(e, s, "ExecStart").split()
     assert exec_start[:2] == [EXEC, "run"]
-    assert exec_start[2:] == ["--config", "/etc/walkerd/walkerd.yaml", "--bus-interface",
-                              "socketcan", "--bus-channel", "can0"]
+    assert exec_start[2:] == [
+        "--config",
+        "/etc/walkerd/walkerd.yaml",
+        "--bus-interface",
+        "socketcan",
+        "--bus-channel",
+        "can0",
+    ]
     # Real time by systemd, no capability left, RestrictRealtime= off (it forbids FIFO).
     assert one(e, s, "CPUSchedulingPolicy") == "fifo"
     assert 1 <= int(one(e, s, "CPUSchedulingPriority")) <= 99
@@ -121,17 +147,23 @@ def test_service_settings() -> None:
     assert values(e, s, "RestrictRealtime") in ([], ["no"])
     # Its own user, hardening.
     assert one(e, s, "User") == "walkerd"
-    for key in ("NoNewPrivileges", "PrivateTmp", "ProtectHome", "PrivateDevices",
-                "MemoryDenyWriteExecute", "LockPersonality", "RestrictSUIDSGID"):
+    for key in (
+        "NoNewPrivileges",
+        "PrivateTmp",
+        "ProtectHome",
+        "PrivateDevices",
+        "MemoryDenyWriteExecute",
+        "LockPersonality",
+        "RestrictSUIDSGID",
+    ):
         assert one(e, s, key) == "yes", key
     assert one(e, s, "ProtectSystem") == "strict"
     assert one(e, s, "RestrictAddressFamilies").split() == ["AF_CAN", "AF_UNIX"]
     assert values(e, s, "SystemCallFilter")[0] == "@system-service"
-    assert one(e, s, "RuntimeDirectory") == "walkerd"   # /run/walkerd/control.sock
+    assert one(e, s, "RuntimeDirectory") == "walkerd"  # /run/walkerd/control.sock
     # The link set-up stays out of the daemon: no ip(8), no CAP_NET_ADMIN.
     text = UNIT.read_text()
-    assert "ExecStartPre" not in text and "CAP_NET_ADMIN" not in one(e, s,
-                                                                      "CapabilityBoundingSet")
+    assert "ExecStartPre" not in text and "CAP_NET_ADMIN" not in one(e, s, "CapabilityBoundingSet")
     assert "ip link" not in "".join(v for _, v in e[s])
     # Ordered after can0 is configured.
     assert "sys-subsystem-net-devices-can0.device" in one(e, "Unit", "BindsTo")
@@ -149,7 +181,7 @@ def network_keys() -> dict[str, set[str]] | None:
     for line in text.splitlines():
         m = re.match(r'\.SH "\[([A-Za-z\\-]+)\] SECTION OPTIONS"', line)
         if m:
-            section = m.group(1).upper()   # the man page writes [LINK], [CAN]
+            section = m.group(1).upper()  # the man page writes [LINK], [CAN]
         for key in re.findall(r"\\fI([A-Za-z]+)=\\fR", line):
             if section:
                 keys.setdefault(section, set()).add(key)
@@ -158,12 +190,13 @@ def network_keys() -> dict[str, set[str]] | None:
 
 def test_can0_network() -> None:
     cp = configparser.ConfigParser(strict=True, interpolation=None)
-    cp.optionxform = str   # type: ignore[assignment,method-assign]
+    cp.optionxform = str  # type: ignore[assignment,method-assign]
     cp.read(SYSTEMD / "80-can0.network")
     assert cp["Match"]["Name"] == "can0"
-    assert cp["CAN"]["BitRate"] == "500K"                  # walker.dbc's Baudrate
+    assert cp["CAN"]["BitRate"] == "500K"  # walker.dbc's Baudrate
     assert cp["CAN"]["RestartSec"] not in ("0", "infinity")  # bus-off recovery on
     from firmware_protocol import load
+
     assert load().bitrate == 500_000
     documented = network_keys()
     if documented is None:
@@ -173,12 +206,17 @@ def test_can0_network() -> None:
         assert not unknown, f"[{section}] keys networkd does not know: {unknown}"
 
 
-@pytest.mark.skipif(shutil.which("systemd-sysusers") is None,
-                    reason="systemd-sysusers not found (apt-get install systemd)")
+@pytest.mark.skipif(
+    shutil.which("systemd-sysusers") is None,
+    reason="systemd-sysusers not found (apt-get install systemd)",
+)
 def test_sysusers_creates_the_user(tmp_path: Path) -> None:
     (tmp_path / "etc").mkdir()
-    subprocess.run(["systemd-sysusers", f"--root={tmp_path}",
-                    str(SYSTEMD / "walkerd.sysusers")], check=True, capture_output=True)
+    subprocess.run(
+        ["systemd-sysusers", f"--root={tmp_path}", str(SYSTEMD / "walkerd.sysusers")],
+        check=True,
+        capture_output=True,
+    )
     passwd = (tmp_path / "etc/passwd").read_text().splitlines()
     user = [line.split(":") for line in passwd if line.startswith("walkerd:")]
     assert len(user) == 1

@@ -20,14 +20,14 @@ def parse_newc(blob: bytes) -> dict[str, tuple[int, bytes, int]]:
     out: dict[str, tuple[int, bytes, int]] = {}
     pos = 0
     while True:
-        head = blob[pos:pos + 110]
+        head = blob[pos : pos + 110]
         assert head[:6] == b"070701", f"bad magic at {pos}"
-        f = [int(head[6 + 8 * i:14 + 8 * i], 16) for i in range(13)]
+        f = [int(head[6 + 8 * i : 14 + 8 * i], 16) for i in range(13)]
         mode, size, rmaj, rmin, namesize = f[1], f[6], f[9], f[10], f[11]
         pos += 110
-        name = blob[pos:pos + namesize - 1].decode()
+        name = blob[pos : pos + namesize - 1].decode()
         pos = (pos + namesize + 3) & ~3
-        data = blob[pos:pos + size]
+        data = blob[pos : pos + size]
         pos = (pos + size + 3) & ~3
         if name == "TRAILER!!!":
             assert pos == len(blob)
@@ -36,29 +36,48 @@ def parse_newc(blob: bytes) -> dict[str, tuple[int, bytes, int]]:
 
 
 def test_cpio_newc_roundtrip(vcan_vm: types.ModuleType) -> None:
-    entries = [("bin", 0o040755, b"", 0), ("bin/x", 0o100755, b"abcde", 0),
-               ("dev/console", 0o020600, b"", os.makedev(5, 1)),
-               ("bin/sh", 0o120777, b"busybox", 0)]
+    entries = [
+        ("bin", 0o040755, b"", 0),
+        ("bin/x", 0o100755, b"abcde", 0),
+        ("dev/console", 0o020600, b"", os.makedev(5, 1)),
+        ("bin/sh", 0o120777, b"busybox", 0),
+    ]
     blob = vcan_vm.cpio_newc(entries)
     assert len(blob) % 4 == 0
     got = parse_newc(blob)
     assert got == {n: (m, d, r) for n, m, d, r in entries}
-    if shutil.which("cpio"):   # and the reference tool agrees
-        listing = subprocess.run(["cpio", "-t", "--quiet"], input=blob, capture_output=True,
-                                 check=True).stdout.decode().split()
+    if shutil.which("cpio"):  # and the reference tool agrees
+        listing = (
+            subprocess.run(["cpio", "-t", "--quiet"], input=blob, capture_output=True, check=True)
+            .stdout.decode()
+            .split()
+        )
         assert listing == [e[0] for e in entries]
 
 
 def fake_module(directory: Path, name: str, depends: str) -> Path:
     path = directory / f"{name}.ko"
-    path.write_bytes(b"\x7fELF junk\x00license=GPL\x00depends=" + depends.encode()
-                     + b"\x00name=" + name.replace("-", "_").encode() + b"\x00")
+    path.write_bytes(
+        b"\x7fELF junk\x00license=GPL\x00depends="
+        + depends.encode()
+        + b"\x00name="
+        + name.replace("-", "_").encode()
+        + b"\x00"
+    )
     return path
 
 
 def test_load_order_puts_dependencies_first(vcan_vm: types.ModuleType, tmp_path: Path) -> None:
-    mods = {"vcan": "can-dev", "can-dev": "", "can-raw": "can", "can": "",
-            "9p": "9pnet,netfs", "9pnet": "", "netfs": "", "ext": "builtin_one"}
+    mods = {
+        "vcan": "can-dev",
+        "can-dev": "",
+        "can-raw": "can",
+        "can": "",
+        "9p": "9pnet,netfs",
+        "9pnet": "",
+        "netfs": "",
+        "ext": "builtin_one",
+    }
     index = {vcan_vm.modname(n): fake_module(tmp_path, n, d) for n, d in mods.items()}
     order = vcan_vm.load_order(["vcan", "can_raw", "9p", "ext"], index, {"builtin_one"})
     assert sorted(order) == sorted(vcan_vm.modname(n) for n in mods)
@@ -71,43 +90,49 @@ def test_load_order_puts_dependencies_first(vcan_vm: types.ModuleType, tmp_path:
 
 
 def test_static_elf_detection(vcan_vm: types.ModuleType) -> None:
-    assert not vcan_vm.is_static_elf(Path(sys.executable).resolve())   # dynamic
-    assert not vcan_vm.is_static_elf(VCAN_VM)                           # not ELF
+    assert not vcan_vm.is_static_elf(Path(sys.executable).resolve())  # dynamic
+    assert not vcan_vm.is_static_elf(VCAN_VM)  # not ELF
     busybox = Path("/bin/busybox")
     if busybox.is_file() and shutil.which("file"):
-        described = subprocess.run(["file", "-L", str(busybox)], capture_output=True,
-                                   text=True).stdout
+        described = subprocess.run(
+            ["file", "-L", str(busybox)], capture_output=True, text=True
+        ).stdout
         assert vcan_vm.is_static_elf(busybox) == ("statically linked" in described)
 
 
-def test_command_script_quotes_every_argument(vcan_vm: types.ModuleType,
-                                              tmp_path: Path) -> None:
+def test_command_script_quotes_every_argument(vcan_vm: types.ModuleType, tmp_path: Path) -> None:
     argv = ["printf", "%s|", "a b", "it's", "$HOME", "*", ""]
     script = vcan_vm.command_script(argv, str(tmp_path), {"X": "1 2", "HOME": "/nowhere"})
     (tmp_path / "cmd.sh").write_text(script)
-    out = subprocess.run(["/bin/sh", str(tmp_path / "cmd.sh")], capture_output=True,
-                         text=True, check=True, cwd="/").stdout
+    out = subprocess.run(
+        ["/bin/sh", str(tmp_path / "cmd.sh")], capture_output=True, text=True, check=True, cwd="/"
+    ).stdout
     assert out == "a b|it's|$HOME|*||"
-    script = vcan_vm.command_script(["/bin/sh", "-c", 'pwd; echo "$X"'], str(tmp_path),
-                                    {"X": "1 2"})
-    out = subprocess.run(["/bin/sh", "-c", script], capture_output=True, text=True,
-                         cwd="/").stdout
+    script = vcan_vm.command_script(
+        ["/bin/sh", "-c", 'pwd; echo "$X"'], str(tmp_path), {"X": "1 2"}
+    )
+    out = subprocess.run(["/bin/sh", "-c", script], capture_output=True, text=True, cwd="/").stdout
     assert out.splitlines() == [str(tmp_path), "1 2"]
 
 
 def run_tool(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, str(VCAN_VM), *args], capture_output=True,
-                          text=True, env=env, timeout=60)
+    return subprocess.run(
+        [sys.executable, str(VCAN_VM), *args], capture_output=True, text=True, env=env, timeout=60
+    )
 
 
 def test_missing_qemu_is_one_clear_line(tmp_path: Path) -> None:
-    env = {"PATH": str(tmp_path), "HOME": str(tmp_path),
-           "WALKERD_VCAN_VM_CACHE": str(tmp_path / "cache")}
+    env = {
+        "PATH": str(tmp_path),
+        "HOME": str(tmp_path),
+        "WALKERD_VCAN_VM_CACHE": str(tmp_path / "cache"),
+    }
     r = run_tool("run", "--", "true", env=env)
     assert r.returncode == 125
     assert r.stdout == ""
     assert r.stderr.splitlines() == [
-        "vcan-vm: qemu-system-x86_64 not found (apt-get install qemu-system-x86)"]
+        "vcan-vm: qemu-system-x86_64 not found (apt-get install qemu-system-x86)"
+    ]
 
 
 def test_missing_kernel_is_one_clear_line(tmp_path: Path) -> None:
@@ -116,8 +141,11 @@ def test_missing_kernel_is_one_clear_line(tmp_path: Path) -> None:
     qemu = bindir / "qemu-system-x86_64"
     qemu.write_text("#!/bin/sh\nexit 99\n")
     qemu.chmod(qemu.stat().st_mode | stat.S_IXUSR)
-    env = {"PATH": str(bindir), "HOME": str(tmp_path),
-           "WALKERD_VCAN_VM_CACHE": str(tmp_path / "cache")}
+    env = {
+        "PATH": str(bindir),
+        "HOME": str(tmp_path),
+        "WALKERD_VCAN_VM_CACHE": str(tmp_path / "cache"),
+    }
     r = run_tool("run", "--no-fetch", "--", "true", env=env)
     assert r.returncode == 125
     lines = r.stderr.splitlines()

@@ -34,14 +34,29 @@ exit 7
 
 def vcan_vm(*args: str, timeout: float = 300) -> tuple[subprocess.CompletedProcess[str], float]:
     t0 = time.monotonic()
-    r = subprocess.run([sys.executable, str(VCAN_VM), *args], capture_output=True, text=True,
-                       timeout=timeout, cwd=REPO)
+    r = subprocess.run(
+        [sys.executable, str(VCAN_VM), *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=REPO,
+    )
     return r, time.monotonic() - t0
 
 
 def test_guest_runs_a_command(boot_allowed: None, tmp_path: Path) -> None:
-    r, took = vcan_vm("run", "--scratch", str(tmp_path), "--times", "--env",
-                      f"PY={sys.executable}", "--", "sh", "-c", PROBE)
+    r, took = vcan_vm(
+        "run",
+        "--scratch",
+        str(tmp_path),
+        "--times",
+        "--env",
+        f"PY={sys.executable}",
+        "--",
+        "sh",
+        "-c",
+        PROBE,
+    )
     print(r.stderr)
     assert r.returncode == 7, r.stdout + r.stderr
     lines = r.stdout.splitlines()
@@ -50,9 +65,9 @@ def test_guest_runs_a_command(boot_allowed: None, tmp_path: Path) -> None:
         "probe: root 9p ro",
         "probe: root ro",
         "probe: tmp rw",
-        "probe: vcan0 unknown",          # vcan has no carrier state: "unknown" when up
+        "probe: vcan0 unknown",  # vcan has no carrier state: "unknown" when up
         "probe: AF_CAN bound",
-        "probe: stderr",                 # stderr shares the console
+        "probe: stderr",  # stderr shares the console
     ]
     assert (tmp_path / "out.txt").read_text() == "from-guest\n"
     assert (tmp_path / ".vcan-vm" / "rc").read_text().strip() == "7"
@@ -63,9 +78,17 @@ def test_guest_runs_a_command(boot_allowed: None, tmp_path: Path) -> None:
 def test_overlay_root_is_writable_and_thrown_away(boot_allowed: None, tmp_path: Path) -> None:
     marker = Path("/etc/vcan-vm-overlay-probe")
     assert not marker.exists()
-    r, _ = vcan_vm("run", "--overlay", "--scratch", str(tmp_path), "--", "sh", "-c",
-                   f"echo x > {marker} && cat {marker} && useradd --system probeuser "
-                   "&& getent passwd probeuser | cut -d: -f1")
+    r, _ = vcan_vm(
+        "run",
+        "--overlay",
+        "--scratch",
+        str(tmp_path),
+        "--",
+        "sh",
+        "-c",
+        f"echo x > {marker} && cat {marker} && useradd --system probeuser "
+        "&& getent passwd probeuser | cut -d: -f1",
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     assert r.stdout.split() == ["x", "probeuser"]
     assert not marker.exists()
@@ -73,9 +96,7 @@ def test_overlay_root_is_writable_and_thrown_away(boot_allowed: None, tmp_path: 
 
 
 def test_timeout_kills_the_guest(boot_allowed: None, tmp_path: Path) -> None:
-    r, took = vcan_vm("run", "--timeout", "25", "--scratch", str(tmp_path), "--",
-                      "sleep", "600")
+    r, took = vcan_vm("run", "--timeout", "25", "--scratch", str(tmp_path), "--", "sleep", "600")
     assert r.returncode == 124
     assert r.stderr.strip().splitlines()[-1].startswith("vcan-vm: timed out after 25 s")
     assert took < 60
-

@@ -14,8 +14,13 @@ DAEMON_SIGNALS = {
     "HandleForce": {"force", "valid", "saturated"},
     "BrakeCommand": {"K_r", "K_l", "mode", "torque_limit"},
     "BrakeStatus": {"torque_r", "torque_l", "fallback_active", "fallback_reason", "mode"},
-    "ControllerStatus": {"mode", "waypoint_index", "passive_index", "passive_valid",
-                         "fallback_reason"},
+    "ControllerStatus": {
+        "mode",
+        "waypoint_index",
+        "passive_index",
+        "passive_valid",
+        "fallback_reason",
+    },
     "GoalCommand": {"x", "y", "theta"},
     "NodeCommand": {"target_node", "command"},
 }

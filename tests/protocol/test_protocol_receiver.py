@@ -67,8 +67,13 @@ def test_unknown_and_extended_ids(proto: Protocol) -> None:
 
 def test_unprotected_message_has_no_counter(proto: Protocol) -> None:
     tx, rx = E2ESender(proto), Receiver(proto)
-    values = {"mode": "GUIDING", "fallback_reason": "NONE", "passive_valid": 1,
-              "waypoint_index": 7, "passive_index": 0.25}
+    values = {
+        "mode": "GUIDING",
+        "fallback_reason": "NONE",
+        "passive_valid": 1,
+        "waypoint_index": 7,
+        "passive_index": 0.25,
+    }
     for _ in range(2):
         frame = rx.decode(*tx.encode("ControllerStatus", values))
         assert frame.status is FrameStatus.OK and frame.counter is None

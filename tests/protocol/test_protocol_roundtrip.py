@@ -194,7 +194,12 @@ def test_encode_input_errors(proto: Protocol) -> None:
     with pytest.raises(EncodeError):
         encode(
             "ControllerStatus",
-            {"mode": 1, "fallback_reason": 0, "passive_valid": 0, "waypoint_index": 0,
-             "passive_index": 0},
+            {
+                "mode": 1,
+                "fallback_reason": 0,
+                "passive_valid": 0,
+                "waypoint_index": 0,
+                "passive_index": 0,
+            },
             3,
         )

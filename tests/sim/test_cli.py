@@ -14,10 +14,23 @@ import pytest
 from walkerd.cli.walker_sim import main
 
 ROOT = Path(__file__).resolve().parents[2]
-SUMMARY_KEYS = {"reached", "final_pose", "goal_error_m", "heading_error_rad", "time_s",
-                "mean_speed_mps", "max_abs_w_radps", "max_speed_mps", "min_gain",
-                "max_forward_torque_Nm", "max_brake_power_W", "min_passive_index",
-                "waypoints", "replans", "fallback_ticks"}
+SUMMARY_KEYS = {
+    "reached",
+    "final_pose",
+    "goal_error_m",
+    "heading_error_rad",
+    "time_s",
+    "mean_speed_mps",
+    "max_abs_w_radps",
+    "max_speed_mps",
+    "min_gain",
+    "max_forward_torque_Nm",
+    "max_brake_power_W",
+    "min_passive_index",
+    "waypoints",
+    "replans",
+    "fallback_ticks",
+}
 
 
 def test_json_summary_trace_and_plots(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
@@ -28,8 +41,22 @@ def test_json_summary_trace_and_plots(tmp_path: Path, capsys: pytest.CaptureFixt
     assert summary["reached"] is True and summary["waypoints"] == 2
     with (tmp_path / "trace.csv").open() as fh:
         rows = list(csv.DictReader(fh))
-    assert {"t", "x", "y", "theta", "v", "w", "F", "K_r", "K_l", "tau_r", "tau_l", "p",
-            "mode", "waypoint"} <= set(rows[0])
+    assert {
+        "t",
+        "x",
+        "y",
+        "theta",
+        "v",
+        "w",
+        "F",
+        "K_r",
+        "K_l",
+        "tau_r",
+        "tau_l",
+        "p",
+        "mode",
+        "waypoint",
+    } <= set(rows[0])
     last = rows[-1]
     assert math.hypot(float(last["x"]) - 6.0, float(last["y"]) - 6.0) < 0.5
     for name in ("path.png", "torques.png", "states.png"):
@@ -37,19 +64,26 @@ def test_json_summary_trace_and_plots(tmp_path: Path, capsys: pytest.CaptureFixt
     assert json.loads((tmp_path / "summary.json").read_text()) == summary
 
 
-@pytest.mark.parametrize(("text", "key", "problem"), [
-    ("start: [0, 0]\ngoal: [1, 1, 0]\n", "start", "3 items"),
-    ("start: [0, 0, 0]\ngoal: [1, 1, 0]\nspeed: 3\n", "speed", "unknown key"),
-    ("start: [0, 0, 0]\n", "", "exactly one of 'goal' and 'waypoints'"),
-    ("start: [0, 0, 0]\ngoal: [1, 1, 0]\nforce: {profile: wind}\n", "force.profile",
-     "must be one of"),
-    ("start: [0, 0, 0]\ngoal: [1, 1, 0]\nforce: {f_p: ten}\n", "force.f_p", "number"),
-    ("start: [0, 0, 0]\ngoal: [1, 1, 0]\nduration_s: -1\n", "duration_s", "> 0"),
-    ("start: [0, 0, 0]\ngoal: [1, 1, 0]\nplant: {m: 0}\n", "plant.m", "> 0"),
-    ("start: [0, 0, 0\n", "", "invalid YAML"),
-])
-def test_bad_scenario_is_one_clear_line(tmp_path: Path, capsys: pytest.CaptureFixture,
-                                        text: str, key: str, problem: str) -> None:
+@pytest.mark.parametrize(
+    ("text", "key", "problem"),
+    [
+        ("start: [0, 0]\ngoal: [1, 1, 0]\n", "start", "3 items"),
+        ("start: [0, 0, 0]\ngoal: [1, 1, 0]\nspeed: 3\n", "speed", "unknown key"),
+        ("start: [0, 0, 0]\n", "", "exactly one of 'goal' and 'waypoints'"),
+        (
+            "start: [0, 0, 0]\ngoal: [1, 1, 0]\nforce: {profile: wind}\n",
+            "force.profile",
+            "must be one of",
+        ),
+        ("start: [0, 0, 0]\ngoal: [1, 1, 0]\nforce: {f_p: ten}\n", "force.f_p", "number"),
+        ("start: [0, 0, 0]\ngoal: [1, 1, 0]\nduration_s: -1\n", "duration_s", "> 0"),
+        ("start: [0, 0, 0]\ngoal: [1, 1, 0]\nplant: {m: 0}\n", "plant.m", "> 0"),
+        ("start: [0, 0, 0\n", "", "invalid YAML"),
+    ],
+)
+def test_bad_scenario_is_one_clear_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture, text: str, key: str, problem: str
+) -> None:
     f = tmp_path / "bad.yaml"
     f.write_text(text)
     assert main([str(f)]) == 2
@@ -59,14 +93,18 @@ def test_bad_scenario_is_one_clear_line(tmp_path: Path, capsys: pytest.CaptureFi
         assert f": {key}: " in err
 
 
-@pytest.mark.parametrize(("text", "key"), [
-    ("controller: {rho_d: 1.5}\n", "controller.rho_d"),
-    ("controller: {p_min: 0.3, p_max: 0.2}\n", "controller.p_max"),
-    ("path: {turning_radius: 1.0}\n", "path.turning_radius"),
-    ("robot: {mass: 50}\n", "robot.mass"),
-])
-def test_bad_config_is_one_clear_line(tmp_path: Path, capsys: pytest.CaptureFixture,
-                                      text: str, key: str) -> None:
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        ("controller: {rho_d: 1.5}\n", "controller.rho_d"),
+        ("controller: {p_min: 0.3, p_max: 0.2}\n", "controller.p_max"),
+        ("path: {turning_radius: 1.0}\n", "path.turning_radius"),
+        ("robot: {mass: 50}\n", "robot.mass"),
+    ],
+)
+def test_bad_config_is_one_clear_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture, text: str, key: str
+) -> None:
     f = tmp_path / "cfg.yaml"
     f.write_text(text)
     assert main([str(ROOT / "scenarios/s-shape.yaml"), "--config", str(f)]) == 2
@@ -75,10 +113,22 @@ def test_bad_config_is_one_clear_line(tmp_path: Path, capsys: pytest.CaptureFixt
 
 
 def test_console_script_runs_as_a_process(tmp_path: Path) -> None:
-    out = subprocess.run([sys.executable, "-m", "walkerd.cli.walker_sim",
-                          str(ROOT / "scenarios/push-pull-push.yaml"), "--json"],
-                         capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "walkerd.cli.walker_sim",
+            str(ROOT / "scenarios/push-pull-push.yaml"),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert json.loads(out.stdout)["reached"] is True
-    missing = subprocess.run([sys.executable, "-m", "walkerd.cli.walker_sim", "nope.yaml"],
-                             capture_output=True, text=True)
+    missing = subprocess.run(
+        [sys.executable, "-m", "walkerd.cli.walker_sim", "nope.yaml"],
+        capture_output=True,
+        text=True,
+    )
     assert missing.returncode == 2 and "nope.yaml: cannot read file" in missing.stderr

@@ -36,8 +36,14 @@ ROOT = Path(__file__).resolve().parents[2]
 PROTO = load()
 H = 1e-3
 CMD = PROTO.message("BrakeCommand")
-NODE_MESSAGES = ("EncoderData", "HandleForce", "BrakeStatus", "Heartbeat_ENCODER",
-                 "Heartbeat_FORCE", "Heartbeat_BRAKE")
+NODE_MESSAGES = (
+    "EncoderData",
+    "HandleForce",
+    "BrakeStatus",
+    "Heartbeat_ENCODER",
+    "Heartbeat_FORCE",
+    "Heartbeat_BRAKE",
+)
 HALF_PI = math.pi / 2
 
 
@@ -56,8 +62,13 @@ def ports() -> Iterator[tuple[CanPort, CanPort]]:
     b.close()
 
 
-def run(emu: PlantEmulator, port: CanPort, k_end: int, k_start: int = 0,
-        before: Callable[[int], None] | None = None) -> list[tuple[int, RxFrame]]:
+def run(
+    emu: PlantEmulator,
+    port: CanPort,
+    k_end: int,
+    k_start: int = 0,
+    before: Callable[[int], None] | None = None,
+) -> list[tuple[int, RxFrame]]:
     """Advance tick by tick (1 ms) to ``k_end`` inclusive; ``before(k)`` may send frames
     (they are taken at tick ``k``); returns every frame received, with its tick."""
     out = []
@@ -72,8 +83,9 @@ def run(emu: PlantEmulator, port: CanPort, k_end: int, k_start: int = 0,
 class Commander:
     """The test's PC: BrakeCommand frames every 10 ms while ``active(k)``."""
 
-    def __init__(self, port: CanPort, signals: Callable[[int], dict], active: Callable[[int], bool]
-                 ) -> None:
+    def __init__(
+        self, port: CanPort, signals: Callable[[int], dict], active: Callable[[int], bool]
+    ) -> None:
         self.port, self.signals, self.active = port, signals, active
         self.tx = E2ESender(PROTO)
         self.sent: list[int] = []
@@ -97,8 +109,11 @@ def guide(K_r: float, K_l: float, lim: float = 6.0) -> dict:
 def decoded(frames: list[tuple[int, RxFrame]], name: str) -> list[tuple[int, object]]:
     rx = Receiver(PROTO, node="PC")
     fid = PROTO.message(name).frame_id
-    return [(k, rx.decode(fr.frame_id, fr.data, timestamp=k * H))
-            for k, fr in frames if fr.frame_id == fid]
+    return [
+        (k, rx.decode(fr.frame_id, fr.data, timestamp=k * H))
+        for k, fr in frames
+        if fr.frame_id == fid
+    ]
 
 
 # -- the brake law ---------------------------------------------------------------------------
@@ -116,7 +131,9 @@ def test_applied_gains_and_motion_match_the_offline_plant(ports, cfg: WalkerConf
     run(emu, pc, 1000, before=cmd)
     assert emu.applied == (w2["K_r"], w2["K_l"]) and not emu.brake_fallback
     assert [(t, kr, kl, s) for t, kr, kl, s in emu.gain_log[1:]] == [
-        (0.0, w1["K_r"], w1["K_l"], "command"), (1.0, w2["K_r"], w2["K_l"], "command")]
+        (0.0, w1["K_r"], w1["K_l"], "command"),
+        (1.0, w2["K_r"], w2["K_l"], "command"),
+    ]
     row = emu.trace()
     i1 = int(np.flatnonzero(np.isclose(row["t"], 1.0))[0])
     run(emu, pc, 2000, k_start=1001, before=cmd)
@@ -125,15 +142,25 @@ def test_applied_gains_and_motion_match_the_offline_plant(ports, cfg: WalkerConf
     F = sc.force_profile()
     ref = PlantState(*sc.start, 0.0, 0.0)
     Plant(params, min(cfg.brake.torque_max_Nm, w1["torque_limit"])).advance(
-        ref, w1["K_r"], w1["K_l"], F, 0.0, 1000)
-    for col, val in zip(("x", "y", "theta", "v", "w"),
-                        (ref.x, ref.y, ref.theta, ref.v, ref.w), strict=True):
+        ref, w1["K_r"], w1["K_l"], F, 0.0, 1000
+    )
+    for col, val in zip(
+        ("x", "y", "theta", "v", "w"), (ref.x, ref.y, ref.theta, ref.v, ref.w), strict=True
+    ):
         assert row[col][i1] == pytest.approx(val, abs=1e-12)
     Plant(params, min(cfg.brake.torque_max_Nm, w2["torque_limit"])).advance(
-        ref, w2["K_r"], w2["K_l"], F, 1.0, 1000)
+        ref, w2["K_r"], w2["K_l"], F, 1.0, 1000
+    )
     s = emu.state
-    for a, b in ((s.x, ref.x), (s.y, ref.y), (s.theta, ref.theta), (s.v, ref.v), (s.w, ref.w),
-                 (s.wheel_r, ref.wheel_r), (s.wheel_l, ref.wheel_l)):
+    for a, b in (
+        (s.x, ref.x),
+        (s.y, ref.y),
+        (s.theta, ref.theta),
+        (s.v, ref.v),
+        (s.w, ref.w),
+        (s.wheel_r, ref.wheel_r),
+        (s.wheel_l, ref.wheel_l),
+    ):
         assert a == pytest.approx(b, abs=1e-12)
     assert s.y > 0.05 and abs(s.theta - HALF_PI) > 1e-3  # it moved, and turned
 
@@ -162,8 +189,9 @@ def test_command_timeout_applies_Kc_and_reports_it(ports, cfg: WalkerConfig) -> 
     for k, f in status:
         in_fallback = k_fb <= k < 1000
         assert f.signals["fallback_active"] == int(in_fallback), k
-        assert f.signals["fallback_reason"] == (fb_reason.COMMAND_TIMEOUT if in_fallback
-                                                else fb_reason.NONE)
+        assert f.signals["fallback_reason"] == (
+            fb_reason.COMMAND_TIMEOUT if in_fallback else fb_reason.NONE
+        )
         assert f.signals["mode"] == (mode.DAMP if in_fallback else mode.GUIDE)
     assert emu.fallback_time == pytest.approx((1000 - k_fb) * H)
 
@@ -184,20 +212,25 @@ def test_invalid_commands_are_not_applied(ports, cfg: WalkerConfig) -> None:
         if k <= 200:
             last_valid[:] = [data]
         elif k < 300:
-            data = bytes([data[0] ^ 0x5A]) + data[1:]          # corrupt CRC
+            data = bytes([data[0] ^ 0x5A]) + data[1:]  # corrupt CRC
         elif k < 400:
-            data = data[:7]                                     # wrong length
+            data = data[:7]  # wrong length
         elif k < 600:
-            data = last_valid[0]                                # an old frame again
+            data = last_valid[0]  # an old frame again
         pc.send(fid, data)
 
     frames = run(emu, pc, 800, before=send)
     w = on_wire(good)
     assert [(round(t / H), s) for t, _, _, s in emu.gain_log] == [
-        (0, "timeout"), (0, "command"), (251, "timeout"), (600, "command")]
+        (0, "timeout"),
+        (0, "command"),
+        (251, "timeout"),
+        (600, "command"),
+    ]
     assert emu.applied == (w["K_r"], w["K_l"])
-    reasons = {f.signals["fallback_reason"] for k, f in decoded(frames, "BrakeStatus")
-               if 251 <= k < 600}
+    reasons = {
+        f.signals["fallback_reason"] for k, f in decoded(frames, "BrakeStatus") if 251 <= k < 600
+    }
     assert reasons == {PROTO.enum("BrakeStatus", "fallback_reason").COMMAND_E2E_ERROR}
 
 
@@ -210,8 +243,11 @@ def test_release_and_torque_limit(ports) -> None:
     cfg = WalkerConfig(brake=BrakeConfig(torque_max_Nm=0.08))
     emu = PlantEmulator(emu_port, sc, cfg)
     release = {"mode": "RELEASE", "K_r": 3.0, "K_l": 3.0, "torque_limit": 5.0}
-    cmd = Commander(pc, lambda k: release if k < 1000 else guide(10.0, 10.0, 5.0 if k < 2000
-                                                                  else 0.05), lambda k: True)
+    cmd = Commander(
+        pc,
+        lambda k: release if k < 1000 else guide(10.0, 10.0, 5.0 if k < 2000 else 0.05),
+        lambda k: True,
+    )
     frames = run(emu, pc, 1000, before=cmd)
     assert emu.state.v == pytest.approx(F * 1.0 / cfg.robot.m, rel=1e-12)
     assert {f.signals["torque_r"] for k, f in decoded(frames, "BrakeStatus")} == {0.0}
@@ -220,8 +256,9 @@ def test_release_and_torque_limit(ports) -> None:
     frames = run(emu, pc, 2000, k_start=1001, before=cmd)
     a = (F - 2 * 0.08 / cfg.robot.r) / cfg.robot.m
     assert emu.state.v == pytest.approx(v0 + a * 1.0, rel=1e-9)
-    torques = {(f.signals["torque_r"], f.signals["torque_l"])
-               for _, f in decoded(frames, "BrakeStatus")}
+    torques = {
+        (f.signals["torque_r"], f.signals["torque_l"]) for _, f in decoded(frames, "BrakeStatus")
+    }
     assert torques == {(0.08, 0.08)}
     # The command's limit when it is the smaller one.
     frames = run(emu, pc, 2100, k_start=2001, before=cmd)
@@ -278,15 +315,17 @@ def test_frame_periods_phases_and_counts(ports, cfg: WalkerConfig) -> None:
             assert 0.0 <= exact - f.signals[side] < 1.0
     assert enc[-1][1].signals["counts_r"] > 100  # the wheels did turn
     hb = decoded(frames, "Heartbeat_BRAKE")
-    assert hb[0][1].signals == {"node_id": PROTO.nodes["BRAKE"],
-                                "state": PROTO.enum("Heartbeat_BRAKE", "state").OPERATIONAL}
+    assert hb[0][1].signals == {
+        "node_id": PROTO.nodes["BRAKE"],
+        "state": PROTO.enum("Heartbeat_BRAKE", "state").OPERATIONAL,
+    }
 
 
 def test_encoder_counts_wrap_as_int24(ports, cfg: WalkerConfig) -> None:
     emu_port, pc = ports
     emu = PlantEmulator(emu_port, make_scenario(), cfg)
     cpr = PROTO.message("EncoderData").signal("counts_r").attributes["CountsPerRev"]
-    emu.state.wheel_r = (2**23 + 10.5) * 2 * math.pi / cpr    # just past the int24 maximum
+    emu.state.wheel_r = (2**23 + 10.5) * 2 * math.pi / cpr  # just past the int24 maximum
     emu.state.wheel_l = -(2**23 + 3.5) * 2 * math.pi / cpr
     [(_, f)] = decoded(run(emu, pc, 0), "EncoderData")
     assert f.signals["counts_r"] == 10 - 2**23 and f.signals["counts_l"] == 2**23 - 4
@@ -294,8 +333,10 @@ def test_encoder_counts_wrap_as_int24(ports, cfg: WalkerConfig) -> None:
 
 def test_force_sensor_noise_and_bias_are_seeded(ports, cfg: WalkerConfig) -> None:
     emu_port, pc = ports
-    sc = make_scenario(force={"profile": "paper", "f_p": 10.0},
-                       sensors={"force_noise_N": 0.5, "force_bias_N": 1.5, "seed": 42})
+    sc = make_scenario(
+        force={"profile": "paper", "f_p": 10.0},
+        sensors={"force_noise_N": 0.5, "force_bias_N": 1.5, "seed": 42},
+    )
     emu = PlantEmulator(emu_port, sc, cfg)
     forces = decoded(run(emu, pc, 999), "HandleForce")
     draws = np.random.default_rng(42).normal(0.0, 0.5, len(forces))
@@ -309,8 +350,11 @@ def test_force_sensor_noise_and_bias_are_seeded(ports, cfg: WalkerConfig) -> Non
 def test_user_stops_pushing_at_the_goal(ports, cfg: WalkerConfig, route: str) -> None:
     emu_port, pc = ports
     goal = [0.0, 0.3, HALF_PI]
-    where = {"goal": goal} if route == "goal" else {"goal": None,
-                                                    "waypoints": [[0.0, 0.1, HALF_PI], goal]}
+    where = (
+        {"goal": goal}
+        if route == "goal"
+        else {"goal": None, "waypoints": [[0.0, 0.1, HALF_PI], goal]}
+    )
     sc = make_scenario(force={"profile": "steps", "times": [0.0], "levels": [12.0]}, **where)
     emu = PlantEmulator(emu_port, sc, cfg)
     frames = run(emu, pc, 4000)
@@ -334,17 +378,20 @@ def test_two_runs_are_identical(cfg: WalkerConfig) -> None:
     sc = make_scenario(
         force={"profile": "push-pull-push", "f_p": 10.0, "pull_at": 0.5, "pull_s": 0.3},
         sensors={"force_noise_N": 0.2, "seed": 3},
-        faults=[{"kind": "drop", "node": "all", "start_s": 0.2, "duration_s": 0.5,
-                 "probability": 0.3},
-                {"kind": "corrupt_crc", "node": "force", "probability": 0.1}])
+        faults=[
+            {"kind": "drop", "node": "all", "start_s": 0.2, "duration_s": 0.5, "probability": 0.3},
+            {"kind": "corrupt_crc", "node": "force", "probability": 0.1},
+        ],
+    )
     results = []
     for _ in range(2):
         channel = f"emu-{uuid.uuid4().hex}"
         a, b = CanPort(open_bus("virtual", channel)), CanPort(open_bus("virtual", channel))
         try:
             emu = PlantEmulator(a, sc, cfg, start_time=5.0)
-            cmd = Commander(b, lambda k: guide(0.2 + 1e-3 * (k % 300), 0.25),
-                            lambda k: k % 700 < 400)
+            cmd = Commander(
+                b, lambda k: guide(0.2 + 1e-3 * (k % 300), 0.25), lambda k: k % 700 < 400
+            )
             frames = [(k, fr.frame_id, fr.data) for k, fr in run(emu, b, 1500, before=cmd)]
             results.append((emu.trace(), frames, emu.gain_log, replace(emu.state)))
         finally:
@@ -363,9 +410,19 @@ def test_cli_short_run_on_the_virtual_bus(capsys: pytest.CaptureFixture) -> None
     channel = f"cli-{uuid.uuid4().hex}"
     pc = CanPort(open_bus("virtual", channel))
     try:
-        rc = main(["--bus-interface", "virtual", "--bus-channel", channel,
-                   "--scenario", str(ROOT / "scenarios/s-shape.yaml"), "--duration", "0.5",
-                   "--no-realtime"])
+        rc = main(
+            [
+                "--bus-interface",
+                "virtual",
+                "--bus-channel",
+                channel,
+                "--scenario",
+                str(ROOT / "scenarios/s-shape.yaml"),
+                "--duration",
+                "0.5",
+                "--no-realtime",
+            ]
+        )
         frames = pc.drain()
     finally:
         pc.close()
@@ -384,8 +441,18 @@ def test_cli_realtime_run_stops_on_sigterm(capsys: pytest.CaptureFixture) -> Non
     before = signal.getsignal(signal.SIGTERM)
     timer.start()
     try:
-        rc = main(["--bus-interface", "virtual", "--bus-channel", f"cli-{uuid.uuid4().hex}",
-                   "--scenario", str(ROOT / "scenarios/s-shape.yaml"), "--duration", "20"])
+        rc = main(
+            [
+                "--bus-interface",
+                "virtual",
+                "--bus-channel",
+                f"cli-{uuid.uuid4().hex}",
+                "--scenario",
+                str(ROOT / "scenarios/s-shape.yaml"),
+                "--duration",
+                "20",
+            ]
+        )
     finally:
         timer.cancel()
     assert rc == 0 and signal.getsignal(signal.SIGTERM) == before
@@ -394,30 +461,50 @@ def test_cli_realtime_run_stops_on_sigterm(capsys: pytest.CaptureFixture) -> Non
 
 
 def test_cli_realtime_duration(capsys: pytest.CaptureFixture) -> None:
-    rc = main(["--bus-interface", "virtual", "--bus-channel", f"cli-{uuid.uuid4().hex}",
-               "--scenario", str(ROOT / "scenarios/s-shape.yaml"), "--duration", "0.3"])
+    rc = main(
+        [
+            "--bus-interface",
+            "virtual",
+            "--bus-channel",
+            f"cli-{uuid.uuid4().hex}",
+            "--scenario",
+            str(ROOT / "scenarios/s-shape.yaml"),
+            "--duration",
+            "0.3",
+        ]
+    )
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rc == 0 and out["time_s"] == pytest.approx(0.3, abs=1.5e-3)
 
 
-@pytest.mark.parametrize(("args", "needle"), [
-    (["--bus-interface", "udp_multicast"], "not allowed"),
-    (["--bus-interface", "nosuchinterface"], "cannot open CAN bus"),
-    (["--scenario", "nope.yaml"], "nope.yaml: cannot read file"),
-    (["--scenario", "BAD"], ": duration_s: "),
-    (["--scenario", "BADFAULT"], ": faults[0].kind: must be one of"),
-    (["--config", "BADCFG"], ": controller.rho_d: "),
-    (["--duration", "-1"], "--duration"),
-])
-def test_cli_bad_input_is_one_line_and_status_2(tmp_path: Path, capsys: pytest.CaptureFixture,
-                                                args: list[str], needle: str) -> None:
-    files = {"BAD": "start: [0, 0, 0]\ngoal: [1, 1, 0]\nduration_s: 0\n",
-             "BADFAULT": "start: [0, 0, 0]\ngoal: [1, 1, 0]\nfaults: [{kind: gremlins}]\n",
-             "BADCFG": "controller: {rho_d: 1.5}\n"}
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--bus-interface", "udp_multicast"], "not allowed"),
+        (["--bus-interface", "nosuchinterface"], "cannot open CAN bus"),
+        (["--scenario", "nope.yaml"], "nope.yaml: cannot read file"),
+        (["--scenario", "BAD"], ": duration_s: "),
+        (["--scenario", "BADFAULT"], ": faults[0].kind: must be one of"),
+        (["--config", "BADCFG"], ": controller.rho_d: "),
+        (["--duration", "-1"], "--duration"),
+    ],
+)
+def test_cli_bad_input_is_one_line_and_status_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture, args: list[str], needle: str
+) -> None:
+    files = {
+        "BAD": "start: [0, 0, 0]\ngoal: [1, 1, 0]\nduration_s: 0\n",
+        "BADFAULT": "start: [0, 0, 0]\ngoal: [1, 1, 0]\nfaults: [{kind: gremlins}]\n",
+        "BADCFG": "controller: {rho_d: 1.5}\n",
+    }
     for name, text in files.items():
         (tmp_path / name).write_text(text)
-    base = {"--bus-interface": "virtual", "--bus-channel": f"cli-{uuid.uuid4().hex}",
-            "--scenario": str(ROOT / "scenarios/s-shape.yaml"), "--duration": "0.01"}
+    base = {
+        "--bus-interface": "virtual",
+        "--bus-channel": f"cli-{uuid.uuid4().hex}",
+        "--scenario": str(ROOT / "scenarios/s-shape.yaml"),
+        "--duration": "0.01",
+    }
     for flag, value in zip(args[::2], args[1::2], strict=True):
         base[flag] = str(tmp_path / value) if value in files else value
     argv = [x for kv in base.items() for x in kv] + ["--no-realtime"]

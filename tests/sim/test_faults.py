@@ -26,7 +26,7 @@ from walkerd.sim.scenario import Scenario, load_scenario
 ROOT = Path(__file__).resolve().parents[2]
 PROTO = load()
 H = 1e-3
-K0, K1 = 300, 600             # the fault window [0.3 s, 0.6 s) in ticks
+K0, K1 = 300, 600  # the fault window [0.3 s, 0.6 s) in ticks
 K_END = 999
 WINDOW = {"start_s": K0 * H, "duration_s": (K1 - K0) * H}
 NODE_OF = {m: n for n in ("encoder", "force", "brake") for m in node_messages(n)}
@@ -47,12 +47,21 @@ class Rec:
         return self.f.status
 
 
-def emulate(cfg: WalkerConfig, faults: list[dict] | tuple = (), seed: int = 0
-            ) -> tuple[PlantEmulator, list[Rec]]:
+def emulate(
+    cfg: WalkerConfig, faults: list[dict] | tuple = (), seed: int = 0
+) -> tuple[PlantEmulator, list[Rec]]:
     """Run 1 s (ticks 0..999) of a 10 N push with ``faults``; frames as received by a PC."""
-    sc = build(Scenario, {"start": [0.0, 0.0, math.pi / 2], "goal": [0.0, 20.0, math.pi / 2],
-                          "force": {"profile": "paper", "f_p": 10.0},
-                          "sensors": {"seed": seed}, "faults": list(faults)}, "<test>")
+    sc = build(
+        Scenario,
+        {
+            "start": [0.0, 0.0, math.pi / 2],
+            "goal": [0.0, 20.0, math.pi / 2],
+            "force": {"profile": "paper", "f_p": 10.0},
+            "sensors": {"seed": seed},
+            "faults": list(faults),
+        },
+        "<test>",
+    )
     channel = f"faults-{uuid.uuid4().hex}"
     a, b = CanPort(open_bus("virtual", channel)), CanPort(open_bus("virtual", channel))
     rx = Receiver(PROTO, node="PC")
@@ -62,8 +71,9 @@ def emulate(cfg: WalkerConfig, faults: list[dict] | tuple = (), seed: int = 0
         for k in range(K_END + 1):
             emu.advance_to(k * H)
             for fr in b.drain():
-                out.append(Rec(k, fr.frame_id, fr.data,
-                               rx.decode(fr.frame_id, fr.data, timestamp=k * H)))
+                out.append(
+                    Rec(k, fr.frame_id, fr.data, rx.decode(fr.frame_id, fr.data, timestamp=k * H))
+                )
     finally:
         a.close()
         b.close()
@@ -116,28 +126,42 @@ def test_silent(cfg, reference, node: str) -> None:
 
 
 def test_drop_every_kth_frame_loses_no_distance(cfg, reference) -> None:
-    _, recs = emulate(cfg, [{"kind": "drop", "node": "encoder", "message": "EncoderData",
-                             "every": 3, **WINDOW}])
+    _, recs = emulate(
+        cfg, [{"kind": "drop", "node": "encoder", "message": "EncoderData", "every": 3, **WINDOW}]
+    )
     ref = {r.k: r for r in by_name(reference[1])["EncoderData"]}
     got = by_name(recs)["EncoderData"]
     in_window = sorted(k for k in ref if inside(k))
     dropped = {k for i, k in enumerate(in_window, start=1) if i % 3 == 0}
     assert len(dropped) == 10 and {r.k for r in got} == set(ref) - dropped
     for r in got:
-        assert r.data == ref[r.k].data          # same counts and counters: nothing lost
+        assert r.data == ref[r.k].data  # same counts and counters: nothing lost
         lost = 1 if r.k - 10 in dropped else 0
-        assert (r.status, r.f.lost) == ((FrameStatus.SKIPPED, 1) if lost else
-                                        (FrameStatus.OK, 0)), r.k
+        assert (r.status, r.f.lost) == (
+            (FrameStatus.SKIPPED, 1) if lost else (FrameStatus.OK, 0)
+        ), r.k
     # Other messages of the node untouched.
-    assert [r.data for r in by_name(recs)["Heartbeat_ENCODER"]] == \
-        [r.data for r in by_name(reference[1])["Heartbeat_ENCODER"]]
+    assert [r.data for r in by_name(recs)["Heartbeat_ENCODER"]] == [
+        r.data for r in by_name(reference[1])["Heartbeat_ENCODER"]
+    ]
 
 
 def test_drop_with_probability_follows_the_seeded_generator(cfg, reference) -> None:
     seed = 11
-    _, recs = emulate(cfg, [{"kind": "silent", "node": "brake", "start_s": 0.9},
-                            {"kind": "drop", "node": "force", "message": "HandleForce",
-                             "probability": 0.5, **WINDOW}], seed=seed)
+    _, recs = emulate(
+        cfg,
+        [
+            {"kind": "silent", "node": "brake", "start_s": 0.9},
+            {
+                "kind": "drop",
+                "node": "force",
+                "message": "HandleForce",
+                "probability": 0.5,
+                **WINDOW,
+            },
+        ],
+        seed=seed,
+    )
     ref = sorted(r.k for r in by_name(reference[1])["HandleForce"])
     in_window = [k for k in ref if inside(k)]
     # The second fault (index 1) draws from default_rng([seed, 2]), one draw per frame.
@@ -148,8 +172,9 @@ def test_drop_with_probability_follows_the_seeded_generator(cfg, reference) -> N
 
 
 def test_freeze_holds_values_with_fresh_counters(cfg, reference) -> None:
-    _, recs = emulate(cfg, [{"kind": "freeze", "node": "encoder", "message": "EncoderData",
-                             **WINDOW}])
+    _, recs = emulate(
+        cfg, [{"kind": "freeze", "node": "encoder", "message": "EncoderData", **WINDOW}]
+    )
     ref = {r.k: r for r in by_name(reference[1])["EncoderData"]}
     last_before = ref[max(k for k in ref if k < K0)].f.signals
     got = by_name(recs)["EncoderData"]
@@ -158,9 +183,9 @@ def test_freeze_holds_values_with_fresh_counters(cfg, reference) -> None:
     for r in got:
         if inside(r.k):
             assert r.f.signals == last_before
-            assert r.f.signals != ref[r.k].f.signals   # the walker did move
+            assert r.f.signals != ref[r.k].f.signals  # the walker did move
         else:
-            assert r.data == ref[r.k].data             # counts accumulated, counters in step
+            assert r.data == ref[r.k].data  # counts accumulated, counters in step
 
 
 @pytest.mark.parametrize("duplicate", [False, True])
@@ -194,8 +219,19 @@ def test_skip_counter(cfg) -> None:
 
 
 def test_corrupt_crc_every_second_frame(cfg, reference) -> None:
-    _, recs = emulate(cfg, [{"kind": "corrupt_crc", "node": "brake", "message": "BrakeStatus",
-                             "every": 2, "xor": 0x21, **WINDOW}])
+    _, recs = emulate(
+        cfg,
+        [
+            {
+                "kind": "corrupt_crc",
+                "node": "brake",
+                "message": "BrakeStatus",
+                "every": 2,
+                "xor": 0x21,
+                **WINDOW,
+            }
+        ],
+    )
     ref = {r.k: r for r in by_name(reference[1])["BrakeStatus"]}
     got = by_name(recs)["BrakeStatus"]
     assert [r.k for r in got] == sorted(ref)
@@ -232,9 +268,14 @@ def test_wrong_dlc(cfg, dlc: int | None) -> None:
 
 def test_out_of_range_default_signals(cfg) -> None:
     _, recs = emulate(cfg, [{"kind": "out_of_range", "node": "all", **WINDOW}])
-    expected = {"EncoderData": "e2e_counter", "HandleForce": "force", "BrakeStatus": "mode",
-                "Heartbeat_ENCODER": "node_id", "Heartbeat_FORCE": "node_id",
-                "Heartbeat_BRAKE": "node_id"}
+    expected = {
+        "EncoderData": "e2e_counter",
+        "HandleForce": "force",
+        "BrakeStatus": "mode",
+        "Heartbeat_ENCODER": "node_id",
+        "Heartbeat_FORCE": "node_id",
+        "Heartbeat_BRAKE": "node_id",
+    }
     for name, rs in by_name(recs).items():
         win = [r for r in rs if inside(r.k)]
         assert win and all(r.status is FrameStatus.OUT_OF_RANGE for r in win), name
@@ -245,8 +286,7 @@ def test_out_of_range_default_signals(cfg) -> None:
 
 
 def test_out_of_range_named_signal(cfg) -> None:
-    _, recs = emulate(cfg, [{"kind": "out_of_range", "node": "force", "signal": "force",
-                             **WINDOW}])
+    _, recs = emulate(cfg, [{"kind": "out_of_range", "node": "force", "signal": "force", **WINDOW}])
     sig = PROTO.message("HandleForce").signal("force")
     got = by_name(recs)
     win = [r for r in got["HandleForce"] if inside(r.k)]
@@ -262,7 +302,7 @@ def test_nan_as_raw_pattern(cfg, reference) -> None:
     force = [r for r in got["HandleForce"] if inside(r.k)]
     assert all((r.status, r.f.detail) == (FrameStatus.OUT_OF_RANGE, "force") for r in force)
     assert {int.from_bytes(r.data[2:4], "little", signed=True) for r in force} == {-32768}
-    assert {(r.data[1] >> 4) & 1 for r in force} == {0}        # valid bit 0
+    assert {(r.data[1] >> 4) & 1 for r in force} == {0}  # valid bit 0
     brake = [r for r in got["BrakeStatus"] if inside(r.k)]
     assert all((r.status, r.f.detail) == (FrameStatus.OUT_OF_RANGE, "torque_r") for r in brake)
     enc = [r for r in got["EncoderData"] if inside(r.k)]
@@ -270,14 +310,17 @@ def test_nan_as_raw_pattern(cfg, reference) -> None:
     for r in enc:
         assert r.status is FrameStatus.OK
         assert (r.f.signals["fault_r"], r.f.signals["fault_l"]) == (1, 1)
-        assert (r.f.signals["counts_r"], r.f.signals["counts_l"]) == (held["counts_r"],
-                                                                      held["counts_l"])
+        assert (r.f.signals["counts_r"], r.f.signals["counts_l"]) == (
+            held["counts_r"],
+            held["counts_l"],
+        )
     for name in ("Heartbeat_ENCODER", "Heartbeat_FORCE", "Heartbeat_BRAKE"):
         assert [r.data for r in got[name]] == [r.data for r in ref[name]]
     for name in ("HandleForce", "BrakeStatus", "EncoderData"):
         assert_clean_outside(got[name], {name})
-        assert [r.data for r in got[name] if r.k >= K1 + 20] == \
-            [r.data for r in ref[name] if r.k >= K1 + 20]
+        assert [r.data for r in got[name] if r.k >= K1 + 20] == [
+            r.data for r in ref[name] if r.k >= K1 + 20
+        ]
 
 
 def test_nan_as_flag(cfg) -> None:
@@ -299,7 +342,7 @@ def test_delay_holds_frames_back_in_order(cfg, reference) -> None:
                 assert a.k == b.k
             elif inside(b.k):
                 assert a.k == b.k + 30
-            else:   # queued behind the delayed ones (a transmit FIFO)
+            else:  # queued behind the delayed ones (a transmit FIFO)
                 assert a.k == max(b.k, last_in + 30)
     for name in node_messages("encoder") + node_messages("brake"):
         assert [(r.k, r.data) for r in got[name]] == [(r.k, r.data) for r in ref[name]]
@@ -308,8 +351,7 @@ def test_delay_holds_frames_back_in_order(cfg, reference) -> None:
 
 @pytest.mark.parametrize(("rate", "per_tick"), [(2000.0, {2}), (500.0, {0, 1})])
 def test_flood_unknown_ids(cfg, reference, rate: float, per_tick: set[int]) -> None:
-    _, recs = emulate(cfg, [{"kind": "flood", "rate_hz": rate, "flood_id": 0x6AB,
-                             **WINDOW}])
+    _, recs = emulate(cfg, [{"kind": "flood", "rate_hz": rate, "flood_id": 0x6AB, **WINDOW}])
     flood = [r for r in recs if r.frame_id == 0x6AB]
     assert len(flood) == round(rate * (K1 - K0) * H)
     assert all(r.status is FrameStatus.UNKNOWN_ID and inside(r.k) for r in flood)
@@ -321,26 +363,30 @@ def test_flood_unknown_ids(cfg, reference, rate: float, per_tick: set[int]) -> N
 # -- specs -----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("fault", "key", "problem"), [
-    ("{kind: gremlins}", "faults[0].kind", "must be one of"),
-    ("{node: force}", "faults[0]", "kind"),
-    ("{kind: drop, extra: 2}", "faults[0]", "'extra' does not apply to a drop fault"),
-    ("{kind: freeze, every: 2}", "faults[0]", "'every' does not apply"),
-    ("{kind: delay}", "faults[0]", "needs 'delay_s'"),
-    ("{kind: flood}", "faults[0]", "needs 'rate_hz'"),
-    ("{kind: flood, rate_hz: 10, flood_id: 0x110}", "faults[0]", "EncoderData"),
-    ("{kind: drop, node: force, message: EncoderData}", "faults[0]", "not sent by node"),
-    ("{kind: out_of_range, node: encoder, signal: counts_r}", "faults[0]", "no raw value"),
-    ("{kind: drop, every: 0}", "faults[0].every", ">= 1"),
-    ("{kind: skip_counter, extra: 14}", "faults[0].extra", "<= 13"),
-    ("{kind: silent, node: wheel}", "faults[0].node", "must be one of"),
-    ("{kind: nan, nan_as: zero}", "faults[0].nan_as", "must be one of"),
-    ("{kind: drop, probability: 0}", "faults[0].probability", "> 0"),
-    ("{kind: silent, duration_s: 0}", "faults[0].duration_s", "> 0"),
-    ("{kind: wrong_dlc, dlc: 9}", "faults[0].dlc", "<= 8"),
-])
-def test_bad_fault_spec_is_a_config_error(tmp_path: Path, fault: str, key: str,
-                                          problem: str) -> None:
+@pytest.mark.parametrize(
+    ("fault", "key", "problem"),
+    [
+        ("{kind: gremlins}", "faults[0].kind", "must be one of"),
+        ("{node: force}", "faults[0]", "kind"),
+        ("{kind: drop, extra: 2}", "faults[0]", "'extra' does not apply to a drop fault"),
+        ("{kind: freeze, every: 2}", "faults[0]", "'every' does not apply"),
+        ("{kind: delay}", "faults[0]", "needs 'delay_s'"),
+        ("{kind: flood}", "faults[0]", "needs 'rate_hz'"),
+        ("{kind: flood, rate_hz: 10, flood_id: 0x110}", "faults[0]", "EncoderData"),
+        ("{kind: drop, node: force, message: EncoderData}", "faults[0]", "not sent by node"),
+        ("{kind: out_of_range, node: encoder, signal: counts_r}", "faults[0]", "no raw value"),
+        ("{kind: drop, every: 0}", "faults[0].every", ">= 1"),
+        ("{kind: skip_counter, extra: 14}", "faults[0].extra", "<= 13"),
+        ("{kind: silent, node: wheel}", "faults[0].node", "must be one of"),
+        ("{kind: nan, nan_as: zero}", "faults[0].nan_as", "must be one of"),
+        ("{kind: drop, probability: 0}", "faults[0].probability", "> 0"),
+        ("{kind: silent, duration_s: 0}", "faults[0].duration_s", "> 0"),
+        ("{kind: wrong_dlc, dlc: 9}", "faults[0].dlc", "<= 8"),
+    ],
+)
+def test_bad_fault_spec_is_a_config_error(
+    tmp_path: Path, fault: str, key: str, problem: str
+) -> None:
     f = tmp_path / "bad.yaml"
     f.write_text(f"start: [0, 0, 0]\ngoal: [1, 1, 0]\nfaults:\n  - {fault}\n")
     with pytest.raises(ConfigError) as exc:
@@ -356,8 +402,19 @@ def test_example_fault_scenarios_load() -> None:
         sc = load_scenario(f)
         assert all(isinstance(x, FaultSpec) for x in sc.faults)
         kinds |= {x.kind for x in sc.faults}
-    assert kinds == {"silent", "drop", "freeze", "out_of_range", "nan", "corrupt_crc", "delay",
-                     "repeat_counter", "skip_counter", "wrong_dlc", "flood"}
+    assert kinds == {
+        "silent",
+        "drop",
+        "freeze",
+        "out_of_range",
+        "nan",
+        "corrupt_crc",
+        "delay",
+        "repeat_counter",
+        "skip_counter",
+        "wrong_dlc",
+        "flood",
+    }
     assert load_scenario(ROOT / "scenarios/s-shape.yaml").faults == ()
 
 

@@ -34,9 +34,11 @@ def assert_passive(res: SimResult) -> None:
 
 def path_distance(a: SimResult, b: SimResult) -> float:
     """Largest distance from a point of a's path (until the goal) to b's path."""
+
     def pts(r: SimResult) -> np.ndarray:
         upto = r.trace["t"] <= r.summary["time_s"]
         return np.c_[r.trace["x"][upto], r.trace["y"][upto]]
+
     A, B = pts(a), pts(b)
     d2 = ((A[:, None, :] - B[None, :, :]) ** 2).sum(-1)
     return float(np.sqrt(d2.min(axis=1)).max())
@@ -54,8 +56,11 @@ def test_s_shape_10N_meets_section_v(cfg: WalkerConfig) -> None:
     assert s["waypoints"] == 2
     # The path follows the Dubins path closely (Fig. 5(a): "almost overlapped").
     assert res.dubins_path is not None
-    d = np.sqrt(((np.c_[res.trace["x"], res.trace["y"]][:, None, :]
-                  - res.dubins_path[None, :, :2]) ** 2).sum(-1)).min(axis=1)
+    d = np.sqrt(
+        (
+            (np.c_[res.trace["x"], res.trace["y"]][:, None, :] - res.dubins_path[None, :, :2]) ** 2
+        ).sum(-1)
+    ).min(axis=1)
     upto = res.trace["t"] <= s["time_s"]
     assert float(d[upto].max()) < 0.15
 
@@ -86,15 +91,18 @@ def test_push_pull_push_is_stable_and_passive(cfg: WalkerConfig) -> None:
     assert s["max_abs_w_radps"] <= 0.2
 
 
-@pytest.mark.parametrize(("start", "goal"), [
-    ((0.0, 0.0, 0.0), (8.0, 3.0, 0.0)),
-    ((0.0, 0.0, math.pi / 2), (-5.0, 6.0, math.pi / 2)),
-    ((1.0, 1.0, 0.3), (6.0, -4.0, -1.2)),
-    ((0.0, 0.0, math.pi / 2), (6.0, 6.0, 0.0)),
-    # A 26 m straight after a short arc: split into legs of at most path.max_leg_m (without
-    # the split the plan over the long leg keeps the arc's turn rate and drifts away).
-    ((0.0, 0.0, math.pi / 2), (10.0, 25.0, math.pi / 2)),
-])
+@pytest.mark.parametrize(
+    ("start", "goal"),
+    [
+        ((0.0, 0.0, 0.0), (8.0, 3.0, 0.0)),
+        ((0.0, 0.0, math.pi / 2), (-5.0, 6.0, math.pi / 2)),
+        ((1.0, 1.0, 0.3), (6.0, -4.0, -1.2)),
+        ((0.0, 0.0, math.pi / 2), (6.0, 6.0, 0.0)),
+        # A 26 m straight after a short arc: split into legs of at most path.max_leg_m (without
+        # the split the plan over the long leg keeps the arc's turn rate and drifts away).
+        ((0.0, 0.0, math.pi / 2), (10.0, 25.0, math.pi / 2)),
+    ],
+)
 def test_other_poses_reach_their_goals(cfg: WalkerConfig, start: tuple, goal: tuple) -> None:
     base = load_scenario(SCENARIOS / "s-shape.yaml")
     res = simulate(dataclasses.replace(base, start=start, goal=goal), cfg)
@@ -115,8 +123,9 @@ def test_plant_mismatch_30_percent_reaches_goal(cfg: WalkerConfig, k: float) -> 
 
 def test_encoder_odometry_and_force_noise_still_reach(cfg: WalkerConfig) -> None:
     base = load_scenario(SCENARIOS / "s-shape.yaml")
-    sc = dataclasses.replace(base, sensors=dataclasses.replace(
-        base.sensors, encoder_cpr=4096, force_noise_N=0.5, seed=7))
+    sc = dataclasses.replace(
+        base, sensors=dataclasses.replace(base.sensors, encoder_cpr=4096, force_noise_N=0.5, seed=7)
+    )
     res = simulate(sc, cfg)
     assert res.summary["reached"] and res.summary["goal_error_m"] <= 0.15
     assert_passive(res)
@@ -124,8 +133,7 @@ def test_encoder_odometry_and_force_noise_still_reach(cfg: WalkerConfig) -> None
 
 def test_controller_at_10ms_with_replan_every_0_25s(cfg: WalkerConfig) -> None:
     base = load_scenario(SCENARIOS / "s-shape.yaml")
-    sc = dataclasses.replace(base, controller=dataclasses.replace(base.controller,
-                                                                  period_s=0.01))
+    sc = dataclasses.replace(base, controller=dataclasses.replace(base.controller, period_s=0.01))
     res = simulate(sc, cfg)
     s = res.summary
     assert s["reached"] and s["goal_error_m"] <= 0.10 and s["heading_error_rad"] <= 0.05

@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 
 HERE = Path(__file__).resolve().parent
-if str(HERE) not in sys.path:       # the helpers (socketcan_harness.py), as in tests/protocol
+if str(HERE) not in sys.path:  # the helpers (socketcan_harness.py), as in tests/protocol
     sys.path.insert(0, str(HERE))
 
 from socketcan_harness import BusWatch, Candump  # noqa: E402
@@ -40,11 +40,14 @@ def socketcan_unavailable(channel: str = CHANNEL) -> str | None:
     try:
         socket.socket(af_can, socket.SOCK_RAW, socket.CAN_RAW).close()
     except OSError as exc:
-        return (f"the kernel has no SocketCAN (socket(AF_CAN): {exc.strerror}); "
-                ".ci/socketcan runs these tests in a QEMU guest (tools/vcan-vm)")
+        return (
+            f"the kernel has no SocketCAN (socket(AF_CAN): {exc.strerror}); "
+            ".ci/socketcan runs these tests in a QEMU guest (tools/vcan-vm)"
+        )
     if not Path(f"/sys/class/net/{channel}").exists():
-        return (f"no {channel} link (ip link add dev {channel} type vcan && "
-                f"ip link set up {channel})")
+        return (
+            f"no {channel} link (ip link add dev {channel} type vcan && ip link set up {channel})"
+        )
     return None
 
 

@@ -62,10 +62,17 @@ def parse_candump_log(text: str) -> list[LogFrame]:
         ts, channel, ident, payload = m.groups()
         raw = int(ident, 16)
         remote = payload.upper().startswith("R")
-        out.append(LogFrame(float(ts), channel, raw & CAN_EFF_MASK,
-                            b"" if remote else bytes.fromhex(payload),
-                            len(ident) == 8 and not raw & CAN_ERR_FLAG,
-                            bool(raw & CAN_ERR_FLAG), remote))
+        out.append(
+            LogFrame(
+                float(ts),
+                channel,
+                raw & CAN_EFF_MASK,
+                b"" if remote else bytes.fromhex(payload),
+                len(ident) == 8 and not raw & CAN_ERR_FLAG,
+                bool(raw & CAN_ERR_FLAG),
+                remote,
+            )
+        )
     return out
 
 
@@ -80,18 +87,18 @@ class Candump:
     sent afterwards can be missed; :meth:`stop` drops those frames.
     """
 
-    def __init__(self, channel: str, path: Path, errors: bool = False,
-                 keep: Path | None = None) -> None:
+    def __init__(
+        self, channel: str, path: Path, errors: bool = False, keep: Path | None = None
+    ) -> None:
         exe = shutil.which("candump")
         if exe is None:
             pytest.fail("candump not found (apt-get install can-utils)")
         self.path = path
-        self.keep = keep   # copied there when stopped (the log itself stays on a local disk)
+        self.keep = keep  # copied there when stopped (the log itself stays on a local disk)
         self._out = path.open("wb")
         # -L: log format "(time) link id#data"; ",#FFFFFFFF": error frames too (error mask).
         spec = f"{channel},#FFFFFFFF" if errors else channel
-        self.proc = subprocess.Popen([exe, "-L", spec], stdout=self._out,
-                                     stderr=subprocess.PIPE)
+        self.proc = subprocess.Popen([exe, "-L", spec], stdout=self._out, stderr=subprocess.PIPE)
         with can.Bus(interface="socketcan", channel=channel, ignore_config=True) as bus:
             end = time.monotonic() + 30.0
             while f"{SYNC_ID:03X}#".encode() not in path.read_bytes():
@@ -99,14 +106,13 @@ class Candump:
                     pytest.fail(f"candump exited: {self.proc.stderr.read().decode().strip()}")
                 if time.monotonic() > end:
                     pytest.fail("candump did not record within 30 s")
-                bus.send(can.Message(arbitration_id=SYNC_ID, is_extended_id=False,
-                                     data=b"sync"))
+                bus.send(can.Message(arbitration_id=SYNC_ID, is_extended_id=False, data=b"sync"))
                 time.sleep(0.05)
 
     def stop(self) -> list[LogFrame]:
         """Stop recording; the frames of the log, sync frames dropped."""
         if self.proc.poll() is None:
-            time.sleep(0.3)   # let the last frames reach it
+            time.sleep(0.3)  # let the last frames reach it
             self.proc.send_signal(signal.SIGINT)
             try:
                 self.proc.wait(timeout=10)
@@ -117,8 +123,11 @@ class Candump:
             self._out.close()
             if self.keep is not None and self.keep != self.path:
                 shutil.copyfile(self.path, self.keep)
-        return [f for f in parse_candump_log(self.path.read_text())
-                if f.is_error_frame or f.can_id != SYNC_ID]
+        return [
+            f
+            for f in parse_candump_log(self.path.read_text())
+            if f.is_error_frame or f.can_id != SYNC_ID
+        ]
 
 
 # --- walkerd, walker-plant and the bus, as separate processes ---------------------------
@@ -165,8 +174,13 @@ class Proc:
         self.events: list[dict[str, Any]] = []
         self._cond = threading.Condition()
         self._file = log.open("a")
-        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True, env={**os.environ, **(env or {})})
+        self.proc = subprocess.Popen(
+            argv,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env={**os.environ, **(env or {})},
+        )
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
 
@@ -187,8 +201,9 @@ class Proc:
         with self._cond:
             self._cond.notify_all()
 
-    def wait_event(self, pred: Callable[[dict[str, Any]], bool], timeout: float,
-                   what: str, start: int = 0) -> dict[str, Any]:
+    def wait_event(
+        self, pred: Callable[[dict[str, Any]], bool], timeout: float, what: str, start: int = 0
+    ) -> dict[str, Any]:
         """The first event from index ``start`` on for which ``pred`` holds (fail on timeout
         or exit)."""
         end = time.monotonic() + timeout
@@ -198,17 +213,22 @@ class Proc:
                     if pred(ev):
                         return ev
                 if self.proc.poll() is not None and not self._reader.is_alive():
-                    pytest.fail(f"{Path(self.argv[0]).name} exited ({self.proc.returncode}) "
-                                f"before {what}; log: {self.log}\n" + "\n".join(self.lines[-20:]))
+                    pytest.fail(
+                        f"{Path(self.argv[0]).name} exited ({self.proc.returncode}) "
+                        f"before {what}; log: {self.log}\n" + "\n".join(self.lines[-20:])
+                    )
                 left = end - time.monotonic()
                 if left <= 0:
-                    pytest.fail(f"no {what} within {timeout:.0f} s; log: {self.log}\n"
-                                + "\n".join(self.lines[-20:]))
+                    pytest.fail(
+                        f"no {what} within {timeout:.0f} s; log: {self.log}\n"
+                        + "\n".join(self.lines[-20:])
+                    )
                 self._cond.wait(min(left, 0.5))
 
     def mode_event(self, to: str, timeout: float, start: int = 0) -> dict[str, Any]:
-        return self.wait_event(lambda e: e.get("event") == "mode" and e.get("to") == to,
-                               timeout, f"mode {to}", start)
+        return self.wait_event(
+            lambda e: e.get("event") == "mode" and e.get("to") == to, timeout, f"mode {to}", start
+        )
 
     def stop(self, sig: int = signal.SIGTERM, timeout: float = 30.0) -> int:
         if self.proc.poll() is None:
@@ -242,9 +262,12 @@ class BusWatch:
 
     def __init__(self, channel: str, names: tuple[str, ...] = WATCHED) -> None:
         ids = [load().message(n).frame_id for n in names]
-        self.bus = can.Bus(interface="socketcan", channel=channel, ignore_config=True,
-                           can_filters=[{"can_id": i, "can_mask": 0x7FF, "extended": False}
-                                        for i in ids])
+        self.bus = can.Bus(
+            interface="socketcan",
+            channel=channel,
+            ignore_config=True,
+            can_filters=[{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids],
+        )
         self.rx = Receiver(load(), node="PC")
         self.seen: list[Seen] = []
         self.error_frames: list[float] = []
@@ -257,7 +280,7 @@ class BusWatch:
             try:
                 msg = self.bus.recv(timeout=0.2)
             except can.CanError:
-                continue          # e.g. ENETDOWN once after the link went down
+                continue  # e.g. ENETDOWN once after the link went down
             if msg is None:
                 continue
             now = time.monotonic()
@@ -270,8 +293,9 @@ class BusWatch:
     def frames(self, name: str, since: float = 0.0) -> list[Seen]:
         return [s for s in list(self.seen) if s.name == name and s.t >= since]
 
-    def wait(self, pred: Callable[[Seen], bool], timeout: float, what: str,
-             since: float = 0.0) -> Seen:
+    def wait(
+        self, pred: Callable[[Seen], bool], timeout: float, what: str, since: float = 0.0
+    ) -> Seen:
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             for s in list(self.seen):

@@ -18,7 +18,7 @@ from walkerd.rig.capture import CapturedWalk, capture_walk
 from walkerd.sim.scenario import PlantSpec, Scenario, SensorSpec, load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
-TRUE_M, TRUE_I, TRUE_OFFSET = 60.0, 9.0, 1.5   # the config says 50 kg, 11.56 kg m^2, 0 N
+TRUE_M, TRUE_I, TRUE_OFFSET = 60.0, 9.0, 1.5  # the config says 50 kg, 11.56 kg m^2, 0 N
 
 
 @dataclass
@@ -51,11 +51,14 @@ def walk(tmp_path_factory: pytest.TempPathFactory) -> Walk:
     d = tmp_path_factory.mktemp("walk")
     cfg = load_config()
     base = load_scenario(ROOT / "scenarios" / "s-shape.yaml")
-    sc = dataclasses.replace(base, plant=PlantSpec(m=TRUE_M, I=TRUE_I),
-                             sensors=SensorSpec(force_bias_N=TRUE_OFFSET, force_noise_N=0.2,
-                                                seed=3))
-    run = capture_walk(sc, cfg, [d / "walk.log", d / "walk.asc", d / "walk.blf"],
-                       record=d / "walk.jsonl")
+    sc = dataclasses.replace(
+        base,
+        plant=PlantSpec(m=TRUE_M, I=TRUE_I),
+        sensors=SensorSpec(force_bias_N=TRUE_OFFSET, force_noise_N=0.2, seed=3),
+    )
+    run = capture_walk(
+        sc, cfg, [d / "walk.log", d / "walk.asc", d / "walk.blf"], record=d / "walk.jsonl"
+    )
     assert run.emu.reached_at is not None
     return Walk(d, cfg, ROOT / "scenarios" / "s-shape.yaml", run)
 
@@ -66,8 +69,7 @@ def straight(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, float]:
     silence()
     d = tmp_path_factory.mktemp("straight")
     cfg = load_config()
-    sc = Scenario(start=(0.0, 0.0, 0.0), goal=(3.0, 0.0, 0.0), name="straight",
-                  duration_s=60.0)
+    sc = Scenario(start=(0.0, 0.0, 0.0), goal=(3.0, 0.0, 0.0), name="straight", duration_s=60.0)
     run = capture_walk(sc, cfg, [d / "straight.log"])
     st = run.emu.state
     assert abs(st.y) < 1e-6 and abs(st.theta) < 1e-6

@@ -23,8 +23,7 @@ def run(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, str, st
     return code, out, err
 
 
-def test_dump_is_the_effective_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]
-                                      ) -> None:
+def test_dump_is_the_effective_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     code, out, _ = run(capsys, "dump", ROOT / "config" / "walkerd.yaml")
     assert code == 0
     p = tmp_path / "dumped.yaml"
@@ -36,28 +35,48 @@ def test_dump_is_the_effective_config(tmp_path: Path, capsys: pytest.CaptureFixt
 
 def test_write_then_diff(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "tuned.yaml"
-    code, _, _ = run(capsys, "write", out, "--set", "controller.v_bar=0.25",
-                     "--set", "path.turning_radius=2.5", "--set", "controller.Kc=[0.1, 0.1]")
+    code, _, _ = run(
+        capsys,
+        "write",
+        out,
+        "--set",
+        "controller.v_bar=0.25",
+        "--set",
+        "path.turning_radius=2.5",
+        "--set",
+        "controller.Kc=[0.1, 0.1]",
+    )
     assert code == 0
     cfg = load_config(out)
-    assert (cfg.controller.v_bar, cfg.path.turning_radius, cfg.controller.Kc) == \
-        (0.25, 2.5, (0.1, 0.1))
+    assert (cfg.controller.v_bar, cfg.path.turning_radius, cfg.controller.Kc) == (
+        0.25,
+        2.5,
+        (0.1, 0.1),
+    )
     code, text, _ = run(capsys, "diff", out, "--json", "--exit-code")
     assert code == 1
-    assert sorted(map(tuple, json.loads(text))) == sorted([
-        ("controller.v_bar", 0.25, 0.3), ("controller.Kc", [0.1, 0.1], [0.08, 0.08]),
-        ("path.turning_radius", 2.5, 2.0)])
+    assert sorted(map(tuple, json.loads(text))) == sorted(
+        [
+            ("controller.v_bar", 0.25, 0.3),
+            ("controller.Kc", [0.1, 0.1], [0.08, 0.08]),
+            ("path.turning_radius", 2.5, 2.0),
+        ]
+    )
     code, text, _ = run(capsys, "diff", ROOT / "config" / "walkerd.yaml")
     assert code == 0 and text.strip() == "no differences"
 
 
-@pytest.mark.parametrize("setting, match", [
-    ("controller.p_min=0.4", "p_min (0.4) must be below p_max"),
-    ("controller.speed=1", "unknown key"),
-    ("controller.v_bar=fast", "must be a number"),
-])
-def test_write_refuses_invalid_and_writes_nothing(tmp_path: Path, setting: str, match: str,
-                                                  capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize(
+    "setting, match",
+    [
+        ("controller.p_min=0.4", "p_min (0.4) must be below p_max"),
+        ("controller.speed=1", "unknown key"),
+        ("controller.v_bar=fast", "must be a number"),
+    ],
+)
+def test_write_refuses_invalid_and_writes_nothing(
+    tmp_path: Path, setting: str, match: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "bad.yaml"
     code, _, err = run(capsys, "write", out, "--set", setting)
     assert code == 2 and match in err and not out.exists()
@@ -75,8 +94,9 @@ def test_validate(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 def test_running_daemon_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     sock = str(tmp_path / "ctl.sock")
     server = ControlServer(sock)
-    cfg = dataclasses.replace(load_config(), controller=dataclasses.replace(
-        load_config().controller, v_bar=0.28))
+    cfg = dataclasses.replace(
+        load_config(), controller=dataclasses.replace(load_config().controller, v_bar=0.28)
+    )
     stop = threading.Event()
 
     def serve() -> None:

@@ -26,12 +26,13 @@ def check(r: dict) -> None:
         assert abs(est["value"] - truth) <= 0.05 * truth, (key, est)
         lo, hi = est["ci95"]
         assert lo <= truth <= hi, (key, est)
-        assert hi - lo < 0.05 * truth, (key, est)   # an interval that says something
+        assert hi - lo < 0.05 * truth, (key, est)  # an interval that says something
 
 
 @pytest.mark.parametrize("fmt", ["log", "blf"])
 def test_estimates_land_within_5_percent_with_honest_intervals(
-        walk: Walk, fmt: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    walk: Walk, fmt: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     code, r, _ = run(capsys, getattr(walk, fmt), "--out", tmp_path)
     assert code == 0
     check(r)
@@ -50,8 +51,9 @@ def test_the_config_model_would_be_wrong(walk: Walk) -> None:
     assert abs(cfg.robot.m - TRUE_M) > 0.1 * TRUE_M and abs(cfg.robot.I - TRUE_I) > 0.1 * TRUE_I
 
 
-def test_gaps_are_excluded_not_guessed(walk: Walk, tmp_path: Path,
-                                       capsys: pytest.CaptureFixture[str]) -> None:
+def test_gaps_are_excluded_not_guessed(
+    walk: Walk, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     gapped = tmp_path / "gap.log"
     drop_window(walk.log, gapped, 10.0, 12.0)
     code, r, _ = run(capsys, gapped)
@@ -61,33 +63,38 @@ def test_gaps_are_excluded_not_guessed(walk: Walk, tmp_path: Path,
     check(r)
 
 
-def test_wheel_radius_from_a_straight_push(walk: Walk, straight: tuple[Path, float],
-                                           capsys: pytest.CaptureFixture[str]) -> None:
+def test_wheel_radius_from_a_straight_push(
+    walk: Walk, straight: tuple[Path, float], capsys: pytest.CaptureFixture[str]
+) -> None:
     log, length = straight
-    code, r, _ = run(capsys, walk.log, "--straight", log, "--length", f"{length:.6f}",
-                     "--length-sd", "0.001")
+    code, r, _ = run(
+        capsys, walk.log, "--straight", log, "--length", f"{length:.6f}", "--length-sd", "0.001"
+    )
     assert code == 0
-    true_r = walk.cfg.robot.r        # the emulator's wheels are the config's
+    true_r = walk.cfg.robot.r  # the emulator's wheels are the config's
     lo, hi = r["r"]["ci95"]
     assert lo <= true_r <= hi and abs(r["r"]["value"] - true_r) < 0.005 * true_r
 
 
-def test_too_little_data_exits_2_without_a_fragment(walk: Walk, tmp_path: Path,
-                                                    capsys: pytest.CaptureFixture[str]) -> None:
+def test_too_little_data_exits_2_without_a_fragment(
+    walk: Walk, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     short = tmp_path / "short.log"
     lines = walk.log.read_text().splitlines(keepends=True)
-    short.write_text("".join(lines[:4000]))    # about 10 s
+    short.write_text("".join(lines[:4000]))  # about 10 s
     frag = tmp_path / "frag.yaml"
     code, r, err = run(capsys, short, "--fragment", frag)
     assert code == 2 and r == {} and "usable spans" in err
     assert not frag.exists()
 
 
-def test_no_commands_exits_2(walk: Walk, tmp_path: Path,
-                             capsys: pytest.CaptureFixture[str]) -> None:
+def test_no_commands_exits_2(
+    walk: Walk, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     p = tmp_path / "nocmd.log"
-    p.write_text("".join(l for l in walk.log.read_text().splitlines(keepends=True)
-                         if " 100#" not in l))
+    p.write_text(
+        "".join(l for l in walk.log.read_text().splitlines(keepends=True) if " 100#" not in l)
+    )
     code, _, err = run(capsys, p, "--out", tmp_path / "o")
     assert code == 2 and "BrakeCommand" in err
     assert not (tmp_path / "o").exists()

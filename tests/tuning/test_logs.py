@@ -25,8 +25,9 @@ def test_three_formats_hold_the_same_frames(walk: Walk) -> None:
     # One BrakeCommand per daemon tick, plus the one sent at shutdown.
     assert sum(f.frame_id == cmd for f in logs[0].frames) == walk.run.loop.stats.ticks + 1
     enc = proto.message("EncoderData").frame_id
-    assert sum(f.frame_id == enc for f in logs[0].frames) == \
-        walk.run.emu.frames_sent()["EncoderData"]
+    assert (
+        sum(f.frame_id == enc for f in logs[0].frames) == walk.run.emu.frames_sent()["EncoderData"]
+    )
     assert find_gaps(logs[0], proto) == []
 
 
@@ -35,16 +36,23 @@ def test_recording_is_read_as_one(walk: Walk) -> None:
     assert lg.kind == "recording" and len(lg.ticks) == walk.run.loop.stats.ticks
 
 
-@pytest.mark.parametrize("name, content, match", [
-    ("garbage.blf", b"\x00\x01not a blf" * 20, "unreadable .blf"),
-    ("garbage.log", b"this is not\na candump log\n", "unreadable .log"),
-    ("empty.asc", b"", "no frame of the walker protocol"),
-    ("foreign.log", b"(0.000000) vcan0 555#0102 R\n(0.010000) vcan0 556#01 R\n",
-     r"no frame of the walker protocol.*2 frames of unknown ids"),
-    ("walk.txt", b"(0.000000) vcan0 110#0102 R\n", "unknown log format"),
-])
-def test_bad_logs_are_one_clear_error(tmp_path: Path, name: str, content: bytes,
-                                      match: str) -> None:
+@pytest.mark.parametrize(
+    "name, content, match",
+    [
+        ("garbage.blf", b"\x00\x01not a blf" * 20, "unreadable .blf"),
+        ("garbage.log", b"this is not\na candump log\n", "unreadable .log"),
+        ("empty.asc", b"", "no frame of the walker protocol"),
+        (
+            "foreign.log",
+            b"(0.000000) vcan0 555#0102 R\n(0.010000) vcan0 556#01 R\n",
+            r"no frame of the walker protocol.*2 frames of unknown ids",
+        ),
+        ("walk.txt", b"(0.000000) vcan0 110#0102 R\n", "unknown log format"),
+    ],
+)
+def test_bad_logs_are_one_clear_error(
+    tmp_path: Path, name: str, content: bytes, match: str
+) -> None:
     p = tmp_path / name
     p.write_bytes(content)
     with pytest.raises(LogError, match=match) as ei:
@@ -69,7 +77,7 @@ def test_gaps_are_found(walk: Walk, tmp_path: Path) -> None:
 
 def test_progress_bar_draws_only_when_enabled() -> None:
     s = io.StringIO()
-    with Progress(4, "runs", stream=s) as bar:     # StringIO is not a terminal
+    with Progress(4, "runs", stream=s) as bar:  # StringIO is not a terminal
         bar.advance(4)
     assert s.getvalue() == ""
     s = io.StringIO()
@@ -84,6 +92,7 @@ def test_output_is_complete_or_absent(tmp_path: Path) -> None:
     def half(tmp: str) -> None:
         Path(tmp).write_text("partial")
         raise RuntimeError("interrupted")
+
     with pytest.raises(RuntimeError):
         write_with(tmp_path / "x.csv", half)
     assert list(tmp_path.iterdir()) == []

@@ -43,16 +43,17 @@ def test_rates_heartbeats_and_status_from_log_times(walk: Walk) -> None:
     assert snap["e2e_errors"] == 1 and snap["messages"]["EncoderData"]["statuses"]["crc_error"] == 1
     assert snap["unknown_ids"] == {"0x7FF": 1}
     assert snap["nodes"]["ENCODER"]["alive"]
-    assert not mon.snapshot(6.0)["nodes"]["ENCODER"]["alive"]   # 1 s without a heartbeat
+    assert not mon.snapshot(6.0)["nodes"]["ENCODER"]["alive"]  # 1 s without a heartbeat
 
 
-def test_live_on_a_virtual_bus_with_record(walk: Walk, tmp_path: Path,
-                                           capsys: pytest.CaptureFixture[str]) -> None:
+def test_live_on_a_virtual_bus_with_record(
+    walk: Walk, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     frames = [f for f in read_log(walk.log).frames if f.t < 3.0]
     channel = "walker-monitor-test"
 
     def play() -> None:
-        deadline = time.monotonic() + 5.0     # wait until the monitor has opened its bus
+        deadline = time.monotonic() + 5.0  # wait until the monitor has opened its bus
         while not virtual.channels.get(channel) and time.monotonic() < deadline:
             time.sleep(0.01)
         bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
@@ -64,14 +65,27 @@ def test_live_on_a_virtual_bus_with_record(walk: Walk, tmp_path: Path,
     th = threading.Thread(target=play)
     th.start()
     rec = tmp_path / "mon.log"
-    code = main(["--interface", "virtual", "--channel", channel, "--duration", "2.0",
-                 "--record", str(rec), "--json"])
+    code = main(
+        [
+            "--interface",
+            "virtual",
+            "--channel",
+            channel,
+            "--duration",
+            "2.0",
+            "--record",
+            str(rec),
+            "--json",
+        ]
+    )
     th.join()
     snap = json.loads(capsys.readouterr().out)
     assert code == 0
     assert snap["frames"] == snap["recorded"] == len(frames) + 1
-    counts = {n: sum(1 for f in frames if f.frame_id == load().message(n).frame_id)
-              for n in snap["messages"]}
+    counts = {
+        n: sum(1 for f in frames if f.frame_id == load().message(n).frame_id)
+        for n in snap["messages"]
+    }
     assert {n: m["count"] for n, m in snap["messages"].items()} == counts
     assert snap["e2e_errors"] == 0 and snap["unknown_ids"] == {"0x1ABCDE": 1}
     back = read_log(rec)
@@ -86,6 +100,16 @@ def test_unavailable_bus_exits_2(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_bad_record_suffix_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    code = main(["--interface", "virtual", "--channel", "m2", "--duration", "0.1",
-                 "--record", str(tmp_path / "x.csv")])
+    code = main(
+        [
+            "--interface",
+            "virtual",
+            "--channel",
+            "m2",
+            "--duration",
+            "0.1",
+            "--record",
+            str(tmp_path / "x.csv"),
+        ]
+    )
     assert code == 2 and "unknown CAN log suffix" in capsys.readouterr().err

@@ -14,7 +14,7 @@ from walkerd.tuning.logs import read_log
 
 from .conftest import Walk, drop_window
 
-HALF_LSB = 0.5 * 5e-5    # BrakeCommand gain resolution (DBC scale), halved
+HALF_LSB = 0.5 * 5e-5  # BrakeCommand gain resolution (DBC scale), halved
 
 
 def run(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, dict, str]:
@@ -23,8 +23,9 @@ def run(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, dict, s
     return rc_, (json.loads(out) if out.strip() else {}), err
 
 
-def test_recording_replays_bit_identically(walk: Walk, tmp_path: Path,
-                                           capsys: pytest.CaptureFixture[str]) -> None:
+def test_recording_replays_bit_identically(
+    walk: Walk, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     code, r, _ = run(capsys, walk.rec, "--out", tmp_path)
     assert code == 0 and r["identical"] and r["comparison"] == "bit-identical"
     assert r["ticks"] == r["agree"] == walk.run.loop.stats.ticks
@@ -36,12 +37,13 @@ def test_recording_replays_bit_identically(walk: Walk, tmp_path: Path,
 
 @pytest.mark.parametrize("fmt", ["log", "asc", "blf"])
 def test_can_log_reconstruction_agrees_with_every_command(
-        walk: Walk, fmt: str, capsys: pytest.CaptureFixture[str]) -> None:
+    walk: Walk, fmt: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     code, r, _ = run(capsys, getattr(walk, fmt), "--scenario", walk.scenario_file)
     assert code == 0, r["first_divergence"]
     assert r["first_divergence"] is None and r["complete"]
     assert r["ticks"] == r["compared"] == r["agree"] == walk.run.loop.stats.ticks + 1
-    assert r["gain_error_max_abs"] <= HALF_LSB + 1e-12     # only the DBC quantisation
+    assert r["gain_error_max_abs"] <= HALF_LSB + 1e-12  # only the DBC quantisation
 
 
 def test_reconstructed_ticks_are_the_daemons_ticks(walk: Walk) -> None:
@@ -54,12 +56,13 @@ def test_reconstructed_ticks_are_the_daemons_ticks(walk: Walk) -> None:
     assert [[(f.frame_id, f.data) for f in t.frames] for t in ticks[:-1]] == recorded
 
 
-def test_a_changed_command_is_the_first_divergence(walk: Walk, tmp_path: Path,
-                                                   capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_changed_command_is_the_first_divergence(
+    walk: Walk, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     proto = load()
     codec = MessageCodec(proto.message("BrakeCommand"))
     lines = walk.log.read_text().splitlines(keepends=True)
-    k, target = -1, 1500      # the 1500th BrakeCommand, t = 14.99 s, GUIDING
+    k, target = -1, 1500  # the 1500th BrakeCommand, t = 14.99 s, GUIDING
     for i, line in enumerate(lines):
         if " 100#" in line:
             k += 1
@@ -80,13 +83,13 @@ def test_a_changed_command_is_the_first_divergence(walk: Walk, tmp_path: Path,
     assert r["agree"] == r["compared"] - 1
 
 
-def test_gaps_make_the_result_incomplete(walk: Walk, tmp_path: Path,
-                                         capsys: pytest.CaptureFixture[str]) -> None:
+def test_gaps_make_the_result_incomplete(
+    walk: Walk, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     gapped = tmp_path / "gap.log"
     drop_window(walk.log, gapped, 10.0, 11.5)
     out = tmp_path / "out"
-    code, r, _ = run(capsys, gapped, "--scenario", walk.scenario_file, "--out", out,
-                     "--no-plots")
+    code, r, _ = run(capsys, gapped, "--scenario", walk.scenario_file, "--out", out, "--no-plots")
     assert code == 1 and not r["complete"] and not r["identical"]
     assert {g["message"] for g in r["gaps"]} >= {"EncoderData", "BrakeCommand"}
     saved = json.loads((out / "summary.json").read_text())
@@ -95,8 +98,9 @@ def test_gaps_make_the_result_incomplete(walk: Walk, tmp_path: Path,
     assert 10.0 <= r["first_divergence"]["t"] <= 11.6
 
 
-def test_unknown_frames_are_counted_and_ignored(walk: Walk, tmp_path: Path,
-                                                capsys: pytest.CaptureFixture[str]) -> None:
+def test_unknown_frames_are_counted_and_ignored(
+    walk: Walk, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     lines = walk.log.read_text().splitlines(keepends=True)
     extra = tmp_path / "foreign.log"
     with extra.open("w") as fo:
@@ -109,12 +113,16 @@ def test_unknown_frames_are_counted_and_ignored(walk: Walk, tmp_path: Path,
     assert r["log"]["unknown_ids"] == {"0x5A5": len(range(0, len(lines), 100))}
 
 
-@pytest.mark.parametrize("make, match", [
-    (lambda d: d / "missing.log", "no such file"),
-    (lambda d: (d / "junk.blf").write_bytes(b"junk" * 50) and d / "junk.blf", "unreadable"),
-])
-def test_unreadable_log_exits_2_and_writes_nothing(tmp_path: Path, make, match: str,
-                                                   capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (lambda d: d / "missing.log", "no such file"),
+        (lambda d: (d / "junk.blf").write_bytes(b"junk" * 50) and d / "junk.blf", "unreadable"),
+    ],
+)
+def test_unreadable_log_exits_2_and_writes_nothing(
+    tmp_path: Path, make, match: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     p = make(tmp_path)
     out = tmp_path / "out"
     code, r, err = run(capsys, p, "--out", out)
@@ -127,10 +135,12 @@ def test_no_goal_is_a_clear_error(walk: Walk, capsys: pytest.CaptureFixture[str]
     assert code == 2 and "no goal" in err and "--scenario" in err
 
 
-def test_no_brake_command_is_a_clear_error(walk: Walk, tmp_path: Path,
-                                           capsys: pytest.CaptureFixture[str]) -> None:
+def test_no_brake_command_is_a_clear_error(
+    walk: Walk, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     p = tmp_path / "sensors.log"
-    p.write_text("".join(l for l in walk.log.read_text().splitlines(keepends=True)
-                         if " 100#" not in l))
+    p.write_text(
+        "".join(l for l in walk.log.read_text().splitlines(keepends=True) if " 100#" not in l)
+    )
     code, _, err = run(capsys, p, "--scenario", walk.scenario_file)
     assert code == 2 and "no BrakeCommand" in err

@@ -38,11 +38,21 @@ def run(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, dict, s
     return code, (json.loads(out) if out.strip() else {}), err
 
 
-def test_tiny_sweep_ranks_as_direct_simulation(scenarios: list[Path], tmp_path: Path,
-                                               capsys: pytest.CaptureFixture[str]) -> None:
+def test_tiny_sweep_ranks_as_direct_simulation(
+    scenarios: list[Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "tune"
-    args = ["--param", "v_bar=0.25,0.3", "--param", "alpha=1.0",
-            *[x for s in scenarios for x in ("--scenario", s)], "--jobs", "2", "--out", out]
+    args = [
+        "--param",
+        "v_bar=0.25,0.3",
+        "--param",
+        "alpha=1.0",
+        *[x for s in scenarios for x in ("--scenario", s)],
+        "--jobs",
+        "2",
+        "--out",
+        out,
+    ]
     code, r, _ = run(capsys, *args)
     assert code == 0 and r["candidates"] == 2 and r["failed"] == 0
     rows = list(csv.DictReader((out / "results.csv").open()))
@@ -77,59 +87,95 @@ def test_tiny_sweep_ranks_as_direct_simulation(scenarios: list[Path], tmp_path: 
     assert (out2 / "results.csv").read_text() == (out / "results.csv").read_text()
 
 
-def test_invalid_candidates_are_listed_not_hidden(scenarios: list[Path], tmp_path: Path,
-                                                  capsys: pytest.CaptureFixture[str]) -> None:
+def test_invalid_candidates_are_listed_not_hidden(
+    scenarios: list[Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "t"
     # turning radius 1.0 m is below v_bar / w_bar = 1.5 m: walkerd would refuse that config.
-    code, r, _ = run(capsys, "--param", "turning_radius=1.0,2.0", "--scenario", scenarios[0],
-                     "--out", out, "--no-plots", "--jobs", "1")
+    code, r, _ = run(
+        capsys,
+        "--param",
+        "turning_radius=1.0,2.0",
+        "--scenario",
+        scenarios[0],
+        "--out",
+        out,
+        "--no-plots",
+        "--jobs",
+        "1",
+    )
     assert code == 1 and r["failed"] == 1 and r["best"]["candidate"] == 1
     rows = {row["candidate"]: row for row in csv.DictReader((out / "results.csv").open())}
     assert rows["0"]["ok"] == "False" and "v_bar / w_bar" in rows["0"]["error"]
     assert "1 of 2 candidates invalid or failed" in (out / "summary.md").read_text()
 
 
-def test_nothing_rankable_exits_2_without_output(scenarios: list[Path], tmp_path: Path,
-                                                 capsys: pytest.CaptureFixture[str]) -> None:
+def test_nothing_rankable_exits_2_without_output(
+    scenarios: list[Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "t"
-    code, r, err = run(capsys, "--param", "turning_radius=0.5,1.0", "--scenario", scenarios[0],
-                       "--out", out)
+    code, r, err = run(
+        capsys, "--param", "turning_radius=0.5,1.0", "--scenario", scenarios[0], "--out", out
+    )
     assert code == 2 and r == {} and "no candidate could be ranked" in err
     assert not out.exists()
 
 
-@pytest.mark.parametrize("argv, match", [
-    (["--param", "speed=1"], "NAME one of"),
-    (["--param", "v_bar=0.3:0.2"], "SPEC must be"),
-    (["--param", "v_bar=0.2:0.3"], "a grid needs value lists"),
-    ([], "nothing to sweep"),
-])
-def test_bad_arguments(argv: list[str], match: str, tmp_path: Path,
-                       capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["--param", "speed=1"], "NAME one of"),
+        (["--param", "v_bar=0.3:0.2"], "SPEC must be"),
+        (["--param", "v_bar=0.2:0.3"], "a grid needs value lists"),
+        ([], "nothing to sweep"),
+    ],
+)
+def test_bad_arguments(
+    argv: list[str], match: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     code, _, err = run(capsys, *argv, "--out", tmp_path / "t")
     assert code == 2 and match in err
 
 
 def test_random_sampling_is_seeded() -> None:
     from walkerd.tuning.sweep import candidates
+
     a = candidates({"v_bar": (0.2, 0.3), "Kc": [0.05, 0.08]}, 5, seed=4)
     assert a == candidates({"v_bar": (0.2, 0.3), "Kc": [0.05, 0.08]}, 5, seed=4)
     assert all(0.2 <= c["v_bar"] <= 0.3 and c["Kc"] in (0.05, 0.08) for c in a)
 
 
 def test_score_and_front_by_hand() -> None:
-    per = [{"reached": True, "goal_error_m": 0.05, "heading_error_rad": 0.01,
-            "speed_error_mps": 0.03, "min_passive_index": 0.2, "torque_roughness_Nmps": 0.5,
-            "time_s": 30.0},
-           {"reached": False, "goal_error_m": 0.2, "heading_error_rad": 0.02,
-            "speed_error_mps": 0.01, "min_passive_index": 0.01, "torque_roughness_Nmps": 0.1,
-            "time_s": 60.0}]
+    per = [
+        {
+            "reached": True,
+            "goal_error_m": 0.05,
+            "heading_error_rad": 0.01,
+            "speed_error_mps": 0.03,
+            "min_passive_index": 0.2,
+            "torque_roughness_Nmps": 0.5,
+            "time_s": 30.0,
+        },
+        {
+            "reached": False,
+            "goal_error_m": 0.2,
+            "heading_error_rad": 0.02,
+            "speed_error_mps": 0.01,
+            "min_passive_index": 0.01,
+            "torque_roughness_Nmps": 0.1,
+            "time_s": 60.0,
+        },
+    ]
     a = mt.aggregate(per, p_floor=0.05)
     want = 0.2 / 0.1 + 0.02 / 0.05 + 0.02 / 0.03 + 0.5 / 1.0 + 60 / 60 + 0.04 / 0.05 + 10
     assert a["score"] == pytest.approx(want)
-    rows = [{"candidate": 0, **{k: 1.0 for k in mt.RANKED}},
-            {"candidate": 1, **{k: 2.0 for k in mt.RANKED},                   # dominated by 0
-             "min_passive_index": 0.5},                                        # (maximised)
-            {"candidate": 2, **{k: 1.0 for k in mt.RANKED}, "time_s": 0.5,
-             "goal_error_m": 3.0}]
+    rows = [
+        {"candidate": 0, **{k: 1.0 for k in mt.RANKED}},
+        {
+            "candidate": 1,
+            **{k: 2.0 for k in mt.RANKED},  # dominated by 0
+            "min_passive_index": 0.5,
+        },  # (maximised)
+        {"candidate": 2, **{k: 1.0 for k in mt.RANKED}, "time_s": 0.5, "goal_error_m": 3.0},
+    ]
     assert mt.pareto_front(rows) == [0, 2]

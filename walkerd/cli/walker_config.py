@@ -44,12 +44,18 @@ def _load(spec: str, socket: str) -> WalkerConfig:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
-                                 epilog=__doc__.split("\n\n", 1)[1],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog=PROG,
+        description=__doc__.split("\n\n")[0],
+        epilog=__doc__.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sock = argparse.ArgumentParser(add_help=False)
-    sock.add_argument("--socket", default=DEFAULT_SOCKET,
-                      help=f"walkerd's control socket (default {DEFAULT_SOCKET})")
+    sock.add_argument(
+        "--socket",
+        default=DEFAULT_SOCKET,
+        help=f"walkerd's control socket (default {DEFAULT_SOCKET})",
+    )
     sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
     p = sub.add_parser("dump", help="print the effective config")
     p.add_argument("file", nargs="?", help="config file (default: the built-in defaults)")
@@ -65,10 +71,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("write", help="write a complete, validated config file")
     p.add_argument("out", type=Path)
     p.add_argument("--from", dest="src", help="start from this file (default: built-in)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="dotted key and YAML value, e.g. controller.v_bar=0.25; repeatable")
-    p = sub.add_parser("running", help="the running daemon's effective config",
-                       parents=[sock])
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="dotted key and YAML value, e.g. controller.v_bar=0.25; repeatable",
+    )
+    p = sub.add_parser("running", help="the running daemon's effective config", parents=[sock])
     p.add_argument("--json", action="store_true", help="JSON instead of YAML")
     return ap
 
@@ -91,8 +101,9 @@ def _print_cfg(cfg: WalkerConfig, as_json: bool, header: str) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     if args.cmd == "dump":
-        _print_cfg(load_config(args.file), args.json,
-                   f"effective config of {args.file or '<defaults>'}")
+        _print_cfg(
+            load_config(args.file), args.json, f"effective config of {args.file or '<defaults>'}"
+        )
         return 0
     if args.cmd == "running":
         _print_cfg(running(args.socket), args.json, f"running daemon at {args.socket}")
@@ -133,8 +144,10 @@ def _run(args: argparse.Namespace) -> int:
         changes[key.strip()] = wconfig.parse_value(value)
     cfg = wconfig.override(cfg, changes, "--set")
     try:
-        write_text(args.out, wconfig.to_yaml(cfg, f"written by walker-config from "
-                                             f"{args.src or '<defaults>'}"))
+        write_text(
+            args.out,
+            wconfig.to_yaml(cfg, f"written by walker-config from {args.src or '<defaults>'}"),
+        )
     except OSError as exc:
         print(f"{PROG}: {args.out}: cannot write: {exc.strerror or exc}", file=sys.stderr)
         return 2

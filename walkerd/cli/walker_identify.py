@@ -46,28 +46,53 @@ JSON_HELP = """output (printed; --json: one JSON object on stdout):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__,
-                                 epilog=JSON_HELP,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("log", type=Path, help="CAN log (.log, .asc, .blf) or tick recording of "
-                    "a walk: pushes and coasts with walkerd commanding the brakes")
-    ap.add_argument("--config", type=Path, help="config whose r, b are used (default: "
-                    "built-in values)")
-    ap.add_argument("--span-s", type=float, default=1.0,
-                    help="length of one least-squares span, s (default 1.0; shorter gives "
-                    "more spans but a larger bias from count quantisation)")
-    ap.add_argument("--latency-s", type=float, default=0.001,
-                    help="delay from a BrakeCommand's timestamp to the brake applying it, s "
-                    "(default 0.001)")
-    ap.add_argument("--straight", type=Path, metavar="LOG2",
-                    help="log of a straight push of measured length (--length): estimates r")
+    ap = argparse.ArgumentParser(
+        prog=PROG,
+        description=__doc__,
+        epilog=JSON_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ap.add_argument(
+        "log",
+        type=Path,
+        help="CAN log (.log, .asc, .blf) or tick recording of "
+        "a walk: pushes and coasts with walkerd commanding the brakes",
+    )
+    ap.add_argument(
+        "--config", type=Path, help="config whose r, b are used (default: built-in values)"
+    )
+    ap.add_argument(
+        "--span-s",
+        type=float,
+        default=1.0,
+        help="length of one least-squares span, s (default 1.0; shorter gives "
+        "more spans but a larger bias from count quantisation)",
+    )
+    ap.add_argument(
+        "--latency-s",
+        type=float,
+        default=0.001,
+        help="delay from a BrakeCommand's timestamp to the brake applying it, s (default 0.001)",
+    )
+    ap.add_argument(
+        "--straight",
+        type=Path,
+        metavar="LOG2",
+        help="log of a straight push of measured length (--length): estimates r",
+    )
     ap.add_argument("--length", type=float, help="measured length of the straight push, m")
-    ap.add_argument("--length-sd", type=float, default=0.01,
-                    help="standard uncertainty of --length, m (default 0.01)")
-    ap.add_argument("--out", type=Path, help="directory for identified.yaml, identify.json "
-                    "and identify.png")
-    ap.add_argument("--fragment", type=Path, help="config fragment to write (default "
-                    "OUT/identified.yaml)")
+    ap.add_argument(
+        "--length-sd",
+        type=float,
+        default=0.01,
+        help="standard uncertainty of --length, m (default 0.01)",
+    )
+    ap.add_argument(
+        "--out", type=Path, help="directory for identified.yaml, identify.json and identify.png"
+    )
+    ap.add_argument(
+        "--fragment", type=Path, help="config fragment to write (default OUT/identified.yaml)"
+    )
     ap.add_argument("--no-plots", action="store_true", help="write no PNG plot")
     ap.add_argument("--json", action="store_true", help="print the result as one JSON object")
     return ap
@@ -75,20 +100,26 @@ def build_parser() -> argparse.ArgumentParser:
 
 def fragment(result: dict[str, Any], source: str) -> str:
     """The estimates as a walkerd config fragment (robot section), intervals as comments."""
+
     def line(key: str, unit: str) -> str:
         e = result[key]
         lo, hi = e["ci95"]
         return f"  {key}: {e['value']:.6g}    # {unit}, 95 % CI [{lo:.6g}, {hi:.6g}]\n"
-    text = (f"# walker-identify {source}: least-squares estimates from {result['spans']} "
-            f"spans of {result['span_s']:g} s\n# (docs/tuning.md); merge into walkerd.yaml.\n"
-            "robot:\n" + line("m", "kg") + line("I", "kg m^2"))
+
+    text = (
+        f"# walker-identify {source}: least-squares estimates from {result['spans']} "
+        f"spans of {result['span_s']:g} s\n# (docs/tuning.md); merge into walkerd.yaml.\n"
+        "robot:\n" + line("m", "kg") + line("I", "kg m^2")
+    )
     if result.get("r"):
         text += line("r", "m")
     off = result["force_offset_N"]
     lo, hi = off["ci95"]
-    text += (f"# force-sensor offset: {off['value']:.4g} N (95 % CI [{lo:.4g}, {hi:.4g}]): the "
-             "sensor reads this at zero force.\n# walkerd has no key for it: tare the force "
-             "node (or subtract it there).\n")
+    text += (
+        f"# force-sensor offset: {off['value']:.4g} N (95 % CI [{lo:.4g}, {hi:.4g}]): the "
+        "sensor reads this at zero force.\n# walkerd has no key for it: tare the force "
+        "node (or subtract it there).\n"
+    )
     return text
 
 
@@ -121,10 +152,11 @@ def main(argv: list[str] | None = None) -> int:
         "log": log.describe(),
         **{k: res[k].as_dict() for k in ("m", "I", "force_offset_N")},
         "r": r_est.as_dict() if r_est else None,
-        **{k: res[k] for k in ("spans", "span_s", "steps_used", "steps_total",
-                               "steps_excluded")},
-        **{k: {q: v[q] for q in ("residual_rms", "residual_lag1_autocorr",
-                                 "variance_inflation")} for k, v in fits.items()},
+        **{k: res[k] for k in ("spans", "span_s", "steps_used", "steps_total", "steps_excluded")},
+        **{
+            k: {q: v[q] for q in ("residual_rms", "residual_lag1_autocorr", "variance_inflation")}
+            for k, v in fits.items()
+        },
         "gaps": [g.as_dict() for g in find_gaps(log, proto)],
         "config": {"r": cfg.robot.r, "b": cfg.robot.b},
     }
@@ -135,6 +167,7 @@ def main(argv: list[str] | None = None) -> int:
             write_text(args.out / "identify.json", json.dumps(out, indent=2) + "\n")
             if not args.no_plots:
                 from walkerd.tuning.plots import identify_plot
+
                 identify_plot(fits, args.out)
         if frag_path is not None:
             write_text(frag_path, fragment(out, str(args.log)))
@@ -144,16 +177,22 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"{args.log}: {out['spans']} spans of {out['span_s']:g} s "
-              f"({out['steps_used']} of {out['steps_total']} encoder steps)")
+        print(
+            f"{args.log}: {out['spans']} spans of {out['span_s']:g} s "
+            f"({out['steps_used']} of {out['steps_total']} encoder steps)"
+        )
         for k, unit in (("m", "kg"), ("I", "kg m^2"), ("force_offset_N", "N"), ("r", "m")):
             e = out[k]
             if e:
-                print(f"  {k:<15} {e['value']:10.5g} {unit:<7} 95 % CI "
-                      f"[{e['ci95'][0]:.5g}, {e['ci95'][1]:.5g}]")
+                print(
+                    f"  {k:<15} {e['value']:10.5g} {unit:<7} 95 % CI "
+                    f"[{e['ci95'][0]:.5g}, {e['ci95'][1]:.5g}]"
+                )
         for g in out["gaps"]:
-            print(f"  gap: {g['message']} silent {g['length_s']:.3f} s from t = "
-                  f"{g['from_s']:.3f} s (excluded)")
+            print(
+                f"  gap: {g['message']} silent {g['length_s']:.3f} s from t = "
+                f"{g['from_s']:.3f} s (excluded)"
+            )
         if frag_path is not None:
             print(f"wrote {frag_path}")
     return 0

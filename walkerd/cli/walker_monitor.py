@@ -38,20 +38,29 @@ JSON_HELP = """--json snapshot: {t, frames, messages: {NAME: {id, count, rate_hz
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__,
-                                 epilog=JSON_HELP,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--interface", default="socketcan",
-                    help="python-can interface (default socketcan; udp_multicast is refused)")
+    ap = argparse.ArgumentParser(
+        prog=PROG,
+        description=__doc__,
+        epilog=JSON_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ap.add_argument(
+        "--interface",
+        default="socketcan",
+        help="python-can interface (default socketcan; udp_multicast is refused)",
+    )
     ap.add_argument("--channel", default="can0", help="python-can channel (default can0)")
     ap.add_argument("--bitrate", type=int, help="bit rate, for interfaces that set it")
     ap.add_argument("--duration", type=float, help="stop after this many seconds")
-    ap.add_argument("--interval", type=float, default=1.0,
-                    help="redraw period, s (default 1)")
-    ap.add_argument("--record", type=Path, metavar="FILE",
-                    help="also write every frame to this CAN log")
-    ap.add_argument("--walkerd-socket", metavar="PATH",
-                    help="also show the daemon's status from its control socket")
+    ap.add_argument("--interval", type=float, default=1.0, help="redraw period, s (default 1)")
+    ap.add_argument(
+        "--record", type=Path, metavar="FILE", help="also write every frame to this CAN log"
+    )
+    ap.add_argument(
+        "--walkerd-socket",
+        metavar="PATH",
+        help="also show the daemon's status from its control socket",
+    )
     ap.add_argument("--json", action="store_true", help="print one JSON snapshot at the end")
     return ap
 
@@ -84,11 +93,21 @@ def main(argv: list[str] | None = None) -> int:
                 msg = None
                 time.sleep(0.05)
             if msg is not None:
-                mon.feed(msg.timestamp, msg.arbitration_id, bytes(msg.data),
-                         msg.is_extended_id, msg.is_error_frame)
+                mon.feed(
+                    msg.timestamp,
+                    msg.arbitration_id,
+                    bytes(msg.data),
+                    msg.is_extended_id,
+                    msg.is_error_frame,
+                )
                 if writer is not None:
-                    writer.write(msg.timestamp, msg.arbitration_id, bytes(msg.data),
-                                 msg.is_extended_id, msg.is_error_frame)
+                    writer.write(
+                        msg.timestamp,
+                        msg.arbitration_id,
+                        bytes(msg.data),
+                        msg.is_extended_id,
+                        msg.is_error_frame,
+                    )
             if time.monotonic() >= next_draw:
                 next_draw += args.interval
                 daemon = _daemon(args.walkerd_socket)

@@ -29,7 +29,7 @@ from walkerd.rig.emulator import PlantEmulator
 from walkerd.sim.scenario import load_scenario
 
 TICK_S = 1e-3
-FAST_STEP_S = 0.01   # --no-realtime: emulated time per advance_to call
+FAST_STEP_S = 0.01  # --no-realtime: emulated time per advance_to call
 
 
 class _Usage(argparse.ArgumentParser):
@@ -41,21 +41,41 @@ class _Usage(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = _Usage(prog="walker-plant", description=__doc__.split("\n")[0],
-                formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--bus-interface", required=True,
-                    help="python-can interface: virtual or socketcan (udp_multicast refused)")
+    ap = _Usage(
+        prog="walker-plant",
+        description=__doc__.split("\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ap.add_argument(
+        "--bus-interface",
+        required=True,
+        help="python-can interface: virtual or socketcan (udp_multicast refused)",
+    )
     ap.add_argument("--bus-channel", required=True, help="bus channel, e.g. vcan0")
-    ap.add_argument("--scenario", required=True, type=Path,
-                    help="scenario YAML (schema: walkerd/sim/scenario.py, faults: "
-                         "walkerd/rig/faults.py)")
-    ap.add_argument("--config", type=Path, default=None,
-                    help="walkerd config YAML (default: built-in Section V values)")
-    ap.add_argument("--duration", type=float, default=None,
-                    help="seconds to run (default: the scenario's duration_s)")
-    ap.add_argument("--realtime", action=argparse.BooleanOptionalAction, default=True,
-                    help="follow the monotonic clock (default); --no-realtime: as fast as "
-                         "possible")
+    ap.add_argument(
+        "--scenario",
+        required=True,
+        type=Path,
+        help="scenario YAML (schema: walkerd/sim/scenario.py, faults: walkerd/rig/faults.py)",
+    )
+    ap.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="walkerd config YAML (default: built-in Section V values)",
+    )
+    ap.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="seconds to run (default: the scenario's duration_s)",
+    )
+    ap.add_argument(
+        "--realtime",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="follow the monotonic clock (default); --no-realtime: as fast as possible",
+    )
     return ap
 
 
@@ -73,8 +93,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         # The brake node listens to BrakeCommand only (kernel filters where supported).
-        bus = open_bus(args.bus_interface, args.bus_channel,
-                       receive_ids=[load().message("BrakeCommand").frame_id])
+        bus = open_bus(
+            args.bus_interface,
+            args.bus_channel,
+            receive_ids=[load().message("BrakeCommand").frame_id],
+        )
     except BusError as exc:
         print(f"walker-plant: {exc}", file=sys.stderr)
         return 2

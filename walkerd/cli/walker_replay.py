@@ -53,22 +53,47 @@ JSON_HELP = """output (printed; --json: one JSON object on stdout):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__,
-                                 epilog=JSON_HELP,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("log", type=Path, help="tick recording (JSON lines) or CAN log "
-                    "(.log candump, .asc, .blf)")
-    ap.add_argument("--config", type=Path, help="config of the run (CAN logs; default: the "
-                    "built-in Section V values; a recording carries its own)")
-    ap.add_argument("--scenario", type=Path, help="CAN logs: walker-sim scenario whose start "
-                    "and route the daemon had (as walkerd demo sets them)")
-    ap.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "THETA"),
-                    help="CAN logs: start pose of the odometry (default: daemon.start_pose)")
-    ap.add_argument("--goal", type=float, nargs=3, metavar=("X", "Y", "THETA"),
-                    help="CAN logs: goal the daemon had at start (else a GoalCommand in the "
-                    "log, or daemon.goal)")
-    ap.add_argument("--out", type=Path, help="directory for comparison.csv, summary.json, "
-                    "path.png, timeline.png")
+    ap = argparse.ArgumentParser(
+        prog=PROG,
+        description=__doc__,
+        epilog=JSON_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ap.add_argument(
+        "log", type=Path, help="tick recording (JSON lines) or CAN log (.log candump, .asc, .blf)"
+    )
+    ap.add_argument(
+        "--config",
+        type=Path,
+        help="config of the run (CAN logs; default: the "
+        "built-in Section V values; a recording carries its own)",
+    )
+    ap.add_argument(
+        "--scenario",
+        type=Path,
+        help="CAN logs: walker-sim scenario whose start "
+        "and route the daemon had (as walkerd demo sets them)",
+    )
+    ap.add_argument(
+        "--start",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "THETA"),
+        help="CAN logs: start pose of the odometry (default: daemon.start_pose)",
+    )
+    ap.add_argument(
+        "--goal",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "THETA"),
+        help="CAN logs: goal the daemon had at start (else a GoalCommand in the "
+        "log, or daemon.goal)",
+    )
+    ap.add_argument(
+        "--out",
+        type=Path,
+        help="directory for comparison.csv, summary.json, path.png, timeline.png",
+    )
     ap.add_argument("--no-plots", action="store_true", help="write no PNG plots")
     ap.add_argument("--json", action="store_true", help="print the result as one JSON object")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -80,15 +105,18 @@ def _fail(msg: str) -> int:
     return 2
 
 
-def _setup(args: argparse.Namespace, log: BusLog, proto: Any
-           ) -> tuple[WalkerConfig, tuple, Any]:
+def _setup(args: argparse.Namespace, log: BusLog, proto: Any) -> tuple[WalkerConfig, tuple, Any]:
     """Config, route and the comparison rows iterator."""
     import dataclasses
 
     if log.kind == "recording":
         if args.config or args.scenario or args.goal or args.start:
-            raise ConfigError(str(log.path), "", "a tick recording carries its config, start "
-                              "and route: --config, --scenario, --start, --goal do not apply")
+            raise ConfigError(
+                str(log.path),
+                "",
+                "a tick recording carries its config, start "
+                "and route: --config, --scenario, --start, --goal do not apply",
+            )
         cfg = rc.config_of_recording(log)
         route = tuple(tuple(w) for w in (log.header or {}).get("route") or ())
         return cfg, route, rc.replay_rec(log)
@@ -105,14 +133,17 @@ def _setup(args: argparse.Namespace, log: BusLog, proto: Any
     ticks = rc.reconstruct_ticks(log, proto)
     goal_frames = any(f.frame_id == proto.message("GoalCommand").frame_id for f in log.frames)
     if not route and goal is None and cfg.daemon.goal is None and not goal_frames:
-        raise LogError(f"{log.path}: no goal: the log has no GoalCommand; give --scenario or "
-                       "--goal X Y THETA (and --start) as the daemon had them")
+        raise LogError(
+            f"{log.path}: no goal: the log has no GoalCommand; give --scenario or "
+            "--goal X Y THETA (and --start) as the daemon had them"
+        )
     state = rc.initial_state(cfg, route or None, goal)
     return cfg, route, rc.replay_can(ticks, cfg, proto, state)
 
 
-def path_and_torques(log: BusLog, cfg: WalkerConfig, proto: Any, start: tuple
-                     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def path_and_torques(
+    log: BusLog, cfg: WalkerConfig, proto: Any, start: tuple
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Odometry of the logged encoder frames, and the logged BrakeStatus torques."""
     rx = Receiver(proto, node="PC")
     enc, bs = proto.message("EncoderData"), proto.message("BrakeStatus")
@@ -130,9 +161,11 @@ def path_and_torques(log: BusLog, cfg: WalkerConfig, proto: Any, start: tuple
             if odo is None:
                 odo, acc = Odometry.start(start, 0.0, 0.0), [0.0, 0.0]
             else:
-                acc = [acc[0] + sig.delta(c[0], last[0]) * k,   # type: ignore[index]
-                       acc[1] + sig.delta(c[1], last[1]) * k]   # type: ignore[index]
-                odo = odo.update(acc[0], acc[1], enc.cycle_time, p)   # type: ignore[arg-type]
+                acc = [
+                    acc[0] + sig.delta(c[0], last[0]) * k,  # type: ignore[index]
+                    acc[1] + sig.delta(c[1], last[1]) * k,
+                ]  # type: ignore[index]
+                odo = odo.update(acc[0], acc[1], enc.cycle_time, p)  # type: ignore[arg-type]
             last = c
             xy.append((odo.x, odo.y))
         elif f.frame_id == bs.frame_id:
@@ -141,22 +174,45 @@ def path_and_torques(log: BusLog, cfg: WalkerConfig, proto: Any, start: tuple
                 tt.append(f.t)
                 tr.append(float(fr.signals["torque_r"]))
                 tl.append(float(fr.signals["torque_l"]))
-    return np.array(xy), {"t": np.array(tt), "torque_r": np.array(tr),
-                          "torque_l": np.array(tl)}
+    return np.array(xy), {"t": np.array(tt), "torque_r": np.array(tr), "torque_l": np.array(tl)}
 
 
 def comparison_csv(rows: list[rc.Compared]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf)
-    w.writerow(["t", "sent_mode", "sent_K_r", "sent_K_l", "status_mode", "replayed_mode",
-                "replayed_brake_mode", "replayed_reason", "replayed_K_r", "replayed_K_l",
-                "agree"])
+    w.writerow(
+        [
+            "t",
+            "sent_mode",
+            "sent_K_r",
+            "sent_K_l",
+            "status_mode",
+            "replayed_mode",
+            "replayed_brake_mode",
+            "replayed_reason",
+            "replayed_K_r",
+            "replayed_K_l",
+            "agree",
+        ]
+    )
     for c in rows:
         o = c.replayed
         sk = c.sent_K or (math.nan, math.nan)
-        w.writerow([repr(c.t), c.sent_mode or "", repr(sk[0]), repr(sk[1]), c.status_mode or "",
-                    o.mode.value, o.brake_mode, o.reason, repr(o.K_r), repr(o.K_l),
-                    int(c.agree)])
+        w.writerow(
+            [
+                repr(c.t),
+                c.sent_mode or "",
+                repr(sk[0]),
+                repr(sk[1]),
+                c.status_mode or "",
+                o.mode.value,
+                o.brake_mode,
+                o.reason,
+                repr(o.K_r),
+                repr(o.K_l),
+                int(c.agree),
+            ]
+        )
     return buf.getvalue()
 
 
@@ -166,11 +222,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         log = read_log(args.log, proto)
         cfg, route, it = _setup(args, log, proto)
-        n_total = len(log.ticks) if log.ticks is not None else sum(
-            1 for f in log.frames if f.frame_id == proto.message("BrakeCommand").frame_id)
+        n_total = (
+            len(log.ticks)
+            if log.ticks is not None
+            else sum(1 for f in log.frames if f.frame_id == proto.message("BrakeCommand").frame_id)
+        )
         rows: list[rc.Compared] = []
-        with Progress(n_total, "ticks replayed",
-                      enabled=False if args.quiet or args.json else None) as bar:
+        with Progress(
+            n_total, "ticks replayed", enabled=False if args.quiet or args.json else None
+        ) as bar:
             for c in it:
                 rows.append(c)
                 if len(rows) % 200 == 0:
@@ -187,10 +247,13 @@ def main(argv: list[str] | None = None) -> int:
     first = next((i for i, c in enumerate(rows) if not c.agree), None)
     gaps = find_gaps(log, proto)
     result: dict[str, Any] = {
-        "log": log.describe(), **stats,
+        "log": log.describe(),
+        **stats,
         "first_divergence": None if first is None else rc.divergence(rows[first], first),
-        "shutdown_tick": shutdown, "gaps": [g.as_dict() for g in gaps],
-        "complete": not gaps, "identical": first is None and not gaps,
+        "shutdown_tick": shutdown,
+        "gaps": [g.as_dict() for g in gaps],
+        "complete": not gaps,
+        "identical": first is None and not gaps,
     }
     if args.out is not None:
         try:
@@ -202,6 +265,7 @@ def main(argv: list[str] | None = None) -> int:
                     start = tuple(cfg.daemon.start_pose)
                 xy, torques = path_and_torques(log, cfg, proto, start)
                 from walkerd.tuning.plots import replay_plots
+
                 replay_plots(rows, xy, route, torques, args.out, Path(log.path).name)
             write_text(args.out / "summary.json", json.dumps(result, indent=2) + "\n")
         except OSError as exc:
@@ -215,23 +279,32 @@ def main(argv: list[str] | None = None) -> int:
 
 def format_result(r: dict[str, Any]) -> str:
     lg = r["log"]
-    lines = [f"{lg['path']}: {lg['kind']} log, {lg['frames']} frames, "
-             f"{lg['to_s'] - lg['from_s']:.2f} s"]
+    lines = [
+        f"{lg['path']}: {lg['kind']} log, {lg['frames']} frames, {lg['to_s'] - lg['from_s']:.2f} s"
+    ]
     if lg["unknown_ids"]:
         lines.append(f"  unknown ids (ignored): {lg['unknown_ids']}")
-    lines.append(f"  ticks {r['ticks']}, compared {r.get('compared', 0)}, agree "
-                 f"{r.get('agree', 0)} ({r.get('comparison', '')})")
+    lines.append(
+        f"  ticks {r['ticks']}, compared {r.get('compared', 0)}, agree "
+        f"{r.get('agree', 0)} ({r.get('comparison', '')})"
+    )
     if r.get("compared"):
-        lines.append(f"  gain error: mean {r['gain_error_mean']:.3g}, rms "
-                     f"{r['gain_error_rms']:.3g}, max |e| {r['gain_error_max_abs']:.3g} "
-                     "N m s/rad")
+        lines.append(
+            f"  gain error: mean {r['gain_error_mean']:.3g}, rms "
+            f"{r['gain_error_rms']:.3g}, max |e| {r['gain_error_max_abs']:.3g} "
+            "N m s/rad"
+        )
     d = r["first_divergence"]
-    lines.append("  first divergence: none" if d is None else
-                 f"  first divergence: tick {d['index']} at t = {d['t']:.3f} s: sent "
-                 f"{d['sent']}, replayed {d['replayed']}")
+    lines.append(
+        "  first divergence: none"
+        if d is None
+        else f"  first divergence: tick {d['index']} at t = {d['t']:.3f} s: sent "
+        f"{d['sent']}, replayed {d['replayed']}"
+    )
     for g in r["gaps"]:
-        lines.append(f"  GAP: {g['message']} silent {g['length_s']:.3f} s from "
-                     f"t = {g['from_s']:.3f} s")
+        lines.append(
+            f"  GAP: {g['message']} silent {g['length_s']:.3f} s from t = {g['from_s']:.3f} s"
+        )
     if r["gaps"]:
         lines.append("  INCOMPLETE: the log has gaps; the comparison does not cover the run")
     return "\n".join(lines)

@@ -18,13 +18,24 @@ from walkerd.sim.simulator import simulate
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
-        prog="walker-sim", description=__doc__.split("\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=SUMMARY_HELP)
+        prog="walker-sim",
+        description=__doc__.split("\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=SUMMARY_HELP,
+    )
     ap.add_argument("scenario", type=Path, help="scenario YAML (schema: walkerd/sim/scenario.py)")
-    ap.add_argument("--config", type=Path, default=None,
-                    help="controller config YAML (default: built-in Section V values)")
-    ap.add_argument("--out", type=Path, default=None,
-                    help="directory for trace.csv, summary.json and the PNG plots")
+    ap.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="controller config YAML (default: built-in Section V values)",
+    )
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="directory for trace.csv, summary.json and the PNG plots",
+    )
     ap.add_argument("--no-plots", action="store_true", help="write no PNG plots")
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     return ap
@@ -43,8 +54,10 @@ def main(argv: list[str] | None = None) -> int:
         try:
             write_outputs(res, args.out, sc.name, not args.no_plots)
         except OSError as exc:
-            print(f"walker-sim: {args.out}: cannot write output: {exc.strerror or exc}",
-                  file=sys.stderr)
+            print(
+                f"walker-sim: {args.out}: cannot write output: {exc.strerror or exc}",
+                file=sys.stderr,
+            )
             return 2
     report(res.summary, f"{sc.name}:", args.out, not args.no_plots, args.json)
     return 0

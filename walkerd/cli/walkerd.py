@@ -20,9 +20,13 @@ from walkerd.cli import (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="walkerd", description=(
-        "Controller daemon of a passive walk-assist robot: braking gains by differential "
-        "flatness, over CAN."))
+    ap = argparse.ArgumentParser(
+        prog="walkerd",
+        description=(
+            "Controller daemon of a passive walk-assist robot: braking gains by differential "
+            "flatness, over CAN."
+        ),
+    )
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for mod in (walkerd_run, walkerd_demo, walkerd_check_config, walkerd_control, walkerd_replay):
         mod.add_subparser(sub)

@@ -14,17 +14,22 @@ DEFAULT_SOCKET = DaemonConfig().control_socket
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
-    for verb, helptext in (("goal", "set the goal pose X Y THETA (m, m, rad)"),
-                           ("status", "print the running daemon's status (JSON)"),
-                           ("reset", "clear a latched fault (when the inputs are healthy)"),
-                           ("clear", "drop the goal (brakes on Kc)"),
-                           ("config", "print the running daemon's effective config (JSON)")):
+    for verb, helptext in (
+        ("goal", "set the goal pose X Y THETA (m, m, rad)"),
+        ("status", "print the running daemon's status (JSON)"),
+        ("reset", "clear a latched fault (when the inputs are healthy)"),
+        ("clear", "drop the goal (brakes on Kc)"),
+        ("config", "print the running daemon's effective config (JSON)"),
+    ):
         p = sub.add_parser(verb, help=helptext, description=helptext)
         if verb == "goal":
             for a in ("x", "y", "theta"):
                 p.add_argument(a, type=float)
-        p.add_argument("--socket", default=DEFAULT_SOCKET,
-                       help=f"control socket path (default {DEFAULT_SOCKET})")
+        p.add_argument(
+            "--socket",
+            default=DEFAULT_SOCKET,
+            help=f"control socket path (default {DEFAULT_SOCKET})",
+        )
         p.set_defaults(func=main, verb=verb)
 
 

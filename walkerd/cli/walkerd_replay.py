@@ -12,8 +12,9 @@ from walkerd.io.recorder import RecordingError
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("replay", help="replay a tick recording, bit for bit",
-                       description=__doc__.split("\n")[0])
+    p = sub.add_parser(
+        "replay", help="replay a tick recording, bit for bit", description=__doc__.split("\n")[0]
+    )
     p.add_argument("file", type=Path)
     p.set_defaults(func=main)
 
@@ -24,6 +25,13 @@ def main(args: argparse.Namespace) -> int:
     except RecordingError as exc:
         print(f"walkerd: {exc}", file=sys.stderr)
         return 2
-    print(json.dumps({"ticks": n, "identical": div is None,
-                      "first_divergence": None if div is None else div.__dict__}))
+    print(
+        json.dumps(
+            {
+                "ticks": n,
+                "identical": div is None,
+                "first_divergence": None if div is None else div.__dict__,
+            }
+        )
+    )
     return 0 if div is None else 1

@@ -27,8 +27,9 @@ from walkerd.io.sdnotify import Notifier
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="run the daemon", description=__doc__.split("\n")[0])
-    p.add_argument("--config", type=Path, default=None,
-                   help="config YAML (default: built-in Section V values)")
+    p.add_argument(
+        "--config", type=Path, default=None, help="config YAML (default: built-in Section V values)"
+    )
     p.add_argument("--bus-interface", help="python-can interface (overrides bus.interface)")
     p.add_argument("--bus-channel", help="python-can channel (overrides bus.channel)")
     p.add_argument("--control-socket", help="control socket path ('' for none)")
@@ -40,8 +41,11 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 def main(args: argparse.Namespace) -> int:
     try:
         cfg = load_config(args.config)
-        bus = dataclasses.replace(cfg.bus, interface=args.bus_interface or cfg.bus.interface,
-                                  channel=args.bus_channel or cfg.bus.channel)
+        bus = dataclasses.replace(
+            cfg.bus,
+            interface=args.bus_interface or cfg.bus.interface,
+            channel=args.bus_channel or cfg.bus.channel,
+        )
         daemon = cfg.daemon
         if args.control_socket is not None:
             daemon = dataclasses.replace(daemon, control_socket=args.control_socket or None)
@@ -49,8 +53,9 @@ def main(args: argparse.Namespace) -> int:
             daemon = dataclasses.replace(daemon, record=args.record)
         if args.log_format:
             daemon = dataclasses.replace(daemon, log_format=args.log_format)
-        cfg = validate(dataclasses.replace(cfg, bus=bus, daemon=daemon),
-                       str(args.config or "<command line>"))
+        cfg = validate(
+            dataclasses.replace(cfg, bus=bus, daemon=daemon), str(args.config or "<command line>")
+        )
     except ConfigError as exc:
         print(f"walkerd: {exc}", file=sys.stderr)
         return 2
@@ -58,15 +63,17 @@ def main(args: argparse.Namespace) -> int:
     log = structlog.get_logger("walkerd")
     proto = load()
     try:
-        port = open_port(cfg.bus.interface, cfg.bus.channel,
-                         receive_ids=[m.frame_id for m in proto.messages],
-                         bitrate=cfg.bus.bitrate)
+        port = open_port(
+            cfg.bus.interface,
+            cfg.bus.channel,
+            receive_ids=[m.frame_id for m in proto.messages],
+            bitrate=cfg.bus.bitrate,
+        )
     except BusError as exc:
         print(f"walkerd: {exc}", file=sys.stderr)
         return 2
     try:
-        control = ControlServer(cfg.daemon.control_socket) if cfg.daemon.control_socket \
-            else None
+        control = ControlServer(cfg.daemon.control_socket) if cfg.daemon.control_socket else None
     except ControlError as exc:
         port.close()
         print(f"walkerd: {exc}", file=sys.stderr)
@@ -79,14 +86,23 @@ def main(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     recorder = Recorder(cfg.daemon.record) if cfg.daemon.record else None
-    loop = Loop(cfg, port, MonotonicClock(), proto, notifier=Notifier(), control=control,
-                recorder=recorder)
-    log.info("start", config=str(args.config) if args.config else "<defaults>",
-             bus=f"{cfg.bus.interface}:{cfg.bus.channel}", tick_s=cfg.daemon.tick_period_s,
-             replan_s=cfg.controller.replan_period_s, turning_radius_m=cfg.path.turning_radius,
-             Kc=list(cfg.controller.Kc), goal=list(cfg.daemon.goal) if cfg.daemon.goal else None,
-             control_socket=cfg.daemon.control_socket, record=cfg.daemon.record,
-             notify=loop.notifier.enabled, watchdog_s=loop.notifier.watchdog_s)
+    loop = Loop(
+        cfg, port, MonotonicClock(), proto, notifier=Notifier(), control=control, recorder=recorder
+    )
+    log.info(
+        "start",
+        config=str(args.config) if args.config else "<defaults>",
+        bus=f"{cfg.bus.interface}:{cfg.bus.channel}",
+        tick_s=cfg.daemon.tick_period_s,
+        replan_s=cfg.controller.replan_period_s,
+        turning_radius_m=cfg.path.turning_radius,
+        Kc=list(cfg.controller.Kc),
+        goal=list(cfg.daemon.goal) if cfg.daemon.goal else None,
+        control_socket=cfg.daemon.control_socket,
+        record=cfg.daemon.record,
+        notify=loop.notifier.enabled,
+        watchdog_s=loop.notifier.watchdog_s,
+    )
     try:
         loop.run(stop=lambda: stop["signal"] is not None)
     finally:

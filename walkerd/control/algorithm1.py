@@ -48,17 +48,17 @@ Pose = tuple[float, float, float]
 class Reason(enum.Enum):
     """Why the gains are what they are."""
 
-    GUIDING = "guiding"                  # Algorithm 1's gains
-    HOLDING = "holding"                  # sampling the last plan (between replans, near goal)
-    LOW_FORCE = "low_force"              # F < F_min: Kc
-    LOW_SPEED = "low_speed"              # v < v_min: Kc
-    WHEEL_SPEED = "wheel_speed"          # a wheel speed <= 0: A of (10) singular, Kc
+    GUIDING = "guiding"  # Algorithm 1's gains
+    HOLDING = "holding"  # sampling the last plan (between replans, near goal)
+    LOW_FORCE = "low_force"  # F < F_min: Kc
+    LOW_SPEED = "low_speed"  # v < v_min: Kc
+    WHEEL_SPEED = "wheel_speed"  # a wheel speed <= 0: A of (10) singular, Kc
     NON_FINITE_INPUT = "non_finite_input"  # NaN or inf in the state or force: Kc
     DEGENERATE_PATH = "degenerate_path"  # target on top of or behind the walker: Kc
-    INFEASIBLE = "infeasible"            # no candidate with K >= 0 now: Kc
-    NUMERIC = "numeric"                  # non-finite gains from the plan: Kc
-    NO_GOAL = "no_goal"                  # nothing to guide to: Kc
-    GOAL_REACHED = "goal_reached"        # stop: Kc
+    INFEASIBLE = "infeasible"  # no candidate with K >= 0 now: Kc
+    NUMERIC = "numeric"  # non-finite gains from the plan: Kc
+    NO_GOAL = "no_goal"  # nothing to guide to: Kc
+    GOAL_REACHED = "goal_reached"  # stop: Kc
 
 
 class Direction(enum.Enum):
@@ -87,11 +87,11 @@ class Planner:
     n_max: int
     alpha: float
     tf_grid: int
-    window: np.ndarray          # look-ahead sample times, s
-    window_e: np.ndarray        # exp(-window / alpha), for (18)-(19)
-    rule: TfRule                # quadrature of (16)
-    s_decrease: np.ndarray      # rho_d ** n, n = 1..n_max
-    s_increase: np.ndarray      # rho_i ** n, n = 1..n_max
+    window: np.ndarray  # look-ahead sample times, s
+    window_e: np.ndarray  # exp(-window / alpha), for (18)-(19)
+    rule: TfRule  # quadrature of (16)
+    s_decrease: np.ndarray  # rho_d ** n, n = 1..n_max
+    s_increase: np.ndarray  # rho_i ** n, n = 1..n_max
 
 
 class CandidateStats(NamedTuple):
@@ -110,8 +110,7 @@ class CandidateStats(NamedTuple):
     p_now: np.ndarray
 
 
-def candidate_stats(traj: FlatTrajectory, s: np.ndarray, F: float, pl: Planner
-                    ) -> CandidateStats:
+def candidate_stats(traj: FlatTrajectory, s: np.ndarray, F: float, pl: Planner) -> CandidateStats:
     """Evaluate all candidates ``s`` (shape (N,)) over the window in one pass.
 
     Eqs. (17)-(20) on the grid ``s[:, None] x window[None, :]``, with (11), (9) and (21);
@@ -124,12 +123,21 @@ def candidate_stats(traj: FlatTrajectory, s: np.ndarray, F: float, pl: Planner
     w_abs = np.abs(w)
     if u[:, -1].max() > traj.tf:  # u is increasing in t: only then is a sample outside
         inside = u <= traj.tf
-        p, v, w_abs = np.where(inside, p, np.inf), np.where(inside, v, -np.inf), \
-            np.where(inside, w_abs, -np.inf)
+        p, v, w_abs = (
+            np.where(inside, p, np.inf),
+            np.where(inside, v, -np.inf),
+            np.where(inside, w_abs, -np.inf),
+        )
     K_r, K_l = gains(v[:, 0], w[:, 0], T_r[:, 0], T_l[:, 0], pl.params)
     # fmin/fmax skip a NaN sample (a sample exactly at v = 0), as the paper's scalar loop does.
-    return CandidateStats(np.fmin.reduce(p, axis=1), np.fmax.reduce(v, axis=1),
-                          np.fmax.reduce(w_abs, axis=1), K_r, K_l, p[:, 0])
+    return CandidateStats(
+        np.fmin.reduce(p, axis=1),
+        np.fmax.reduce(v, axis=1),
+        np.fmax.reduce(w_abs, axis=1),
+        K_r,
+        K_l,
+        p[:, 0],
+    )
 
 
 def _first_false(cont: np.ndarray) -> int:
@@ -138,9 +146,12 @@ def _first_false(cont: np.ndarray) -> int:
     return int(idx[0]) if idx.size else cont.size - 1
 
 
-def select(st0: CandidateStats, stats_dec: CandidateStats | None,
-           stats_inc: CandidateStats | None, pl: Planner
-           ) -> tuple[Direction, int]:
+def select(
+    st0: CandidateStats,
+    stats_dec: CandidateStats | None,
+    stats_inc: CandidateStats | None,
+    pl: Planner,
+) -> tuple[Direction, int]:
     """Algorithm 1's branch and loop exit, from candidate statistics.
 
     ``st0`` is the unscaled trajectory (n = 0); ``stats_dec``/``stats_inc`` hold candidates
@@ -156,8 +167,12 @@ def select(st0: CandidateStats, stats_dec: CandidateStats | None,
     if increase_wanted(p0, v0, w0, pl):
         assert stats_inc is not None
         s = stats_inc
-        cont = ((s.p > pl.p_max) & (s.v < pl.beta * pl.v_bar) & (s.w < pl.beta * pl.w_bar)
-                & (n < pl.n_max))
+        cont = (
+            (s.p > pl.p_max)
+            & (s.v < pl.beta * pl.v_bar)
+            & (s.w < pl.beta * pl.w_bar)
+            & (n < pl.n_max)
+        )
         return Direction.INCREASE, 1 + _first_false(cont)
     return Direction.KEEP, 0
 
@@ -206,7 +221,7 @@ class Decision:
     K_l: float
     reason: Reason
     plan: Plan | None = None
-    p: float = math.nan   # passive index now (21), nan when no plan
+    p: float = math.nan  # passive index now (21), nan when no plan
 
 
 def constant(pl: Planner, reason: Reason) -> Decision:
@@ -257,21 +272,40 @@ def algorithm1(state: State, F: float, target: Pose, pl: Planner) -> Decision:
         direction, n = select(st0, dec, inc, pl)
     chosen = {Direction.KEEP: st0, Direction.DECREASE: dec, Direction.INCREASE: inc}[direction]
     i = 0 if direction is Direction.KEEP else n - 1
-    s = 1.0 if direction is Direction.KEEP else float(
-        (pl.s_decrease if direction is Direction.DECREASE else pl.s_increase)[i])
+    s = (
+        1.0
+        if direction is Direction.KEEP
+        else float((pl.s_decrease if direction is Direction.DECREASE else pl.s_increase)[i])
+    )
     return _decide(chosen, i, traj, s, direction, n, F, pl)  # type: ignore[arg-type]
 
 
-def _decide(st: CandidateStats, i: int, traj: FlatTrajectory, s: float, direction: Direction,
-            n: int, F: float, pl: Planner) -> Decision:
-    plan = Plan(traj, TimeTransform(s, pl.alpha), F, n, direction, float(st.p[i]),
-                float(st.v[i]), float(st.w[i]))
-    return checked(float(st.K_r[i]), float(st.K_l[i]), float(st.p_now[i]), plan, pl,
-                   Reason.GUIDING)
+def _decide(
+    st: CandidateStats,
+    i: int,
+    traj: FlatTrajectory,
+    s: float,
+    direction: Direction,
+    n: int,
+    F: float,
+    pl: Planner,
+) -> Decision:
+    plan = Plan(
+        traj,
+        TimeTransform(s, pl.alpha),
+        F,
+        n,
+        direction,
+        float(st.p[i]),
+        float(st.v[i]),
+        float(st.w[i]),
+    )
+    return checked(float(st.K_r[i]), float(st.K_l[i]), float(st.p_now[i]), plan, pl, Reason.GUIDING)
 
 
-def checked(K_r: float, K_l: float, p_now: float, plan: Plan, pl: Planner, reason: Reason
-            ) -> Decision:
+def checked(
+    K_r: float, K_l: float, p_now: float, plan: Plan, pl: Planner, reason: Reason
+) -> Decision:
     """The safety gate on planned gains: ``Kc`` when non-finite or negative (infeasible),
     clipped to ``K_max`` above; ``p_now`` is the passive index (21) they give now."""
     if not (math.isfinite(K_r) and math.isfinite(K_l)):

@@ -20,8 +20,8 @@ from walkerd.errors import WalkerdError
 Word = Literal["LSL", "RSR", "LSR", "RSL", "RLR", "LRL"]
 WORDS: tuple[Word, ...] = ("LSL", "RSR", "LSR", "RSL", "RLR", "LRL")
 TWO_PI = 2.0 * math.pi
-MAX_LEGS = 10_000   # legs a segment may be split into (a bound on the route's size)
-MAX_LEG_TURN = math.pi / 2   # rad: a leg turning more could put its end's line behind its start
+MAX_LEGS = 10_000  # legs a segment may be split into (a bound on the route's size)
+MAX_LEG_TURN = math.pi / 2  # rad: a leg turning more could put its end's line behind its start
 
 
 class DubinsError(WalkerdError, ValueError):
@@ -56,11 +56,12 @@ class DubinsPath:
                 pose = _advance(pose, kind, seg, self.radius)
                 continue
             n = max(1, math.ceil(seg / max_leg - 1e-9))
-            if kind != "S":   # and no arc leg turns more than a quarter turn
+            if kind != "S":  # and no arc leg turns more than a quarter turn
                 n = max(n, math.ceil(seg / self.radius / MAX_LEG_TURN - 1e-9))
             if n > MAX_LEGS:
-                raise DubinsError(f"a {seg:.4g} m segment needs {n} legs of {max_leg} m "
-                                  f"(at most {MAX_LEGS})")
+                raise DubinsError(
+                    f"a {seg:.4g} m segment needs {n} legs of {max_leg} m (at most {MAX_LEGS})"
+                )
             out.extend(_advance(pose, kind, seg * i / n, self.radius) for i in range(1, n + 1))
             pose = out[-1]
         return out
@@ -88,10 +89,16 @@ def _advance(pose: Pose, kind: str, length: float, radius: float) -> Pose:
         return x + length * math.cos(th), y + length * math.sin(th), th
     phi = length / radius
     if kind == "L":
-        return (x + radius * (math.sin(th + phi) - math.sin(th)),
-                y - radius * (math.cos(th + phi) - math.cos(th)), th + phi)
-    return (x - radius * (math.sin(th - phi) - math.sin(th)),
-            y + radius * (math.cos(th - phi) - math.cos(th)), th - phi)
+        return (
+            x + radius * (math.sin(th + phi) - math.sin(th)),
+            y - radius * (math.cos(th + phi) - math.cos(th)),
+            th + phi,
+        )
+    return (
+        x - radius * (math.sin(th - phi) - math.sin(th)),
+        y + radius * (math.cos(th - phi) - math.cos(th)),
+        th - phi,
+    )
 
 
 def _word_params(word: Word, a: float, b: float, d: float) -> tuple[float, float, float] | None:
@@ -153,9 +160,14 @@ def all_paths(start: Pose, goal: Pose, radius: float) -> list[DubinsPath]:
     for word in WORDS:
         params = _word_params(word, a, b, d)
         if params is not None:
-            out.append(DubinsPath(start=tuple(start), word=word,  # type: ignore[arg-type]
-                                  lengths=tuple(radius * x for x in params),  # type: ignore
-                                  radius=radius))
+            out.append(
+                DubinsPath(
+                    start=tuple(start),
+                    word=word,  # type: ignore[arg-type]
+                    lengths=tuple(radius * x for x in params),  # type: ignore
+                    radius=radius,
+                )
+            )
     return out
 
 
@@ -167,8 +179,9 @@ def shortest_path(start: Pose, goal: Pose, radius: float) -> DubinsPath:
     return min(paths, key=lambda q: q.length)
 
 
-def waypoints(start: State | Pose, goal: Pose, radius: float, max_leg: float = math.inf
-              ) -> tuple[Pose, ...]:
+def waypoints(
+    start: State | Pose, goal: Pose, radius: float, max_leg: float = math.inf
+) -> tuple[Pose, ...]:
     """Waypoints of the shortest Dubins path: its junction poses, the goal pose last.
 
     Segments longer than ``max_leg`` (m) are split into equal legs: a flat-output plan over a

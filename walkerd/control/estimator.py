@@ -21,9 +21,9 @@ class Encoders:
     """What the estimator needs to know of the encoder frames (from the DBC)."""
 
     counts_per_rev: int
-    period: float                       # the node's cycle time, s
-    window: int                         # frames for the speed estimate
-    delta: Callable[[int, int], int]    # signed count difference across the counter's wrap
+    period: float  # the node's cycle time, s
+    window: int  # frames for the speed estimate
+    delta: Callable[[int, int], int]  # signed count difference across the counter's wrap
 
 
 @dataclass(frozen=True)
@@ -42,23 +42,29 @@ class Estimate:
     def wheel_speed(self, counts: tuple[int, int], periods: int, enc: Encoders) -> float:
         """The larger wheel speed (rad/s) the step to ``counts`` implies."""
         k = 2.0 * math.pi / enc.counts_per_rev / (periods * enc.period)
-        return k * max(abs(enc.delta(counts[0], self.counts[0])),
-                       abs(enc.delta(counts[1], self.counts[1])))
+        return k * max(
+            abs(enc.delta(counts[0], self.counts[0])), abs(enc.delta(counts[1], self.counts[1]))
+        )
 
     def rebase(self, counts: tuple[int, int]) -> Estimate:
         """The same pose, with ``counts`` as the new reference and no speed history."""
         odo = self.odometry
-        return Estimate(Odometry(odo.x, odo.y, odo.theta, 0.0, 0.0, odo.wheel_r, odo.wheel_l),
-                        counts, self.seq, ((self.seq, odo.wheel_r, odo.wheel_l),))
+        return Estimate(
+            Odometry(odo.x, odo.y, odo.theta, 0.0, 0.0, odo.wheel_r, odo.wheel_l),
+            counts,
+            self.seq,
+            ((self.seq, odo.wheel_r, odo.wheel_l),),
+        )
 
-    def update(self, counts: tuple[int, int], periods: int, enc: Encoders, p: WalkerParams
-               ) -> Estimate:
+    def update(
+        self, counts: tuple[int, int], periods: int, enc: Encoders, p: WalkerParams
+    ) -> Estimate:
         """Add one fresh frame, ``periods`` node periods after the previous one (>= 1)."""
         k = 2.0 * math.pi / enc.counts_per_rev
         wr = self.odometry.wheel_r + enc.delta(counts[0], self.counts[0]) * k
         wl = self.odometry.wheel_l + enc.delta(counts[1], self.counts[1]) * k
         seq = self.seq + periods
-        history = (*self.history, (seq, wr, wl))[-(enc.window + 1):]
+        history = (*self.history, (seq, wr, wl))[-(enc.window + 1) :]
         s0, r0, l0 = history[0]
         dt = (seq - s0) * enc.period
         v, w = body_speeds((wr - r0) / dt, (wl - l0) / dt, p) if dt > 0 else (0.0, 0.0)

@@ -34,9 +34,14 @@ class FlatEval(NamedTuple):
     p: np.ndarray
 
 
-def speeds(d1: np.ndarray, dd1: np.ndarray, ddd1: np.ndarray,
-           d2: np.ndarray, dd2: np.ndarray, ddd2: np.ndarray
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def speeds(
+    d1: np.ndarray,
+    dd1: np.ndarray,
+    ddd1: np.ndarray,
+    d2: np.ndarray,
+    dd2: np.ndarray,
+    ddd2: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Eq. (11) with NOTES.md item 2, without the heading: ``(v, w, v_dot, w_dot)``.
 
     ``d1, dd1, ddd1`` are the first, second and third derivatives of y1 = x (m/s, m/s^2,
@@ -51,15 +56,21 @@ def speeds(d1: np.ndarray, dd1: np.ndarray, ddd1: np.ndarray,
     return v, w, v_dot, w_dot
 
 
-def flat_to_state(d1: np.ndarray, dd1: np.ndarray, ddd1: np.ndarray,
-                  d2: np.ndarray, dd2: np.ndarray, ddd2: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def flat_to_state(
+    d1: np.ndarray,
+    dd1: np.ndarray,
+    ddd1: np.ndarray,
+    d2: np.ndarray,
+    dd2: np.ndarray,
+    ddd2: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Eq. (11): ``(theta, v, w, v_dot, w_dot)`` from the flat outputs' derivatives."""
     return (np.arctan2(d2, d1), *speeds(d1, dd1, ddd1, d2, dd2, ddd2))
 
 
-def contact_forces(v_dot: np.ndarray, w_dot: np.ndarray, F: float | np.ndarray,
-                   p: WalkerParams) -> tuple[np.ndarray, np.ndarray]:
+def contact_forces(
+    v_dot: np.ndarray, w_dot: np.ndarray, F: float | np.ndarray, p: WalkerParams
+) -> tuple[np.ndarray, np.ndarray]:
     """Eq. (9) solved for the braking forces: ``T_r, T_l`` (N) that give ``v_dot, w_dot``.
 
     ``m v' = F - T_r - T_l`` and ``I w' = b (T_l - T_r)`` (NOTES.md item 3).
@@ -69,8 +80,9 @@ def contact_forces(v_dot: np.ndarray, w_dot: np.ndarray, F: float | np.ndarray,
     return 0.5 * (common - diff), 0.5 * (common + diff)
 
 
-def gains(v: np.ndarray, w: np.ndarray, T_r: np.ndarray, T_l: np.ndarray,
-          p: WalkerParams) -> tuple[np.ndarray, np.ndarray]:
+def gains(
+    v: np.ndarray, w: np.ndarray, T_r: np.ndarray, T_l: np.ndarray, p: WalkerParams
+) -> tuple[np.ndarray, np.ndarray]:
     """Eqs. (12)-(13): ``K = A^-1 (V' - B F)``, written per wheel as ``K = T r / th'``.
 
     Singular where a wheel speed (8) is zero.
@@ -85,9 +97,16 @@ def passive_index(T_r: np.ndarray, T_l: np.ndarray, F: float | np.ndarray) -> np
     return np.minimum(T_r, T_l) / F
 
 
-def evaluate(d1: np.ndarray, dd1: np.ndarray, ddd1: np.ndarray,
-             d2: np.ndarray, dd2: np.ndarray, ddd2: np.ndarray,
-             F: float | np.ndarray, p: WalkerParams) -> FlatEval:
+def evaluate(
+    d1: np.ndarray,
+    dd1: np.ndarray,
+    ddd1: np.ndarray,
+    d2: np.ndarray,
+    dd2: np.ndarray,
+    ddd2: np.ndarray,
+    F: float | np.ndarray,
+    p: WalkerParams,
+) -> FlatEval:
     """Eqs. (11)-(13) and (21) in one pass over arrays of flat-output derivatives."""
     theta, v, w, v_dot, w_dot = flat_to_state(d1, dd1, ddd1, d2, dd2, ddd2)
     T_r, T_l = contact_forces(v_dot, w_dot, F, p)
@@ -95,8 +114,9 @@ def evaluate(d1: np.ndarray, dd1: np.ndarray, ddd1: np.ndarray,
     return FlatEval(theta, v, w, v_dot, w_dot, T_r, T_l, K_r, K_l, passive_index(T_r, T_l, F))
 
 
-def state_to_flat(theta: float, v: float, w: float, v_dot: float = 0.0
-                  ) -> tuple[float, float, float, float]:
+def state_to_flat(
+    theta: float, v: float, w: float, v_dot: float = 0.0
+) -> tuple[float, float, float, float]:
     """Eq. (14): ``(y1', y1'', y2', y2'')`` from heading, speeds and forward acceleration."""
     c, s = np.cos(theta), np.sin(theta)
     return (v * c, v_dot * c - v * s * w, v * s, v_dot * s + v * c * w)

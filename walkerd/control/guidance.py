@@ -119,8 +119,15 @@ def advance(gs: GuidanceState, state: State, path: RouteLimits) -> GuidanceState
     return gs
 
 
-def step(gs: GuidanceState, t: float, state: State, F: float, replan: bool, pl: Planner,
-         path: RouteLimits) -> tuple[GuidanceState, Command]:
+def step(
+    gs: GuidanceState,
+    t: float,
+    state: State,
+    F: float,
+    replan: bool,
+    pl: Planner,
+    path: RouteLimits,
+) -> tuple[GuidanceState, Command]:
     """One controller step at time ``t`` (s) with the measured ``state`` and force ``F`` (N)."""
     if not gs.route:
         return gs, _command(constant(pl, Reason.NO_GOAL), Mode.DAMP, gs, False)
@@ -131,8 +138,10 @@ def step(gs: GuidanceState, t: float, state: State, F: float, replan: bool, pl: 
         return gs, _command(constant(pl, Reason.GOAL_REACHED), Mode.REACHED, gs, False)
     target = gs.target
     assert target is not None
-    near_goal = (gs.index == len(gs.route) - 1
-                 and math.dist((state.x, state.y), target[:2]) <= path.hold_distance_m)
+    near_goal = (
+        gs.index == len(gs.route) - 1
+        and math.dist((state.x, state.y), target[:2]) <= path.hold_distance_m
+    )
     if gs.plan is not None and (not replan or near_goal):
         held = _sample(gs, t, state, F, pl)
         if held is not None:
@@ -140,13 +149,12 @@ def step(gs: GuidanceState, t: float, state: State, F: float, replan: bool, pl: 
     d = algorithm1(state, F, target, pl)
     if d.plan is not None and d.reason is Reason.GUIDING:
         gs = replace(gs, plan=d.plan, plan_time=t, replans=gs.replans + 1)
-    else:   # Kc now (a stop, a pull, an infeasible plan): no plan to hold
+    else:  # Kc now (a stop, a pull, an infeasible plan): no plan to hold
         gs = replace(gs, plan=None)
     return gs, _command(d, _mode(d), gs, d.plan is not None)
 
 
-def _sample(gs: GuidanceState, t: float, state: State, F: float, pl: Planner
-            ) -> Decision | None:
+def _sample(gs: GuidanceState, t: float, state: State, F: float, pl: Planner) -> Decision | None:
     """Gains of the held plan at ``t``, or ``None`` when Algorithm 1 must run instead."""
     plan = gs.plan
     assert plan is not None

@@ -41,14 +41,16 @@ class State(NamedTuple):
         return bool(np.all(np.isfinite(self)))
 
 
-def wheel_speeds(v: np.ndarray | float, w: np.ndarray | float,
-                 p: WalkerParams) -> tuple[np.ndarray | float, np.ndarray | float]:
+def wheel_speeds(
+    v: np.ndarray | float, w: np.ndarray | float, p: WalkerParams
+) -> tuple[np.ndarray | float, np.ndarray | float]:
     """Eq. (8): wheel angular speeds ``(th_r', th_l')`` in rad/s from ``v``, ``w``."""
     return (v + p.b * w) / p.r, (v - p.b * w) / p.r
 
 
-def body_speeds(wr: np.ndarray | float, wl: np.ndarray | float,
-                p: WalkerParams) -> tuple[np.ndarray | float, np.ndarray | float]:
+def body_speeds(
+    wr: np.ndarray | float, wl: np.ndarray | float, p: WalkerParams
+) -> tuple[np.ndarray | float, np.ndarray | float]:
     """Inverse of eq. (8): ``(v, w)`` from the wheel speeds (rad/s)."""
     return p.r * (wr + wl) / 2.0, p.r * (wr - wl) / (2.0 * p.b)
 
@@ -56,8 +58,12 @@ def body_speeds(wr: np.ndarray | float, wl: np.ndarray | float,
 def a_matrix(v: float, w: float, p: WalkerParams) -> np.ndarray:
     """Eq. (10): the input matrix ``A`` of ``V' = A K + B F`` (with erratum ``I r^2``)."""
     mr2, ir2 = p.m * p.r**2, p.I * p.r**2
-    return np.array([[-(v + p.b * w) / mr2, -(v - p.b * w) / mr2],
-                     [-p.b * (v + p.b * w) / ir2, p.b * (v - p.b * w) / ir2]])
+    return np.array(
+        [
+            [-(v + p.b * w) / mr2, -(v - p.b * w) / mr2],
+            [-p.b * (v + p.b * w) / ir2, p.b * (v - p.b * w) / ir2],
+        ]
+    )
 
 
 def b_vector(p: WalkerParams) -> np.ndarray:
@@ -65,16 +71,24 @@ def b_vector(p: WalkerParams) -> np.ndarray:
     return np.array([1.0 / p.m, 0.0])
 
 
-def brake_torques(K_r: float, K_l: float, v: float, w: float,
-                  p: WalkerParams) -> tuple[float, float]:
+def brake_torques(
+    K_r: float, K_l: float, v: float, w: float, p: WalkerParams
+) -> tuple[float, float]:
     """Eq. (7): ``tau = -K th'`` per wheel, N m."""
     wr, wl = wheel_speeds(v, w, p)
     return -K_r * wr, -K_l * wl
 
 
-def derivative(th: float, v: float, w: float, K_r: float, K_l: float, F: float,
-               p: WalkerParams, torque_max: float = math.inf
-               ) -> tuple[float, float, float, float, float]:
+def derivative(
+    th: float,
+    v: float,
+    w: float,
+    K_r: float,
+    K_l: float,
+    F: float,
+    p: WalkerParams,
+    torque_max: float = math.inf,
+) -> tuple[float, float, float, float, float]:
     """Right-hand side of eq. (9): ``(x', y', theta', v', w')`` at heading ``th``, speeds ``v, w``.
 
     The brake law (7) is applied with each wheel torque saturated at ``torque_max`` (N m).

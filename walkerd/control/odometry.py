@@ -26,13 +26,18 @@ class Odometry:
     wheel_l: float
 
     @classmethod
-    def start(cls, pose: tuple[float, float, float], wheel_r: float, wheel_l: float
-              ) -> Odometry:
+    def start(cls, pose: tuple[float, float, float], wheel_r: float, wheel_l: float) -> Odometry:
         """At rest at ``pose`` with the encoders reading ``wheel_r``, ``wheel_l`` (rad)."""
         return cls(pose[0], pose[1], pose[2], 0.0, 0.0, wheel_r, wheel_l)
 
-    def update(self, wheel_r: float, wheel_l: float, dt: float, p: WalkerParams,
-               speeds: tuple[float, float] | None = None) -> Odometry:
+    def update(
+        self,
+        wheel_r: float,
+        wheel_l: float,
+        dt: float,
+        p: WalkerParams,
+        speeds: tuple[float, float] | None = None,
+    ) -> Odometry:
         """Integrate the wheel motion since the last update (midpoint heading).
 
         ``v`` and ``w`` are ``speeds`` if given (an estimate over a longer window), else the
@@ -46,8 +51,15 @@ class Odometry:
             v, w = speeds
         else:
             v, w = (ds / dt, dth / dt) if dt > 0 else (self.v, self.w)
-        return Odometry(self.x + ds * math.cos(mid), self.y + ds * math.sin(mid),
-                        self.theta + dth, v, w, wheel_r, wheel_l)
+        return Odometry(
+            self.x + ds * math.cos(mid),
+            self.y + ds * math.sin(mid),
+            self.theta + dth,
+            v,
+            w,
+            wheel_r,
+            wheel_l,
+        )
 
     def state(self) -> State:
         return State(self.x, self.y, self.theta, self.v, self.w)

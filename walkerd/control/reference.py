@@ -16,8 +16,9 @@ from walkerd.control.model import State
 Pose = tuple[float, float, float]
 
 
-def _quintic(p0: float, d0: float, a0: float, pf: float, df: float, af: float, tf: float
-             ) -> list[float]:
+def _quintic(
+    p0: float, d0: float, a0: float, pf: float, df: float, af: float, tf: float
+) -> list[float]:
     """Coefficients of (15) in the power basis from the six boundary values (scalar)."""
     c0, c1, c2 = p0, d0, a0 / 2.0
     # Remaining three: solve y(tf), y'(tf), y''(tf) for c3, c4, c5 of the plain quintic.
@@ -40,10 +41,12 @@ def _derivs(c: list[float], t: float) -> tuple[float, float, float]:
 
 def _fit(state: State, target: Pose, tf: float) -> tuple[list[float], list[float]]:
     x, y, th, v, w = state
-    cx = _quintic(x, v * math.cos(th), -v * math.sin(th) * w,
-                  target[0], v * math.cos(target[2]), 0.0, tf)
-    cy = _quintic(y, v * math.sin(th), v * math.cos(th) * w,
-                  target[1], v * math.sin(target[2]), 0.0, tf)
+    cx = _quintic(
+        x, v * math.cos(th), -v * math.sin(th) * w, target[0], v * math.cos(target[2]), 0.0, tf
+    )
+    cy = _quintic(
+        y, v * math.sin(th), v * math.cos(th) * w, target[1], v * math.sin(target[2]), 0.0, tf
+    )
     return cx, cy
 
 
@@ -73,8 +76,9 @@ def optimal_tf(state: State, target: Pose, pl: Planner, passes: int = 3) -> floa
     return best
 
 
-def _evaluate(cx: list[float], cy: list[float], tf: float, s: float, F: float, pl: Planner
-              ) -> tuple[float, float, float, float, float]:
+def _evaluate(
+    cx: list[float], cy: list[float], tf: float, s: float, F: float, pl: Planner
+) -> tuple[float, float, float, float, float]:
     """Window minimum of p, maxima of v and |w|, and K at t = 0 for scaling ``s``."""
     P = pl.params
     a = pl.alpha
@@ -110,8 +114,9 @@ def _evaluate(cx: list[float], cy: list[float], tf: float, s: float, F: float, p
     return p_min, v_max, w_max, K0[0], K0[1]
 
 
-def algorithm1_plain(state: State, F: float, target: Pose, pl: Planner
-                     ) -> tuple[float, int, float, float]:
+def algorithm1_plain(
+    state: State, F: float, target: Pose, pl: Planner
+) -> tuple[float, int, float, float]:
     """Algorithm 1 by its loops: returns ``(t_f, n, K_r, K_l)`` before the safety gate
     (``n`` negative on the speed-up branch, so the branch is visible)."""
     tf = optimal_tf(state, target, pl)
@@ -121,15 +126,13 @@ def algorithm1_plain(state: State, F: float, target: Pose, pl: Planner
     p, v, w, Kr, Kl = _evaluate(cx, cy, tf, 1.0, F, pl)
     n = 0
     if p < pl.p_min or v > pl.v_bar or w > pl.w_bar:
-        while ((p < pl.p_min and n < pl.n_max) or v > pl.v_bar or w > pl.w_bar) \
-                and n < pl.n_max:
+        while ((p < pl.p_min and n < pl.n_max) or v > pl.v_bar or w > pl.w_bar) and n < pl.n_max:
             n += 1
-            p, v, w, Kr, Kl = _evaluate(cx, cy, tf, rho_d ** n, F, pl)
+            p, v, w, Kr, Kl = _evaluate(cx, cy, tf, rho_d**n, F, pl)
         return tf, n, Kr, Kl
     if p > pl.p_max and v < pl.beta * pl.v_bar and w < pl.beta * pl.w_bar:
-        while (p > pl.p_max and v < pl.beta * pl.v_bar and w < pl.beta * pl.w_bar
-               and n < pl.n_max):
+        while p > pl.p_max and v < pl.beta * pl.v_bar and w < pl.beta * pl.w_bar and n < pl.n_max:
             n += 1
-            p, v, w, Kr, Kl = _evaluate(cx, cy, tf, rho_i ** n, F, pl)
+            p, v, w, Kr, Kl = _evaluate(cx, cy, tf, rho_i**n, F, pl)
         return tf, -n, Kr, Kl
     return tf, 0, Kr, Kl

@@ -19,14 +19,16 @@ from walkerd.control.flatness import state_to_flat
 
 # Quintic Hermite basis on [0, 1], rows H0..H5 for (P(0), P'(0), P''(0), P(1), P'(1), P''(1)),
 # columns the coefficients of tau^0..tau^5.
-HERMITE = np.array([
-    [1.0, 0.0, 0.0, -10.0, 15.0, -6.0],
-    [0.0, 1.0, 0.0, -6.0, 8.0, -3.0],
-    [0.0, 0.0, 0.5, -1.5, 1.5, -0.5],
-    [0.0, 0.0, 0.0, 10.0, -15.0, 6.0],
-    [0.0, 0.0, 0.0, -4.0, 7.0, -3.0],
-    [0.0, 0.0, 0.0, 0.5, -1.0, 0.5],
-])
+HERMITE = np.array(
+    [
+        [1.0, 0.0, 0.0, -10.0, 15.0, -6.0],
+        [0.0, 1.0, 0.0, -6.0, 8.0, -3.0],
+        [0.0, 0.0, 0.5, -1.5, 1.5, -0.5],
+        [0.0, 0.0, 0.0, 10.0, -15.0, 6.0],
+        [0.0, 0.0, 0.0, -4.0, 7.0, -3.0],
+        [0.0, 0.0, 0.0, 0.5, -1.0, 0.5],
+    ]
+)
 # d/dtau of each basis polynomial, as coefficients of tau^0..tau^4.
 HERMITE_D1 = HERMITE[:, 1:] * np.arange(1, 6)
 HERMITE.setflags(write=False)
@@ -46,18 +48,34 @@ class Boundary:
     af: np.ndarray
 
     @classmethod
-    def from_states(cls, x0: float, y0: float, theta0: float, v0: float, w0: float,
-                    xf: float, yf: float, thetaf: float) -> Boundary:
+    def from_states(
+        cls,
+        x0: float,
+        y0: float,
+        theta0: float,
+        v0: float,
+        w0: float,
+        xf: float,
+        yf: float,
+        thetaf: float,
+    ) -> Boundary:
         """Eq. (14) with ``v'(0) = v'(t_f) = 0``, ``v(t_f) = v(0)``, ``w(t_f) = 0``."""
         d1, dd1, d2, dd2 = state_to_flat(theta0, v0, w0)
         e1, ee1, e2, ee2 = state_to_flat(thetaf, v0, 0.0)
-        return cls(np.array([x0, y0]), np.array([d1, d2]), np.array([dd1, dd2]),
-                   np.array([xf, yf]), np.array([e1, e2]), np.array([ee1, ee2]))
+        return cls(
+            np.array([x0, y0]),
+            np.array([d1, d2]),
+            np.array([dd1, dd2]),
+            np.array([xf, yf]),
+            np.array([e1, e2]),
+            np.array([ee1, ee2]),
+        )
 
     def hermite_weights(self, tf: float) -> np.ndarray:
         """The six Hermite weights ``(6, 2)`` in ``tau`` units for duration ``tf`` (s)."""
-        return np.stack([self.p0, self.d0 * tf, self.a0 * tf * tf,
-                         self.pf, self.df * tf, self.af * tf * tf])
+        return np.stack(
+            [self.p0, self.d0 * tf, self.a0 * tf * tf, self.pf, self.df * tf, self.af * tf * tf]
+        )
 
 
 # (3, 5, 5): row k of matrix i maps c_1..c_5 of sum_k c_k t^k to the coefficient of t^k
@@ -84,7 +102,7 @@ class FlatTrajectory:
     @classmethod
     def fit(cls, bc: Boundary, tf: float) -> FlatTrajectory:
         """Eq. (15) through the boundary conditions ``bc`` in time ``tf`` (s), closed form."""
-        tau_coeffs = HERMITE.T @ bc.hermite_weights(tf)          # (6 powers, 2 outputs)
+        tau_coeffs = HERMITE.T @ bc.hermite_weights(tf)  # (6 powers, 2 outputs)
         scale = tf ** -np.arange(6.0)
         coeffs = np.ascontiguousarray((tau_coeffs * scale[:, None]).T)
         deriv = np.einsum("jc,ick->jik", coeffs[:, 1:], _DERIV).reshape(6, 5)
@@ -125,12 +143,18 @@ def speed_quartic(bc: Boundary, rule: TfRule) -> np.ndarray:
     ``dP/dtau = g0 + t_f g1 + t_f^2 g2`` at each node (the Hermite form of (15)).
     """
     hd = rule.hd
-    g0 = hd[0][:, None] * bc.p0 + hd[3][:, None] * bc.pf                # (q, 2)
+    g0 = hd[0][:, None] * bc.p0 + hd[3][:, None] * bc.pf  # (q, 2)
     g1 = hd[1][:, None] * bc.d0 + hd[4][:, None] * bc.df
     g2 = hd[2][:, None] * bc.a0 + hd[5][:, None] * bc.af
-    return np.stack([(g0 * g0).sum(1), 2 * (g0 * g1).sum(1),
-                     (g1 * g1).sum(1) + 2 * (g0 * g2).sum(1), 2 * (g1 * g2).sum(1),
-                     (g2 * g2).sum(1)])
+    return np.stack(
+        [
+            (g0 * g0).sum(1),
+            2 * (g0 * g1).sum(1),
+            (g1 * g1).sum(1) + 2 * (g0 * g2).sum(1),
+            2 * (g1 * g2).sum(1),
+            (g2 * g2).sum(1),
+        ]
+    )
 
 
 def cost_tf(quartic: np.ndarray, tfs: np.ndarray, rule: TfRule, v0: float) -> np.ndarray:
@@ -179,8 +203,9 @@ class TimeTransform:
         return time_transform(np.asarray(self.s), self.alpha, t)
 
 
-def time_transform(s: np.ndarray, alpha: float, t: np.ndarray, e: np.ndarray | None = None
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def time_transform(
+    s: np.ndarray, alpha: float, t: np.ndarray, e: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Eqs. (18)-(19) and their derivatives, broadcast over ``s`` and ``t``.
 
     ``e``, if given, is ``exp(-t / alpha)`` precomputed (the look-ahead window is fixed).
@@ -195,20 +220,32 @@ def time_transform(s: np.ndarray, alpha: float, t: np.ndarray, e: np.ndarray | N
     return u, u1, u2, u3
 
 
-def scale_derivatives(d: tuple[np.ndarray, ...], u1: np.ndarray, u2: np.ndarray,
-                      u3: np.ndarray) -> tuple[np.ndarray, ...]:
+def scale_derivatives(
+    d: tuple[np.ndarray, ...], u1: np.ndarray, u2: np.ndarray, u3: np.ndarray
+) -> tuple[np.ndarray, ...]:
     """Eq. (20): derivatives of ``y_j(u(t))`` from those of ``y_j`` at ``u`` and of ``u``."""
     a1, a2, a3, b1, b2, b3 = d
     u1sq = u1 * u1
     k2 = 3.0 * u1 * u2
     u1cu = u1sq * u1
-    return (a1 * u1, a2 * u1sq + a1 * u2, a3 * u1cu + a2 * k2 + a1 * u3,
-            b1 * u1, b2 * u1sq + b1 * u2, b3 * u1cu + b2 * k2 + b1 * u3)
+    return (
+        a1 * u1,
+        a2 * u1sq + a1 * u2,
+        a3 * u1cu + a2 * k2 + a1 * u3,
+        b1 * u1,
+        b2 * u1sq + b1 * u2,
+        b3 * u1cu + b2 * k2 + b1 * u3,
+    )
 
 
-def scale_speeds(v: np.ndarray, w: np.ndarray, v_dot: np.ndarray, w_dot: np.ndarray,
-                 u1: np.ndarray, u2: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def scale_speeds(
+    v: np.ndarray,
+    w: np.ndarray,
+    v_dot: np.ndarray,
+    w_dot: np.ndarray,
+    u1: np.ndarray,
+    u2: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Eqs. (20) and (11) combined: the states of ``y(u(t))`` from those of ``y`` at ``u``.
 
     ``v^s = u' v``, ``w^s = u' w`` (the path's curvature is unchanged), ``v^s' = u'^2 v' +

@@ -21,8 +21,11 @@ from walkerd.control.model import WalkerParams
 from walkerd.control.trajectory import TfRule
 
 # Inputs watched for freshness, and the reason each gives when stale.
-INPUTS: dict[str, str] = {"EncoderData": "ENCODER_TIMEOUT", "HandleForce": "FORCE_TIMEOUT",
-                          "BrakeStatus": "BRAKE_STATUS_TIMEOUT"}
+INPUTS: dict[str, str] = {
+    "EncoderData": "ENCODER_TIMEOUT",
+    "HandleForce": "FORCE_TIMEOUT",
+    "BrakeStatus": "BRAKE_STATUS_TIMEOUT",
+}
 
 GuideFn = Callable[..., tuple[GuidanceState, GuidanceCommand]]
 """The guidance step's signature (:func:`walkerd.control.guidance.step`; tests replace it)."""
@@ -38,12 +41,26 @@ def planner_for(cfg: WalkerConfig) -> Planner:
     c = cfg.controller
     n = np.arange(1, c.n_max + 1, dtype=float)
     window = np.linspace(0.0, c.window_s, c.window_samples)
-    return Planner(params=walker_params(cfg.robot), v_bar=c.v_bar, w_bar=c.w_bar,
-                   F_min=c.F_min, v_min=c.v_min, Kc=c.Kc, K_max=cfg.brake.K_max,
-                   p_min=c.p_min, p_max=c.p_max, beta=c.beta, n_max=c.n_max, alpha=c.alpha,
-                   tf_grid=c.tf_grid, window=window, window_e=np.exp(-window / c.alpha),
-                   rule=TfRule.gauss_legendre(c.quadrature_nodes),
-                   s_decrease=c.rho_d ** n, s_increase=c.rho_i ** n)
+    return Planner(
+        params=walker_params(cfg.robot),
+        v_bar=c.v_bar,
+        w_bar=c.w_bar,
+        F_min=c.F_min,
+        v_min=c.v_min,
+        Kc=c.Kc,
+        K_max=cfg.brake.K_max,
+        p_min=c.p_min,
+        p_max=c.p_max,
+        beta=c.beta,
+        n_max=c.n_max,
+        alpha=c.alpha,
+        tf_grid=c.tf_grid,
+        window=window,
+        window_e=np.exp(-window / c.alpha),
+        rule=TfRule.gauss_legendre(c.quadrature_nodes),
+        s_decrease=c.rho_d**n,
+        s_increase=c.rho_i**n,
+    )
 
 
 @dataclass(frozen=True)
@@ -60,10 +77,15 @@ class Env:
     def build(cls, cfg: WalkerConfig, proto: Protocol, guide: GuideFn = guidance_step) -> Env:
         enc = proto.message("EncoderData")
         counts = enc.signal("counts_r")
-        return cls(cfg=cfg, planner=planner_for(cfg),
-                   encoders=Encoders(counts_per_rev=int(counts.attributes["CountsPerRev"]),
-                                     period=float(enc.cycle_time),
-                                     window=cfg.daemon.speed_window_frames,
-                                     delta=counts.delta),
-                   timeouts={n: float(proto.message(n).timeout) for n in INPUTS},
-                   guide=guide)
+        return cls(
+            cfg=cfg,
+            planner=planner_for(cfg),
+            encoders=Encoders(
+                counts_per_rev=int(counts.attributes["CountsPerRev"]),
+                period=float(enc.cycle_time),
+                window=cfg.daemon.speed_window_frames,
+                delta=counts.delta,
+            ),
+            timeouts={n: float(proto.message(n).timeout) for n in INPUTS},
+            guide=guide,
+        )

@@ -41,9 +41,7 @@ from walkerd.io.sdnotify import Notifier
 
 log = structlog.get_logger("walkerd")
 
-WARN_EVERY_S = 5.0     # rate limit of repeated warnings (overruns, bus errors)
-
-
+WARN_EVERY_S = 5.0  # rate limit of repeated warnings (overruns, bus errors)
 
 
 class Loop:
@@ -53,10 +51,19 @@ class Loop:
     with each :class:`TickOutput` (the demo and tests collect them).
     """
 
-    def __init__(self, cfg: WalkerConfig, port: CanPort, clock: Clock, proto: Protocol, *,
-                 notifier: Notifier | None = None, control: ControlServer | None = None,
-                 recorder: Recorder | None = None, env: Env | None = None,
-                 on_tick: Callable[[TickOutput], Any] | None = None) -> None:
+    def __init__(
+        self,
+        cfg: WalkerConfig,
+        port: CanPort,
+        clock: Clock,
+        proto: Protocol,
+        *,
+        notifier: Notifier | None = None,
+        control: ControlServer | None = None,
+        recorder: Recorder | None = None,
+        env: Env | None = None,
+        on_tick: Callable[[TickOutput], Any] | None = None,
+    ) -> None:
         self.cfg, self.port, self.clock, self.proto = cfg, port, clock, proto
         self.env = env or Env.build(cfg, proto)
         self.rx = Receiver(proto, node="PC")
@@ -116,22 +123,29 @@ class Loop:
             self.stats.error_frames += errors
             n = self.limit("error_frames", now)
             if n is not None:
-                log.warning("bus_error_frames", t=now, error_frames=self.stats.error_frames,
-                            ids=sorted({f.frame_id for f in raw if f.is_error_frame}),
-                            suppressed=n)
+                log.warning(
+                    "bus_error_frames",
+                    t=now,
+                    error_frames=self.stats.error_frames,
+                    ids=sorted({f.frame_id for f in raw if f.is_error_frame}),
+                    suppressed=n,
+                )
         frames = decode_raw(self.rx, raw, now)
         if self.control is not None:
             self.control.poll(self._handle)
         commands, self._commands = tuple(self._commands), []
         self._costs = []
-        self.state, out = step(self.state, TickInput(now, frames, commands), self.env,
-                               self._meter)
+        self.state, out = step(self.state, TickInput(now, frames, commands), self.env, self._meter)
         self._send_brake(out)
         self._publish(now, out)
         if self.recorder is not None:
-            self.recorder.write(now, [f for f in raw if not f.is_error_frame],
-                                [command_record(c) for c in commands], self._costs,
-                                output_record(out))
+            self.recorder.write(
+                now,
+                [f for f in raw if not f.is_error_frame],
+                [command_record(c) for c in commands],
+                self._costs,
+                output_record(out),
+            )
         self._notify(now, out)
         self._log_events(out)
         self.last = out
@@ -142,23 +156,46 @@ class Loop:
     def _failed_tick(self, now: float, exc: Exception) -> TickOutput:
         self.stats.tick_errors += 1
         kc = self.env.planner.Kc
-        out = TickOutput(now, self.state.mode, "CONTROLLER_EXCEPTION", kc[0], kc[1], "DAMP",
-                         math.nan, self.state.guidance.index, False, 0.0, (), ())
+        out = TickOutput(
+            now,
+            self.state.mode,
+            "CONTROLLER_EXCEPTION",
+            kc[0],
+            kc[1],
+            "DAMP",
+            math.nan,
+            self.state.guidance.index,
+            False,
+            0.0,
+            (),
+            (),
+        )
         try:
             self._send_brake(out)
         except Exception as send_exc:  # nothing more can be done here: the brake node's
-            exc = send_exc             # own timeout takes over
+            exc = send_exc  # own timeout takes over
         n = self.limit("tick_error", now)
         if n is not None:
-            log.error("tick_error", t=now, error=f"{type(exc).__name__}: {exc}",
-                      tick_errors=self.stats.tick_errors, suppressed=n)
+            log.error(
+                "tick_error",
+                t=now,
+                error=f"{type(exc).__name__}: {exc}",
+                tick_errors=self.stats.tick_errors,
+                suppressed=n,
+            )
         self.last = out
         return out
 
     def _send_brake(self, out: TickOutput) -> None:
-        frame = self.tx.encode("BrakeCommand", {
-            "mode": out.brake_mode, "K_r": out.K_r, "K_l": out.K_l,
-            "torque_limit": self.cfg.brake.torque_max_Nm})
+        frame = self.tx.encode(
+            "BrakeCommand",
+            {
+                "mode": out.brake_mode,
+                "K_r": out.K_r,
+                "K_l": out.K_l,
+                "torque_limit": self.cfg.brake.torque_max_Nm,
+            },
+        )
         if not self.port.send(frame.arbitration_id, frame.data):
             self.stats.send_failures += 1
             n = self.limit("send", out.t)
@@ -177,10 +214,16 @@ class Loop:
         if now >= self._next_status - TIME_EPS:
             self._next_status = self._next(self._next_status, now, d.status_period_s)
             p = out.p if math.isfinite(out.p) else 0.0
-            frame = self.tx.encode("ControllerStatus", {
-                "mode": out.mode.value, "fallback_reason": out.reason,
-                "passive_valid": int(math.isfinite(out.p)), "waypoint_index": out.waypoint,
-                "passive_index": min(max(p, -32.0), 32.0)})
+            frame = self.tx.encode(
+                "ControllerStatus",
+                {
+                    "mode": out.mode.value,
+                    "fallback_reason": out.reason,
+                    "passive_valid": int(math.isfinite(out.p)),
+                    "waypoint_index": out.waypoint,
+                    "passive_index": min(max(p, -32.0), 32.0),
+                },
+            )
             self.port.send(frame.arbitration_id, frame.data)
             self.published["ControllerStatus"] += 1
         if now >= self._next_heartbeat - TIME_EPS:
@@ -218,8 +261,11 @@ class Loop:
     def _handle(self, req: Request) -> dict[str, Any]:
         if req.verb == "goal":
             if not in_workspace(req.pose, self.cfg):
-                return {"ok": False, "error": "goal outside the workspace (|x|, |y| <= "
-                                              f"{self.cfg.path.workspace_m} m)"}
+                return {
+                    "ok": False,
+                    "error": "goal outside the workspace (|x|, |y| <= "
+                    f"{self.cfg.path.workspace_m} m)",
+                }
             self._commands.append(Command("goal", req.pose))
         elif req.verb in ("reset", "clear"):
             self._commands.append(Command("reset" if req.verb == "reset" else "clear_goal"))
@@ -240,11 +286,15 @@ class Loop:
             "pose": list(est[:3]) if est else None,
             "speed": [est.v, est.w] if est else None,
             "goal": list(s.goal) if s.goal else None,
-            "waypoint": s.guidance.index, "route": [list(w) for w in s.guidance.route],
-            "replans": s.replans, "replans_over_budget": s.over_budget,
+            "waypoint": s.guidance.index,
+            "route": [list(w) for w in s.guidance.route],
+            "replans": s.replans,
+            "replans_over_budget": s.over_budget,
             "controller_exceptions": s.exceptions,
-            "ticks": self.stats.ticks, "overruns": self.stats.overruns,
-            "tick_errors": self.stats.tick_errors, "error_frames": self.stats.error_frames,
+            "ticks": self.stats.ticks,
+            "overruns": self.stats.overruns,
+            "tick_errors": self.stats.tick_errors,
+            "error_frames": self.stats.error_frames,
             "send_failures": self.stats.send_failures,
             "frames": frame_counts(self.rx),
         }
@@ -267,12 +317,21 @@ class Loop:
         self._ticks_at_health = st.ticks
         if self.recorder is not None:
             self.recorder.flush()
-        log.info("health", t=now, tick_rate_hz=ticks / span if span > 0 else None,
-                 lateness_s=st.lateness.stats(), exec_s=st.exec_wall.stats(),
-                 cpu_s=st.exec_cpu.stats(), overruns=st.overruns, ticks=st.ticks,
-                 error_frames=st.error_frames, send_failures=st.send_failures,
-                 tick_errors=st.tick_errors, frames=frames,
-                 mode=self.last.mode.value if self.last else None)
+        log.info(
+            "health",
+            t=now,
+            tick_rate_hz=ticks / span if span > 0 else None,
+            lateness_s=st.lateness.stats(),
+            exec_s=st.exec_wall.stats(),
+            cpu_s=st.exec_cpu.stats(),
+            overruns=st.overruns,
+            ticks=st.ticks,
+            error_frames=st.error_frames,
+            send_failures=st.send_failures,
+            tick_errors=st.tick_errors,
+            frames=frames,
+            mode=self.last.mode.value if self.last else None,
+        )
         st.lateness.clear()
         st.exec_wall.clear()
         st.exec_cpu.clear()
@@ -294,17 +353,18 @@ class Loop:
             self.stats.late_ticks += 1
             n = self.limit("overrun", now)
             if n is not None:
-                log.warning("tick_overrun", t=now, missed=missed, overruns=self.stats.overruns,
-                            suppressed=n)
+                log.warning(
+                    "tick_overrun", t=now, missed=missed, overruns=self.stats.overruns, suppressed=n
+                )
         return nk
 
-    def run(self, stop: Callable[[], bool] = lambda: False, until: float | None = None
-            ) -> None:
+    def run(self, stop: Callable[[], bool] = lambda: False, until: float | None = None) -> None:
         """Tick until ``stop()`` is true or the clock reaches ``until``; then shut down."""
         t0 = self.clock.now()
         if self.recorder is not None and not self.recorder.started:
-            self.recorder.header(dataclasses.asdict(self.cfg), self.state.guidance.route,
-                                 self.state.goal)
+            self.recorder.header(
+                dataclasses.asdict(self.cfg), self.state.guidance.route, self.state.goal
+            )
         self._health_t0 = t0
         self._next_health = t0 + self.cfg.daemon.health_period_s
         k = 0
@@ -324,13 +384,23 @@ class Loop:
         self.notifier.notify(stopping=1, status="stopping: brakes on Kc")
         kc = self.env.planner.Kc
         try:
-            frame = self.tx.encode("BrakeCommand", {
-                "mode": "DAMP", "K_r": kc[0], "K_l": kc[1],
-                "torque_limit": self.cfg.brake.torque_max_Nm})
+            frame = self.tx.encode(
+                "BrakeCommand",
+                {
+                    "mode": "DAMP",
+                    "K_r": kc[0],
+                    "K_l": kc[1],
+                    "torque_limit": self.cfg.brake.torque_max_Nm,
+                },
+            )
             self.port.send(frame.arbitration_id, frame.data, timeout=0.05)
         except Exception as exc:  # the brake node's own timeout applies Kc anyway
             log.error("shutdown_send_failed", error=f"{type(exc).__name__}: {exc}")
-        log.info("stopped", ticks=self.stats.ticks, overruns=self.stats.overruns,
-                 replans=self.state.replans)
+        log.info(
+            "stopped",
+            ticks=self.stats.ticks,
+            overruns=self.stats.overruns,
+            replans=self.state.replans,
+        )
         if self.recorder is not None:
             self.recorder.close()

@@ -33,5 +33,9 @@ def _same(a: float, b: float) -> bool:
 
 def same_output(recorded: Mapping[str, Any], out: TickOutput) -> bool:
     """Whether ``out`` is the recorded output, bit for bit (NaN equal to NaN)."""
-    return (_same(out.K_r, recorded["K_r"]) and _same(out.K_l, recorded["K_l"])
-            and out.mode.value == recorded["mode"] and out.reason == recorded["reason"])
+    return (
+        _same(out.K_r, recorded["K_r"])
+        and _same(out.K_l, recorded["K_l"])
+        and out.mode.value == recorded["mode"]
+        and out.reason == recorded["reason"]
+    )

@@ -45,16 +45,30 @@ def replay(path: str | Path) -> Iterator[tuple[RecordedTick, TickOutput]]:
     rx = Receiver(proto, node="PC")
     route = tuple(tuple(w) for w in header.get("route") or ())
     goal = tuple(header["goal"]) if header.get("goal") else None
-    state = replace(DaemonState.initial(cfg), guidance=GuidanceState.with_route(route),
-                    goal=goal, route_pending=False) if route else DaemonState.initial(cfg)
+    state = (
+        replace(
+            DaemonState.initial(cfg),
+            guidance=GuidanceState.with_route(route),
+            goal=goal,
+            route_pending=False,
+        )
+        if route
+        else DaemonState.initial(cfg)
+    )
     for rec in ticks:
         costs = iter(rec.costs)
 
         def meter(fn: Callable[[], Any], costs: Iterator[float] = costs) -> tuple[Any, float]:
             return fn(), next(costs, 0.0)
 
-        state, out = step(state, TickInput(rec.t, decode_raw(rx, list(rec.frames), rec.t),
-                                           tuple(map(command_of, rec.commands))), env, meter)
+        state, out = step(
+            state,
+            TickInput(
+                rec.t, decode_raw(rx, list(rec.frames), rec.t), tuple(map(command_of, rec.commands))
+            ),
+            env,
+            meter,
+        )
         yield rec, out
 
 

@@ -55,11 +55,25 @@ class Mode(enum.Enum):
 
 
 # A fault's reason ranks by this order when several are active at once.
-FAULT_ORDER = ("BRAKE_FAULT", "E2E_ERROR", "OUT_OF_RANGE",
-               "SENSOR_INVALID", "NON_FINITE_INPUT", "ENCODER_TIMEOUT", "FORCE_TIMEOUT",
-               "BRAKE_STATUS_TIMEOUT", "BRAKE_FALLBACK")
-BRAKE_FAULT_BITS = ("fault_servo_r", "fault_servo_l", "fault_overcurrent",
-                    "fault_overtemperature", "fault_undervoltage", "fault_position_sensor")
+FAULT_ORDER = (
+    "BRAKE_FAULT",
+    "E2E_ERROR",
+    "OUT_OF_RANGE",
+    "SENSOR_INVALID",
+    "NON_FINITE_INPUT",
+    "ENCODER_TIMEOUT",
+    "FORCE_TIMEOUT",
+    "BRAKE_STATUS_TIMEOUT",
+    "BRAKE_FALLBACK",
+)
+BRAKE_FAULT_BITS = (
+    "fault_servo_r",
+    "fault_servo_l",
+    "fault_overcurrent",
+    "fault_overtemperature",
+    "fault_undervoltage",
+    "fault_position_sensor",
+)
 
 # Time comparisons (staleness, fault clearing) allow for the rounding of float tick times: an
 # input exactly one timeout old is not stale yet.
@@ -67,6 +81,7 @@ TIME_EPS = 1e-6
 
 Meter = Callable[[Callable[[], Any]], tuple[Any, float]]
 """Runs a callable and returns its result and the CPU time it took (s)."""
+
 
 def reason_name(r: Reason) -> str:
     """The DBC name of a guidance reason (``GUIDING`` is ``NONE``: nothing to explain)."""
@@ -131,8 +146,8 @@ class TickOutput:
     reason: str
     K_r: float
     K_l: float
-    brake_mode: str                      # BrakeCommand.mode: GUIDE or DAMP
-    p: float                             # passive index now (nan when none)
+    brake_mode: str  # BrakeCommand.mode: GUIDE or DAMP
+    p: float  # passive index now (nan when none)
     waypoint: int
     replanned: bool
     replan_cost_s: float
@@ -157,12 +172,12 @@ def _check_frame(fr: Frame, max_lost: int, faults: list[str]) -> bool:
     if st is FrameStatus.SKIPPED:
         if fr.lost > max_lost:
             faults.append("E2E_ERROR")
-        return True   # the values are fresh; accumulated counts lose no distance
+        return True  # the values are fresh; accumulated counts lose no distance
     if st in (FrameStatus.CRC_ERROR, FrameStatus.WRONG_LENGTH):
         faults.append("E2E_ERROR")
     elif st is FrameStatus.OUT_OF_RANGE:
         faults.append("OUT_OF_RANGE")
-    return False      # REPEATED: stale values, counted by the receiver
+    return False  # REPEATED: stale values, counted by the receiver
 
 
 def _content_faults(name: str, sig: Mapping[str, Any], faults: list[str]) -> bool:
@@ -181,17 +196,20 @@ def _content_faults(name: str, sig: Mapping[str, Any], faults: list[str]) -> boo
 
 def in_workspace(pose: Pose | None, cfg: WalkerConfig) -> bool:
     """A goal walkerd accepts: finite, with ``|x|`` and ``|y|`` within ``path.workspace_m``."""
-    return (pose is not None and all(map(math.isfinite, pose))
-            and max(map(abs, pose[:2])) <= cfg.path.workspace_m)
+    return (
+        pose is not None
+        and all(map(math.isfinite, pose))
+        and max(map(abs, pose[:2])) <= cfg.path.workspace_m
+    )
 
 
 def _route(pose: Pose, goal: Pose, env: Env) -> GuidanceState:
-    return GuidanceState.with_route(dubins.waypoints(pose, goal, env.cfg.path.turning_radius,
-                                                     env.cfg.path.max_leg_m))
+    return GuidanceState.with_route(
+        dubins.waypoints(pose, goal, env.cfg.path.turning_radius, env.cfg.path.max_leg_m)
+    )
 
 
-def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter
-         ) -> tuple[DaemonState, TickOutput]:
+def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter) -> tuple[DaemonState, TickOutput]:
     """One tick. Never raises for any frame content or command."""
     t, d = inp.t, env.cfg.daemon
     events: list[tuple[str, dict[str, Any]]] = []
@@ -205,9 +223,16 @@ def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter
             goal, route_pending = pose, True
             events.append(("goal", {"pose": list(pose), "source": source}))  # type: ignore
         else:
-            events.append(("goal_rejected", {"pose": None if pose is None else list(pose),
-                                              "source": source,
-                                              "workspace_m": env.cfg.path.workspace_m}))
+            events.append(
+                (
+                    "goal_rejected",
+                    {
+                        "pose": None if pose is None else list(pose),
+                        "source": source,
+                        "workspace_m": env.cfg.path.workspace_m,
+                    },
+                )
+            )
 
     for c in inp.commands:
         if c.kind == "goal":
@@ -223,8 +248,10 @@ def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter
     for fr in inp.frames:
         name = fr.name
         if name in INPUTS:
-            if not (_check_frame(fr, d.max_lost_frames, faults)
-                    and _content_faults(name, fr.signals, faults)):
+            if not (
+                _check_frame(fr, d.max_lost_frames, faults)
+                and _content_faults(name, fr.signals, faults)
+            ):
                 continue
             if name == "EncoderData":
                 counts = (int(fr.signals["counts_r"]), int(fr.signals["counts_l"]))
@@ -234,19 +261,25 @@ def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter
                     # A jump no wheel can make (the node restarted, its counts reset): not
                     # motion. Take the new counts as the baseline, keep the pose, and fault.
                     faults.append("SENSOR_INVALID")
-                    events.append(("encoder_jump", {"counts": list(counts),
-                                                    "last": list(est.counts)}))
+                    events.append(
+                        ("encoder_jump", {"counts": list(counts), "last": list(est.counts)})
+                    )
                     est = est.rebase(counts)
                     continue
                 else:
                     est = est.update(counts, 1 + fr.lost, env.encoders, env.planner.params)
             tracks[name] = Track(t, fr.signals)
         elif name == "GoalCommand" and fr.fresh:
-            take_goal((float(fr.signals["x"]), float(fr.signals["y"]),
-                       float(fr.signals["theta"])), "can")
-        elif (name == "NodeCommand" and fr.fresh and fr.signals.get("command") == 240
-              and fr.signals.get("target_node") in (0, 1)):
-            reset = True   # CLEAR_FAULTS to the PC (node 1) or to all nodes (0)
+            take_goal(
+                (float(fr.signals["x"]), float(fr.signals["y"]), float(fr.signals["theta"])), "can"
+            )
+        elif (
+            name == "NodeCommand"
+            and fr.fresh
+            and fr.signals.get("command") == 240
+            and fr.signals.get("target_node") in (0, 1)
+        ):
+            reset = True  # CLEAR_FAULTS to the PC (node 1) or to all nodes (0)
 
     started = all(tr.last is not None for tr in tracks.values())
     for name, why in INPUTS.items():
@@ -256,7 +289,7 @@ def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter
     brake = tracks["BrakeStatus"].signals
     brake_fallback = bool(brake and brake.get("fallback_active"))
     if brake and any(brake.get(b) for b in BRAKE_FAULT_BITS):
-        faults.append("BRAKE_FAULT")   # from the last status, every tick, until it clears
+        faults.append("BRAKE_FAULT")  # from the last status, every tick, until it clears
     if route_pending and est is not None and goal is not None:
         route_pending = False
         try:
@@ -266,38 +299,60 @@ def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter
             goal, gs = None, GuidanceState()
             events.append(("goal_rejected", {"error": str(exc)}))
 
-    base = replace(s, tracks=tracks, estimate=est, guidance=gs, goal=goal,
-                   route_pending=route_pending)
+    base = replace(
+        s, tracks=tracks, estimate=est, guidance=gs, goal=goal, route_pending=route_pending
+    )
 
-    def out(st: DaemonState, mode: Mode, reason: str, K: tuple[float, float], p: float,
-            replanned: bool = False, cost: float = 0.0, active: tuple[str, ...] = ()
-            ) -> tuple[DaemonState, TickOutput]:
+    def out(
+        st: DaemonState,
+        mode: Mode,
+        reason: str,
+        K: tuple[float, float],
+        p: float,
+        replanned: bool = False,
+        cost: float = 0.0,
+        active: tuple[str, ...] = (),
+    ) -> tuple[DaemonState, TickOutput]:
         if mode is not s.mode:
             events.append(("mode", {"from": s.mode.value, "to": mode.value, "reason": reason}))
         guiding = mode is Mode.GUIDING
         return replace(st, mode=mode, reason=reason), TickOutput(
-            t, mode, reason, K[0], K[1], "GUIDE" if guiding else "DAMP", p if guiding else
-            math.nan, st.guidance.index, replanned, cost, active, tuple(events))
+            t,
+            mode,
+            reason,
+            K[0],
+            K[1],
+            "GUIDE" if guiding else "DAMP",
+            p if guiding else math.nan,
+            st.guidance.index,
+            replanned,
+            cost,
+            active,
+            tuple(events),
+        )
 
     kc = env.planner.Kc
     # The mode machine: STARTING and FAULT give Kc.
     active = tuple(sorted(set(faults), key=FAULT_ORDER.index))
     if s.mode is Mode.STARTING and not (started and not active and not brake_fallback):
-        return out(base, Mode.STARTING, active[0] if active else "STARTING", kc, math.nan,
-                   active=active)
+        return out(
+            base, Mode.STARTING, active[0] if active else "STARTING", kc, math.nan, active=active
+        )
     if brake_fallback and s.mode is not Mode.STARTING:
         active = (*active, "BRAKE_FALLBACK")
     if active:
         if s.mode is not Mode.FAULT or s.reason != active[0]:
             events.append(("fault", {"reason": active[0], "all": list(active)}))
-        return out(replace(base, healthy_since=None), Mode.FAULT, active[0], kc, math.nan,
-                   active=active)
+        return out(
+            replace(base, healthy_since=None), Mode.FAULT, active[0], kc, math.nan, active=active
+        )
     if s.mode is Mode.FAULT:
         since = t if s.healthy_since is None else s.healthy_since
         if not (reset or t - since >= d.fault_clear_s - TIME_EPS):
             return out(replace(base, healthy_since=since), Mode.FAULT, s.reason, kc, math.nan)
-        events.append(("fault_cleared", {"reason": s.reason,
-                                         "by": "reset" if reset else "healthy"}))
+        events.append(
+            ("fault_cleared", {"reason": s.reason, "by": "reset" if reset else "healthy"})
+        )
         base = replace(base, healthy_since=None)
 
     # Guidance (Algorithm 1) on the estimate (fresh: the encoder input is not stale).
@@ -318,22 +373,30 @@ def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter
             base = replace(base, over_budget=base.over_budget + 1, last_replan=t)
             if gs.plan is None or t - gs.plan_time > d.max_plan_age_s:
                 return out(base, Mode.STANDBY, "REPLAN_OVER_BUDGET", kc, math.nan, cost=cost)
-            (gs_new, cmd), cost2 = meter(lambda: guide(False))   # keep the last good plan
-            if cmd.replanned and cost2 > d.replan_budget_s:   # (it had to plan anew: slow too)
-                return out(base, Mode.STANDBY, "REPLAN_OVER_BUDGET", kc, math.nan,
-                           cost=cost + cost2)
+            (gs_new, cmd), cost2 = meter(lambda: guide(False))  # keep the last good plan
+            if cmd.replanned and cost2 > d.replan_budget_s:  # (it had to plan anew: slow too)
+                return out(
+                    base, Mode.STANDBY, "REPLAN_OVER_BUDGET", kc, math.nan, cost=cost + cost2
+                )
             why = "REPLAN_OVER_BUDGET"
         elif cmd.replanned:
             base = replace(base, replans=base.replans + 1, last_replan=t)
     except Exception as exc:  # any failure of the controller gives Kc for this tick
         events.append(("controller_exception", {"error": f"{type(exc).__name__}: {exc}"}))
-        return out(replace(base, exceptions=base.exceptions + 1), Mode.STANDBY,
-                   "CONTROLLER_EXCEPTION", kc, math.nan)
+        return out(
+            replace(base, exceptions=base.exceptions + 1),
+            Mode.STANDBY,
+            "CONTROLLER_EXCEPTION",
+            kc,
+            math.nan,
+        )
     K = (cmd.K_r, cmd.K_l)
     if not all(math.isfinite(k) and 0.0 <= k <= env.planner.K_max for k in K):
         events.append(("numeric", {"K_r": K[0], "K_l": K[1]}))
-        return out(replace(base, guidance=gs_new), Mode.STANDBY, "NUMERIC", kc, math.nan,
-                   cost=cost)
-    mode = {GuidanceMode.GUIDE: Mode.GUIDING, GuidanceMode.REACHED: Mode.REACHED,
-            GuidanceMode.DAMP: Mode.STANDBY}[cmd.mode]
+        return out(replace(base, guidance=gs_new), Mode.STANDBY, "NUMERIC", kc, math.nan, cost=cost)
+    mode = {
+        GuidanceMode.GUIDE: Mode.GUIDING,
+        GuidanceMode.REACHED: Mode.REACHED,
+        GuidanceMode.DAMP: Mode.STANDBY,
+    }[cmd.mode]
     return out(replace(base, guidance=gs_new), mode, why, K, cmd.p, cmd.replanned, cost)

@@ -36,21 +36,31 @@ class RxFrame:
     is_remote_frame: bool = False
 
 
-def open_bus(interface: str, channel: str, *, receive_ids: Iterable[int] | None = None,
-             bitrate: int | None = None, receive_own_messages: bool = False) -> can.BusABC:
+def open_bus(
+    interface: str,
+    channel: str,
+    *,
+    receive_ids: Iterable[int] | None = None,
+    bitrate: int | None = None,
+    receive_own_messages: bool = False,
+) -> can.BusABC:
     """Open a python-can bus; raise :class:`BusError` with one clear line on failure.
 
     ``receive_ids``: standard ids to admit (exact-match filters); ``None`` admits all.
     """
     if interface in FORBIDDEN_INTERFACES:
-        raise BusError(f"bus interface {interface!r} is not allowed (its traffic leaves "
-                       "the machine)")
+        raise BusError(
+            f"bus interface {interface!r} is not allowed (its traffic leaves the machine)"
+        )
     filters = None
     if receive_ids is not None and interface == "socketcan":
-        filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False}
-                   for i in sorted(set(receive_ids))]
-    kwargs: dict[str, object] = {"ignore_config": True,
-                                 "receive_own_messages": receive_own_messages}
+        filters = [
+            {"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(set(receive_ids))
+        ]
+    kwargs: dict[str, object] = {
+        "ignore_config": True,
+        "receive_own_messages": receive_own_messages,
+    }
     if bitrate is not None and interface not in ("socketcan", "virtual"):
         kwargs["bitrate"] = bitrate
     try:
@@ -91,12 +101,18 @@ class CanPort:
                 break
             if msg.is_error_frame:
                 self.error_frames += 1
-            elif accept is not None and (msg.is_extended_id
-                                         or msg.arbitration_id not in accept):
+            elif accept is not None and (msg.is_extended_id or msg.arbitration_id not in accept):
                 self.filtered += 1
                 continue
-            out.append(RxFrame(msg.arbitration_id, bytes(msg.data), msg.is_extended_id,
-                               msg.is_error_frame, msg.is_remote_frame))
+            out.append(
+                RxFrame(
+                    msg.arbitration_id,
+                    bytes(msg.data),
+                    msg.is_extended_id,
+                    msg.is_error_frame,
+                    msg.is_remote_frame,
+                )
+            )
         return out
 
     def send(self, frame_id: int, data: bytes, timeout: float = 0.0) -> bool:
@@ -114,8 +130,12 @@ class CanPort:
         self.bus.shutdown()
 
 
-def open_port(interface: str, channel: str, receive_ids: Iterable[int] | None = None,
-              bitrate: int | None = None) -> CanPort:
+def open_port(
+    interface: str,
+    channel: str,
+    receive_ids: Iterable[int] | None = None,
+    bitrate: int | None = None,
+) -> CanPort:
     """:func:`open_bus` and a :class:`CanPort` that admits only ``receive_ids``."""
     ids = None if receive_ids is None else list(receive_ids)
     return CanPort(open_bus(interface, channel, receive_ids=ids, bitrate=bitrate), ids)

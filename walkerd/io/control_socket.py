@@ -70,16 +70,15 @@ class ControlServer:
         self.path = path
         try:
             if os.path.exists(path):
-                os.unlink(path)   # a stale socket from a previous run
+                os.unlink(path)  # a stale socket from a previous run
             self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
             self.sock.bind(path)
             os.chmod(path, 0o660)
             self.sock.listen(8)
             self.sock.setblocking(False)
         except OSError as exc:
-            raise ControlError(f"cannot open control socket {path}: {exc.strerror or exc}"
-                               ) from exc
-        self.pending: list[list[Any]] = []   # [conn, buffer, ticks waited]
+            raise ControlError(f"cannot open control socket {path}: {exc.strerror or exc}") from exc
+        self.pending: list[list[Any]] = []  # [conn, buffer, ticks waited]
 
     def poll(self, handle: Callable[[Request], dict[str, Any]]) -> None:
         """Accept, read and answer without blocking; ``handle`` maps a request to a reply."""

@@ -10,13 +10,18 @@ from walkerd.io.bus import RxFrame
 
 def frame_counts(rx: Receiver) -> dict[str, dict[str, int]]:
     """Frames per message and status since start, frames lost, and unknown ids."""
-    out = {m.name: {**{st.name.lower(): n for st, n in m.counts.items() if n}, "lost": m.lost}
-           for m in rx.stats().values()}
+    out = {
+        m.name: {**{st.name.lower(): n for st, n in m.counts.items() if n}, "lost": m.lost}
+        for m in rx.stats().values()
+    }
     out["unknown_id"] = {"received": rx.unknown}
     return out
 
 
 def decode_raw(rx: Receiver, raw: list[RxFrame], t: float) -> tuple[Frame, ...]:
     """Decode raw frames (error frames left out) at time ``t``: the loop and replay."""
-    return tuple(rx.decode(f.frame_id, f.data, timestamp=t, is_extended_id=f.is_extended_id)
-                 for f in raw if not f.is_error_frame)
+    return tuple(
+        rx.decode(f.frame_id, f.data, timestamp=t, is_extended_id=f.is_extended_id)
+        for f in raw
+        if not f.is_error_frame
+    )

@@ -40,25 +40,47 @@ class Recorder:
         self.fh: IO[str] = Path(path).open("w", encoding="utf-8")  # noqa: SIM115 - held open
         self.started = False
 
-    def header(self, config: Mapping[str, Any], route: Sequence[Sequence[float]],
-               goal: Sequence[float] | None) -> None:
+    def header(
+        self,
+        config: Mapping[str, Any],
+        route: Sequence[Sequence[float]],
+        goal: Sequence[float] | None,
+    ) -> None:
         """Write the header: the configuration (as a mapping) and the starting route and goal."""
-        self.fh.write(json.dumps({"walkerd_recording": FORMAT,
-                                  "config": config,
-                                  "route": [list(w) for w in route],
-                                  "goal": list(goal) if goal else None}) + "\n")
+        self.fh.write(
+            json.dumps(
+                {
+                    "walkerd_recording": FORMAT,
+                    "config": config,
+                    "route": [list(w) for w in route],
+                    "goal": list(goal) if goal else None,
+                }
+            )
+            + "\n"
+        )
         self.started = True
 
-    def write(self, t: float, raw: Sequence[RxFrame], commands: Sequence[CommandRecord],
-              costs: Sequence[float], out: Mapping[str, Any]) -> None:
+    def write(
+        self,
+        t: float,
+        raw: Sequence[RxFrame],
+        commands: Sequence[CommandRecord],
+        costs: Sequence[float],
+        out: Mapping[str, Any],
+    ) -> None:
         """One tick: its time (s), raw frames, commands, replan costs (s) and output."""
-        self.fh.write(json.dumps({
-            "t": t,
-            "frames": [[f.frame_id, f.data.hex()] for f in raw],
-            "commands": [[kind, list(pose) if pose else None] for kind, pose in commands],
-            "costs": list(costs),
-            "out": dict(out),
-        }) + "\n")
+        self.fh.write(
+            json.dumps(
+                {
+                    "t": t,
+                    "frames": [[f.frame_id, f.data.hex()] for f in raw],
+                    "commands": [[kind, list(pose) if pose else None] for kind, pose in commands],
+                    "costs": list(costs),
+                    "out": dict(out),
+                }
+            )
+            + "\n"
+        )
 
     def flush(self) -> None:
         self.fh.flush()
@@ -95,7 +117,10 @@ def read(path: str | Path) -> tuple[dict[str, Any], Iterator[RecordedTick]]:
                         float(d["t"]),
                         tuple(RxFrame(int(i), bytes.fromhex(h)) for i, h in d["frames"]),
                         tuple((str(k), tuple(p) if p else None) for k, p in d["commands"]),
-                        tuple(float(c) for c in d["costs"]), d["out"])
+                        tuple(float(c) for c in d["costs"]),
+                        d["out"],
+                    )
                 except (ValueError, KeyError, TypeError) as exc:
                     raise RecordingError(f"{path}: line {n}: {exc}") from exc
+
     return header, ticks()

@@ -31,8 +31,7 @@ from walkerd.tuning.logs import LogWriter
 class TapPort:
     """A port that writes each frame it sends successfully to ``sinks``, at ``now()``."""
 
-    def __init__(self, port: CanPort, now: Callable[[], float], sinks: Sequence[LogWriter]
-                 ) -> None:
+    def __init__(self, port: CanPort, now: Callable[[], float], sinks: Sequence[LogWriter]) -> None:
         self.port, self.now, self.sinks = port, now, list(sinks)
 
     def send(self, frame_id: int, data: bytes, timeout: float = 0.0) -> bool:
@@ -49,7 +48,7 @@ class TapPort:
     def close(self) -> None:
         self.port.close()
 
-    def __getattr__(self, name: str) -> Any:   # send_errors, filtered, last_error, ...
+    def __getattr__(self, name: str) -> Any:  # send_errors, filtered, last_error, ...
         return getattr(self.port, name)
 
 
@@ -64,9 +63,15 @@ class CapturedWalk:
     files: list[str] = field(default_factory=list)
 
 
-def capture_walk(sc: Scenario, cfg: WalkerConfig, logs: Sequence[str | Path], *,
-                 record: str | Path | None = None, until: float | None = None,
-                 stop_at_rest: bool = True) -> CapturedWalk:
+def capture_walk(
+    sc: Scenario,
+    cfg: WalkerConfig,
+    logs: Sequence[str | Path],
+    *,
+    record: str | Path | None = None,
+    until: float | None = None,
+    stop_at_rest: bool = True,
+) -> CapturedWalk:
     """Walk ``sc`` through the daemon and the emulator in simulated time, logging the bus to
     every path in ``logs`` (format by suffix) and the daemon's ticks to ``record``.
 
@@ -75,17 +80,23 @@ def capture_walk(sc: Scenario, cfg: WalkerConfig, logs: Sequence[str | Path], *,
     proto = load()
     clock = SimClock()
     outputs: list[TickOutput] = []
-    loop, emu = build_pair(sc, cfg, clock, proto, record=str(record) if record else None,
-                           on_tick=outputs.append)
+    loop, emu = build_pair(
+        sc, cfg, clock, proto, record=str(record) if record else None, on_tick=outputs.append
+    )
     writers = [LogWriter(p, channel="vcan0") for p in logs]
-    loop.port = TapPort(loop.port, clock.now, writers)   # type: ignore[assignment]
-    emu.port = TapPort(emu.port, lambda: emu.time, writers)   # type: ignore[assignment]
+    loop.port = TapPort(loop.port, clock.now, writers)  # type: ignore[assignment]
+    emu.port = TapPort(emu.port, lambda: emu.time, writers)  # type: ignore[assignment]
     clock.hooks.append(emu.advance_to)
     end = min(until if until is not None else sc.duration_s, sc.duration_s)
 
     def stop() -> bool:
-        return (stop_at_rest and emu.reached_at is not None and abs(emu.state.v) < REST_SPEED
-                and bool(outputs) and outputs[-1].mode is Mode.REACHED)
+        return (
+            stop_at_rest
+            and emu.reached_at is not None
+            and abs(emu.state.v) < REST_SPEED
+            and bool(outputs)
+            and outputs[-1].mode is Mode.REACHED
+        )
 
     try:
         loop.run(stop=stop, until=end)

@@ -44,15 +44,22 @@ class DemoResult:
     loop: Loop
 
 
-def run_demo(sc: Scenario, cfg: WalkerConfig, *, realtime: bool = False,
-             record: str | None = None, guide: GuideFn | None = None,
-             status: Callable[[str], Any] | None = None) -> DemoResult:
+def run_demo(
+    sc: Scenario,
+    cfg: WalkerConfig,
+    *,
+    realtime: bool = False,
+    record: str | None = None,
+    guide: GuideFn | None = None,
+    status: Callable[[str], Any] | None = None,
+) -> DemoResult:
     """Walk scenario ``sc`` through the bus; deterministic unless ``realtime``."""
     proto = load()
     outputs: list[TickOutput] = []
     clock: Clock = MonotonicClock() if realtime else SimClock()
-    loop, emu = build_pair(sc, cfg, clock, proto, guide=guide, record=record,
-                           on_tick=outputs.append)
+    loop, emu = build_pair(
+        sc, cfg, clock, proto, guide=guide, record=record, on_tick=outputs.append
+    )
     t0 = clock.now()
     reached: list[float] = []
 
@@ -73,8 +80,10 @@ def run_demo(sc: Scenario, cfg: WalkerConfig, *, realtime: bool = False,
             next_line[0] = clock.now() + 0.5
             o, st = loop.last, emu.state
             if o is not None:
-                status(f"t={clock.now() - t0:6.2f} s  mode={o.mode.value:<8} "
-                       f"x={st.x:5.2f} y={st.y:5.2f} v={st.v:4.2f} K=({o.K_r:.3f}, {o.K_l:.3f})")
+                status(
+                    f"t={clock.now() - t0:6.2f} s  mode={o.mode.value:<8} "
+                    f"x={st.x:5.2f} y={st.y:5.2f} v={st.v:4.2f} K=({o.K_r:.3f}, {o.K_l:.3f})"
+                )
         return done()
 
     try:
@@ -86,8 +95,9 @@ def run_demo(sc: Scenario, cfg: WalkerConfig, *, realtime: bool = False,
         emu.port.close()
     route = tuple(loop.state.guidance.route)
     trace = merge_trace(emu.trace(), outputs, t0)
-    summary = summarize_demo(trace, emu.state, reached[0] if reached else None, route,
-                             loop, outputs, t0)
+    summary = summarize_demo(
+        trace, emu.state, reached[0] if reached else None, route, loop, outputs, t0
+    )
     _, dpath = make_route(sc, cfg)
     return DemoResult(trace, summary, route, dpath, outputs, loop)
 
@@ -95,8 +105,9 @@ def run_demo(sc: Scenario, cfg: WalkerConfig, *, realtime: bool = False,
 MODE_NAMES = {Mode.GUIDING: "guide", Mode.REACHED: "reached"}
 
 
-def merge_trace(phys: dict[str, np.ndarray], outputs: list[TickOutput], t0: float
-                ) -> dict[str, np.ndarray]:
+def merge_trace(
+    phys: dict[str, np.ndarray], outputs: list[TickOutput], t0: float
+) -> dict[str, np.ndarray]:
     """The emulator's rows with the daemon's latest decision at each row's time."""
     tt = np.array([o.t - t0 for o in outputs])
     idx = np.searchsorted(tt, phys["t"] - t0 if outputs else phys["t"], side="right") - 1
@@ -106,27 +117,50 @@ def merge_trace(phys: dict[str, np.ndarray], outputs: list[TickOutput], t0: floa
     trace = dict(phys)
     trace["t"] = phys["t"] - t0
     trace["p"] = np.array([o.p for o in pick]) if pick else np.array([])
-    trace["mode"] = np.array([MODE_NAMES.get(o.mode, "damp") if v else "damp"
-                              for o, v in zip(pick, valid, strict=True)])
+    trace["mode"] = np.array(
+        [MODE_NAMES.get(o.mode, "damp") if v else "damp" for o, v in zip(pick, valid, strict=True)]
+    )
     trace["reason"] = np.array([o.reason.lower() for o in pick])
     trace["waypoint"] = np.array([o.waypoint for o in pick])
     return trace
 
 
-def summarize_demo(trace: dict[str, np.ndarray], end: PlantState, reached_t: float | None,
-                   route: tuple, loop: Loop, outputs: list[TickOutput], t0: float
-                   ) -> dict[str, object]:
+def summarize_demo(
+    trace: dict[str, np.ndarray],
+    end: PlantState,
+    reached_t: float | None,
+    route: tuple,
+    loop: Loop,
+    outputs: list[TickOutput],
+    t0: float,
+) -> dict[str, object]:
     """walker-sim's summary of a demo run: the pose is the emulator's (true) pose at the
     tick the daemon met the stop criterion; ``fallback_ticks`` counts the daemon's ticks
     on ``Kc`` before it."""
     reached_at = None
     if reached_t is not None:
         i = min(int(np.searchsorted(trace["t"], reached_t)), trace["t"].size - 1)
-        reached_at = (reached_t, PlantState(float(trace["x"][i]), float(trace["y"][i]),
-                                            float(trace["theta"][i]), float(trace["v"][i]),
-                                            float(trace["w"][i])))
+        reached_at = (
+            reached_t,
+            PlantState(
+                float(trace["x"][i]),
+                float(trace["y"][i]),
+                float(trace["theta"][i]),
+                float(trace["v"][i]),
+                float(trace["w"][i]),
+            ),
+        )
     t_stop = reached_t if reached_t is not None else math.inf
-    fallback = sum(1 for o in outputs
-                   if o.t - t0 < t_stop and o.mode not in (Mode.GUIDING, Mode.REACHED))
-    return summarize(trace, end, reached_at, route, loop.state.replans, fallback,
-                     loop.stats.ticks, float(trace["t"][-1]))
+    fallback = sum(
+        1 for o in outputs if o.t - t0 < t_stop and o.mode not in (Mode.GUIDING, Mode.REACHED)
+    )
+    return summarize(
+        trace,
+        end,
+        reached_at,
+        route,
+        loop.state.replans,
+        fallback,
+        loop.stats.ticks,
+        float(trace["t"][-1]),
+    )

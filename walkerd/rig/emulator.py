@@ -59,16 +59,40 @@ from walkerd.sim.plant import Plant, PlantState
 from walkerd.sim.scenario import Scenario
 from walkerd.sim.simulator import plant_for
 
-TRACE_COLUMNS = ("t", "x", "y", "theta", "v", "w", "F", "K_r", "K_l", "tau_r", "tau_l",
-                 "brake_fallback")
-TRACE_TICKS = 10   # a trace row every 10 ms
+TRACE_COLUMNS = (
+    "t",
+    "x",
+    "y",
+    "theta",
+    "v",
+    "w",
+    "F",
+    "K_r",
+    "K_l",
+    "tau_r",
+    "tau_l",
+    "brake_fallback",
+)
+TRACE_TICKS = 10  # a trace row every 10 ms
 
-PHASE_MS = {"EncoderData": 0, "HandleForce": 1, "BrakeStatus": 2, "Heartbeat_ENCODER": 3,
-            "Heartbeat_FORCE": 4, "Heartbeat_BRAKE": 5}
+PHASE_MS = {
+    "EncoderData": 0,
+    "HandleForce": 1,
+    "BrakeStatus": 2,
+    "Heartbeat_ENCODER": 3,
+    "Heartbeat_FORCE": 4,
+    "Heartbeat_BRAKE": 5,
+}
 """Send phase of each node message within its period, ms: deterministic staggering."""
 
-_INVALID_COMMAND = frozenset({FrameStatus.CRC_ERROR, FrameStatus.WRONG_LENGTH,
-                              FrameStatus.OUT_OF_RANGE, FrameStatus.REPEATED})
+_INVALID_COMMAND = frozenset(
+    {
+        FrameStatus.CRC_ERROR,
+        FrameStatus.WRONG_LENGTH,
+        FrameStatus.OUT_OF_RANGE,
+        FrameStatus.REPEATED,
+    }
+)
 
 
 def hold_gain(plant: Plant) -> float:
@@ -99,8 +123,15 @@ class PlantEmulator:
     processed), :attr:`fallback_time` (s spent in the brake node's fallback).
     """
 
-    def __init__(self, port: CanPort, scenario: Scenario, cfg: WalkerConfig, *,
-                 start_time: float = 0.0, history: int | None = None) -> None:
+    def __init__(
+        self,
+        port: CanPort,
+        scenario: Scenario,
+        cfg: WalkerConfig,
+        *,
+        start_time: float = 0.0,
+        history: int | None = None,
+    ) -> None:
         """``history``: keep only the last ``history`` trace rows and gain changes (a long
         real-time run, whose memory must not grow); ``None`` keeps them all."""
         self.port, self.scenario, self.cfg = port, scenario, cfg
@@ -134,7 +165,7 @@ class PlantEmulator:
 
         self.state = PlantState(*scenario.start, 0.0, 0.0)
         self._k = 0
-        self._done = False        # tick self._k processed
+        self._done = False  # tick self._k processed
         self._last_cmd_k: int | None = None
         self._last_bad_k: int | None = None
         self._cmd_mode = "DAMP"
@@ -146,13 +177,13 @@ class PlantEmulator:
         self.fallback_reason = "COMMAND_TIMEOUT"
         self.reached_at: float | None = None
         self.gain_log: list[tuple[float, float, float, str]] = [
-            (self.start_time, *self.applied, "timeout")]
+            (self.start_time, *self.applied, "timeout")
+        ]
         if history is not None:
             self.gain_log = deque(self.gain_log, maxlen=history)  # type: ignore[assignment]
-        self.commands = 0         # fresh BrakeCommand frames received
+        self.commands = 0  # fresh BrakeCommand frames received
         self._fallback_ticks = 0
-        self._rows: list[tuple[float, ...]] = (
-            [] if history is None else deque(maxlen=history))  # type: ignore[assignment]
+        self._rows: list[tuple[float, ...]] = [] if history is None else deque(maxlen=history)  # type: ignore[assignment]
 
     # -- time ----------------------------------------------------------------------------
 
@@ -200,8 +231,12 @@ class PlantEmulator:
         self._receive(k, t)
         self._brake_law(k, t)
         ps = self.state
-        if self.reached_at is None and goal_reached(ps.x, ps.y, self.goal,  # type: ignore[arg-type]
-                                                    self.cfg.path.goal_tolerance_m):
+        if self.reached_at is None and goal_reached(
+            ps.x,
+            ps.y,
+            self.goal,  # type: ignore[arg-type]
+            self.cfg.path.goal_tolerance_m,
+        ):
             self.reached_at = t
             self._user.stopped = True
         for name, period, phase in self._schedule:
@@ -211,16 +246,33 @@ class PlantEmulator:
             self.port.send(fid, data)
         if k % TRACE_TICKS == 0:
             tr, tl = self._torques()
-            self._rows.append((t, ps.x, ps.y, ps.theta, ps.v, ps.w, self._user(tau),
-                               *self.applied, tr, tl, float(self.brake_fallback)))
+            self._rows.append(
+                (
+                    t,
+                    ps.x,
+                    ps.y,
+                    ps.theta,
+                    ps.v,
+                    ps.w,
+                    self._user(tau),
+                    *self.applied,
+                    tr,
+                    tl,
+                    float(self.brake_fallback),
+                )
+            )
         self._done = True
 
     # -- brake node ----------------------------------------------------------------------
 
     def _receive(self, k: int, t: float) -> None:
         for fr in self.port.drain():
-            if fr.frame_id != self._cmd_id or fr.is_extended_id or fr.is_error_frame \
-                    or fr.is_remote_frame:
+            if (
+                fr.frame_id != self._cmd_id
+                or fr.is_extended_id
+                or fr.is_error_frame
+                or fr.is_remote_frame
+            ):
                 continue
             f = self._rx.decode(fr.frame_id, fr.data, timestamp=t)
             if f.fresh:
@@ -237,8 +289,11 @@ class PlantEmulator:
             self.fallback_reason = "COMMAND_E2E_ERROR" if bad else "COMMAND_TIMEOUT"
             self.brake_fallback = True
             Kc = self.cfg.controller.Kc
-            gains, lim, source = (float(Kc[0]), float(Kc[1])), self.cfg.brake.torque_max_Nm, \
-                "timeout"
+            gains, lim, source = (
+                (float(Kc[0]), float(Kc[1])),
+                self.cfg.brake.torque_max_Nm,
+                "timeout",
+            )
         else:
             self.brake_fallback, self.fallback_reason = False, "NONE"
             c, mode = self._cmd, self._cmd_mode
@@ -265,8 +320,12 @@ class PlantEmulator:
     def _signals(self, name: str, tau: float) -> dict[str, float | int | str]:
         ps = self.state
         if name == "EncoderData":
-            return {"fault_r": 0, "fault_l": 0, "counts_r": self._counts(ps.wheel_r),
-                    "counts_l": self._counts(ps.wheel_l)}
+            return {
+                "fault_r": 0,
+                "fault_l": 0,
+                "counts_r": self._counts(ps.wheel_r),
+                "counts_l": self._counts(ps.wheel_l),
+            }
         if name == "HandleForce":
             sn = self.scenario.sensors
             F = self._user(tau) + sn.force_bias_N
@@ -277,12 +336,19 @@ class PlantEmulator:
         if name == "BrakeStatus":
             tr, tl = self._torques()
             lo, hi = self._torque_range
-            return {"mode": "DAMP" if self.brake_fallback else self._cmd_mode,
-                    "torque_r": min(max(-tr, lo), hi), "torque_l": min(max(-tl, lo), hi),
-                    "fallback_active": int(self.brake_fallback),
-                    "fallback_reason": self.fallback_reason, "fault_servo_r": 0,
-                    "fault_servo_l": 0, "fault_overcurrent": 0, "fault_overtemperature": 0,
-                    "fault_undervoltage": 0, "fault_position_sensor": 0}
+            return {
+                "mode": "DAMP" if self.brake_fallback else self._cmd_mode,
+                "torque_r": min(max(-tr, lo), hi),
+                "torque_l": min(max(-tl, lo), hi),
+                "fallback_active": int(self.brake_fallback),
+                "fallback_reason": self.fallback_reason,
+                "fault_servo_r": 0,
+                "fault_servo_l": 0,
+                "fault_overcurrent": 0,
+                "fault_overtemperature": 0,
+                "fault_undervoltage": 0,
+                "fault_position_sensor": 0,
+            }
         node = self._node_ids[name]
         return {"node_id": node, "state": "OPERATIONAL"}
 
@@ -296,8 +362,7 @@ class PlantEmulator:
     def trace(self) -> dict[str, np.ndarray]:
         """Rows every 10 ms (columns :data:`TRACE_COLUMNS`; ``t`` absolute, s)."""
         rows = self._rows
-        return {c: np.array([r[i] for r in rows], dtype=float)
-                for i, c in enumerate(TRACE_COLUMNS)}
+        return {c: np.array([r[i] for r in rows], dtype=float) for i, c in enumerate(TRACE_COLUMNS)}
 
     def frames_sent(self) -> dict[str, int]:
         """Frames produced per node message (before drops), and the flood frames."""
@@ -309,8 +374,7 @@ class PlantEmulator:
         return {
             "final_pose": [ps.x, ps.y, ps.theta],
             "reached": self.reached_at is not None,
-            "reached_at_s": None if self.reached_at is None
-            else self.reached_at - self.start_time,
+            "reached_at_s": None if self.reached_at is None else self.reached_at - self.start_time,
             "time_s": self._k * self.h,
             "brake_fallback_s": self.fallback_time,
             "brake_fallback_now": self.brake_fallback,

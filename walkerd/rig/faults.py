@@ -81,12 +81,24 @@ from firmware_protocol import MessageCodec, MessageDef, Protocol, SignalDef, Val
 from firmware_protocol.e2e import COUNTER_BYTE, CRC_BYTE, MAX_COUNTER, next_counter, p11_crc
 from walkerd.config import bounded
 
-FaultKind = Literal["silent", "drop", "freeze", "repeat_counter", "skip_counter", "corrupt_crc",
-                    "wrong_dlc", "out_of_range", "nan", "delay", "flood"]
+FaultKind = Literal[
+    "silent",
+    "drop",
+    "freeze",
+    "repeat_counter",
+    "skip_counter",
+    "corrupt_crc",
+    "wrong_dlc",
+    "out_of_range",
+    "nan",
+    "delay",
+    "flood",
+]
 NodeName = Literal["encoder", "force", "brake", "all"]
 
-PER_FRAME_KINDS = frozenset({"drop", "repeat_counter", "skip_counter", "corrupt_crc",
-                             "wrong_dlc", "out_of_range", "nan"})
+PER_FRAME_KINDS = frozenset(
+    {"drop", "repeat_counter", "skip_counter", "corrupt_crc", "wrong_dlc", "out_of_range", "nan"}
+)
 NODES = ("encoder", "force", "brake")
 COUNTER_SIGNAL = "e2e_counter"
 DEFAULT_FLOOD_ID = 0x7FF
@@ -94,11 +106,16 @@ FOREVER_S = 1e5
 
 # Which kind uses which optional parameter (the others must stay unset).
 _PARAMS: dict[str, frozenset[str]] = {
-    "every": PER_FRAME_KINDS, "probability": PER_FRAME_KINDS,
-    "extra": frozenset({"skip_counter"}), "duplicate": frozenset({"repeat_counter"}),
-    "xor": frozenset({"corrupt_crc"}), "dlc": frozenset({"wrong_dlc"}),
-    "signal": frozenset({"out_of_range"}), "nan_as": frozenset({"nan"}),
-    "delay_s": frozenset({"delay"}), "rate_hz": frozenset({"flood"}),
+    "every": PER_FRAME_KINDS,
+    "probability": PER_FRAME_KINDS,
+    "extra": frozenset({"skip_counter"}),
+    "duplicate": frozenset({"repeat_counter"}),
+    "xor": frozenset({"corrupt_crc"}),
+    "dlc": frozenset({"wrong_dlc"}),
+    "signal": frozenset({"out_of_range"}),
+    "nan_as": frozenset({"nan"}),
+    "delay_s": frozenset({"delay"}),
+    "rate_hz": frozenset({"flood"}),
     "flood_id": frozenset({"flood"}),
 }
 
@@ -108,8 +125,11 @@ def node_messages(node: str, proto: Protocol | None = None) -> tuple[str, ...]:
     proto = proto or load()
     nodes = NODES if node == "all" else (node,)
     wanted = {n.upper() for n in nodes}
-    return tuple(m.name for m in proto.messages
-                 if m.cycle_time is not None and len(m.senders) == 1 and m.senders[0] in wanted)
+    return tuple(
+        m.name
+        for m in proto.messages
+        if m.cycle_time is not None and len(m.senders) == 1 and m.senders[0] in wanted
+    )
 
 
 def out_of_range_raw(sig: SignalDef) -> int | None:
@@ -140,12 +160,18 @@ class FaultSpec:
     kind: FaultKind
     node: NodeName = "all"
     start_s: float = bounded(0.0, 0.0, FOREVER_S, doc="window start, s of scenario time")
-    duration_s: float = bounded(FOREVER_S, 0.0, FOREVER_S, lo_open=True,
-                                doc="window length, s (default: the rest of the run)")
+    duration_s: float = bounded(
+        FOREVER_S,
+        0.0,
+        FOREVER_S,
+        lo_open=True,
+        doc="window length, s (default: the rest of the run)",
+    )
     message: str | None = None
     every: int | None = bounded(None, 1, 1_000_000, doc="only every k-th frame in the window")
-    probability: float | None = bounded(None, 0.0, 1.0, lo_open=True,
-                                        doc="each such frame with this probability")
+    probability: float | None = bounded(
+        None, 0.0, 1.0, lo_open=True, doc="each such frame with this probability"
+    )
     extra: int | None = bounded(None, 1, MAX_COUNTER - 1, doc="skip_counter: extra steps")
     duplicate: bool | None = None
     xor: int | None = bounded(None, 1, 255, doc="corrupt_crc: xor mask of byte 0")
@@ -153,8 +179,9 @@ class FaultSpec:
     signal: str | None = None
     nan_as: Literal["pattern", "flag"] | None = None
     delay_s: float | None = bounded(None, 0.0, 60.0, lo_open=True, doc="delay: hold-back, s")
-    rate_hz: float | None = bounded(None, 0.0, 20_000.0, lo_open=True,
-                                    doc="flood: unknown-id frames per second")
+    rate_hz: float | None = bounded(
+        None, 0.0, 20_000.0, lo_open=True, doc="flood: unknown-id frames per second"
+    )
     flood_id: int | None = bounded(None, 0, 0x7FF, doc="flood: the unknown 11-bit id")
 
     def __post_init__(self) -> None:
@@ -164,24 +191,35 @@ class FaultSpec:
         proto = load()
         names = node_messages(self.node, proto)
         if self.message is not None and self.message not in names:
-            raise ValueError(f"message {self.message!r} is not sent by node {self.node!r} "
-                             f"(its messages: {', '.join(names)})")
+            raise ValueError(
+                f"message {self.message!r} is not sent by node {self.node!r} "
+                f"(its messages: {', '.join(names)})"
+            )
         if self.kind == "delay" and self.delay_s is None:
             raise ValueError("a delay fault needs 'delay_s'")
         if self.kind == "flood":
             if self.rate_hz is None:
                 raise ValueError("a flood fault needs 'rate_hz'")
             if proto.get(self.flood_frame_id) is not None:
-                raise ValueError(f"flood_id 0x{self.flood_frame_id:03X} is a protocol id "
-                                 f"({proto.message(self.flood_frame_id).name})")
+                raise ValueError(
+                    f"flood_id 0x{self.flood_frame_id:03X} is a protocol id "
+                    f"({proto.message(self.flood_frame_id).name})"
+                )
         if self.signal is not None:
-            usable = [m for m in self.messages(proto)
-                      if (self.signal == COUNTER_SIGNAL and proto.message(m).protected)
-                      or any(s.name == self.signal and out_of_range_raw(s) is not None
-                             for s in proto.message(m).payload_signals)]
+            usable = [
+                m
+                for m in self.messages(proto)
+                if (self.signal == COUNTER_SIGNAL and proto.message(m).protected)
+                or any(
+                    s.name == self.signal and out_of_range_raw(s) is not None
+                    for s in proto.message(m).payload_signals
+                )
+            ]
             if not usable:
-                raise ValueError(f"signal {self.signal!r} of {', '.join(self.messages(proto))} "
-                                 "has no raw value outside its range")
+                raise ValueError(
+                    f"signal {self.signal!r} of {', '.join(self.messages(proto))} "
+                    "has no raw value outside its range"
+                )
 
     @property
     def flood_frame_id(self) -> int:
@@ -228,8 +266,9 @@ class Transmitter:
     of counter and values) and edited as bytes after encoding.
     """
 
-    def __init__(self, faults: Sequence[FaultSpec], seed: int, proto: Protocol | None = None,
-                 h: float = 1e-3) -> None:
+    def __init__(
+        self, faults: Sequence[FaultSpec], seed: int, proto: Protocol | None = None, h: float = 1e-3
+    ) -> None:
         self.proto = proto or load()
         self.h = h
         names = node_messages("all", self.proto)
@@ -240,9 +279,15 @@ class Transmitter:
         self._queue: dict[str, deque[tuple[int, int, bytes]]] = {n: deque() for n in names}
         self._out: list[tuple[int, bytes]] = []
         self._faults = [
-            _Active(f, round(f.start_s / h), round(f.start_s / h) + round(f.duration_s / h),
-                    frozenset(f.messages(self.proto)), np.random.default_rng([seed, i + 1]))
-            for i, f in enumerate(faults)]
+            _Active(
+                f,
+                round(f.start_s / h),
+                round(f.start_s / h) + round(f.duration_s / h),
+                frozenset(f.messages(self.proto)),
+                np.random.default_rng([seed, i + 1]),
+            )
+            for i, f in enumerate(faults)
+        ]
         self.produced = dict.fromkeys(names, 0)
         self.dropped = dict.fromkeys(names, 0)
         self.flooded = 0
@@ -314,8 +359,14 @@ class Transmitter:
             self.dropped[name] += 1
             return
         frames = [bytes(data)] * (2 if duplicate else 1)
-        delay = max((round(f.spec.delay_s / self.h) for f in faults
-                     if f.spec.kind == "delay" and f.spec.delay_s is not None), default=0)
+        delay = max(
+            (
+                round(f.spec.delay_s / self.h)
+                for f in faults
+                if f.spec.kind == "delay" and f.spec.delay_s is not None
+            ),
+            default=0,
+        )
         q = self._queue[name]
         if delay or q:
             q.extend((k + delay, msg.frame_id, d) for d in frames)

@@ -32,15 +32,24 @@ _channels = itertools.count()
 
 def daemon_config(sc: Scenario, cfg: WalkerConfig) -> WalkerConfig:
     """The daemon's config for a scenario: odometry starts at the scenario's start pose."""
-    return dataclasses.replace(cfg, daemon=dataclasses.replace(
-        cfg.daemon, start_pose=sc.start, goal=None, control_socket=None))
+    return dataclasses.replace(
+        cfg,
+        daemon=dataclasses.replace(cfg.daemon, start_pose=sc.start, goal=None, control_socket=None),
+    )
 
 
-def build_pair(sc: Scenario, cfg: WalkerConfig, clock: Clock, proto: Protocol, *,
-               channel: str | None = None, guide: GuideFn | None = None,
-               record: str | None = None,
-               on_tick: Callable[[TickOutput], Any] | None = None,
-               history: int | None = None) -> tuple[Loop, PlantEmulator]:
+def build_pair(
+    sc: Scenario,
+    cfg: WalkerConfig,
+    clock: Clock,
+    proto: Protocol,
+    *,
+    channel: str | None = None,
+    guide: GuideFn | None = None,
+    record: str | None = None,
+    on_tick: Callable[[TickOutput], Any] | None = None,
+    history: int | None = None,
+) -> tuple[Loop, PlantEmulator]:
     """A daemon loop and an emulator on one fresh virtual channel, the route already set.
 
     The daemon's config is :func:`daemon_config` of ``cfg`` (its odometry starts at the
@@ -52,10 +61,18 @@ def build_pair(sc: Scenario, cfg: WalkerConfig, clock: Clock, proto: Protocol, *
     dcfg = daemon_config(sc, cfg)
     route, _ = make_route(sc, cfg)
     env = Env.build(dcfg, proto, guide) if guide is not None else None
-    loop = Loop(dcfg, dport, clock, proto, env=env, on_tick=on_tick,
-                recorder=Recorder(record) if record else None)
-    loop.state = dataclasses.replace(loop.state, guidance=GuidanceState.with_route(route),
-                                     goal=route[-1], route_pending=False)
+    loop = Loop(
+        dcfg,
+        dport,
+        clock,
+        proto,
+        env=env,
+        on_tick=on_tick,
+        recorder=Recorder(record) if record else None,
+    )
+    loop.state = dataclasses.replace(
+        loop.state, guidance=GuidanceState.with_route(route), goal=route[-1], route_pending=False
+    )
     emu = PlantEmulator(pport, sc, cfg, start_time=clock.now(), history=history)
     return loop, emu
 
@@ -76,4 +93,5 @@ def start_world(emu: PlantEmulator, clock: Clock) -> Callable[[], None]:
     def halt() -> None:
         stop.set()
         th.join(timeout=2.0)
+
     return halt

@@ -28,8 +28,8 @@ class PlantState:
     w: float
     wheel_r: float = 0.0
     wheel_l: float = 0.0
-    max_forward_torque: float = -math.inf   # largest tau while that wheel turns forward, N m
-    max_brake_power: float = -math.inf      # largest tau * wheel speed, W
+    max_forward_torque: float = -math.inf  # largest tau while that wheel turns forward, N m
+    max_brake_power: float = -math.inf  # largest tau * wheel speed, W
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,7 @@ class Plant:
     params: WalkerParams
     torque_max: float
     h: float = 1e-3
-    slip_r: float = 0.0   # encoder sees (1 - slip) of the wheel's ground motion
+    slip_r: float = 0.0  # encoder sees (1 - slip) of the wheel's ground motion
     slip_l: float = 0.0
 
     def torques(self, K_r: float, K_l: float, v: float, w: float) -> tuple[float, float]:
@@ -49,8 +49,15 @@ class Plant:
         tl = -K_l * (v - p.b * w) / p.r
         return min(max(tr, -lim), lim), min(max(tl, -lim), lim)
 
-    def advance(self, s: PlantState, K_r: float, K_l: float, force: Callable[[float], float],
-                t0: float, steps: int) -> float:
+    def advance(
+        self,
+        s: PlantState,
+        K_r: float,
+        K_l: float,
+        force: Callable[[float], float],
+        t0: float,
+        steps: int,
+    ) -> float:
         """Integrate ``steps`` RK4 steps from time ``t0`` (s) with gains held; returns the
         end time. ``force(t)`` is the user's push (N) at time ``t``."""
         p, h, lim = self.params, self.h, self.torque_max
@@ -80,8 +87,9 @@ class Plant:
         s.x, s.y, s.theta, s.v, s.w = x, y, th, v, w
         return t0 + h * steps
 
-    def _brake_stats(self, s: PlantState, K_r: float, K_l: float, v: float, w: float,
-                     lim: float) -> None:
+    def _brake_stats(
+        self, s: PlantState, K_r: float, K_l: float, v: float, w: float, lim: float
+    ) -> None:
         p = self.params
         wr, wl = (v + p.b * w) / p.r, (v - p.b * w) / p.r
         tr = min(max(-K_r * wr, -lim), lim)

@@ -31,8 +31,13 @@ def write_plots(res: SimResult, out: Path, title: str) -> list[Path]:
 
     fig, ax = plt.subplots(figsize=(6, 6))
     if res.dubins_path is not None:
-        ax.plot(res.dubins_path[:, 0], res.dubins_path[:, 1], "--", color="0.5",
-                label="planned (Dubins)")
+        ax.plot(
+            res.dubins_path[:, 0],
+            res.dubins_path[:, 1],
+            "--",
+            color="0.5",
+            label="planned (Dubins)",
+        )
     ax.plot(tr["x"], tr["y"], "-", color="C0", label="actual")
     draw_route(ax, res.route, title)
     files.append(_save(fig, out / "path.png"))
@@ -47,8 +52,9 @@ def write_plots(res: SimResult, out: Path, title: str) -> list[Path]:
     files.append(_save(fig, out / "torques.png"))
 
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    for a, key, label in zip(axes, ("theta", "v", "w"),
-                             ("theta (rad)", "v (m/s)", "w (rad/s)"), strict=True):
+    for a, key, label in zip(
+        axes, ("theta", "v", "w"), ("theta (rad)", "v (m/s)", "w (rad/s)"), strict=True
+    ):
         a.plot(tr["t"], tr[key])
         a.set_ylabel(label)
         a.grid(True, alpha=0.3)

@@ -37,8 +37,12 @@ def write_trace(res: SimResult, path: Path) -> None:
         w.writerow(TRACE_COLUMNS)
         cols = [res.trace[c] for c in TRACE_COLUMNS]
         for row in zip(*cols, strict=True):
-            w.writerow([f"{v:.9g}" if isinstance(v, float) else v for v in
-                        (x.item() if hasattr(x, "item") else x for x in row)])
+            w.writerow(
+                [
+                    f"{v:.9g}" if isinstance(v, float) else v
+                    for v in (x.item() if hasattr(x, "item") else x for x in row)
+                ]
+            )
 
 
 def write_outputs(res: SimResult, out: Path, title: str, plots: bool) -> None:
@@ -49,11 +53,13 @@ def write_outputs(res: SimResult, out: Path, title: str, plots: bool) -> None:
     (out / "summary.json").write_text(json.dumps(res.summary, indent=2) + "\n")
     if plots:
         from walkerd.sim.plots import write_plots
+
         write_plots(res, out, title)
 
 
-def report(summary: dict[str, object], heading: str, out: Path | None, plots: bool,
-           as_json: bool) -> None:
+def report(
+    summary: dict[str, object], heading: str, out: Path | None, plots: bool, as_json: bool
+) -> None:
     """Print the summary: one JSON object, or aligned lines and the files written."""
     if as_json:
         print(json.dumps(summary))
@@ -61,17 +67,21 @@ def report(summary: dict[str, object], heading: str, out: Path | None, plots: bo
     print(heading)
     print(format_summary(summary))
     if out is not None:
-        print(f"wrote {out}/trace.csv, summary.json"
-              + (", path.png, torques.png, states.png" if plots else ""))
+        print(
+            f"wrote {out}/trace.csv, summary.json"
+            + (", path.png, torques.png, states.png" if plots else "")
+        )
 
 
 def format_summary(summary: dict[str, object]) -> str:
     """The summary as aligned ``key: value`` lines."""
+
     def fmt(v: object) -> str:
         if isinstance(v, float):
             return f"{v:.4g}"
         if isinstance(v, list):
             return "[" + ", ".join(f"{x:.4f}" for x in v) + "]"
         return str(v)
+
     width = max(map(len, summary))
     return "\n".join(f"{k:<{width}}  {fmt(v)}" for k, v in summary.items())

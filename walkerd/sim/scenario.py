@@ -119,8 +119,8 @@ class Scenario:
     sensors: SensorSpec = field(default_factory=SensorSpec)
     controller: ControllerSpec = field(default_factory=ControllerSpec)
     duration_s: float = bounded(150.0, 0.0, 1e5, lo_open=True)
-    faults: tuple[FaultSpec, ...] = ()   # walker-plant's fault injection
-    base_dir: str = "."   # where relative files (force CSV) are found; set by the loader
+    faults: tuple[FaultSpec, ...] = ()  # walker-plant's fault injection
+    base_dir: str = "."  # where relative files (force CSV) are found; set by the loader
 
     def __post_init__(self) -> None:
         if (self.goal is None) == (self.waypoints is None):

@@ -24,10 +24,25 @@ from walkerd.daemon.env import planner_for
 from walkerd.sim.plant import Plant, PlantState
 from walkerd.sim.scenario import Scenario
 
-TRACE_COLUMNS = ("t", "x", "y", "theta", "v", "w", "F", "K_r", "K_l", "tau_r", "tau_l", "p",
-                 "mode", "reason", "waypoint")
+TRACE_COLUMNS = (
+    "t",
+    "x",
+    "y",
+    "theta",
+    "v",
+    "w",
+    "F",
+    "K_r",
+    "K_l",
+    "tau_r",
+    "tau_l",
+    "p",
+    "mode",
+    "reason",
+    "waypoint",
+)
 TRACE_PERIOD_S = 0.01
-REST_SPEED = 0.005   # m/s: the walker is at rest
+REST_SPEED = 0.005  # m/s: the walker is at rest
 
 
 @dataclass(frozen=True)
@@ -40,8 +55,9 @@ class SimResult:
     dubins_path: np.ndarray | None
 
 
-def make_route(sc: Scenario, cfg: WalkerConfig) -> tuple[tuple[tuple[float, float, float], ...],
-                                                        np.ndarray | None]:
+def make_route(
+    sc: Scenario, cfg: WalkerConfig
+) -> tuple[tuple[tuple[float, float, float], ...], np.ndarray | None]:
     """The route (waypoints, goal last) and the sampled Dubins path, if one was planned."""
     if sc.waypoints is not None:
         return tuple(sc.waypoints), None
@@ -55,8 +71,7 @@ def plant_for(sc: Scenario, cfg: WalkerConfig) -> Plant:
     """The simulated walker: the model's parameters with the scenario's overrides."""
     rb = cfg.robot
     params = WalkerParams(m=sc.plant.m or rb.m, I=sc.plant.I or rb.I, r=rb.r, b=rb.b)
-    return Plant(params, cfg.brake.torque_max_Nm, slip_r=sc.plant.slip_r,
-                 slip_l=sc.plant.slip_l)
+    return Plant(params, cfg.brake.torque_max_Nm, slip_r=sc.plant.slip_r, slip_l=sc.plant.slip_l)
 
 
 class _User:
@@ -98,8 +113,12 @@ def simulate(sc: Scenario, cfg: WalkerConfig) -> SimResult:
             F_meas += float(rng.normal(0.0, sc.sensors.force_noise_N))
         if cpr:
             q = 2.0 * math.pi / cpr
-            odo = odo.update(math.floor(ps.wheel_r / q) * q, math.floor(ps.wheel_l / q) * q,
-                             period if ticks else 0.0, model)
+            odo = odo.update(
+                math.floor(ps.wheel_r / q) * q,
+                math.floor(ps.wheel_l / q) * q,
+                period if ticks else 0.0,
+                model,
+            )
             meas = odo.state()
         else:
             meas = State(ps.x, ps.y, ps.theta, ps.v, ps.w)
@@ -132,17 +151,39 @@ def simulate(sc: Scenario, cfg: WalkerConfig) -> SimResult:
 
 def _row(t: float, ps: PlantState, F: float, cmd: Command, plant: Plant) -> tuple:
     tr, tl = plant.torques(cmd.K_r, cmd.K_l, ps.v, ps.w)
-    return (t, ps.x, ps.y, ps.theta, ps.v, ps.w, F, cmd.K_r, cmd.K_l, tr, tl, cmd.p,
-            cmd.mode.value, cmd.reason.value, cmd.index)
+    return (
+        t,
+        ps.x,
+        ps.y,
+        ps.theta,
+        ps.v,
+        ps.w,
+        F,
+        cmd.K_r,
+        cmd.K_l,
+        tr,
+        tl,
+        cmd.p,
+        cmd.mode.value,
+        cmd.reason.value,
+        cmd.index,
+    )
 
 
 def _wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
 
-def summarize(trace: dict[str, np.ndarray], end: PlantState,
-              reached_at: tuple[float, PlantState] | None, route: tuple, replans: int,
-              fallback: int, ticks: int, t_end: float) -> dict[str, object]:
+def summarize(
+    trace: dict[str, np.ndarray],
+    end: PlantState,
+    reached_at: tuple[float, PlantState] | None,
+    route: tuple,
+    replans: int,
+    fallback: int,
+    ticks: int,
+    t_end: float,
+) -> dict[str, object]:
     """The run's summary (see ``walker-sim --help`` for every key)."""
     goal = route[-1]
     t_stop, at = reached_at if reached_at else (t_end, end)

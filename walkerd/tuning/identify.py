@@ -101,14 +101,13 @@ def _intervals_true(t: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.n
     return out
 
 
-def extract_steps(log: BusLog, cfg: WalkerConfig, proto: Protocol, latency: float = 1e-3
-                  ) -> Steps:
+def extract_steps(log: BusLog, cfg: WalkerConfig, proto: Protocol, latency: float = 1e-3) -> Steps:
     """Decode the log into encoder steps with the gains and force that acted on them."""
     enc, hf = proto.message("EncoderData"), proto.message("HandleForce")
     cmd, bs = proto.message("BrakeCommand"), proto.message("BrakeStatus")
     sig = enc.signal("counts_r")
     rad = 2 * math.pi / int(sig.attributes["CountsPerRev"])
-    period = float(enc.cycle_time)   # type: ignore[arg-type]
+    period = float(enc.cycle_time)  # type: ignore[arg-type]
     rx = Receiver(proto, node="PC")
     brx = Receiver(proto, node="BRAKE")
     modes = proto.enum("BrakeCommand", "mode")
@@ -135,8 +134,11 @@ def extract_steps(log: BusLog, cfg: WalkerConfig, proto: Protocol, latency: floa
             if fr.fresh:
                 mode = modes(fr.signals["mode"]).name
                 tc.append(f.t + latency)
-                g = (0.0, 0.0) if mode == "RELEASE" else (float(fr.signals["K_r"]),
-                                                          float(fr.signals["K_l"]))
+                g = (
+                    (0.0, 0.0)
+                    if mode == "RELEASE"
+                    else (float(fr.signals["K_r"]), float(fr.signals["K_l"]))
+                )
                 kr.append(g[0])
                 kl.append(g[1])
                 lim.append(min(float(fr.signals["torque_limit"]), cfg.brake.torque_max_Nm))
@@ -149,7 +151,8 @@ def extract_steps(log: BusLog, cfg: WalkerConfig, proto: Protocol, latency: floa
     if len(te) < 3 or len(tf) < 2 or not tc:
         raise IdentificationError(
             "the log needs EncoderData, HandleForce and BrakeCommand frames "
-            f"(has {len(te)}, {len(tf)}, {len(tc)} usable)")
+            f"(has {len(te)}, {len(tf)}, {len(tc)} usable)"
+        )
     te_a = np.array(te)
     d_r = np.array([sig.delta(b, a) for a, b in itertools.pairwise(cr)]) * rad
     d_l = np.array([sig.delta(b, a) for a, b in itertools.pairwise(cl)]) * rad
@@ -176,7 +179,7 @@ def extract_steps(log: BusLog, cfg: WalkerConfig, proto: Protocol, latency: floa
         j = np.searchsorted(tc_a, ts, side="right") - 1
         have = j >= 0
         jj = np.maximum(j, 0)
-        fresh = have & (ts - tc_a[jj] <= float(cmd.timeout))   # type: ignore[arg-type]
+        fresh = have & (ts - tc_a[jj] <= float(cmd.timeout))  # type: ignore[arg-type]
         fresh &= np.array(usable)[jj]
         Kr += np.where(fresh, kr_a[jj], 0.0) / sub
         Kl += np.where(fresh, kl_a[jj], 0.0) / sub
@@ -211,7 +214,7 @@ def spans(steps: Steps, W: int) -> list[int]:
     out, i, n = [], 0, steps.ok.size
     ok = steps.ok
     while i + 2 * W <= n:
-        bad = np.flatnonzero(~ok[i:i + 2 * W])
+        bad = np.flatnonzero(~ok[i : i + 2 * W])
         if bad.size:
             i += int(bad[-1]) + 1
             continue
@@ -228,8 +231,11 @@ def _ols(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str
     rho = float(np.corrcoef(res[:-1], res[1:])[0, 1]) if n > 3 and res.std() > 0 else 0.0
     infl = (1 + rho) / (1 - rho) if 0 < rho < 1 else 1.0
     cov = s2 * infl * np.linalg.inv(X.T @ X)
-    return beta, cov, {"residual_rms": math.sqrt(s2), "residual_lag1_autocorr": rho,
-                       "variance_inflation": infl}
+    return (
+        beta,
+        cov,
+        {"residual_rms": math.sqrt(s2), "residual_lag1_autocorr": rho, "variance_inflation": infl},
+    )
 
 
 def identify(steps: Steps, cfg: WalkerConfig, W: int) -> dict[str, Any]:
@@ -239,7 +245,8 @@ def identify(steps: Steps, cfg: WalkerConfig, W: int) -> dict[str, Any]:
     if len(starts) < MIN_SPANS:
         raise IdentificationError(
             f"only {len(starts)} usable spans of {2 * W * steps.period:.2f} s (need "
-            f"{MIN_SPANS}): log more pushing and coasting, or use a shorter --window")
+            f"{MIN_SPANS}): log more pushing and coasting, or use a shorter --window"
+        )
     s = np.arange(2 * W)
     k = np.where(s < W, (s + 0.5) / W, (2 * W - s - 0.5) / W)
     sign = np.where(s < W, -1.0, 1.0)
@@ -263,8 +270,9 @@ def identify(steps: Steps, cfg: WalkerConfig, W: int) -> dict[str, Any]:
     bw, cw, qw = _ols(Xw, Yw)
     a_, c_ = bv
     if a_ <= 0 or bw[0] <= 0:
-        raise IdentificationError("the fit gives a non-positive mass or inertia: the model "
-                                  "does not fit this log")
+        raise IdentificationError(
+            "the fit gives a non-positive mass or inertia: the model does not fit this log"
+        )
     m = 1.0 / a_
     g_m = np.array([-1.0 / a_**2, 0.0])
     off = c_ / a_
@@ -274,16 +282,19 @@ def identify(steps: Steps, cfg: WalkerConfig, W: int) -> dict[str, Any]:
         "m": Estimate(m, math.sqrt(g_m @ cv @ g_m)),
         "force_offset_N": Estimate(off, math.sqrt(g_off @ cv @ g_off)),
         "I": Estimate(I, math.sqrt(cw[0, 0]) / bw[0] ** 2),
-        "spans": len(starts), "span_s": 2 * WT,
+        "spans": len(starts),
+        "span_s": 2 * WT,
         "translation": {**qv, "y": Yv.tolist(), "yhat": (Xv @ bv).tolist(), "t": tt},
         "yaw": {**qw, "y": Yw.tolist(), "yhat": (Xw @ bw).tolist(), "t": tt},
-        "steps_used": int(sum(2 * W for _ in starts)), "steps_total": int(steps.ok.size),
+        "steps_used": int(sum(2 * W for _ in starts)),
+        "steps_total": int(steps.ok.size),
         "steps_excluded": steps.reasons,
     }
 
 
-def wheel_radius(steps: Steps, length_m: float, length_sd_m: float, counts_per_rev: int
-                 ) -> Estimate:
+def wheel_radius(
+    steps: Steps, length_m: float, length_sd_m: float, counts_per_rev: int
+) -> Estimate:
     """``r`` from a straight push of measured length (module docstring)."""
     theta = 0.5 * (steps.dth_r.sum() + steps.dth_l.sum())
     if theta <= 0:

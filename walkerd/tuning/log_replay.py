@@ -56,7 +56,7 @@ class LogTick:
 
     t: float
     frames: tuple[RxFrame, ...]
-    sent_mode: str | None          # BrakeCommand.mode name; None: the frame was invalid
+    sent_mode: str | None  # BrakeCommand.mode name; None: the frame was invalid
     sent_K: tuple[float, float] | None
     status: dict[str, Any] | None  # the ControllerStatus sent in this tick, if any
 
@@ -69,8 +69,8 @@ class Compared:
     sent_mode: str | None
     sent_K: tuple[float, float] | None
     replayed: TickOutput
-    replayed_K_sent: tuple[float, float]   # replayed gains as BrakeCommand would carry them
-    status_mode: str | None                # walkerd mode sent in ControllerStatus (CAN)
+    replayed_K_sent: tuple[float, float]  # replayed gains as BrakeCommand would carry them
+    status_mode: str | None  # walkerd mode sent in ControllerStatus (CAN)
     agree: bool
 
 
@@ -95,41 +95,56 @@ def reconstruct_ticks(log: BusLog, proto: Protocol) -> list[LogTick]:
         if f.frame_id == cmd.frame_id:
             fr = cmd_rx.decode(f.frame_id, f.data, timestamp=f.t)
             if fr.fresh:
-                ticks.append(LogTick(f.t, tuple(pending), modes(fr.signals["mode"]).name,
-                                     (float(fr.signals["K_r"]), float(fr.signals["K_l"])),
-                                     None))
+                ticks.append(
+                    LogTick(
+                        f.t,
+                        tuple(pending),
+                        modes(fr.signals["mode"]).name,
+                        (float(fr.signals["K_r"]), float(fr.signals["K_l"])),
+                        None,
+                    )
+                )
             else:
                 ticks.append(LogTick(f.t, tuple(pending), None, None, None))
             pending = []
         elif f.frame_id == status.frame_id:
             sig, bad = st_codec.decode(f.data) if len(f.data) == status.length else ({}, "len")
             if ticks and bad is None and ticks[-1].status is None:
-                ticks[-1] = replace(ticks[-1], status={
-                    "mode": st_modes(sig["mode"]).name,
-                    "reason": st_reasons(sig["fallback_reason"]).name})
+                ticks[-1] = replace(
+                    ticks[-1],
+                    status={
+                        "mode": st_modes(sig["mode"]).name,
+                        "reason": st_reasons(sig["fallback_reason"]).name,
+                    },
+                )
         elif f.frame_id not in pc:
             pending.append(RxFrame(f.frame_id, f.data, f.is_extended_id))
     if not ticks:
-        raise LogError(f"{log.path}: no BrakeCommand in the log: walkerd was not running "
-                       "(or not logged), so there are no ticks to replay")
+        raise LogError(
+            f"{log.path}: no BrakeCommand in the log: walkerd was not running "
+            "(or not logged), so there are no ticks to replay"
+        )
     return ticks
 
 
-def initial_state(cfg: WalkerConfig, route: tuple[Pose, ...] | None, goal: Pose | None
-                  ) -> DaemonState:
+def initial_state(
+    cfg: WalkerConfig, route: tuple[Pose, ...] | None, goal: Pose | None
+) -> DaemonState:
     """The daemon's state at start: a given route (as ``walkerd demo`` sets it), else a goal
     (routed from the start pose at the first encoder frame), else the config's goal."""
     s = DaemonState.initial(cfg)
     if route:
-        return replace(s, guidance=GuidanceState.with_route(route), goal=route[-1],
-                       route_pending=False)
+        return replace(
+            s, guidance=GuidanceState.with_route(route), goal=route[-1], route_pending=False
+        )
     if goal is not None:
         return replace(s, goal=goal, route_pending=True)
     return s
 
 
-def replay_can(ticks: list[LogTick], cfg: WalkerConfig, proto: Protocol,
-               state: DaemonState) -> Iterator[Compared]:
+def replay_can(
+    ticks: list[LogTick], cfg: WalkerConfig, proto: Protocol, state: DaemonState
+) -> Iterator[Compared]:
     """Run :func:`walkerd.daemon.tick.step` on each reconstructed tick (replan cost 0)."""
     env = Env.build(cfg, proto)
     rx = Receiver(proto, node="PC")
@@ -140,16 +155,19 @@ def replay_can(ticks: list[LogTick], cfg: WalkerConfig, proto: Protocol,
         return fn(), 0.0
 
     for tk in ticks:
-        state, out = step(state, TickInput(tk.t, decode_raw(rx, list(tk.frames), tk.t)),
-                          env, meter)
-        sig, _ = codec.decode(codec.encode({"mode": out.brake_mode, "K_r": out.K_r,
-                                            "K_l": out.K_l, "torque_limit": torque}, 0))
+        state, out = step(state, TickInput(tk.t, decode_raw(rx, list(tk.frames), tk.t)), env, meter)
+        sig, _ = codec.decode(
+            codec.encode(
+                {"mode": out.brake_mode, "K_r": out.K_r, "K_l": out.K_l, "torque_limit": torque}, 0
+            )
+        )
         q = (float(sig["K_r"]), float(sig["K_l"]))
         agree = tk.sent_K is not None and tk.sent_mode == out.brake_mode and q == tk.sent_K
         if tk.status is not None:
             agree = agree and tk.status["mode"] == out.mode.value
-        yield Compared(tk.t, tk.sent_mode, tk.sent_K, out, q,
-                       tk.status["mode"] if tk.status else None, agree)
+        yield Compared(
+            tk.t, tk.sent_mode, tk.sent_K, out, q, tk.status["mode"] if tk.status else None, agree
+        )
 
 
 def replay_rec(log: BusLog) -> Iterator[Compared]:
@@ -158,9 +176,15 @@ def replay_rec(log: BusLog) -> Iterator[Compared]:
         for rec, out in replay_recording(log.path):
             want = rec.out
             same = same_output(want, out)
-            yield Compared(rec.t, "GUIDE" if want["mode"] == "GUIDING" else "DAMP",
-                           (float(want["K_r"]), float(want["K_l"])), out,
-                           (out.K_r, out.K_l), want["mode"], same)
+            yield Compared(
+                rec.t,
+                "GUIDE" if want["mode"] == "GUIDING" else "DAMP",
+                (float(want["K_r"]), float(want["K_l"])),
+                out,
+                (out.K_r, out.K_l),
+                want["mode"],
+                same,
+            )
     except (ValueError, KeyError, TypeError) as exc:
         raise LogError(f"{log.path}: cannot replay: {exc}") from exc
 
@@ -176,8 +200,11 @@ def config_of_recording(log: BusLog) -> WalkerConfig:
 def is_shutdown(c: Compared, cfg: WalkerConfig) -> bool:
     """A sent ``DAMP`` at ``Kc``: what the daemon sends when it stops."""
     kc = tuple(round(k / 5e-5) * 5e-5 for k in cfg.controller.Kc)
-    return c.sent_mode == "DAMP" and c.sent_K is not None and all(
-        abs(a - b) < 1e-9 for a, b in zip(c.sent_K, kc, strict=True))
+    return (
+        c.sent_mode == "DAMP"
+        and c.sent_K is not None
+        and all(abs(a - b) < 1e-9 for a, b in zip(c.sent_K, kc, strict=True))
+    )
 
 
 def statistics(rows: list[Compared], exact: bool) -> dict[str, Any]:
@@ -187,15 +214,21 @@ def statistics(rows: list[Compared], exact: bool) -> dict[str, Any]:
     valid = [c for c in rows if c.sent_K is not None]
     if not valid:
         return {"ticks": len(rows), "compared": 0}
-    err = np.array([[c.replayed.K_r - c.sent_K[0], c.replayed.K_l - c.sent_K[1]]  # type: ignore[index]
-                    for c in valid])
+    err = np.array(
+        [
+            [c.replayed.K_r - c.sent_K[0], c.replayed.K_l - c.sent_K[1]]  # type: ignore[index]
+            for c in valid
+        ]
+    )
     mode_ok = sum(1 for c in valid if c.sent_mode == c.replayed.brake_mode)
     return {
-        "ticks": len(rows), "compared": len(valid),
+        "ticks": len(rows),
+        "compared": len(valid),
         "agree": sum(1 for c in valid if c.agree),
         "mode_agree": mode_ok,
         "comparison": "bit-identical" if exact else "quantised as sent (5e-5 N m s/rad)",
-        "gain_error_mean": float(err.mean()), "gain_error_rms": float(np.sqrt((err**2).mean())),
+        "gain_error_mean": float(err.mean()),
+        "gain_error_rms": float(np.sqrt((err**2).mean())),
         "gain_error_max_abs": float(np.abs(err).max()),
         "gain_error_p99_abs": float(np.percentile(np.abs(err), 99)),
     }
@@ -203,8 +236,19 @@ def statistics(rows: list[Compared], exact: bool) -> dict[str, Any]:
 
 def divergence(c: Compared, index: int) -> dict[str, Any]:
     o = c.replayed
-    return {"index": index, "t": c.t,
-            "sent": {"mode": c.sent_mode, "K": list(c.sent_K) if c.sent_K else None,
-                     "status_mode": c.status_mode},
-            "replayed": {"mode": o.mode.value, "brake_mode": o.brake_mode, "reason": o.reason,
-                         "K": [o.K_r, o.K_l], "K_as_sent": list(c.replayed_K_sent)}}
+    return {
+        "index": index,
+        "t": c.t,
+        "sent": {
+            "mode": c.sent_mode,
+            "K": list(c.sent_K) if c.sent_K else None,
+            "status_mode": c.status_mode,
+        },
+        "replayed": {
+            "mode": o.mode.value,
+            "brake_mode": o.brake_mode,
+            "reason": o.reason,
+            "K": [o.K_r, o.K_l],
+            "K_as_sent": list(c.replayed_K_sent),
+        },
+    }

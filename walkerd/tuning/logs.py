@@ -57,8 +57,12 @@ class Gap:
     t1: float
 
     def as_dict(self) -> dict[str, Any]:
-        return {"message": self.message, "from_s": self.t0, "to_s": self.t1,
-                "length_s": self.t1 - self.t0}
+        return {
+            "message": self.message,
+            "from_s": self.t0,
+            "to_s": self.t1,
+            "length_s": self.t1 - self.t0,
+        }
 
 
 @dataclass
@@ -70,7 +74,7 @@ class BusLog:
     frames: list[LoggedFrame]
     unknown_ids: Counter[int] = field(default_factory=Counter)
     error_frames: int = 0
-    header: dict[str, Any] | None = None     # tick recordings only
+    header: dict[str, Any] | None = None  # tick recordings only
     ticks: list[RecordedTick] | None = None  # tick recordings only
 
     @property
@@ -79,10 +83,15 @@ class BusLog:
 
     def describe(self) -> dict[str, Any]:
         t0, t1 = self.span
-        return {"path": self.path, "kind": self.kind, "frames": len(self.frames),
-                "from_s": t0, "to_s": t1,
-                "unknown_ids": {f"0x{i:03X}": n for i, n in sorted(self.unknown_ids.items())},
-                "error_frames": self.error_frames}
+        return {
+            "path": self.path,
+            "kind": self.kind,
+            "frames": len(self.frames),
+            "from_s": t0,
+            "to_s": t1,
+            "unknown_ids": {f"0x{i:03X}": n for i, n in sorted(self.unknown_ids.items())},
+            "error_frames": self.error_frames,
+        }
 
 
 def is_recording(path: str | Path) -> bool:
@@ -105,8 +114,10 @@ def read_log(path: str | Path, proto: Protocol | None = None) -> BusLog:
     if is_recording(p):
         return _read_recording(p, known)
     if p.suffix.lower() not in CAN_LOG_SUFFIXES:
-        raise LogError(f"{path}: unknown log format (a walkerd tick recording, or a CAN log "
-                       f"named {', '.join('*' + s for s in CAN_LOG_SUFFIXES)})")
+        raise LogError(
+            f"{path}: unknown log format (a walkerd tick recording, or a CAN log "
+            f"named {', '.join('*' + s for s in CAN_LOG_SUFFIXES)})"
+        )
     log = BusLog(str(path), "can", [])
     try:
         for msg in can.LogReader(p):
@@ -119,12 +130,16 @@ def read_log(path: str | Path, proto: Protocol | None = None) -> BusLog:
             if msg.is_extended_id or fid not in known:
                 log.unknown_ids[fid] += 1
                 continue
-            log.frames.append(LoggedFrame(round(float(msg.timestamp), TIME_DIGITS), fid,
-                                          bytes(msg.data),
-                                          bool(msg.is_extended_id)))
+            log.frames.append(
+                LoggedFrame(
+                    round(float(msg.timestamp), TIME_DIGITS),
+                    fid,
+                    bytes(msg.data),
+                    bool(msg.is_extended_id),
+                )
+            )
     except Exception as exc:  # python-can's readers raise anything on a corrupt file
-        raise LogError(f"{path}: unreadable {p.suffix} log: {type(exc).__name__}: {exc}"
-                       ) from exc
+        raise LogError(f"{path}: unreadable {p.suffix} log: {type(exc).__name__}: {exc}") from exc
     _check(log)
     return log
 
@@ -150,18 +165,19 @@ def _read_recording(p: Path, known: set[int]) -> BusLog:
 
 def _check(log: BusLog) -> None:
     if not log.frames:
-        extra = (f" ({sum(log.unknown_ids.values())} frames of unknown ids)"
-                 if log.unknown_ids else "")
+        extra = (
+            f" ({sum(log.unknown_ids.values())} frames of unknown ids)" if log.unknown_ids else ""
+        )
         raise LogError(f"{log.path}: no frame of the walker protocol in the log{extra}")
     ts = [f.t for f in log.frames]
     back = sum(1 for a, b in pairwise(ts) if b < a - 1e-6)
     if back:
-        raise LogError(f"{log.path}: timestamps go backwards {back} times: not one recording "
-                       "of one bus")
+        raise LogError(
+            f"{log.path}: timestamps go backwards {back} times: not one recording of one bus"
+        )
 
 
-def find_gaps(log: BusLog, proto: Protocol, messages: tuple[str, ...] | None = None
-              ) -> list[Gap]:
+def find_gaps(log: BusLog, proto: Protocol, messages: tuple[str, ...] | None = None) -> list[Gap]:
     """Stretches where a cyclic message (default: every cyclic message seen in the log) had
     no frame for longer than its DBC timeout, between its first and last frame."""
     by_id: dict[int, list[float]] = {}
@@ -174,8 +190,7 @@ def find_gaps(log: BusLog, proto: Protocol, messages: tuple[str, ...] | None = N
         if messages is not None and m.name not in messages:
             continue
         ts = by_id[m.frame_id]
-        gaps.extend(Gap(m.name, a, b) for a, b in pairwise(ts)
-                    if b - a > m.timeout + 1e-9)   # type: ignore[operator]
+        gaps.extend(Gap(m.name, a, b) for a, b in pairwise(ts) if b - a > m.timeout + 1e-9)  # type: ignore[operator]
     return sorted(gaps, key=lambda g: (g.t0, g.message))
 
 
@@ -187,19 +202,32 @@ class LogWriter:
     def __init__(self, path: str | Path, channel: str = "can0") -> None:
         p = Path(path)
         if p.suffix.lower() not in CAN_LOG_SUFFIXES:
-            raise LogError(f"{path}: unknown CAN log suffix (use "
-                           f"{', '.join(CAN_LOG_SUFFIXES)})")
+            raise LogError(f"{path}: unknown CAN log suffix (use {', '.join(CAN_LOG_SUFFIXES)})")
         try:
             self.writer = can.Logger(p)
         except (OSError, ValueError) as exc:
             raise LogError(f"{path}: cannot write: {exc}") from exc
         self.path, self.channel, self.count = str(p), channel, 0
 
-    def write(self, t: float, frame_id: int, data: bytes, is_extended_id: bool = False,
-              is_error_frame: bool = False) -> None:
-        self.writer.on_message_received(can.Message(
-            timestamp=t, arbitration_id=frame_id, data=data, is_extended_id=is_extended_id,
-            is_error_frame=is_error_frame, channel=self.channel, is_rx=True))
+    def write(
+        self,
+        t: float,
+        frame_id: int,
+        data: bytes,
+        is_extended_id: bool = False,
+        is_error_frame: bool = False,
+    ) -> None:
+        self.writer.on_message_received(
+            can.Message(
+                timestamp=t,
+                arbitration_id=frame_id,
+                data=data,
+                is_extended_id=is_extended_id,
+                is_error_frame=is_error_frame,
+                channel=self.channel,
+                is_rx=True,
+            )
+        )
         self.count += 1
 
     def close(self) -> None:

@@ -31,23 +31,37 @@ from typing import Any
 
 import numpy as np
 
-SCALES = {"goal_error_m": 0.10, "heading_error_rad": 0.05, "speed_error_mps": 0.03,
-          "passive_shortfall": 0.05, "torque_roughness_Nmps": 1.0, "time_s": 60.0}
+SCALES = {
+    "goal_error_m": 0.10,
+    "heading_error_rad": 0.05,
+    "speed_error_mps": 0.03,
+    "passive_shortfall": 0.05,
+    "torque_roughness_Nmps": 1.0,
+    "time_s": 60.0,
+}
 """Divisors of the score terms: roughly what counts as bad for each (a 0.10 m goal error,
 0.05 rad, 0.03 m/s, 0.05 of passive index below the floor, 1 N m/s, a minute)."""
 MISS_PENALTY = 10.0
-RANKED = ("goal_error_m", "heading_error_rad", "speed_error_mps", "min_passive_index",
-          "torque_roughness_Nmps", "time_s")
+RANKED = (
+    "goal_error_m",
+    "heading_error_rad",
+    "speed_error_mps",
+    "min_passive_index",
+    "torque_roughness_Nmps",
+    "time_s",
+)
 """Metrics of the Pareto front; all minimised except ``min_passive_index`` (maximised)."""
 
 
-def scenario_metrics(summary: Mapping[str, Any], trace: Mapping[str, np.ndarray],
-                     target_speed: float) -> dict[str, Any]:
+def scenario_metrics(
+    summary: Mapping[str, Any], trace: Mapping[str, np.ndarray], target_speed: float
+) -> dict[str, Any]:
     t = np.asarray(trace["t"], dtype=float)
     t_stop = float(summary["time_s"])
     upto = t <= t_stop + 1e-9
-    tv = float(np.abs(np.diff(trace["tau_r"][upto])).sum()
-               + np.abs(np.diff(trace["tau_l"][upto])).sum())
+    tv = float(
+        np.abs(np.diff(trace["tau_r"][upto])).sum() + np.abs(np.diff(trace["tau_l"][upto])).sum()
+    )
     return {
         "reached": bool(summary["reached"]),
         "goal_error_m": float(summary["goal_error_m"]),
@@ -59,8 +73,7 @@ def scenario_metrics(summary: Mapping[str, Any], trace: Mapping[str, np.ndarray]
     }
 
 
-def aggregate(per_scenario: Sequence[Mapping[str, Any]], p_floor: float = 0.05
-              ) -> dict[str, Any]:
+def aggregate(per_scenario: Sequence[Mapping[str, Any]], p_floor: float = 0.05) -> dict[str, Any]:
     """Worst case over scenarios, and the score (module docstring)."""
     ps = [m["min_passive_index"] for m in per_scenario]
     min_p = min((p for p in ps if p is not None), default=None)
@@ -74,18 +87,24 @@ def aggregate(per_scenario: Sequence[Mapping[str, Any]], p_floor: float = 0.05
         "torque_roughness_Nmps": max(m["torque_roughness_Nmps"] for m in per_scenario),
         "time_s": max(m["time_s"] for m in per_scenario),
     }
-    shortfall = max(0.0, p_floor - (min_p if min_p is not None else -math.inf)) \
-        if min_p is not None else 1.0
-    agg["score"] = (sum(agg[k] / SCALES[k] for k in SCALES if k in agg)
-                    + shortfall / SCALES["passive_shortfall"]
-                    + MISS_PENALTY * (agg["scenarios"] - agg["reached"]))
+    shortfall = (
+        max(0.0, p_floor - (min_p if min_p is not None else -math.inf))
+        if min_p is not None
+        else 1.0
+    )
+    agg["score"] = (
+        sum(agg[k] / SCALES[k] for k in SCALES if k in agg)
+        + shortfall / SCALES["passive_shortfall"]
+        + MISS_PENALTY * (agg["scenarios"] - agg["reached"])
+    )
     return agg
 
 
 def _costs(row: Mapping[str, Any]) -> tuple[float, ...]:
     p = row["min_passive_index"]
-    return tuple(-(p if p is not None else -math.inf) if k == "min_passive_index"
-                 else row[k] for k in RANKED)
+    return tuple(
+        -(p if p is not None else -math.inf) if k == "min_passive_index" else row[k] for k in RANKED
+    )
 
 
 def pareto_front(rows: Sequence[Mapping[str, Any]]) -> list[int]:
@@ -93,8 +112,9 @@ def pareto_front(rows: Sequence[Mapping[str, Any]]) -> list[int]:
     cs = [(r["candidate"], _costs(r)) for r in rows]
     front = []
     for i, a in cs:
-        dominated = any(all(x <= y for x, y in zip(b, a, strict=True)) and b != a
-                        for j, b in cs if j != i)
+        dominated = any(
+            all(x <= y for x, y in zip(b, a, strict=True)) and b != a for j, b in cs if j != i
+        )
         if not dominated:
             front.append(i)
     return front

@@ -14,8 +14,12 @@ from typing import Any
 
 from firmware_protocol import FrameStatus, Protocol, Receiver
 
-E2E_ERRORS = (FrameStatus.CRC_ERROR, FrameStatus.WRONG_LENGTH, FrameStatus.OUT_OF_RANGE,
-              FrameStatus.REPEATED)
+E2E_ERRORS = (
+    FrameStatus.CRC_ERROR,
+    FrameStatus.WRONG_LENGTH,
+    FrameStatus.OUT_OF_RANGE,
+    FrameStatus.REPEATED,
+)
 
 
 @dataclass
@@ -39,11 +43,18 @@ class BusMonitor:
         self.unknown: Counter[int] = Counter()
         self.error_frames = 0
         self.frames = 0
-        self._enums = {(m.name, s.name): s.choices for m in proto.messages for s in m.signals
-                       if s.choices}
+        self._enums = {
+            (m.name, s.name): s.choices for m in proto.messages for s in m.signals if s.choices
+        }
 
-    def feed(self, t: float, frame_id: int, data: bytes, is_extended_id: bool = False,
-             is_error_frame: bool = False) -> None:
+    def feed(
+        self,
+        t: float,
+        frame_id: int,
+        data: bytes,
+        is_extended_id: bool = False,
+        is_error_frame: bool = False,
+    ) -> None:
         self.frames += 1
         if is_error_frame:
             self.error_frames += 1
@@ -61,8 +72,10 @@ class BusMonitor:
         while m.times and m.times[0] < t - self.window:
             m.times.popleft()
         if fr.fresh:
-            m.signals = {k: self._enums.get((fr.name, k), {}).get(v, v)
-                         if isinstance(v, int) else v for k, v in fr.signals.items()}
+            m.signals = {
+                k: self._enums.get((fr.name, k), {}).get(v, v) if isinstance(v, int) else v
+                for k, v in fr.signals.items()
+            }
 
     def rate(self, name: str, now: float) -> float:
         m = self.msgs[name]
@@ -81,12 +94,14 @@ class BusMonitor:
                 continue
             period = mdef.cycle_time
             messages[mdef.name] = {
-                "id": f"0x{mdef.frame_id:03X}", "count": m.count,
+                "id": f"0x{mdef.frame_id:03X}",
+                "count": m.count,
                 "rate_hz": self.rate(mdef.name, now),
                 "nominal_hz": 1.0 / period if period else None,
                 "age_s": now - m.last if m.last is not None else None,
                 "e2e_errors": sum(m.statuses[s.value] for s in E2E_ERRORS),
-                "lost": stats[mdef.name].lost, "statuses": dict(m.statuses),
+                "lost": stats[mdef.name].lost,
+                "statuses": dict(m.statuses),
                 "signals": m.signals,
             }
         nodes = {}
@@ -97,44 +112,73 @@ class BusMonitor:
             age = now - m.last if m.last is not None else None
             nodes[mdef.name.removeprefix("Heartbeat_")] = {
                 "alive": age is not None and age <= (mdef.timeout or 0.3),
-                "state": m.signals.get("state"), "age_s": age}
+                "state": m.signals.get("state"),
+                "age_s": age,
+            }
         cs = self.msgs["ControllerStatus"].signals
-        return {"t": now, "frames": self.frames, "messages": messages, "nodes": nodes,
-                "walkerd": dict(cs) if cs else None,
-                "e2e_errors": sum(v["e2e_errors"] for v in messages.values()),
-                "unknown_ids": {f"0x{i:03X}": n for i, n in sorted(self.unknown.items())},
-                "error_frames": self.error_frames}
+        return {
+            "t": now,
+            "frames": self.frames,
+            "messages": messages,
+            "nodes": nodes,
+            "walkerd": dict(cs) if cs else None,
+            "e2e_errors": sum(v["e2e_errors"] for v in messages.values()),
+            "unknown_ids": {f"0x{i:03X}": n for i, n in sorted(self.unknown.items())},
+            "error_frames": self.error_frames,
+        }
 
 
 def render(snap: dict[str, Any]) -> str:
     """The snapshot as a text screen."""
-    lines = [f"{'message':<20} {'id':>5} {'count':>7} {'rate':>7} {'nominal':>7} "
-             f"{'e2e err':>7} {'lost':>5}  last values"]
+    lines = [
+        f"{'message':<20} {'id':>5} {'count':>7} {'rate':>7} {'nominal':>7} "
+        f"{'e2e err':>7} {'lost':>5}  last values"
+    ]
     for name, m in snap["messages"].items():
-        sig = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
-                        for k, v in m["signals"].items()
-                        if not k.startswith(("fault_", "e2e_")))
+        sig = ", ".join(
+            f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+            for k, v in m["signals"].items()
+            if not k.startswith(("fault_", "e2e_"))
+        )
         nominal = f"{m['nominal_hz']:.0f}" if m["nominal_hz"] else "event"
-        lines.append(f"{name:<20} {m['id']:>5} {m['count']:>7} {m['rate_hz']:>7.1f} "
-                     f"{nominal:>7} {m['e2e_errors']:>7} {m['lost']:>5}  {sig[:70]}")
-    lines.append("nodes: " + "  ".join(
-        f"{n} {'alive' if v['alive'] else 'SILENT'}"
-        + (f" ({v['state']})" if v["state"] else "") for n, v in snap["nodes"].items()))
+        lines.append(
+            f"{name:<20} {m['id']:>5} {m['count']:>7} {m['rate_hz']:>7.1f} "
+            f"{nominal:>7} {m['e2e_errors']:>7} {m['lost']:>5}  {sig[:70]}"
+        )
+    lines.append(
+        "nodes: "
+        + "  ".join(
+            f"{n} {'alive' if v['alive'] else 'SILENT'}"
+            + (f" ({v['state']})" if v["state"] else "")
+            for n, v in snap["nodes"].items()
+        )
+    )
     w = snap["walkerd"]
-    lines.append("walkerd: " + ("no ControllerStatus seen" if not w else
-                                f"mode {w.get('mode')}, reason {w.get('fallback_reason')}, "
-                                f"passive index {w.get('passive_index')}, waypoint "
-                                f"{w.get('waypoint_index')}"))
+    lines.append(
+        "walkerd: "
+        + (
+            "no ControllerStatus seen"
+            if not w
+            else f"mode {w.get('mode')}, reason {w.get('fallback_reason')}, "
+            f"passive index {w.get('passive_index')}, waypoint "
+            f"{w.get('waypoint_index')}"
+        )
+    )
     if snap.get("daemon_status"):
         lines.append(f"walkerd status (socket): {json_short(snap['daemon_status'])}")
-    lines.append(f"frames {snap['frames']}, E2E errors {snap['e2e_errors']}, error frames "
-                 f"{snap['error_frames']}, unknown ids {snap['unknown_ids'] or 'none'}")
+    lines.append(
+        f"frames {snap['frames']}, E2E errors {snap['e2e_errors']}, error frames "
+        f"{snap['error_frames']}, unknown ids {snap['unknown_ids'] or 'none'}"
+    )
     return "\n".join(lines)
 
 
 def json_short(d: Any) -> str:
     if isinstance(d, dict):
-        keep = {k: d[k] for k in ("mode", "reason", "K", "pose", "goal", "ticks", "overruns",
-                                  "error") if k in d}
+        keep = {
+            k: d[k]
+            for k in ("mode", "reason", "K", "pose", "goal", "ticks", "overruns", "error")
+            if k in d
+        }
         return ", ".join(f"{k}={v}" for k, v in keep.items())
     return str(d)

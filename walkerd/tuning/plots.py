@@ -17,6 +17,7 @@ def _plt() -> Any:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     return plt
 
 
@@ -33,8 +34,14 @@ def _save(fig: Any, path: Path) -> Path:
 MODES = ("STARTING", "STANDBY", "GUIDING", "REACHED", "FAULT")
 
 
-def replay_plots(rows: Sequence[Any], xy: np.ndarray, route: Sequence[Sequence[float]],
-                 torques: dict[str, np.ndarray], out: Path, title: str) -> list[Path]:
+def replay_plots(
+    rows: Sequence[Any],
+    xy: np.ndarray,
+    route: Sequence[Sequence[float]],
+    torques: dict[str, np.ndarray],
+    out: Path,
+    title: str,
+) -> list[Path]:
     """``path.png`` (odometry from the logged encoders) and ``timeline.png`` (gains sent
     and replayed, brake torques, walkerd mode)."""
     plt = _plt()
@@ -68,10 +75,22 @@ def replay_plots(rows: Sequence[Any], xy: np.ndarray, route: Sequence[Sequence[f
     a.set_ylabel("brake torque (N m)\n(+ opposes rolling)")
     a = axes[2]
     idx = {m: i for i, m in enumerate(MODES)}
-    a.step(t - t0, [idx.get(c.status_mode, np.nan) if c.status_mode else np.nan
-                    for c in rows], where="post", lw=2.5, alpha=0.5, label="sent")
-    a.step(t - t0, [idx[c.replayed.mode.value] for c in rows], where="post", lw=0.8,
-           ls="--", label="replayed")
+    a.step(
+        t - t0,
+        [idx.get(c.status_mode, np.nan) if c.status_mode else np.nan for c in rows],
+        where="post",
+        lw=2.5,
+        alpha=0.5,
+        label="sent",
+    )
+    a.step(
+        t - t0,
+        [idx[c.replayed.mode.value] for c in rows],
+        where="post",
+        lw=0.8,
+        ls="--",
+        label="replayed",
+    )
     a.set_yticks(range(len(MODES)), MODES)
     a.set_ylabel("walkerd mode")
     a.set_xlabel("t (s, from the first tick)")
@@ -83,8 +102,14 @@ def replay_plots(rows: Sequence[Any], xy: np.ndarray, route: Sequence[Sequence[f
     return files
 
 
-def front_plot(rows: Sequence[dict[str, Any]], out: Path, x: str, y: str,
-               front: Sequence[int], best: int | None) -> Path:
+def front_plot(
+    rows: Sequence[dict[str, Any]],
+    out: Path,
+    x: str,
+    y: str,
+    front: Sequence[int],
+    best: int | None,
+) -> Path:
     """Candidates on two metrics; the Pareto front joined; the best starred."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 5))
@@ -113,7 +138,10 @@ def identify_plot(fits: dict[str, Any], out: Path) -> Path:
         a.plot(yhat, y, ".", ms=4)
         lim = [min(y.min(), yhat.min()), max(y.max(), yhat.max())]
         a.plot(lim, lim, "-", color="0.5", lw=0.8)
-        a.set(xlabel=f"predicted change of mean speed ({unit})",
-              ylabel=f"measured ({unit})", title=f"{key}: {len(y)} spans")
+        a.set(
+            xlabel=f"predicted change of mean speed ({unit})",
+            ylabel=f"measured ({unit})",
+            title=f"{key}: {len(y)} spans",
+        )
         a.grid(True, alpha=0.3)
     return _save(fig, out / "identify.png")

@@ -14,9 +14,16 @@ from typing import IO
 class Progress:
     """``with Progress(total, "label") as bar: ... bar.advance()``."""
 
-    def __init__(self, total: int, label: str = "", *, stream: IO[str] | None = None,
-                 enabled: bool | None = None, width: int = 30,
-                 min_interval: float = 0.1) -> None:
+    def __init__(
+        self,
+        total: int,
+        label: str = "",
+        *,
+        stream: IO[str] | None = None,
+        enabled: bool | None = None,
+        width: int = 30,
+        min_interval: float = 0.1,
+    ) -> None:
         self.total, self.label, self.width = max(int(total), 0), label, width
         self.stream = stream if stream is not None else sys.stderr
         isatty = getattr(self.stream, "isatty", lambda: False)
@@ -41,8 +48,10 @@ class Progress:
         """The bar as text (without the carriage return)."""
         frac = self.done / self.total if self.total else 1.0
         fill = round(frac * self.width)
-        return (f"[{'#' * fill}{'.' * (self.width - fill)}] {self.done}/{self.total} "
-                f"{self.label}  {time.monotonic() - self.t0:.1f} s")
+        return (
+            f"[{'#' * fill}{'.' * (self.width - fill)}] {self.done}/{self.total} "
+            f"{self.label}  {time.monotonic() - self.t0:.1f} s"
+        )
 
     def draw(self, force: bool = False) -> None:
         if not self.enabled:

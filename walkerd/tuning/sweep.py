@@ -17,14 +17,21 @@ from walkerd.sim.scenario import ForceSpec, PlantSpec, Scenario, SensorSpec
 from walkerd.sim.simulator import simulate
 from walkerd.tuning import metrics as mt
 
-PARAMS = {"v_bar": "controller.v_bar", "w_bar": "controller.w_bar",
-          "p_min": "controller.p_min", "p_max": "controller.p_max",
-          "rho_d": "controller.rho_d", "rho_i": "controller.rho_i",
-          "alpha": "controller.alpha", "turning_radius": "path.turning_radius",
-          "Kc": "controller.Kc", "replan_period": "controller.replan_period_s"}
+PARAMS = {
+    "v_bar": "controller.v_bar",
+    "w_bar": "controller.w_bar",
+    "p_min": "controller.p_min",
+    "p_max": "controller.p_max",
+    "rho_d": "controller.rho_d",
+    "rho_i": "controller.rho_i",
+    "alpha": "controller.alpha",
+    "turning_radius": "path.turning_radius",
+    "Kc": "controller.Kc",
+    "replan_period": "controller.replan_period_s",
+}
 """Sweepable parameters and their config keys (``Kc`` sets both wheels)."""
 
-EPILOG = f"""parameters (--param NAME=SPEC, repeatable): {', '.join(PARAMS)}
+EPILOG = f"""parameters (--param NAME=SPEC, repeatable): {", ".join(PARAMS)}
   SPEC is a list V1,V2,... (grid and random: chosen from), LO:HI (random: uniform), or
   LO:HI:N (N evenly spaced values). Parameters not given keep the --config value.
 
@@ -36,7 +43,7 @@ metrics (worst case over the scenarios): goal_error_m, heading_error_rad, speed_
   (mean over scenarios of |mean guided speed - target|), min_passive_index,
   torque_roughness_Nmps (total variation of the brake torques per second), time_s; reached
   (scenarios that met the stop criterion). score = sum of metric / scale (scales:
-  {', '.join(f'{k} {v:g}' for k, v in mt.SCALES.items())}), the passive index counting only
+  {", ".join(f"{k} {v:g}" for k, v in mt.SCALES.items())}), the passive index counting only
   below --p-floor, + {mt.MISS_PENALTY:g} per scenario not reached. Ranked by score; the Pareto
   front is the set no candidate beats on every metric.
 
@@ -50,6 +57,7 @@ def standard_suite(base: Scenario, cfg: WalkerConfig) -> list[Scenario]:
 
     def v(name: str, **kw: Any) -> Scenario:
         return dataclasses.replace(base, name=name, **kw)
+
     return [
         v("force-2N", force=ForceSpec(profile="paper", f_p=2.0)),
         v("force-10N", force=ForceSpec(profile="paper", f_p=10.0)),
@@ -62,8 +70,9 @@ def standard_suite(base: Scenario, cfg: WalkerConfig) -> list[Scenario]:
     ]
 
 
-S_SHAPE = Scenario(start=(0.0, 0.0, math.pi / 2), goal=(6.0, 6.0, math.pi / 2),
-                   name="s-shape", duration_s=150.0)
+S_SHAPE = Scenario(
+    start=(0.0, 0.0, math.pi / 2), goal=(6.0, 6.0, math.pi / 2), name="s-shape", duration_s=150.0
+)
 
 
 def parse_spec(text: str) -> tuple[str, list[float] | tuple[float, float]]:
@@ -71,15 +80,20 @@ def parse_spec(text: str) -> tuple[str, list[float] | tuple[float, float]]:
     name, sep, spec = text.partition("=")
     name = name.strip()
     if not sep or name not in PARAMS:
-        raise ValueError(f"--param {text!r}: expected NAME=SPEC with NAME one of "
-                         f"{', '.join(PARAMS)}")
+        raise ValueError(
+            f"--param {text!r}: expected NAME=SPEC with NAME one of {', '.join(PARAMS)}"
+        )
     try:
         if ":" in spec:
             parts = [float(p) for p in spec.split(":")]
             if len(parts) == 2 and parts[0] < parts[1]:
                 return name, (parts[0], parts[1])
-            if len(parts) == 3 and parts[0] <= parts[1] and parts[2] >= 1 \
-                    and parts[2] == int(parts[2]):
+            if (
+                len(parts) == 3
+                and parts[0] <= parts[1]
+                and parts[2] >= 1
+                and parts[2] == int(parts[2])
+            ):
                 return name, [float(x) for x in np.linspace(parts[0], parts[1], int(parts[2]))]
             raise ValueError
         values = [float(p) for p in spec.split(",") if p.strip()]
@@ -87,19 +101,24 @@ def parse_spec(text: str) -> tuple[str, list[float] | tuple[float, float]]:
             raise ValueError
         return name, values
     except ValueError:
-        raise ValueError(f"--param {text!r}: SPEC must be V1,V2,... or LO:HI (LO < HI) or "
-                         "LO:HI:N") from None
+        raise ValueError(
+            f"--param {text!r}: SPEC must be V1,V2,... or LO:HI (LO < HI) or LO:HI:N"
+        ) from None
 
 
 def candidates(specs: dict[str, Any], random_n: int | None, seed: int) -> list[dict[str, float]]:
     if random_n is None:
         ranges = [k for k, s in specs.items() if isinstance(s, tuple)]
         if ranges:
-            raise ValueError(f"a grid needs value lists, not ranges ({', '.join(ranges)}): "
-                             "use LO:HI:N, or --random N")
+            raise ValueError(
+                f"a grid needs value lists, not ranges ({', '.join(ranges)}): "
+                "use LO:HI:N, or --random N"
+            )
         names = list(specs)
-        return [dict(zip(names, combo, strict=True))
-                for combo in itertools.product(*(specs[n] for n in names))]
+        return [
+            dict(zip(names, combo, strict=True))
+            for combo in itertools.product(*(specs[n] for n in names))
+        ]
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(random_n):
