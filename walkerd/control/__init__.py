@@ -7,5 +7,12 @@ Modules, in the order of the paper:
 - :mod:`~walkerd.control.dubins`: shortest Dubins path and its waypoints.
 - :mod:`~walkerd.control.trajectory`: polynomial flat outputs (14)-(15), the t_f search (16),
   the time transform (17)-(20).
-- :mod:`~walkerd.control.algorithm1`: Algorithm 1 and the guidance step.
+- :mod:`~walkerd.control.algorithm1`: Algorithm 1, vectorised over the scaling candidates.
+- :mod:`~walkerd.control.guidance`: waypoint switching, the stop criterion, holding a plan.
+- :mod:`~walkerd.control.odometry`, :mod:`~walkerd.control.estimator`: dead reckoning from the
+  accumulated wheel angles, and speeds timed by the encoder node's own counter.
+- :mod:`~walkerd.control.reference`: a plain scalar transcription of the paper (tests, bench).
+
+It imports numpy and the standard library only (and :mod:`walkerd.errors`, which imports
+nothing); the adapters from the configuration are :mod:`walkerd.daemon.env`'s.
 """

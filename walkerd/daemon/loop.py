@@ -32,7 +32,7 @@ from walkerd.daemon.tick import (
     in_workspace,
     step,
 )
-from walkerd.io.bus import CanPort
+from walkerd.io.bus import Port
 from walkerd.io.clock import Clock
 from walkerd.io.control_socket import ControlServer, Request
 from walkerd.io.frames import decode_raw, frame_counts
@@ -54,7 +54,7 @@ class Loop:
     def __init__(
         self,
         cfg: WalkerConfig,
-        port: CanPort,
+        port: Port,
         clock: Clock,
         proto: Protocol,
         *,

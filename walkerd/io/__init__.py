@@ -1,2 +1,5 @@
-"""The only code that touches the world: the CAN adapter, clocks, sd_notify, the control
-socket and the tick recorder."""
+"""The only code that touches the world: the CAN port (:mod:`.bus`, with its ``Port``
+protocol) and raw-frame decoding (:mod:`.frames`), clocks (:mod:`.clock`), sd_notify
+(:mod:`.sdnotify`), the control socket (:mod:`.control_socket`), the tick recorder
+(:mod:`.recorder`, plain records), log set-up (:mod:`.logsetup`) and atomic file output
+(:mod:`.atomic`)."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Protocol
 
 import can
 
@@ -34,6 +35,19 @@ class RxFrame:
     is_extended_id: bool = False
     is_error_frame: bool = False
     is_remote_frame: bool = False
+
+
+class Port(Protocol):
+    """What the loop and the emulator need of a CAN port (:class:`CanPort` is the real one;
+    :class:`walkerd.rig.capture.TapPort` wraps one). ``drain`` never blocks; ``send`` reports a
+    refused frame as ``False`` (counted in ``send_errors``, why in ``last_error``)."""
+
+    send_errors: int
+    last_error: str | None
+
+    def drain(self, limit: int = 10_000) -> list[RxFrame]: ...
+    def send(self, frame_id: int, data: bytes, timeout: float = 0.0) -> bool: ...
+    def close(self) -> None: ...
 
 
 def open_bus(

@@ -53,7 +53,7 @@ import numpy as np
 from firmware_protocol import FrameStatus, Receiver, load
 from walkerd.config import WalkerConfig
 from walkerd.control.guidance import goal_reached
-from walkerd.io.bus import CanPort
+from walkerd.io.bus import Port
 from walkerd.rig.faults import Transmitter, node_messages
 from walkerd.sim.plant import Plant, PlantState
 from walkerd.sim.scenario import Scenario
@@ -125,7 +125,7 @@ class PlantEmulator:
 
     def __init__(
         self,
-        port: CanPort,
+        port: Port,
         scenario: Scenario,
         cfg: WalkerConfig,
         *,
