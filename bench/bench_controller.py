@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from provenance import provenance  # bench/provenance.py, beside this script
 
 from walkerd.config import load_config
 from walkerd.control.algorithm1 import algorithm1
@@ -83,6 +84,7 @@ def main() -> None:
     ap.add_argument("--sims", type=int, default=3, help="S-shape simulations to time")
     ap.add_argument("--out", type=Path, default=ROOT / "bench/results/controller.json")
     args = ap.parse_args()
+    prov = provenance()
 
     cfg = load_config(ROOT / "config/walkerd.yaml")
     cases = recorded_replans(cfg)
@@ -118,6 +120,7 @@ def main() -> None:
     result = {
         "machine": platform.platform(),
         "python": platform.python_version(),
+        "provenance": prov,
         "replans_recorded": len(cases),
         "replan": rows,
         "simulation": {

@@ -34,6 +34,7 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
+from provenance import provenance  # bench/provenance.py, beside this script
 
 from firmware_protocol import load
 from walkerd.config import load_config
@@ -195,6 +196,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60.0, help="length of each phase, s")
     ap.add_argument("--out", type=Path, default=ROOT / "bench/results/daemon.json")
     args = ap.parse_args()
+    prov = provenance()  # before the timed phases
     silence(logging.CRITICAL)
     sys.setswitchinterval(0.0005)
     base = load_config(ROOT / "config/walkerd.yaml")
@@ -215,6 +217,7 @@ def main() -> None:
     result = {
         "machine": platform.platform(),
         "python": platform.python_version(),
+        "provenance": prov,
         "period_s": PERIOD,
         "seconds": args.seconds,
         "bare_loop": floor,

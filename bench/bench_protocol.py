@@ -17,6 +17,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from provenance import provenance  # bench/provenance.py, beside this script
+
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
@@ -99,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch", type=int, default=100)
     parser.add_argument("--out", type=Path, default=REPO / "bench" / "results" / "protocol.json")
     args = parser.parse_args(argv)
+    prov = provenance()
     rows = bench(args.repeats, args.batch)
     width = max(len(str(r["case"])) for r in rows)
     print(f"{'message':<16} {'case':<{width}} {'median µs':>10} {'p99 µs':>8} {'cpu µs':>8}")
@@ -115,7 +118,9 @@ def main(argv: list[str] | None = None) -> int:
         "repeats": args.repeats,
         "batch": args.batch,
     }
-    args.out.write_text(json.dumps({"meta": meta, "results": rows}, indent=2) + "\n")
+    args.out.write_text(
+        json.dumps({"meta": meta, "provenance": prov, "results": rows}, indent=2) + "\n"
+    )
     print(f"wrote {args.out.relative_to(REPO) if args.out.is_relative_to(REPO) else args.out}")
     return 0
 

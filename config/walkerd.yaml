@@ -34,7 +34,7 @@ controller:            # Algorithm 1 and the planner (Section IV)
   quadrature_nodes: 16 # Gauss-Legendre nodes for the integral of (16)
 
 path:                  # Dubins waypoints and the stop criterion
-  # turning_radius: the Dubins radius, m. The paper gives none. Bounds (NOTES.md):
+  # turning_radius: the Dubins radius, m. The paper gives none. Bounds (docs/paper-notes.md):
   # above I / (m b) = 0.68 m (m b - I |k| > 0) and at least v_bar / w_bar = 1.5 m. At the
   # 1.5 m bound the S-shape arrives at its first waypoint turning too hard and too slow;
   # 2.0 m leaves |w| = v / R = 0.135 rad/s at 0.27 m/s, a third below w_bar, and gives the

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import cantools
 from cantools.database.can import Database
@@ -28,6 +28,9 @@ from cantools.database.can import Message as CantoolsMessage
 from cantools.database.can import Signal as CantoolsSignal
 
 from .e2e import MAX_COUNTER, p11_crc
+
+if TYPE_CHECKING:  # not exported by cantools: for the type checker only
+    from cantools.database.can.formats.dbc.dbc_specifics import DbcSpecifics
 
 DBC_PATH = Path(__file__).with_name("walker.dbc")
 """The single source of truth of the walker CAN protocol."""
@@ -128,7 +131,8 @@ class MessageDef:
 def _attr(obj: Any, name: str, db: Database) -> Any:
     """Value of a DBC attribute (ENUM values as their names), or its default."""
     attrs = obj.dbc.attributes if obj.dbc is not None else {}
-    definition = db.dbc.attribute_definitions.get(name)
+    # A database read from a DBC file always has its DBC specifics (cantools types them optional).
+    definition = cast("DbcSpecifics", db.dbc).attribute_definitions.get(name)
     if name in attrs:
         value = attrs[name].value
     elif definition is not None and definition.default_value is not None:
@@ -230,7 +234,8 @@ class Protocol:
 
     def __init__(self, path: Path | str = DBC_PATH) -> None:
         self.path = Path(path)
-        self.database: Database = cantools.database.load_file(str(self.path), strict=True)
+        # A .dbc file loads as a CAN database (load_file also reads diagnostics databases).
+        self.database = cast(Database, cantools.database.load_file(str(self.path), strict=True))
         db = self.database
         self.messages: tuple[MessageDef, ...] = tuple(
             sorted((_message_def(m, db) for m in db.messages), key=lambda m: m.frame_id)
@@ -285,7 +290,9 @@ def _enum(protocol: Protocol, message: str, signal: str) -> type[enum.IntEnum]:
     if not choices:
         raise KeyError(f"{message}.{signal} has no VAL_ table")
     name = f"{message}_{signal}"
-    return enum.IntEnum(name, {v: k for k, v in choices.items()}, module=__name__)
+    # The functional API makes a class; mypy reads a call with a non-literal name as IntEnum(value).
+    members = {v: k for k, v in choices.items()}
+    return cast(type[enum.IntEnum], enum.IntEnum(name, members, module=__name__))
 
 
 @cache

@@ -79,7 +79,8 @@ class _State:
     def __init__(self, message: MessageDef) -> None:
         self.message = message
         self.codec = MessageCodec(message)
-        self.seed = data_id_seed(message.e2e_data_id) if message.protected else None
+        data_id = message.e2e_data_id  # not None exactly when the message is protected
+        self.seed = data_id_seed(data_id) if data_id is not None else None
         self.counts = dict.fromkeys(FrameStatus, 0)
         self.last_counter: int | None = None
         self.last_fresh: float | None = None
@@ -169,7 +170,7 @@ class Receiver:
         return tuple(
             s.message.name
             for s in self._watched
-            if s.last_fresh is None or now - s.last_fresh > s.message.timeout  # type: ignore[operator]
+            if s.last_fresh is None or now - s.last_fresh > s.message.timeout  # type: ignore[operator]  # cyclic: has a timeout
         )
 
     def reset(self, name: str | None = None) -> None:

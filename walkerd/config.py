@@ -17,13 +17,16 @@ import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, Literal, TypeVar, cast
 
 import yaml
 
 from walkerd.errors import WalkerdError
 
-T = TypeVar("T")
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+T = TypeVar("T", bound="DataclassInstance")
 
 
 class ConfigError(WalkerdError, ValueError):
@@ -83,7 +86,8 @@ def _convert(value: Any, tp: Any, key: str, source: str, meta: Mapping[str, Any]
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, Mapping):
             raise ConfigError(source, key, f"must be a mapping, got {type(value).__name__}")
-        return build(tp, value, source, prefix=key)
+        # ``tp`` is an annotation, so a dataclass here is the class, not an instance of it.
+        return build(cast("type[DataclassInstance]", tp), value, source, prefix=key)
     if origin is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, list | tuple):
@@ -131,13 +135,13 @@ def _convert(value: Any, tp: Any, key: str, source: str, meta: Mapping[str, Any]
 def build(cls: type[T], data: Mapping[str, Any], source: str, prefix: str = "") -> T:
     """Build the frozen dataclass ``cls`` from ``data``; raise :class:`ConfigError`."""
     hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    names = {f.name for f in dataclasses.fields(cls)}
     for k in data:
         if k not in names:
             where = f"{prefix}.{k}" if prefix else str(k)
             raise ConfigError(source, where, f"unknown key (known: {', '.join(sorted(names))})")
     kwargs = {}
-    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+    for f in dataclasses.fields(cls):
         if f.name in data:
             key = f"{prefix}.{f.name}" if prefix else f.name
             kwargs[f.name] = _convert(data[f.name], hints[f.name], key, source, f.metadata)
@@ -308,7 +312,7 @@ class WalkerConfig:
 
 
 def validate(cfg: WalkerConfig, source: str) -> WalkerConfig:
-    """Cross-field checks (NOTES.md: the turning-radius bounds)."""
+    """Cross-field checks (docs/paper-notes.md: the turning-radius bounds)."""
     c, rb, p, br = cfg.controller, cfg.robot, cfg.path, cfg.brake
     _cross(
         source,

@@ -61,8 +61,9 @@ def test_half_turn_is_a_half_circle() -> None:
 
 
 def test_s_shape_is_rsl_with_two_waypoints() -> None:
-    """NOTES.md: from (0, 0, pi/2) to (6, 6, pi/2) with a radius under 3 m the word is RSL,
-    whose two arc/straight junctions are the paper's two waypoints."""
+    """docs/paper-notes.md, the RSL word for the S-shape: from (0, 0, pi/2) to (6, 6, pi/2)
+    with a radius under 3 m the word is RSL, whose two arc/straight junctions are the paper's
+    two waypoints."""
     start, goal = (0.0, 0.0, math.pi / 2), (6.0, 6.0, math.pi / 2)
     for radius in (1.5, 2.0, 2.5):
         p = shortest_path(start, goal, radius)

@@ -1,5 +1,5 @@
 """Eqs. (8)-(13) and (21): the flatness maps against the model and against finite differences,
-and the forward-integration identity (NOTES.md: integrating eq. (9) with the planned K(t)
+and the forward-integration identity (docs/paper-notes.md: integrating eq. (9) with the planned K(t)
 lands on the planned end pose)."""
 
 from __future__ import annotations

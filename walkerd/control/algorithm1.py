@@ -3,9 +3,9 @@
 :class:`Planner` holds everything that is fixed by the configuration (built once); the hot
 path is :func:`algorithm1`, which fits the constant-speed trajectory to the target (14)-(16),
 evaluates the scaling candidates ``s = rho^n`` of (17)-(20) in one array pass, and picks
-the same ``n`` as the paper's loops would (with ``|w|``, NOTES.md item 5). Algorithm 1's
+the same ``n`` as the paper's loops would (with ``|w|``, docs/paper-notes.md item 5). Algorithm 1's
 tests on ``p``, ``v`` and ``|w|`` are taken over a look-ahead window of ``window_s`` seconds
-(NOTES.md: "window of Algorithm 1's tests"): ``p`` its minimum, ``v`` and ``|w|`` their
+(docs/paper-notes.md: "window of Algorithm 1's tests"): ``p`` its minimum, ``v`` and ``|w|`` their
 maxima over the samples of the window that lie within the plan.
 
 Deviation from the paper, on purpose: the slow-down loop also stops at ``n_max`` when
@@ -277,7 +277,7 @@ def algorithm1(state: State, F: float, target: Pose, pl: Planner) -> Decision:
         if direction is Direction.KEEP
         else float((pl.s_decrease if direction is Direction.DECREASE else pl.s_increase)[i])
     )
-    return _decide(chosen, i, traj, s, direction, n, F, pl)  # type: ignore[arg-type]
+    return _decide(chosen, i, traj, s, direction, n, F, pl)  # type: ignore[arg-type]  # select() picks only a branch with stats
 
 
 def _decide(

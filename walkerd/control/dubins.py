@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 
@@ -162,9 +162,9 @@ def all_paths(start: Pose, goal: Pose, radius: float) -> list[DubinsPath]:
         if params is not None:
             out.append(
                 DubinsPath(
-                    start=tuple(start),
-                    word=word,  # type: ignore[arg-type]
-                    lengths=tuple(radius * x for x in params),  # type: ignore
+                    start=cast(Pose, tuple(start)),
+                    word=word,
+                    lengths=(radius * params[0], radius * params[1], radius * params[2]),
                     radius=radius,
                 )
             )

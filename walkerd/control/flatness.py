@@ -8,7 +8,7 @@ in one pass.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import numpy as np
 
@@ -42,7 +42,7 @@ def speeds(
     dd2: np.ndarray,
     ddd2: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Eq. (11) with NOTES.md item 2, without the heading: ``(v, w, v_dot, w_dot)``.
+    """Eq. (11) with docs/paper-notes.md item 2, without the heading: ``(v, w, v_dot, w_dot)``.
 
     ``d1, dd1, ddd1`` are the first, second and third derivatives of y1 = x (m/s, m/s^2,
     m/s^3), likewise ``d2..`` for y2 = y. ``sin(theta) = y2' / v`` and ``cos(theta) = y1' / v``
@@ -73,7 +73,7 @@ def contact_forces(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eq. (9) solved for the braking forces: ``T_r, T_l`` (N) that give ``v_dot, w_dot``.
 
-    ``m v' = F - T_r - T_l`` and ``I w' = b (T_l - T_r)`` (NOTES.md item 3).
+    ``m v' = F - T_r - T_l`` and ``I w' = b (T_l - T_r)`` (docs/paper-notes.md item 3).
     """
     common = F - p.m * v_dot
     diff = p.I * w_dot / p.b
@@ -94,7 +94,7 @@ def gains(
 
 def passive_index(T_r: np.ndarray, T_l: np.ndarray, F: float | np.ndarray) -> np.ndarray:
     """Eq. (21): ``p = min(K_r th_r', K_l th_l') / (F r) = min(T_r, T_l) / F``."""
-    return np.minimum(T_r, T_l) / F
+    return cast(np.ndarray, np.minimum(T_r, T_l) / F)
 
 
 def evaluate(

@@ -21,7 +21,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, replace
-from typing import Protocol
+from typing import Protocol, cast
 
 from walkerd.control.algorithm1 import (
     Decision,
@@ -70,7 +70,8 @@ class GuidanceState:
 
     @classmethod
     def with_route(cls, route: tuple[Pose, ...]) -> GuidanceState:
-        return cls(route=tuple(tuple(map(float, p)) for p in route))  # type: ignore[misc]
+        # Waypoints are poses (three numbers); the cast tells mypy so and checks nothing.
+        return cls(route=cast(tuple[Pose, ...], tuple(tuple(map(float, p)) for p in route)))
 
     @property
     def target(self) -> Pose | None:

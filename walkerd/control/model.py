@@ -6,14 +6,14 @@ wheel side) and the user's push force ``F`` (N, along the heading).
 
 With the braking force at each wheel's contact ``T_r = K_r th_r' / r``, ``T_l = K_l th_l' / r``
 (N, positive when it opposes forward motion), eq. (9) reads ``m v' = F - T_r - T_l`` and
-``I w' = b (T_l - T_r)`` (NOTES.md item 3; eq. (10) with item 1's erratum ``I r^2``).
+``I w' = b (T_l - T_r)`` (docs/paper-notes.md item 3; eq. (10) with item 1's erratum ``I r^2``).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, overload
 
 import numpy as np
 
@@ -41,6 +41,12 @@ class State(NamedTuple):
         return bool(np.all(np.isfinite(self)))
 
 
+@overload
+def wheel_speeds(v: float, w: float, p: WalkerParams) -> tuple[float, float]: ...
+@overload
+def wheel_speeds(
+    v: np.ndarray | float, w: np.ndarray | float, p: WalkerParams
+) -> tuple[np.ndarray | float, np.ndarray | float]: ...
 def wheel_speeds(
     v: np.ndarray | float, w: np.ndarray | float, p: WalkerParams
 ) -> tuple[np.ndarray | float, np.ndarray | float]:

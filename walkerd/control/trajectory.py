@@ -12,6 +12,7 @@ scales the trajectory's speed by ``s``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -117,7 +118,7 @@ class FlatTrajectory:
 
     def position(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(y1, y2)`` at times ``t`` (s)."""
-        return tuple(np.polynomial.polynomial.polyval(t, c) for c in self.coeffs)  # type: ignore
+        return tuple(np.polynomial.polynomial.polyval(t, c) for c in self.coeffs)
 
 
 @dataclass(frozen=True)
@@ -167,7 +168,7 @@ def cost_tf(quartic: np.ndarray, tfs: np.ndarray, rule: TfRule, v0: float) -> np
     q = quartic
     sq = q[0] + tf * (q[1] + tf * (q[2] + tf * (q[3] + tf * q[4])))
     speed = np.sqrt(np.maximum(sq, 0.0)) / tf
-    return ((speed - v0) ** 2) @ rule.weights
+    return cast(np.ndarray, ((speed - v0) ** 2) @ rule.weights)
 
 
 def optimal_tf(bc: Boundary, v0: float, grid: int, rule: TfRule, passes: int = 3) -> float:
@@ -220,9 +221,13 @@ def time_transform(
     return u, u1, u2, u3
 
 
+Derivatives = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""``(y1', y1'', y1^(3), y2', y2'', y2^(3))``, the arguments of the flatness maps."""
+
+
 def scale_derivatives(
     d: tuple[np.ndarray, ...], u1: np.ndarray, u2: np.ndarray, u3: np.ndarray
-) -> tuple[np.ndarray, ...]:
+) -> Derivatives:
     """Eq. (20): derivatives of ``y_j(u(t))`` from those of ``y_j`` at ``u`` and of ``u``."""
     a1, a2, a3, b1, b2, b3 = d
     u1sq = u1 * u1

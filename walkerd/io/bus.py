@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import can
 
@@ -71,7 +71,7 @@ def open_bus(
         filters = [
             {"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(set(receive_ids))
         ]
-    kwargs: dict[str, object] = {
+    kwargs: dict[str, Any] = {
         "ignore_config": True,
         "receive_own_messages": receive_own_messages,
     }

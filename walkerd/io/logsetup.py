@@ -7,14 +7,14 @@ from __future__ import annotations
 
 import logging
 import sys
-from typing import IO, Literal
+from typing import Literal, TextIO
 
 import structlog
 
 
 def configure(
     fmt: Literal["json", "console"] = "json",
-    stream: IO[str] | None = None,
+    stream: TextIO | None = None,
     level: int = logging.INFO,
 ) -> None:
     """Route walkerd's structured events to ``stream`` (stdout) as JSON or console text."""
