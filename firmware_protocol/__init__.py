@@ -11,6 +11,10 @@ Bytes in, typed messages out, and back; knows nothing of python-can::
     rx = Receiver(proto, node="PC")
     frame = rx.decode(frame_id, data, timestamp=t)
     if frame.fresh: ...                  # OK or SKIPPED: frame.signals in SI units
+
+The DBC's value tables are enums of :mod:`firmware_protocol.values` (generated from it):
+``BrakeMode.GUIDE == "GUIDE"`` is what the codec encodes, ``BrakeMode.GUIDE.raw`` (1) what
+the receiver decodes.
 """
 
 from __future__ import annotations
@@ -21,6 +25,16 @@ from .codec import EncodeError, MessageCodec, Value
 from .database import DBC_PATH, MessageDef, Protocol, ProtocolError, SignalDef, load
 from .receiver import Frame, FrameStatus, MessageStats, Receiver
 from .sender import E2ESender, OutFrame
+from .values import (
+    BrakeFallbackReason,
+    BrakeMode,
+    ControllerMode,
+    FallbackReason,
+    Node,
+    NodeCommandCode,
+    NodeState,
+    ValueTable,
+)
 
 
 def encode(name: str, signals: Mapping[str, Value | str], counter: int | None = None) -> bytes:
@@ -33,19 +47,27 @@ def encode(name: str, signals: Mapping[str, Value | str], counter: int | None = 
 
 __all__ = [
     "DBC_PATH",
+    "BrakeFallbackReason",
+    "BrakeMode",
+    "ControllerMode",
     "E2ESender",
     "EncodeError",
+    "FallbackReason",
     "Frame",
     "FrameStatus",
     "MessageCodec",
     "MessageDef",
     "MessageStats",
+    "Node",
+    "NodeCommandCode",
+    "NodeState",
     "OutFrame",
     "Protocol",
     "ProtocolError",
     "Receiver",
     "SignalDef",
     "Value",
+    "ValueTable",
     "encode",
     "load",
 ]

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_protocol import Protocol
+from firmware_protocol import FallbackReason, Protocol
 from walkerd.config import RobotConfig, WalkerConfig
 from walkerd.control.algorithm1 import Planner
 from walkerd.control.estimator import Encoders
@@ -21,10 +21,10 @@ from walkerd.control.model import WalkerParams
 from walkerd.control.trajectory import TfRule
 
 # Inputs watched for freshness, and the reason each gives when stale.
-INPUTS: dict[str, str] = {
-    "EncoderData": "ENCODER_TIMEOUT",
-    "HandleForce": "FORCE_TIMEOUT",
-    "BrakeStatus": "BRAKE_STATUS_TIMEOUT",
+INPUTS: dict[str, FallbackReason] = {
+    "EncoderData": FallbackReason.ENCODER_TIMEOUT,
+    "HandleForce": FallbackReason.FORCE_TIMEOUT,
+    "BrakeStatus": FallbackReason.BRAKE_STATUS_TIMEOUT,
 }
 
 GuideFn = Callable[..., tuple[GuidanceState, GuidanceCommand]]

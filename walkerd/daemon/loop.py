@@ -17,7 +17,16 @@ from typing import Any
 
 import structlog
 
-from firmware_protocol import E2ESender, FrameStatus, Protocol, Receiver
+from firmware_protocol import (
+    BrakeMode,
+    E2ESender,
+    FallbackReason,
+    FrameStatus,
+    Node,
+    NodeState,
+    Protocol,
+    Receiver,
+)
 from walkerd.config import WalkerConfig
 from walkerd.daemon.env import Env
 from walkerd.daemon.recording import command_record, output_record
@@ -25,6 +34,7 @@ from walkerd.daemon.stats import LoopStats, RateLimit
 from walkerd.daemon.tick import (
     TIME_EPS,
     Command,
+    CommandKind,
     DaemonState,
     Mode,
     TickInput,
@@ -34,7 +44,7 @@ from walkerd.daemon.tick import (
 )
 from walkerd.io.bus import Port
 from walkerd.io.clock import Clock
-from walkerd.io.control_socket import ControlServer, Request
+from walkerd.io.control_socket import ControlServer, Request, Verb
 from walkerd.io.frames import decode_raw, frame_counts
 from walkerd.io.recorder import Recorder
 from walkerd.io.sdnotify import Notifier
@@ -42,6 +52,8 @@ from walkerd.io.sdnotify import Notifier
 log = structlog.get_logger("walkerd")
 
 WARN_EVERY_S = 5.0  # rate limit of repeated warnings (overruns, bus errors)
+COMMANDS = {Verb.RESET: CommandKind.RESET, Verb.CLEAR: CommandKind.CLEAR_GOAL}
+"""The control socket's requests that are tick commands (besides ``goal``)."""
 
 
 class Loop:
@@ -66,7 +78,7 @@ class Loop:
     ) -> None:
         self.cfg, self.port, self.clock, self.proto = cfg, port, clock, proto
         self.env = env or Env.build(cfg, proto)
-        self.rx = Receiver(proto, node="PC")
+        self.rx = Receiver(proto, node=Node.PC)
         self.tx = E2ESender(proto)
         self.notifier = notifier or Notifier({})
         self.control = control
@@ -159,10 +171,10 @@ class Loop:
         out = TickOutput(
             now,
             self.state.mode,
-            "CONTROLLER_EXCEPTION",
+            FallbackReason.CONTROLLER_EXCEPTION,
             kc[0],
             kc[1],
-            "DAMP",
+            BrakeMode.DAMP,
             math.nan,
             self.state.guidance.index,
             False,
@@ -228,8 +240,10 @@ class Loop:
             self.published["ControllerStatus"] += 1
         if now >= self._next_heartbeat - TIME_EPS:
             self._next_heartbeat = self._next(self._next_heartbeat, now, d.heartbeat_period_s)
-            state = "PRE_OPERATIONAL" if out.mode is Mode.STARTING else "OPERATIONAL"
-            frame = self.tx.encode("Heartbeat_PC", {"node_id": 1, "state": state})
+            state = (
+                NodeState.PRE_OPERATIONAL if out.mode is Mode.STARTING else NodeState.OPERATIONAL
+            )
+            frame = self.tx.encode("Heartbeat_PC", {"node_id": Node.PC, "state": state})
             self.port.send(frame.arbitration_id, frame.data)
             self.published["Heartbeat_PC"] += 1
 
@@ -259,19 +273,19 @@ class Loop:
                 log.info(name, t=out.t, **fields)
 
     def _handle(self, req: Request) -> dict[str, Any]:
-        if req.verb == "goal":
+        if req.verb == Verb.GOAL:
             if not in_workspace(req.pose, self.cfg):
                 return {
                     "ok": False,
                     "error": "goal outside the workspace (|x|, |y| <= "
                     f"{self.cfg.path.workspace_m} m)",
                 }
-            self._commands.append(Command("goal", req.pose))
-        elif req.verb in ("reset", "clear"):
-            self._commands.append(Command("reset" if req.verb == "reset" else "clear_goal"))
-        elif req.verb == "status":
+            self._commands.append(Command(CommandKind.GOAL, req.pose))
+        elif req.verb in COMMANDS:
+            self._commands.append(Command(COMMANDS[req.verb]))
+        elif req.verb == Verb.STATUS:
             return {"ok": True, **self.status()}
-        elif req.verb == "config":
+        elif req.verb == Verb.CONFIG:
             return {"ok": True, "config": dataclasses.asdict(self.cfg)}
         return {"ok": True}
 
@@ -387,7 +401,7 @@ class Loop:
             frame = self.tx.encode(
                 "BrakeCommand",
                 {
-                    "mode": "DAMP",
+                    "mode": BrakeMode.DAMP,
                     "K_r": kc[0],
                     "K_l": kc[1],
                     "torque_limit": self.cfg.brake.torque_max_Nm,

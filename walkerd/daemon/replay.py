@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from firmware_protocol import Receiver, load
+from firmware_protocol import Node, Receiver, load
 from walkerd.config import WalkerConfig, build, validate
 from walkerd.control.guidance import GuidanceState
 from walkerd.daemon.env import Env
@@ -42,7 +42,7 @@ def replay(path: str | Path) -> Iterator[tuple[RecordedTick, TickOutput]]:
         raise RecordingError(f"{path}: header has no {exc}") from exc
     proto = load()
     env = Env.build(cfg, proto)
-    rx = Receiver(proto, node="PC")
+    rx = Receiver(proto, node=Node.PC)
     route = tuple(tuple(w) for w in header.get("route") or ())
     goal = tuple(header["goal"]) if header.get("goal") else None
     state = (

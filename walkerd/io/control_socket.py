@@ -16,6 +16,7 @@ silent too long.
 from __future__ import annotations
 
 import contextlib
+import enum
 import json
 import math
 import os
@@ -34,11 +35,21 @@ class ControlError(WalkerdError, RuntimeError):
     """The control socket cannot be opened or reached (one line, for the command line)."""
 
 
+class Verb(enum.StrEnum):
+    """The requests the socket takes (the first word of a request line)."""
+
+    GOAL = "goal"
+    CLEAR = "clear"
+    RESET = "reset"
+    STATUS = "status"
+    CONFIG = "config"
+
+
 @dataclass(frozen=True)
 class Request:
-    """A parsed request: ``verb`` and, for ``goal``, the pose."""
+    """A parsed request: ``verb`` and, for ``goal``, the pose (m, m, rad)."""
 
-    verb: str
+    verb: Verb
     pose: tuple[float, float, float] | None = None
 
 
@@ -48,7 +59,7 @@ def parse(line: str) -> Request | str:
     if not words:
         return "empty request"
     verb, args = words[0].lower(), words[1:]
-    if verb == "goal":
+    if verb == Verb.GOAL:
         if len(args) != 3:
             return "goal takes X Y THETA (m, m, rad)"
         try:
@@ -57,9 +68,9 @@ def parse(line: str) -> Request | str:
             return f"goal: not numbers: {' '.join(args)}"
         if not all(math.isfinite(v) for v in pose):
             return "goal: values must be finite"
-        return Request("goal", pose)  # type: ignore[arg-type]
-    if verb in ("status", "reset", "clear", "config") and not args:
-        return Request(verb)
+        return Request(Verb.GOAL, pose)  # type: ignore[arg-type]
+    if verb in (Verb.STATUS, Verb.RESET, Verb.CLEAR, Verb.CONFIG) and not args:
+        return Request(Verb(verb))
     return f"unknown request {line.strip()!r} (goal X Y THETA | clear | reset | status | config)"
 
 

@@ -50,11 +50,19 @@ from dataclasses import replace
 
 import numpy as np
 
-from firmware_protocol import FrameStatus, Receiver, load
+from firmware_protocol import (
+    BrakeFallbackReason,
+    BrakeMode,
+    FrameStatus,
+    Node,
+    NodeState,
+    Receiver,
+    load,
+)
 from walkerd.config import WalkerConfig
 from walkerd.control.guidance import goal_reached
 from walkerd.io.bus import Port
-from walkerd.rig.faults import Transmitter, node_messages
+from walkerd.rig.faults import EMULATED_NODES, Transmitter, node_messages
 from walkerd.sim.plant import Plant, PlantState
 from walkerd.sim.scenario import Scenario
 from walkerd.sim.simulator import plant_for
@@ -145,11 +153,10 @@ class PlantEmulator:
         self.goal = tuple(map(float, route[-1]))  # type: ignore[arg-type]
         self._rng = np.random.default_rng(scenario.sensors.seed)
         self._tx = Transmitter(scenario.faults, scenario.sensors.seed, proto, self.h)
-        self._rx = Receiver(proto, node="BRAKE")
+        self._rx = Receiver(proto, node=Node.BRAKE)
         cmd = proto.message("BrakeCommand")
         self._cmd_id = cmd.frame_id
         self._timeout_k = round(cmd.timeout / self.h)  # type: ignore[operator]
-        self._modes = proto.enum("BrakeCommand", "mode")
         sig = proto.message("EncoderData").signal("counts_r")
         self.counts_per_rev = int(sig.attributes["CountsPerRev"])
         self._counts_mod = 1 << sig.length
@@ -161,20 +168,20 @@ class PlantEmulator:
         for name in node_messages("all", proto):
             period = round(proto.message(name).cycle_time / self.h)  # type: ignore[operator]
             self._schedule.append((name, period, PHASE_MS.get(name, 0) % period))
-        self._node_ids = {f"Heartbeat_{n}": n for n in ("ENCODER", "FORCE", "BRAKE")}
+        self._node_ids = {f"Heartbeat_{n}": n for n in EMULATED_NODES}
 
         self.state = PlantState(*scenario.start, 0.0, 0.0)
         self._k = 0
         self._done = False  # tick self._k processed
         self._last_cmd_k: int | None = None
         self._last_bad_k: int | None = None
-        self._cmd_mode = "DAMP"
+        self._cmd_mode = BrakeMode.DAMP
         self._cmd: Mapping[str, float | int] = {}
         Kc = cfg.controller.Kc
         self.applied: tuple[float, float] = (float(Kc[0]), float(Kc[1]))
         self.torque_limit = cfg.brake.torque_max_Nm
         self.brake_fallback = True
-        self.fallback_reason = "COMMAND_TIMEOUT"
+        self.fallback_reason = BrakeFallbackReason.COMMAND_TIMEOUT
         self.reached_at: float | None = None
         self.gain_log: list[tuple[float, float, float, str]] = [
             (self.start_time, *self.applied, "timeout")
@@ -278,7 +285,7 @@ class PlantEmulator:
             if f.fresh:
                 self.commands += 1
                 self._last_cmd_k = k
-                self._cmd_mode = self._modes(f.signals["mode"]).name
+                self._cmd_mode = BrakeMode.from_raw(int(f.signals["mode"]))
                 self._cmd = f.signals
             elif f.status in _INVALID_COMMAND:
                 self._last_bad_k = k
@@ -286,7 +293,11 @@ class PlantEmulator:
     def _brake_law(self, k: int, t: float) -> None:
         if self._last_cmd_k is None or k - self._last_cmd_k > self._timeout_k:
             bad = self._last_bad_k is not None and k - self._last_bad_k <= self._timeout_k
-            self.fallback_reason = "COMMAND_E2E_ERROR" if bad else "COMMAND_TIMEOUT"
+            self.fallback_reason = (
+                BrakeFallbackReason.COMMAND_E2E_ERROR
+                if bad
+                else BrakeFallbackReason.COMMAND_TIMEOUT
+            )
             self.brake_fallback = True
             Kc = self.cfg.controller.Kc
             gains, lim, source = (
@@ -295,12 +306,12 @@ class PlantEmulator:
                 "timeout",
             )
         else:
-            self.brake_fallback, self.fallback_reason = False, "NONE"
+            self.brake_fallback, self.fallback_reason = False, BrakeFallbackReason.NONE
             c, mode = self._cmd, self._cmd_mode
             lim = min(self.cfg.brake.torque_max_Nm, float(c["torque_limit"]))
-            if mode == "RELEASE":
+            if mode is BrakeMode.RELEASE:
                 gains = (0.0, 0.0)
-            elif mode == "HOLD":
+            elif mode is BrakeMode.HOLD:
                 g = hold_gain(self.plant)
                 gains = (g, g)
             else:
@@ -337,7 +348,7 @@ class PlantEmulator:
             tr, tl = self._torques()
             lo, hi = self._torque_range
             return {
-                "mode": "DAMP" if self.brake_fallback else self._cmd_mode,
+                "mode": BrakeMode.DAMP if self.brake_fallback else self._cmd_mode,
                 "torque_r": min(max(-tr, lo), hi),
                 "torque_l": min(max(-tl, lo), hi),
                 "fallback_active": int(self.brake_fallback),
@@ -350,7 +361,7 @@ class PlantEmulator:
                 "fault_position_sensor": 0,
             }
         node = self._node_ids[name]
-        return {"node_id": node, "state": "OPERATIONAL"}
+        return {"node_id": node, "state": NodeState.OPERATIONAL}
 
     def _counts(self, angle: float) -> int:
         c = math.floor(angle / (2.0 * math.pi) * self.counts_per_rev)

@@ -77,7 +77,7 @@ from typing import Literal
 
 import numpy as np
 
-from firmware_protocol import MessageCodec, MessageDef, Protocol, SignalDef, Value, load
+from firmware_protocol import MessageCodec, MessageDef, Node, Protocol, SignalDef, Value, load
 from firmware_protocol.e2e import COUNTER_BYTE, CRC_BYTE, MAX_COUNTER, next_counter, p11_crc
 from walkerd.config import bounded
 
@@ -99,7 +99,10 @@ NodeName = Literal["encoder", "force", "brake", "all"]
 PER_FRAME_KINDS = frozenset(
     {"drop", "repeat_counter", "skip_counter", "corrupt_crc", "wrong_dlc", "out_of_range", "nan"}
 )
-NODES = ("encoder", "force", "brake")
+EMULATED_NODES = (Node.ENCODER, Node.FORCE, Node.BRAKE)
+"""The firmware nodes the emulator plays (the DBC's node names)."""
+NODES = tuple(n.lower() for n in EMULATED_NODES)
+"""Their names in a scenario's ``faults:`` (:data:`NodeName`)."""
 COUNTER_SIGNAL = "e2e_counter"
 DEFAULT_FLOOD_ID = 0x7FF
 FOREVER_S = 1e5
