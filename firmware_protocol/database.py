@@ -114,6 +114,21 @@ class MessageDef:
     _by_name: Mapping[str, SignalDef] = field(repr=False, compare=False)
 
     @property
+    def period_s(self) -> float:
+        """The period (s) of a cyclic message; :class:`ProtocolError` for an event message."""
+        if self.cycle_time is None:
+            raise ProtocolError(f"{self.name} is an event message: it has no period")
+        return self.cycle_time
+
+    @property
+    def timeout_s(self) -> float:
+        """The receiver timeout (s) of a cyclic message; :class:`ProtocolError` for an event
+        message."""
+        if self.timeout is None:
+            raise ProtocolError(f"{self.name} is an event message: it has no timeout")
+        return self.timeout
+
+    @property
     def protected(self) -> bool:
         """The message carries an E2E Profile 11 header (CRC in byte 0, counter)."""
         return self.e2e_data_id is not None

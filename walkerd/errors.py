@@ -12,6 +12,9 @@ the problem. The tree (each also derives from the builtin shown, for callers tha
      +-- RecordingError        walkerd.io.recorder      a tick recording (ValueError)
      +-- LogError              walkerd.tuning.logs      a CAN log (ValueError)
      +-- IdentificationError   walkerd.tuning.identify  too little excitation in a log (ValueError)
+     +-- SweepError            walkerd.tuning.sweep     a --param spec or candidate set (ValueError)
+     +-- CommandError          walkerd.cli              a command's own refusal (bad argument
+                                                        combination, daemon refusal, unwritable output)
 
 :mod:`firmware_protocol` is shared with the firmware and knows nothing of walkerd: its
 ``ProtocolError`` and ``EncodeError`` stand alone, and the command line catches them beside

@@ -17,16 +17,15 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import can
-
 from firmware_protocol import load
-from walkerd.io.bus import BusError, open_bus
-from walkerd.io.control_socket import ControlError, request
+from walkerd.cli import EXIT_OK, Subparsers, fail, run_script
+from walkerd.io.bus import open_bus
 from walkerd.tuning.logs import LogError, LogWriter
-from walkerd.tuning.monitor import BusMonitor, render
+from walkerd.tuning.monitor import BusMonitor, daemon_status, render, watch
 
 PROG = "walker-monitor"
 
@@ -37,93 +36,71 @@ JSON_HELP = """--json snapshot: {t, frames, messages: {NAME: {id, count, rate_hz
 """
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
-        prog=PROG,
+def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
+    """``walker-monitor [--interface I] [--channel C] [--duration S] [--record FILE] ...``."""
+    p = subparsers.add_parser(
+        PROG,
+        help="a live view of the walker's bus",
         description=__doc__,
         epilog=JSON_HELP,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    ap.add_argument(
+    p.add_argument(
         "--interface",
         default="socketcan",
         help="python-can interface (default socketcan; udp_multicast is refused)",
     )
-    ap.add_argument("--channel", default="can0", help="python-can channel (default can0)")
-    ap.add_argument("--bitrate", type=int, help="bit rate, for interfaces that set it")
-    ap.add_argument("--duration", type=float, help="stop after this many seconds")
-    ap.add_argument("--interval", type=float, default=1.0, help="redraw period, s (default 1)")
-    ap.add_argument(
+    p.add_argument("--channel", default="can0", help="python-can channel (default can0)")
+    p.add_argument("--bitrate", type=int, help="bit rate, for interfaces that set it")
+    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--interval", type=float, default=1.0, help="redraw period, s (default 1)")
+    p.add_argument(
         "--record", type=Path, metavar="FILE", help="also write every frame to this CAN log"
     )
-    ap.add_argument(
+    p.add_argument(
         "--walkerd-socket",
         metavar="PATH",
         help="also show the daemon's status from its control socket",
     )
-    ap.add_argument("--json", action="store_true", help="print one JSON snapshot at the end")
-    return ap
+    p.add_argument("--json", action="store_true", help="print one JSON snapshot at the end")
+    p.set_defaults(func=run)
+    return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def draw(snap: dict[str, Any]) -> None:
+    """Redraw the terminal with the snapshot."""
+    sys.stdout.write("\x1b[H\x1b[2J" + render(snap) + "\n")
+    sys.stdout.flush()
+
+
+def run(args: argparse.Namespace) -> int:
+    """Watch the bus (and record it), then print the last snapshot."""
     proto = load()
-    try:
-        bus = open_bus(args.interface, args.channel, bitrate=args.bitrate)
-    except BusError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 2
+    bus = open_bus(args.interface, args.channel, bitrate=args.bitrate)
     try:
         writer = LogWriter(args.record, channel=args.channel) if args.record else None
-    except LogError as exc:
+    except LogError:
         bus.shutdown()
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 2
+        raise
     mon = BusMonitor(proto)
     live = sys.stdout.isatty() and not args.json
-    t_end = time.monotonic() + args.duration if args.duration is not None else None
-    next_draw = time.monotonic() + args.interval
-    daemon: Any = None
     try:
-        while t_end is None or time.monotonic() < t_end:
-            try:
-                msg = bus.recv(timeout=0.05)
-            except (can.CanError, OSError) as exc:
-                print(f"{PROG}: bus error: {exc}", file=sys.stderr)
-                msg = None
-                time.sleep(0.05)
-            if msg is not None:
-                mon.feed(
-                    msg.timestamp,
-                    msg.arbitration_id,
-                    bytes(msg.data),
-                    msg.is_extended_id,
-                    msg.is_error_frame,
-                )
-                if writer is not None:
-                    writer.write(
-                        msg.timestamp,
-                        msg.arbitration_id,
-                        bytes(msg.data),
-                        msg.is_extended_id,
-                        msg.is_error_frame,
-                    )
-            if time.monotonic() >= next_draw:
-                next_draw += args.interval
-                daemon = _daemon(args.walkerd_socket)
-                if live:
-                    snap = mon.snapshot(time.time())
-                    snap["daemon_status"] = daemon
-                    sys.stdout.write("\x1b[H\x1b[2J" + render(snap) + "\n")
-                    sys.stdout.flush()
-    except KeyboardInterrupt:
-        pass
+        daemon = watch(
+            bus,
+            mon,
+            writer,
+            duration=args.duration,
+            interval=args.interval,
+            socket=args.walkerd_socket,
+            draw=draw if live else None,
+            warn=lambda message: fail(PROG, message),
+        )
     finally:
         bus.shutdown()
         if writer is not None:
             writer.close()
     if args.walkerd_socket:
-        daemon = _daemon(args.walkerd_socket)
+        daemon = daemon_status(args.walkerd_socket)
     snap = mon.snapshot(time.time())
     snap["daemon_status"] = daemon
     snap["recorded"] = writer.count if writer is not None else None
@@ -133,16 +110,12 @@ def main(argv: list[str] | None = None) -> int:
         print(render(snap))
         if writer is not None:
             print(f"recorded {writer.count} frames to {args.record}")
-    return 0
+    return EXIT_OK
 
 
-def _daemon(path: str | None) -> Any:
-    if not path:
-        return None
-    try:
-        return request(path, "status", timeout=0.2)
-    except ControlError as exc:
-        return {"error": str(exc)}
+def main(argv: Sequence[str] | None = None) -> int:
+    """The ``walker-monitor`` console script."""
+    return run_script(add_subparser, argv)
 
 
 if __name__ == "__main__":

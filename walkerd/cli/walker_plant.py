@@ -19,14 +19,17 @@ import json
 import signal
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
+from typing import NoReturn
 
 from firmware_protocol import load
-from walkerd.config import ConfigError, load_config
-from walkerd.io.bus import BusError, CanPort, open_bus
+from walkerd.cli import EXIT_OK, CommandError, Subparsers, run_script
+from walkerd.config import WalkerConfig, load_config
+from walkerd.io.bus import CanPort, open_bus
 from walkerd.rig.emulator import PlantEmulator
-from walkerd.sim.scenario import load_scenario
+from walkerd.sim.scenario import Scenario, load_scenario
 
 TICK_S = 1e-3
 FAST_STEP_S = 0.01  # --no-realtime: emulated time per advance_to call
@@ -35,74 +38,78 @@ FAST_STEP_S = 0.01  # --no-realtime: emulated time per advance_to call
 class _Usage(argparse.ArgumentParser):
     """argparse with a one-line error (status 2)."""
 
-    def error(self, message: str) -> None:  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         print(f"{self.prog}: {message}", file=sys.stderr)
         raise SystemExit(2)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = _Usage(
-        prog="walker-plant",
+def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
+    """``walker-plant --bus-interface I --bus-channel C --scenario FILE [...]``."""
+    p = subparsers.add_parser(
+        "walker-plant",
+        help="the walker and its firmware nodes on a CAN bus",
         description=__doc__.split("\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    ap.add_argument(
+    p.add_argument(
         "--bus-interface",
         required=True,
         help="python-can interface: virtual or socketcan (udp_multicast refused)",
     )
-    ap.add_argument("--bus-channel", required=True, help="bus channel, e.g. vcan0")
-    ap.add_argument(
+    p.add_argument("--bus-channel", required=True, help="bus channel, e.g. vcan0")
+    p.add_argument(
         "--scenario",
         required=True,
         type=Path,
         help="scenario YAML (schema: walkerd/sim/scenario.py, faults: walkerd/rig/faults.py)",
     )
-    ap.add_argument(
+    p.add_argument(
         "--config",
         type=Path,
         default=None,
         help="walkerd config YAML (default: built-in Section V values)",
     )
-    ap.add_argument(
+    p.add_argument(
         "--duration",
         type=float,
         default=None,
         help="seconds to run (default: the scenario's duration_s)",
     )
-    ap.add_argument(
+    p.add_argument(
         "--realtime",
         action=argparse.BooleanOptionalAction,
         default=True,
         help="follow the monotonic clock (default); --no-realtime: as fast as possible",
     )
-    return ap
+    p.set_defaults(func=run)
+    return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def run(args: argparse.Namespace) -> int:
+    """Check the inputs before the bus, run the emulator, print its summary line."""
     if args.duration is not None and not args.duration > 0:
-        print(f"walker-plant: --duration must be > 0, got {args.duration}", file=sys.stderr)
-        return 2
-    try:
-        cfg = load_config(args.config)
-        sc = load_scenario(args.scenario)
-        sc.force_profile()  # a bad force CSV is a bad scenario: report it before the bus
-    except ConfigError as exc:
-        print(f"walker-plant: {exc}", file=sys.stderr)
-        return 2
-    try:
-        # The brake node listens to BrakeCommand only (kernel filters where supported).
-        bus = open_bus(
-            args.bus_interface,
-            args.bus_channel,
-            receive_ids=[load().message("BrakeCommand").frame_id],
-        )
-    except BusError as exc:
-        print(f"walker-plant: {exc}", file=sys.stderr)
-        return 2
-    port = CanPort(bus)
+        raise CommandError(f"--duration must be > 0, got {args.duration}")
+    cfg = load_config(args.config)
+    sc = load_scenario(args.scenario)
+    sc.force_profile()  # a bad force CSV is a bad scenario: report it before the bus
+    # The brake node listens to BrakeCommand only (kernel filters where supported).
+    bus = open_bus(
+        args.bus_interface,
+        args.bus_channel,
+        receive_ids=[load().message("BrakeCommand").frame_id],
+    )
     duration = sc.duration_s if args.duration is None else args.duration
+    emu = emulate(CanPort(bus), sc, cfg, duration, args.realtime)
+    summary = {**emu.summary(), "frames_sent": emu.frames_sent()}
+    print(json.dumps(summary))
+    return EXIT_OK
+
+
+def emulate(
+    port: CanPort, sc: Scenario, cfg: WalkerConfig, duration: float, realtime: bool
+) -> PlantEmulator:
+    """Run the emulator for ``duration`` s (real or emulated time) or until SIGTERM /
+    SIGINT; the signal handlers are restored and the port closed after."""
     stop: list[int] = []
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
@@ -110,10 +117,10 @@ def main(argv: list[str] | None = None) -> int:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
     try:
-        start = time.monotonic() if args.realtime else 0.0
+        start = time.monotonic() if realtime else 0.0
         emu = PlantEmulator(port, sc, cfg, start_time=start)
         end = start + duration
-        if args.realtime:
+        if realtime:
             while not stop:
                 now = time.monotonic()
                 emu.advance_to(min(now, end))
@@ -129,9 +136,12 @@ def main(argv: list[str] | None = None) -> int:
         for s, handler in previous.items():
             signal.signal(s, signal.SIG_DFL if handler is None else handler)
         port.close()
-    summary = {**emu.summary(), "frames_sent": emu.frames_sent()}
-    print(json.dumps(summary))
-    return 0
+    return emu
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The ``walker-plant`` console script (usage errors in one line)."""
+    return run_script(add_subparser, argv, parser_class=_Usage)
 
 
 if __name__ == "__main__":

@@ -8,59 +8,59 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
-from walkerd.config import ConfigError, load_config
+from walkerd.cli import EXIT_OK, Subparsers, run_script, writing
+from walkerd.config import load_config
 from walkerd.sim.report import SUMMARY_HELP, report, write_outputs
 from walkerd.sim.scenario import load_scenario
 from walkerd.sim.simulator import simulate
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
-        prog="walker-sim",
+def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
+    """``walker-sim SCENARIO [--config FILE] [--out DIR] [--no-plots] [--json]``."""
+    p = subparsers.add_parser(
+        "walker-sim",
+        help="run a scenario in closed loop",
         description=__doc__.split("\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog=SUMMARY_HELP,
     )
-    ap.add_argument("scenario", type=Path, help="scenario YAML (schema: walkerd/sim/scenario.py)")
-    ap.add_argument(
+    p.add_argument("scenario", type=Path, help="scenario YAML (schema: walkerd/sim/scenario.py)")
+    p.add_argument(
         "--config",
         type=Path,
         default=None,
         help="controller config YAML (default: built-in Section V values)",
     )
-    ap.add_argument(
+    p.add_argument(
         "--out",
         type=Path,
         default=None,
         help="directory for trace.csv, summary.json and the PNG plots",
     )
-    ap.add_argument("--no-plots", action="store_true", help="write no PNG plots")
-    ap.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    return ap
+    p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=run)
+    return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        cfg = load_config(args.config)
-        sc = load_scenario(args.scenario)
-        res = simulate(sc, cfg)
-    except ConfigError as exc:
-        print(f"walker-sim: {exc}", file=sys.stderr)
-        return 2
+def run(args: argparse.Namespace) -> int:
+    """Simulate the scenario, write the outputs (``--out``), print the summary."""
+    cfg = load_config(args.config)
+    sc = load_scenario(args.scenario)
+    res = simulate(sc, cfg)
     if args.out is not None:
-        try:
+        with writing(args.out):
             write_outputs(res, args.out, sc.name, not args.no_plots)
-        except OSError as exc:
-            print(
-                f"walker-sim: {args.out}: cannot write output: {exc.strerror or exc}",
-                file=sys.stderr,
-            )
-            return 2
     report(res.summary, f"{sc.name}:", args.out, not args.no_plots, args.json)
-    return 0
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The ``walker-sim`` console script."""
+    return run_script(add_subparser, argv)
 
 
 if __name__ == "__main__":

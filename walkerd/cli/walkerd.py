@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 
 from walkerd.cli import (
+    Subparsers,
+    run_script,
     walkerd_check_config,
     walkerd_control,
     walkerd_demo,
@@ -18,24 +21,29 @@ from walkerd.cli import (
     walkerd_run,
 )
 
+SUBCOMMANDS = (walkerd_run, walkerd_demo, walkerd_check_config, walkerd_control, walkerd_replay)
+"""The modules of ``walkerd``'s subcommands, in the order ``walkerd --help`` lists them."""
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
-        prog="walkerd",
+
+def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
+    """``walkerd`` and its subcommands."""
+    p = subparsers.add_parser(
+        "walkerd",
+        help="the controller daemon and its subcommands",
         description=(
             "Controller daemon of a passive walk-assist robot: braking gains by differential "
             "flatness, over CAN."
         ),
     )
-    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for mod in (walkerd_run, walkerd_demo, walkerd_check_config, walkerd_control, walkerd_replay):
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for mod in SUBCOMMANDS:
         mod.add_subparser(sub)
-    return ap
+    return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return int(args.func(args))
+def main(argv: Sequence[str] | None = None) -> int:
+    """The ``walkerd`` console script."""
+    return run_script(add_subparser, argv)
 
 
 if __name__ == "__main__":

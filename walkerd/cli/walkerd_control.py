@@ -5,23 +5,27 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
+from walkerd.cli import EXIT_OK, CommandError, Subparsers
 from walkerd.config import DaemonConfig
-from walkerd.io.control_socket import ControlError, request
+from walkerd.io.control_socket import request
 
 DEFAULT_SOCKET = DaemonConfig().control_socket
 
+VERBS = (
+    ("goal", "set the goal pose X Y THETA (m, m, rad)"),
+    ("status", "print the running daemon's status (JSON)"),
+    ("reset", "clear a latched fault (when the inputs are healthy)"),
+    ("clear", "drop the goal (brakes on Kc)"),
+    ("config", "print the running daemon's effective config (JSON)"),
+)
+"""The control-socket requests, one subcommand each, and their help."""
 
-def add_subparser(sub: argparse._SubParsersAction) -> None:
-    for verb, helptext in (
-        ("goal", "set the goal pose X Y THETA (m, m, rad)"),
-        ("status", "print the running daemon's status (JSON)"),
-        ("reset", "clear a latched fault (when the inputs are healthy)"),
-        ("clear", "drop the goal (brakes on Kc)"),
-        ("config", "print the running daemon's effective config (JSON)"),
-    ):
-        p = sub.add_parser(verb, help=helptext, description=helptext)
+
+def add_subparser(subparsers: Subparsers) -> None:
+    """One subcommand per request of :data:`VERBS`."""
+    for verb, helptext in VERBS:
+        p = subparsers.add_parser(verb, help=helptext, description=helptext)
         if verb == "goal":
             for a in ("x", "y", "theta"):
                 p.add_argument(a, type=float)
@@ -30,18 +34,14 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
             default=DEFAULT_SOCKET,
             help=f"control socket path (default {DEFAULT_SOCKET})",
         )
-        p.set_defaults(func=main, verb=verb)
+        p.set_defaults(func=run, verb=verb)
 
 
-def main(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
+    """Send the request, print the reply (JSON); a refused request is an error."""
     line = args.verb if args.verb != "goal" else f"goal {args.x!r} {args.y!r} {args.theta!r}"
-    try:
-        reply = request(args.socket, line)
-    except ControlError as exc:
-        print(f"walkerd: {exc}", file=sys.stderr)
-        return 2
+    reply = request(args.socket, line)
     print(json.dumps(reply))
     if not reply.get("ok"):
-        print(f"walkerd: {reply.get('error')}", file=sys.stderr)
-        return 2
-    return 0
+        raise CommandError(reply.get("error"))
+    return EXIT_OK

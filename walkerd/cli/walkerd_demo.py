@@ -11,7 +11,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from walkerd.config import ConfigError, load_config
+from walkerd.cli import EXIT_NOT_CLEAN, EXIT_OK, Subparsers, writing
+from walkerd.config import load_config
 from walkerd.io.logsetup import configure, silence
 from walkerd.sim.report import SUMMARY_HELP, report, write_outputs
 from walkerd.sim.scenario import load_scenario
@@ -19,8 +20,9 @@ from walkerd.sim.scenario import load_scenario
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "s-shape.yaml"
 
 
-def add_subparser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
+def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
+    """``demo [--scenario FILE] [--config FILE] [--realtime] [--out DIR] ...``."""
+    p = subparsers.add_parser(
         "demo",
         help="daemon + plant emulator on a virtual bus",
         description=__doc__.split("\n")[0],
@@ -44,18 +46,16 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--record", help="write the daemon's tick recording to this file")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    p.set_defaults(func=main)
+    p.set_defaults(func=run)
+    return p
 
 
-def main(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
+    """Run the demo, write its outputs, print the summary; 1 when the goal was not reached."""
     from walkerd.rig.demo import run_demo
 
-    try:
-        cfg = load_config(args.config)
-        sc = load_scenario(args.scenario)
-    except ConfigError as exc:
-        print(f"walkerd: {exc}", file=sys.stderr)
-        return 2
+    cfg = load_config(args.config)
+    sc = load_scenario(args.scenario)
     if args.realtime:
         configure("console", stream=sys.stderr)
     else:
@@ -69,16 +69,13 @@ def main(args: argparse.Namespace) -> int:
     )
     if args.realtime:
         sys.stderr.write("\n")
-    try:
+    with writing(args.out):
         write_outputs(
             res,
             args.out,
-            f"{sc.name} (daemon over CAN)",  # type: ignore[arg-type]
+            f"{sc.name} (daemon over CAN)",
             not args.no_plots,
         )
-    except OSError as exc:
-        print(f"walkerd: {args.out}: cannot write output: {exc.strerror or exc}", file=sys.stderr)
-        return 2
     report(
         res.summary,
         f"{sc.name} through walkerd over the virtual bus:",
@@ -86,7 +83,7 @@ def main(args: argparse.Namespace) -> int:
         not args.no_plots,
         args.json,
     )
-    return 0 if res.summary["reached"] else 1
+    return EXIT_OK if res.summary["reached"] else EXIT_NOT_CLEAN
 
 
 def print_status(line: str) -> None:

@@ -4,27 +4,25 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
+from walkerd.cli import EXIT_NOT_CLEAN, EXIT_OK, Subparsers
 from walkerd.daemon.replay import first_divergence
-from walkerd.io.recorder import RecordingError
 
 
-def add_subparser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
+def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
+    """``replay FILE``."""
+    p = subparsers.add_parser(
         "replay", help="replay a tick recording, bit for bit", description=__doc__.split("\n")[0]
     )
     p.add_argument("file", type=Path)
-    p.set_defaults(func=main)
+    p.set_defaults(func=run)
+    return p
 
 
-def main(args: argparse.Namespace) -> int:
-    try:
-        n, div = first_divergence(args.file)
-    except RecordingError as exc:
-        print(f"walkerd: {exc}", file=sys.stderr)
-        return 2
+def run(args: argparse.Namespace) -> int:
+    """Replay ``args.file``; print ticks, whether identical, and the first divergence."""
+    n, div = first_divergence(args.file)
     print(
         json.dumps(
             {
@@ -34,4 +32,4 @@ def main(args: argparse.Namespace) -> int:
             }
         )
     )
-    return 0 if div is None else 1
+    return EXIT_OK if div is None else EXIT_NOT_CLEAN

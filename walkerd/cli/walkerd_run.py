@@ -9,15 +9,15 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import signal
-import sys
 from pathlib import Path
 
 import structlog
 
 from firmware_protocol import load
-from walkerd.config import ConfigError, load_config, validate
+from walkerd.cli import EXIT_OK, Subparsers
+from walkerd.config import WalkerConfig, load_config, validate
 from walkerd.daemon.loop import Loop
-from walkerd.io.bus import BusError, open_port
+from walkerd.io.bus import open_port
 from walkerd.io.clock import MonotonicClock
 from walkerd.io.control_socket import ControlError, ControlServer
 from walkerd.io.logsetup import configure
@@ -25,8 +25,9 @@ from walkerd.io.recorder import Recorder
 from walkerd.io.sdnotify import Notifier
 
 
-def add_subparser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("run", help="run the daemon", description=__doc__.split("\n")[0])
+def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
+    """``run [--config FILE] [--bus-interface I] [--bus-channel C] ...``."""
+    p = subparsers.add_parser("run", help="run the daemon", description=__doc__.split("\n")[0])
     p.add_argument(
         "--config", type=Path, default=None, help="config YAML (default: built-in Section V values)"
     )
@@ -35,50 +36,48 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--control-socket", help="control socket path ('' for none)")
     p.add_argument("--record", help="write a tick recording to this file")
     p.add_argument("--log-format", choices=("json", "console"), help="log rendering")
-    p.set_defaults(func=main)
+    p.set_defaults(func=run)
+    return p
 
 
-def main(args: argparse.Namespace) -> int:
-    try:
-        cfg = load_config(args.config)
-        bus = dataclasses.replace(
-            cfg.bus,
-            interface=args.bus_interface or cfg.bus.interface,
-            channel=args.bus_channel or cfg.bus.channel,
-        )
-        daemon = cfg.daemon
-        if args.control_socket is not None:
-            daemon = dataclasses.replace(daemon, control_socket=args.control_socket or None)
-        if args.record:
-            daemon = dataclasses.replace(daemon, record=args.record)
-        if args.log_format:
-            daemon = dataclasses.replace(daemon, log_format=args.log_format)
-        cfg = validate(
-            dataclasses.replace(cfg, bus=bus, daemon=daemon), str(args.config or "<command line>")
-        )
-    except ConfigError as exc:
-        print(f"walkerd: {exc}", file=sys.stderr)
-        return 2
+def effective_config(args: argparse.Namespace) -> WalkerConfig:
+    """The config file (or the defaults) with the command line's overrides, validated."""
+    cfg = load_config(args.config)
+    bus = dataclasses.replace(
+        cfg.bus,
+        interface=args.bus_interface or cfg.bus.interface,
+        channel=args.bus_channel or cfg.bus.channel,
+    )
+    daemon = cfg.daemon
+    if args.control_socket is not None:
+        daemon = dataclasses.replace(daemon, control_socket=args.control_socket or None)
+    if args.record:
+        daemon = dataclasses.replace(daemon, record=args.record)
+    if args.log_format:
+        daemon = dataclasses.replace(daemon, log_format=args.log_format)
+    return validate(
+        dataclasses.replace(cfg, bus=bus, daemon=daemon), str(args.config or "<command line>")
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Open the bus and the control socket, run the loop until SIGTERM or SIGINT."""
+    cfg = effective_config(args)
     configure(cfg.daemon.log_format)
     log = structlog.get_logger("walkerd")
     proto = load()
-    try:
-        port = open_port(
-            cfg.bus.interface,
-            cfg.bus.channel,
-            receive_ids=[m.frame_id for m in proto.messages],
-            bitrate=cfg.bus.bitrate,
-        )
-    except BusError as exc:
-        print(f"walkerd: {exc}", file=sys.stderr)
-        return 2
+    port = open_port(
+        cfg.bus.interface,
+        cfg.bus.channel,
+        receive_ids=[m.frame_id for m in proto.messages],
+        bitrate=cfg.bus.bitrate,
+    )
     try:
         control = ControlServer(cfg.daemon.control_socket) if cfg.daemon.control_socket else None
-    except ControlError as exc:
+    except ControlError:
         port.close()
-        print(f"walkerd: {exc}", file=sys.stderr)
-        return 2
-    stop = {"signal": None}
+        raise
+    stop: dict[str, str | None] = {"signal": None}
 
     def on_signal(signum: int, _frame: object) -> None:
         stop["signal"] = signal.Signals(signum).name
@@ -110,4 +109,4 @@ def main(args: argparse.Namespace) -> int:
             control.close()
         port.close()
     log.info("exit", signal=stop["signal"])
-    return 0
+    return EXIT_OK

@@ -82,10 +82,10 @@ class Env:
             planner=planner_for(cfg),
             encoders=Encoders(
                 counts_per_rev=int(counts.attributes["CountsPerRev"]),
-                period=float(enc.cycle_time),
+                period=enc.period_s,
                 window=cfg.daemon.speed_window_frames,
                 delta=counts.delta,
             ),
-            timeouts={n: float(proto.message(n).timeout) for n in INPUTS},
+            timeouts={n: proto.message(n).timeout_s for n in INPUTS},
             guide=guide,
         )

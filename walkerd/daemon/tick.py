@@ -487,7 +487,7 @@ def _attempt(
     s = w.state
     assert s.estimate is not None  # fresh: the encoder input is not stale
     x = s.estimate.state()
-    F = float(s.tracks["HandleForce"].signals["force"])  # type: ignore[index]
+    F = float(s.tracks["HandleForce"].signals["force"])  # type: ignore[index]  # fresh: has signals
     run = partial(env.guide, s.guidance, inp.t, x, F, replan, env.planner, env.cfg.path)
     try:
         (gs, cmd), cost = meter(run)

@@ -68,7 +68,7 @@ def parse(line: str) -> Request | str:
             return f"goal: not numbers: {' '.join(args)}"
         if not all(math.isfinite(v) for v in pose):
             return "goal: values must be finite"
-        return Request(Verb.GOAL, pose)  # type: ignore[arg-type]
+        return Request(Verb.GOAL, pose)  # type: ignore[arg-type]  # three floats, checked above
     if verb in (Verb.STATUS, Verb.RESET, Verb.CLEAR, Verb.CONFIG) and not args:
         return Request(Verb(verb))
     return f"unknown request {line.strip()!r} (goal X Y THETA | clear | reset | status | config)"

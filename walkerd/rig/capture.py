@@ -14,13 +14,12 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from firmware_protocol import load
 from walkerd.config import WalkerConfig
 from walkerd.daemon.loop import Loop
 from walkerd.daemon.tick import Mode, TickOutput
-from walkerd.io.bus import CanPort, RxFrame
+from walkerd.io.bus import Port, RxFrame
 from walkerd.io.clock import SimClock
 from walkerd.rig.demo import REST_SPEED, build_pair
 from walkerd.rig.emulator import PlantEmulator
@@ -31,7 +30,7 @@ from walkerd.tuning.logs import LogWriter
 class TapPort:
     """A port that writes each frame it sends successfully to ``sinks``, at ``now()``."""
 
-    def __init__(self, port: CanPort, now: Callable[[], float], sinks: Sequence[LogWriter]) -> None:
+    def __init__(self, port: Port, now: Callable[[], float], sinks: Sequence[LogWriter]) -> None:
         self.port, self.now, self.sinks = port, now, list(sinks)
 
     def send(self, frame_id: int, data: bytes, timeout: float = 0.0) -> bool:
@@ -48,8 +47,13 @@ class TapPort:
     def close(self) -> None:
         self.port.close()
 
-    def __getattr__(self, name: str) -> Any:  # send_errors, filtered, last_error, ...
-        return getattr(self.port, name)
+    @property
+    def send_errors(self) -> int:
+        return self.port.send_errors
+
+    @property
+    def last_error(self) -> str | None:
+        return self.port.last_error
 
 
 @dataclass
@@ -84,8 +88,8 @@ def capture_walk(
         sc, cfg, clock, proto, record=str(record) if record else None, on_tick=outputs.append
     )
     writers = [LogWriter(p, channel="vcan0") for p in logs]
-    loop.port = TapPort(loop.port, clock.now, writers)  # type: ignore[assignment]
-    emu.port = TapPort(emu.port, lambda: emu.time, writers)  # type: ignore[assignment]
+    loop.port = TapPort(loop.port, clock.now, writers)
+    emu.port = TapPort(emu.port, lambda: emu.time, writers)
     clock.hooks.append(emu.advance_to)
     end = min(until if until is not None else sc.duration_s, sc.duration_s)
 

@@ -28,18 +28,14 @@ from walkerd.io.clock import Clock, MonotonicClock, SimClock
 from walkerd.rig.pair import build_pair, start_world
 from walkerd.sim.plant import PlantState
 from walkerd.sim.scenario import Scenario
-from walkerd.sim.simulator import REST_SPEED, make_route, summarize
+from walkerd.sim.simulator import REST_SPEED, SimResult, make_route, summarize
 
 
 @dataclass(frozen=True)
-class DemoResult:
-    """The merged trace (emulator's physics, daemon's decisions), summary, route, and the
-    daemon's tick outputs."""
+class DemoResult(SimResult):
+    """A walker-sim result (the merged trace: emulator's physics, daemon's decisions; the
+    summary, route and Dubins path), with the daemon's tick outputs and its loop."""
 
-    trace: dict[str, np.ndarray]
-    summary: dict[str, object]
-    route: tuple[tuple[float, float, float], ...]
-    dubins_path: np.ndarray | None
     outputs: list[TickOutput]
     loop: Loop
 

@@ -67,6 +67,10 @@ from walkerd.sim.plant import Plant, PlantState
 from walkerd.sim.scenario import Scenario
 from walkerd.sim.simulator import plant_for
 
+Pose = tuple[float, float, float]
+GainChange = tuple[float, float, float, str]
+"""A change of the applied gains: time (s), K_r, K_l (N m s/rad), and its source."""
+
 TRACE_COLUMNS = (
     "t",
     "x",
@@ -149,14 +153,14 @@ class PlantEmulator:
         self.h = self.plant.h
         self._plants: dict[float, Plant] = {}
         self._user = _User(scenario.force_profile())
-        route = scenario.waypoints if scenario.waypoints is not None else (scenario.goal,)
-        self.goal = tuple(map(float, route[-1]))  # type: ignore[arg-type]
+        gx, gy, gth = scenario.final_goal
+        self.goal: Pose = (float(gx), float(gy), float(gth))
         self._rng = np.random.default_rng(scenario.sensors.seed)
         self._tx = Transmitter(scenario.faults, scenario.sensors.seed, proto, self.h)
         self._rx = Receiver(proto, node=Node.BRAKE)
         cmd = proto.message("BrakeCommand")
         self._cmd_id = cmd.frame_id
-        self._timeout_k = round(cmd.timeout / self.h)  # type: ignore[operator]
+        self._timeout_k = round(cmd.timeout_s / self.h)
         sig = proto.message("EncoderData").signal("counts_r")
         self.counts_per_rev = int(sig.attributes["CountsPerRev"])
         self._counts_mod = 1 << sig.length
@@ -166,7 +170,7 @@ class PlantEmulator:
         self._torque_range = (tsig.minimum, tsig.maximum)
         self._schedule = []
         for name in node_messages("all", proto):
-            period = round(proto.message(name).cycle_time / self.h)  # type: ignore[operator]
+            period = round(proto.message(name).period_s / self.h)
             self._schedule.append((name, period, PHASE_MS.get(name, 0) % period))
         self._node_ids = {f"Heartbeat_{n}": n for n in EMULATED_NODES}
 
@@ -183,14 +187,16 @@ class PlantEmulator:
         self.brake_fallback = True
         self.fallback_reason = BrakeFallbackReason.COMMAND_TIMEOUT
         self.reached_at: float | None = None
-        self.gain_log: list[tuple[float, float, float, str]] = [
-            (self.start_time, *self.applied, "timeout")
-        ]
-        if history is not None:
-            self.gain_log = deque(self.gain_log, maxlen=history)  # type: ignore[assignment]
+        first: GainChange = (self.start_time, *self.applied, "timeout")
+        # A list (sliceable) for a whole run; a bounded deque when ``history`` caps memory.
+        self.gain_log: list[GainChange] | deque[GainChange] = (
+            [first] if history is None else deque([first], maxlen=history)
+        )
         self.commands = 0  # fresh BrakeCommand frames received
         self._fallback_ticks = 0
-        self._rows: list[tuple[float, ...]] = [] if history is None else deque(maxlen=history)  # type: ignore[assignment]
+        self._rows: list[tuple[float, ...]] | deque[tuple[float, ...]] = (
+            [] if history is None else deque(maxlen=history)
+        )
 
     # -- time ----------------------------------------------------------------------------
 
@@ -241,7 +247,7 @@ class PlantEmulator:
         if self.reached_at is None and goal_reached(
             ps.x,
             ps.y,
-            self.goal,  # type: ignore[arg-type]
+            self.goal,
             self.cfg.path.goal_tolerance_m,
         ):
             self.reached_at = t

@@ -323,8 +323,8 @@ class Transmitter:
             elif s.kind == "repeat_counter":
                 if s.duplicate:
                     duplicate = True
-                elif self._last_counter[name] is not None:
-                    counter, advance = self._last_counter[name], False
+                elif (last := self._last_counter[name]) is not None:
+                    counter, advance = last, False
             elif s.kind == "skip_counter":
                 counter = (counter + (s.extra or 1)) % (MAX_COUNTER + 1)
             elif s.kind == "corrupt_crc":
@@ -354,7 +354,7 @@ class Transmitter:
                 self._counter[name] = next_counter(counter)
             if counter15:
                 data[COUNTER_BYTE] |= 0x0F
-                data[CRC_BYTE] = p11_crc(data, msg.e2e_data_id)  # type: ignore[arg-type]
+                data[CRC_BYTE] = p11_crc(data, msg.e2e_data_id)  # type: ignore[arg-type]  # protected
         data[CRC_BYTE] ^= xor
         if dlc is not None:
             data = data[:dlc] + bytes(max(0, dlc - len(data)))

@@ -128,6 +128,14 @@ class Scenario:
         if self.waypoints is not None and not self.waypoints:
             raise ValueError("'waypoints' must not be empty")
 
+    @property
+    def final_goal(self) -> Pose:
+        """The goal pose: ``goal``, or the last of the ``waypoints``."""
+        if self.waypoints is not None:
+            return self.waypoints[-1]
+        assert self.goal is not None  # exactly one of the two (__post_init__)
+        return self.goal
+
     def force_profile(self) -> Callable[[float], float]:
         """The force profile object ``F(t)``."""
         f = self.force

@@ -45,16 +45,19 @@ with one count of quantisation. ``b`` would need a measured rotation, not a stra
 from __future__ import annotations
 
 import itertools
+import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from firmware_protocol import Protocol, Receiver
+from firmware_protocol import MessageDef, Protocol, Receiver
 from walkerd.config import WalkerConfig
 from walkerd.errors import WalkerdError
-from walkerd.tuning.logs import BusLog
+from walkerd.io.atomic import write_text
+from walkerd.tuning.logs import BusLog, find_gaps, read_log
 
 MIN_SPANS = 30
 Z95 = 1.959963984540054
@@ -101,76 +104,94 @@ def _intervals_true(t: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.n
     return out
 
 
-def extract_steps(log: BusLog, cfg: WalkerConfig, proto: Protocol, latency: float = 1e-3) -> Steps:
-    """Decode the log into encoder steps with the gains and force that acted on them."""
+@dataclass
+class _Frames:
+    """A log's usable frames, decoded: encoder counts (``te``, ``cr``, ``cl``, ``lost``),
+    forces (``tf``, ``ff``), brake commands (``tc`` with the latency, gains ``kr``, ``kl``,
+    torque limit ``lim``, ``usable`` mode) and the brake node's fallback (``fb_t``,
+    ``fb_on``)."""
+
+    te: list[float] = field(default_factory=list)
+    cr: list[int] = field(default_factory=list)
+    cl: list[int] = field(default_factory=list)
+    lost: list[int] = field(default_factory=list)
+    tf: list[float] = field(default_factory=list)
+    ff: list[float] = field(default_factory=list)
+    tc: list[float] = field(default_factory=list)
+    kr: list[float] = field(default_factory=list)
+    kl: list[float] = field(default_factory=list)
+    lim: list[float] = field(default_factory=list)
+    usable: list[bool] = field(default_factory=list)
+    fb_t: list[float] = field(default_factory=list)
+    fb_on: list[bool] = field(default_factory=list)
+
+
+def _decode(log: BusLog, cfg: WalkerConfig, proto: Protocol, latency: float) -> _Frames:
+    """The usable frames of ``log`` (module docstring, *Which data*), in log order."""
     enc, hf = proto.message("EncoderData"), proto.message("HandleForce")
     cmd, bs = proto.message("BrakeCommand"), proto.message("BrakeStatus")
-    sig = enc.signal("counts_r")
-    rad = 2 * math.pi / int(sig.attributes["CountsPerRev"])
-    period = float(enc.cycle_time)  # type: ignore[arg-type]
     rx = Receiver(proto, node="PC")
     brx = Receiver(proto, node="BRAKE")
     modes = proto.enum("BrakeCommand", "mode")
-    te, cr, cl, lost = [], [], [], []
-    tf, ff = [], []
-    tc, kr, kl, lim, usable = [], [], [], [], []
-    fb_t, fb_on = [], []
+    d = _Frames()
     for f in log.frames:
         fid = f.frame_id
         if fid == enc.frame_id:
             fr = rx.decode(fid, f.data, timestamp=f.t)
             if fr.fresh and not (fr.signals["fault_r"] or fr.signals["fault_l"]):
-                te.append(f.t)
-                cr.append(int(fr.signals["counts_r"]))
-                cl.append(int(fr.signals["counts_l"]))
-                lost.append(fr.lost)
+                d.te.append(f.t)
+                d.cr.append(int(fr.signals["counts_r"]))
+                d.cl.append(int(fr.signals["counts_l"]))
+                d.lost.append(fr.lost)
         elif fid == hf.frame_id:
             fr = rx.decode(fid, f.data, timestamp=f.t)
             if fr.fresh and fr.signals["valid"] and not fr.signals["saturated"]:
-                tf.append(f.t)
-                ff.append(float(fr.signals["force"]))
+                d.tf.append(f.t)
+                d.ff.append(float(fr.signals["force"]))
         elif fid == cmd.frame_id:
             fr = brx.decode(fid, f.data, timestamp=f.t)
             if fr.fresh:
-                mode = modes(fr.signals["mode"]).name
-                tc.append(f.t + latency)
+                mode = modes(int(fr.signals["mode"])).name
+                d.tc.append(f.t + latency)
                 g = (
                     (0.0, 0.0)
                     if mode == "RELEASE"
                     else (float(fr.signals["K_r"]), float(fr.signals["K_l"]))
                 )
-                kr.append(g[0])
-                kl.append(g[1])
-                lim.append(min(float(fr.signals["torque_limit"]), cfg.brake.torque_max_Nm))
-                usable.append(mode in ("GUIDE", "DAMP", "RELEASE"))
+                d.kr.append(g[0])
+                d.kl.append(g[1])
+                d.lim.append(min(float(fr.signals["torque_limit"]), cfg.brake.torque_max_Nm))
+                d.usable.append(mode in ("GUIDE", "DAMP", "RELEASE"))
         elif fid == bs.frame_id:
             fr = rx.decode(fid, f.data, timestamp=f.t)
             if fr.fresh:
-                fb_t.append(f.t)
-                fb_on.append(bool(fr.signals["fallback_active"]))
-    if len(te) < 3 or len(tf) < 2 or not tc:
-        raise IdentificationError(
-            "the log needs EncoderData, HandleForce and BrakeCommand frames "
-            f"(has {len(te)}, {len(tf)}, {len(tc)} usable)"
-        )
-    te_a = np.array(te)
-    d_r = np.array([sig.delta(b, a) for a, b in itertools.pairwise(cr)]) * rad
-    d_l = np.array([sig.delta(b, a) for a, b in itertools.pairwise(cl)]) * rad
-    t0, t1 = te_a[:-1], te_a[1:]
-    n = t0.size
-    ok = np.ones(n, dtype=bool)
-    reasons: dict[str, int] = {}
+                d.fb_t.append(f.t)
+                d.fb_on.append(bool(fr.signals["fallback_active"]))
+    return d
 
-    def drop(mask: np.ndarray, why: str) -> None:
-        new = mask & ok
+
+class _Usable:
+    """Which steps are usable, and how many each reason excluded first."""
+
+    def __init__(self, n: int) -> None:
+        self.ok = np.ones(n, dtype=bool)
+        self.reasons: dict[str, int] = {}
+
+    def drop(self, mask: np.ndarray, why: str) -> None:
+        """Exclude the steps of ``mask``; count those not excluded before under ``why``."""
+        new = mask & self.ok
         if new.any():
-            reasons[why] = reasons.get(why, 0) + int(new.sum())
-        ok[mask] = False
+            self.reasons[why] = self.reasons.get(why, 0) + int(new.sum())
+        self.ok[mask] = False
 
-    drop(np.array(lost[1:]) > 0, "encoder_frames_lost")
-    drop(np.abs((t1 - t0) - period) > 0.5 * period, "encoder_timing")
-    # Gains: time average of the piecewise-constant command over each step.
-    tc_a, kr_a, kl_a = np.array(tc), np.array(kr), np.array(kl)
+
+def _commanded_gains(
+    t0: np.ndarray, t1: np.ndarray, d: _Frames, timeout: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Time average of the piecewise-constant commanded gains over each step, and whether a
+    usable command was in force throughout it."""
+    tc_a, kr_a, kl_a = np.array(d.tc), np.array(d.kr), np.array(d.kl)
+    n = t0.size
     Kr, Kl = np.zeros(n), np.zeros(n)
     known = np.zeros(n, dtype=bool)
     sub = 10
@@ -179,34 +200,84 @@ def extract_steps(log: BusLog, cfg: WalkerConfig, proto: Protocol, latency: floa
         j = np.searchsorted(tc_a, ts, side="right") - 1
         have = j >= 0
         jj = np.maximum(j, 0)
-        fresh = have & (ts - tc_a[jj] <= float(cmd.timeout))  # type: ignore[arg-type]
-        fresh &= np.array(usable)[jj]
+        fresh = have & (ts - tc_a[jj] <= timeout)
+        fresh &= np.array(d.usable)[jj]
         Kr += np.where(fresh, kr_a[jj], 0.0) / sub
         Kl += np.where(fresh, kl_a[jj], 0.0) / sub
         known = fresh if s == 0 else (known & fresh)
-    drop(~known, "no_brake_command")
-    if fb_t:
-        fb_t_a, fb_a = np.array(fb_t), np.array(fb_on)
+    return Kr, Kl, known
+
+
+def _drop_brake_fallback(u: _Usable, t1: np.ndarray, d: _Frames, status: MessageDef) -> None:
+    """Exclude the steps that end with the brake node in its fallback, or with no fresh
+    ``BrakeStatus`` (``status``: its message)."""
+    if d.fb_t:
+        fb_t_a, fb_a = np.array(d.fb_t), np.array(d.fb_on)
         j = np.searchsorted(fb_t_a, t1, side="right") - 1
         jj = np.maximum(j, 0)
-        drop((j < 0) | fb_a[jj], "brake_fallback")
+        u.drop((j < 0) | fb_a[jj], "brake_fallback")
         # A status older than its timeout says nothing; treat as unknown.
-        drop(t1 - fb_t_a[jj] > float(bs.timeout), "brake_status_stale")  # type: ignore[arg-type]
+        stale = t1 - fb_t_a[jj] > status.timeout_s
+        u.drop(stale, "brake_status_stale")
     else:
-        drop(np.ones(n, dtype=bool), "no_brake_status")
-    mid = 0.5 * (t0 + t1)
-    tf_a, ff_a = np.array(tf), np.array(ff)
+        u.drop(np.ones(t1.size, dtype=bool), "no_brake_status")
+
+
+def _force(mid: np.ndarray, d: _Frames, timeout: float) -> tuple[np.ndarray, np.ndarray]:
+    """The force interpolated at each step's midpoint, and where it is stale (no force frame
+    on one side, or the frames around it further apart than ``timeout``)."""
+    tf_a, ff_a = np.array(d.tf), np.array(d.ff)
     F = np.interp(mid, tf_a, ff_a)
     j = np.searchsorted(tf_a, mid)
     prev = tf_a[np.clip(j - 1, 0, tf_a.size - 1)]
     nxt = tf_a[np.clip(j, 0, tf_a.size - 1)]
-    drop((j == 0) | (j >= tf_a.size) | (nxt - prev > float(hf.timeout)), "force_stale")  # type: ignore[arg-type]
-    lim_a = np.array(lim)
+    return F, (j == 0) | (j >= tf_a.size) | (nxt - prev > timeout)
+
+
+def _saturated(
+    mid: np.ndarray,
+    dt: np.ndarray,
+    wheels: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    d: _Frames,
+) -> np.ndarray:
+    """The steps where either wheel's torque ``K dth / dt`` reaches 98 % of the torque limit
+    of the command in force (``wheels``: ``K_r, K_l, dth_r, dth_l``)."""
+    Kr, Kl, d_r, d_l = wheels
+    tc_a, lim_a = np.array(d.tc), np.array(d.lim)
     jc = np.maximum(np.searchsorted(tc_a, mid, side="right") - 1, 0)
-    dt = t1 - t0
     torque = np.maximum(np.abs(Kr * d_r / dt), np.abs(Kl * d_l / dt))
-    drop(torque >= 0.98 * lim_a[jc], "torque_saturated")
-    return Steps(t0, dt, d_r, d_l, Kr, Kl, F, ok, period, reasons)
+    return torque >= 0.98 * lim_a[jc]
+
+
+def extract_steps(log: BusLog, cfg: WalkerConfig, proto: Protocol, latency: float = 1e-3) -> Steps:
+    """Decode the log into encoder steps with the gains and force that acted on them."""
+    enc = proto.message("EncoderData")
+    sig = enc.signal("counts_r")
+    rad = 2 * math.pi / int(sig.attributes["CountsPerRev"])
+    period = enc.period_s
+    d = _decode(log, cfg, proto, latency)
+    if len(d.te) < 3 or len(d.tf) < 2 or not d.tc:
+        raise IdentificationError(
+            "the log needs EncoderData, HandleForce and BrakeCommand frames "
+            f"(has {len(d.te)}, {len(d.tf)}, {len(d.tc)} usable)"
+        )
+    te_a = np.array(d.te)
+    d_r = np.array([sig.delta(b, a) for a, b in itertools.pairwise(d.cr)]) * rad
+    d_l = np.array([sig.delta(b, a) for a, b in itertools.pairwise(d.cl)]) * rad
+    t0, t1 = te_a[:-1], te_a[1:]
+    u = _Usable(t0.size)
+    u.drop(np.array(d.lost[1:]) > 0, "encoder_frames_lost")
+    u.drop(np.abs((t1 - t0) - period) > 0.5 * period, "encoder_timing")
+    cmd_timeout = proto.message("BrakeCommand").timeout_s
+    Kr, Kl, known = _commanded_gains(t0, t1, d, cmd_timeout)
+    u.drop(~known, "no_brake_command")
+    _drop_brake_fallback(u, t1, d, proto.message("BrakeStatus"))
+    mid = 0.5 * (t0 + t1)
+    F, stale = _force(mid, d, proto.message("HandleForce").timeout_s)
+    u.drop(stale, "force_stale")
+    dt = t1 - t0
+    u.drop(_saturated(mid, dt, (Kr, Kl, d_r, d_l), d), "torque_saturated")
+    return Steps(t0, dt, d_r, d_l, Kr, Kl, F, u.ok, period, u.reasons)
 
 
 def spans(steps: Steps, W: int) -> list[int]:
@@ -303,3 +374,111 @@ def wheel_radius(
     q = 2 * math.pi / counts_per_rev
     se = r * math.hypot(length_sd_m / length_m, q / theta)
     return Estimate(r, se)
+
+
+def identify_log(
+    path: Path,
+    cfg: WalkerConfig,
+    proto: Protocol,
+    *,
+    span_s: float = 1.0,
+    latency: float = 1e-3,
+    straight: Path | None = None,
+    length: float | None = None,
+    length_sd: float = 0.01,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Identify from the log at ``path`` with spans of about ``span_s`` seconds (and ``r``
+    from the ``straight`` log of measured ``length``): the result (``walker-identify --help``)
+    and the two fits (``translation``, ``yaw``: residuals, observations and predictions)."""
+    log = read_log(path, proto)
+    steps = extract_steps(log, cfg, proto, latency=latency)
+    W = max(1, round(span_s / 2 / steps.period))
+    res = identify(steps, cfg, W)
+    r_est = None
+    if straight is not None:
+        assert length is not None
+        sl = read_log(straight, proto)
+        st2 = extract_steps(sl, cfg, proto, latency=latency)
+        cpr = int(proto.message("EncoderData").signal("counts_r").attributes["CountsPerRev"])
+        r_est = wheel_radius(st2, length, length_sd, cpr)
+    fits = {k: res.pop(k) for k in ("translation", "yaw")}
+    out: dict[str, Any] = {
+        "log": log.describe(),
+        **{k: res[k].as_dict() for k in ("m", "I", "force_offset_N")},
+        "r": r_est.as_dict() if r_est else None,
+        **{k: res[k] for k in ("spans", "span_s", "steps_used", "steps_total", "steps_excluded")},
+        **{
+            k: {q: v[q] for q in ("residual_rms", "residual_lag1_autocorr", "variance_inflation")}
+            for k, v in fits.items()
+        },
+        "gaps": [g.as_dict() for g in find_gaps(log, proto)],
+        "config": {"r": cfg.robot.r, "b": cfg.robot.b},
+    }
+    return out, fits
+
+
+def fragment(result: dict[str, Any], source: str) -> str:
+    """The estimates as a walkerd config fragment (robot section), intervals as comments."""
+
+    def line(key: str, unit: str) -> str:
+        e = result[key]
+        lo, hi = e["ci95"]
+        return f"  {key}: {e['value']:.6g}    # {unit}, 95 % CI [{lo:.6g}, {hi:.6g}]\n"
+
+    text = (
+        f"# walker-identify {source}: least-squares estimates from {result['spans']} "
+        f"spans of {result['span_s']:g} s\n# (docs/tuning.md); merge into walkerd.yaml.\n"
+        "robot:\n" + line("m", "kg") + line("I", "kg m^2")
+    )
+    if result.get("r"):
+        text += line("r", "m")
+    off = result["force_offset_N"]
+    lo, hi = off["ci95"]
+    text += (
+        f"# force-sensor offset: {off['value']:.4g} N (95 % CI [{lo:.4g}, {hi:.4g}]): the "
+        "sensor reads this at zero force.\n# walkerd has no key for it: tare the force "
+        "node (or subtract it there).\n"
+    )
+    return text
+
+
+def write_outputs(
+    result: dict[str, Any],
+    fits: dict[str, Any],
+    source: str,
+    out: Path | None,
+    fragment_path: Path | None,
+    plots: bool,
+) -> None:
+    """``identify.json`` and (``plots``) ``identify.png`` into ``out``, and the config
+    fragment to ``fragment_path`` (each if not None). Raises ``OSError``."""
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        write_text(out / "identify.json", json.dumps(result, indent=2) + "\n")
+        if plots:
+            from walkerd.tuning.plots import identify_plot
+
+            identify_plot(fits, out)
+    if fragment_path is not None:
+        write_text(fragment_path, fragment(result, source))
+
+
+def format_result(result: dict[str, Any], source: str) -> str:
+    """The printed result: spans, the estimates with their intervals, the gaps."""
+    lines = [
+        f"{source}: {result['spans']} spans of {result['span_s']:g} s "
+        f"({result['steps_used']} of {result['steps_total']} encoder steps)"
+    ]
+    for k, unit in (("m", "kg"), ("I", "kg m^2"), ("force_offset_N", "N"), ("r", "m")):
+        e = result[k]
+        if e:
+            lines.append(
+                f"  {k:<15} {e['value']:10.5g} {unit:<7} 95 % CI "
+                f"[{e['ci95'][0]:.5g}, {e['ci95'][1]:.5g}]"
+            )
+    for g in result["gaps"]:
+        lines.append(
+            f"  gap: {g['message']} silent {g['length_s']:.3f} s from t = "
+            f"{g['from_s']:.3f} s (excluded)"
+        )
+    return "\n".join(lines)

@@ -30,22 +30,33 @@ sent ones. Limits, stated plainly:
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import csv
+import dataclasses
+import io
+import json
+import math
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 
 from firmware_protocol import MessageCodec, Protocol, Receiver
-from walkerd.config import WalkerConfig, build, validate
+from walkerd.config import ConfigError, WalkerConfig, build, load_config, validate
 from walkerd.control.guidance import GuidanceState
-from walkerd.daemon.env import Env
+from walkerd.control.odometry import Odometry
+from walkerd.daemon.env import Env, walker_params
 from walkerd.daemon.recording import same_output
 from walkerd.daemon.replay import replay as replay_recording
 from walkerd.daemon.tick import DaemonState, TickInput, TickOutput, step
+from walkerd.io.atomic import write_text
 from walkerd.io.bus import RxFrame
 from walkerd.io.frames import decode_raw
-from walkerd.tuning.logs import BusLog, LogError
+from walkerd.sim.scenario import load_scenario
+from walkerd.sim.simulator import make_route
+from walkerd.tuning.logs import BusLog, LogError, find_gaps
+from walkerd.tuning.progress import Progress
 
 Pose = tuple[float, float, float]
 
@@ -99,7 +110,7 @@ def reconstruct_ticks(log: BusLog, proto: Protocol) -> list[LogTick]:
                     LogTick(
                         f.t,
                         tuple(pending),
-                        modes(fr.signals["mode"]).name,
+                        modes(int(fr.signals["mode"])).name,
                         (float(fr.signals["K_r"]), float(fr.signals["K_l"])),
                         None,
                     )
@@ -113,8 +124,8 @@ def reconstruct_ticks(log: BusLog, proto: Protocol) -> list[LogTick]:
                 ticks[-1] = replace(
                     ticks[-1],
                     status={
-                        "mode": st_modes(sig["mode"]).name,
-                        "reason": st_reasons(sig["fallback_reason"]).name,
+                        "mode": st_modes(int(sig["mode"])).name,
+                        "reason": st_reasons(int(sig["fallback_reason"])).name,
                     },
                 )
         elif f.frame_id not in pc:
@@ -216,7 +227,7 @@ def statistics(rows: list[Compared], exact: bool) -> dict[str, Any]:
         return {"ticks": len(rows), "compared": 0}
     err = np.array(
         [
-            [c.replayed.K_r - c.sent_K[0], c.replayed.K_l - c.sent_K[1]]  # type: ignore[index]
+            [c.replayed.K_r - c.sent_K[0], c.replayed.K_l - c.sent_K[1]]  # type: ignore[index]  # valid
             for c in valid
         ]
     )
@@ -252,3 +263,222 @@ def divergence(c: Compared, index: int) -> dict[str, Any]:
             "K_as_sent": list(c.replayed_K_sent),
         },
     }
+
+
+def prepare(
+    log: BusLog,
+    proto: Protocol,
+    *,
+    config: Path | None = None,
+    scenario: Path | None = None,
+    start: Sequence[float] | None = None,
+    goal: Sequence[float] | None = None,
+) -> tuple[WalkerConfig, tuple[Any, ...], Iterator[Compared]]:
+    """The config, the route and the comparison rows (an iterator) of a log: a recording's
+    own, or for a CAN log the config file's with the start and route of ``scenario`` or
+    ``start`` / ``goal`` (the command's ``--config``, ``--scenario``, ``--start``,
+    ``--goal``)."""
+    route: tuple[Any, ...] = ()
+    if log.kind == "recording":
+        if config or scenario or goal or start:
+            raise ConfigError(
+                str(log.path),
+                "",
+                "a tick recording carries its config, start "
+                "and route: --config, --scenario, --start, --goal do not apply",
+            )
+        cfg = config_of_recording(log)
+        route = tuple(tuple(w) for w in (log.header or {}).get("route") or ())
+        return cfg, route, replay_rec(log)
+    cfg = load_config(config)
+    goal_pose = cast(Pose, tuple(goal)) if goal else None
+    start_pose = cast(Pose, tuple(start)) if start else cfg.daemon.start_pose
+    if scenario:
+        if goal or start:
+            raise ConfigError(str(scenario), "", "give --scenario or --start/--goal")
+        sc = load_scenario(scenario)
+        start_pose, (route, _) = sc.start, make_route(sc, cfg)
+    cfg = dataclasses.replace(cfg, daemon=dataclasses.replace(cfg.daemon, start_pose=start_pose))
+    ticks = reconstruct_ticks(log, proto)
+    goal_frames = any(f.frame_id == proto.message("GoalCommand").frame_id for f in log.frames)
+    if not route and goal_pose is None and cfg.daemon.goal is None and not goal_frames:
+        raise LogError(
+            f"{log.path}: no goal: the log has no GoalCommand; give --scenario or "
+            "--goal X Y THETA (and --start) as the daemon had them"
+        )
+    state = initial_state(cfg, route or None, goal_pose)
+    return cfg, route, replay_can(ticks, cfg, proto, state)
+
+
+def replay_log(
+    log: BusLog, proto: Protocol, rows: Iterator[Compared], progress: bool | None = None
+) -> list[Compared]:
+    """Run the comparison to the end, with a progress bar (``progress``: its ``enabled``)."""
+    n_total = (
+        len(log.ticks)
+        if log.ticks is not None
+        else sum(1 for f in log.frames if f.frame_id == proto.message("BrakeCommand").frame_id)
+    )
+    done: list[Compared] = []
+    with Progress(n_total, "ticks replayed", enabled=progress) as bar:
+        for c in rows:
+            done.append(c)
+            if len(done) % 200 == 0:
+                bar.advance(200)
+        bar.advance(len(done) % 200)
+    return done
+
+
+def result(log: BusLog, proto: Protocol, rows: list[Compared], cfg: WalkerConfig) -> dict[str, Any]:
+    """The replay's result (``walker-replay --help``). A last CAN-log tick that looks like
+    the daemon's shutdown command is marked agreeing in ``rows`` and reported as
+    ``shutdown_tick``."""
+    exact = log.kind == "recording"
+    shutdown = False
+    if not exact and rows and not rows[-1].agree and is_shutdown(rows[-1], cfg):
+        shutdown = True
+        rows[-1] = Compared(**{**rows[-1].__dict__, "agree": True})
+    stats = statistics(rows, exact)
+    first = next((i for i, c in enumerate(rows) if not c.agree), None)
+    gaps = find_gaps(log, proto)
+    return {
+        "log": log.describe(),
+        **stats,
+        "first_divergence": None if first is None else divergence(rows[first], first),
+        "shutdown_tick": shutdown,
+        "gaps": [g.as_dict() for g in gaps],
+        "complete": not gaps,
+        "identical": first is None and not gaps,
+    }
+
+
+def write_outputs(
+    out: Path,
+    log: BusLog,
+    proto: Protocol,
+    cfg: WalkerConfig,
+    route: tuple[Any, ...],
+    rows: list[Compared],
+    res: dict[str, Any],
+    plots: bool,
+) -> None:
+    """``comparison.csv``, (``plots``) ``path.png`` and ``timeline.png``, and
+    ``summary.json`` into ``out``. Raises ``OSError``."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(out / "comparison.csv", comparison_csv(rows))
+    if plots:
+        xy, torques = path_and_torques(log, cfg, proto, tuple(cfg.daemon.start_pose))
+        from walkerd.tuning.plots import replay_plots
+
+        replay_plots(rows, xy, route, torques, out, Path(log.path).name)
+    write_text(out / "summary.json", json.dumps(res, indent=2) + "\n")
+
+
+def path_and_torques(
+    log: BusLog, cfg: WalkerConfig, proto: Protocol, start: tuple
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Odometry of the logged encoder frames, and the logged BrakeStatus torques."""
+    rx = Receiver(proto, node="PC")
+    enc, bs = proto.message("EncoderData"), proto.message("BrakeStatus")
+    sig = enc.signal("counts_r")
+    k = 2 * math.pi / int(sig.attributes["CountsPerRev"])
+    p = walker_params(cfg.robot)
+    odo, last, xy = None, None, []
+    tt, tr, tl = [], [], []
+    for f in log.frames:
+        if f.frame_id == enc.frame_id:
+            fr = rx.decode(f.frame_id, f.data, timestamp=f.t)
+            if not fr.fresh:
+                continue
+            c = (int(fr.signals["counts_r"]), int(fr.signals["counts_l"]))
+            if odo is None:
+                odo, acc = Odometry.start(start, 0.0, 0.0), [0.0, 0.0]
+            else:
+                acc = [
+                    acc[0] + sig.delta(c[0], last[0]) * k,  # type: ignore[index]  # set with odo
+                    acc[1] + sig.delta(c[1], last[1]) * k,  # type: ignore[index]  # set with odo
+                ]
+                odo = odo.update(acc[0], acc[1], enc.period_s, p)
+            last = c
+            xy.append((odo.x, odo.y))
+        elif f.frame_id == bs.frame_id:
+            fr = rx.decode(f.frame_id, f.data, timestamp=f.t)
+            if fr.fresh:
+                tt.append(f.t)
+                tr.append(float(fr.signals["torque_r"]))
+                tl.append(float(fr.signals["torque_l"]))
+    return np.array(xy), {"t": np.array(tt), "torque_r": np.array(tr), "torque_l": np.array(tl)}
+
+
+def comparison_csv(rows: list[Compared]) -> str:
+    """``comparison.csv``: one row per tick, sent and replayed, floats as ``repr``."""
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(
+        [
+            "t",
+            "sent_mode",
+            "sent_K_r",
+            "sent_K_l",
+            "status_mode",
+            "replayed_mode",
+            "replayed_brake_mode",
+            "replayed_reason",
+            "replayed_K_r",
+            "replayed_K_l",
+            "agree",
+        ]
+    )
+    for c in rows:
+        o = c.replayed
+        sk = c.sent_K or (math.nan, math.nan)
+        w.writerow(
+            [
+                repr(c.t),
+                c.sent_mode or "",
+                repr(sk[0]),
+                repr(sk[1]),
+                c.status_mode or "",
+                o.mode.value,
+                o.brake_mode,
+                o.reason,
+                repr(o.K_r),
+                repr(o.K_l),
+                int(c.agree),
+            ]
+        )
+    return buf.getvalue()
+
+
+def format_result(r: dict[str, Any]) -> str:
+    """The printed result: the log, agreement, gain error, first divergence, gaps."""
+    lg = r["log"]
+    lines = [
+        f"{lg['path']}: {lg['kind']} log, {lg['frames']} frames, {lg['to_s'] - lg['from_s']:.2f} s"
+    ]
+    if lg["unknown_ids"]:
+        lines.append(f"  unknown ids (ignored): {lg['unknown_ids']}")
+    lines.append(
+        f"  ticks {r['ticks']}, compared {r.get('compared', 0)}, agree "
+        f"{r.get('agree', 0)} ({r.get('comparison', '')})"
+    )
+    if r.get("compared"):
+        lines.append(
+            f"  gain error: mean {r['gain_error_mean']:.3g}, rms "
+            f"{r['gain_error_rms']:.3g}, max |e| {r['gain_error_max_abs']:.3g} "
+            "N m s/rad"
+        )
+    d = r["first_divergence"]
+    lines.append(
+        "  first divergence: none"
+        if d is None
+        else f"  first divergence: tick {d['index']} at t = {d['t']:.3f} s: sent "
+        f"{d['sent']}, replayed {d['replayed']}"
+    )
+    for g in r["gaps"]:
+        lines.append(
+            f"  GAP: {g['message']} silent {g['length_s']:.3f} s from t = {g['from_s']:.3f} s"
+        )
+    if r["gaps"]:
+        lines.append("  INCOMPLETE: the log has gaps; the comparison does not cover the run")
+    return "\n".join(lines)

@@ -183,14 +183,14 @@ def find_gaps(log: BusLog, proto: Protocol, messages: tuple[str, ...] | None = N
     by_id: dict[int, list[float]] = {}
     for f in log.frames:
         by_id.setdefault(f.frame_id, []).append(f.t)
-    gaps = []
+    gaps: list[Gap] = []
     for m in proto.messages:
         if m.cycle_time is None or m.frame_id not in by_id:
             continue
         if messages is not None and m.name not in messages:
             continue
         ts = by_id[m.frame_id]
-        gaps.extend(Gap(m.name, a, b) for a, b in pairwise(ts) if b - a > m.timeout + 1e-9)  # type: ignore[operator]
+        gaps.extend(Gap(m.name, a, b) for a, b in pairwise(ts) if b - a > m.timeout_s + 1e-9)
     return sorted(gaps, key=lambda g: (g.t0, g.message))
 
 

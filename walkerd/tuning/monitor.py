@@ -1,5 +1,7 @@
 """What ``walker-monitor`` shows: per-message counts, rates and E2E status, node heartbeats,
-walkerd's ControllerStatus, from frames fed one at a time (pure: time comes with each frame).
+walkerd's ControllerStatus, from frames fed one at a time (:class:`BusMonitor` and
+:func:`render` are pure: time comes with each frame); and :func:`watch`, the monitor's loop
+over a live bus.
 
 Rates are frames per second over the last ``window`` seconds (or since the message's first
 frame, if shorter). A node is ``alive`` while its heartbeat is younger than the heartbeat's
@@ -8,11 +10,17 @@ DBC timeout.
 
 from __future__ import annotations
 
+import time
 from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import can
+
 from firmware_protocol import FrameStatus, Protocol, Receiver
+from walkerd.io.control_socket import ControlError, request
+from walkerd.tuning.logs import LogWriter
 
 E2E_ERRORS = (
     FrameStatus.CRC_ERROR,
@@ -174,6 +182,7 @@ def render(snap: dict[str, Any]) -> str:
 
 
 def json_short(d: Any) -> str:
+    """The interesting keys of the daemon's status, as ``k=v`` pairs."""
     if isinstance(d, dict):
         keep = {
             k: d[k]
@@ -182,3 +191,63 @@ def json_short(d: Any) -> str:
         }
         return ", ".join(f"{k}={v}" for k, v in keep.items())
     return str(d)
+
+
+def daemon_status(path: str | None) -> Any:
+    """The daemon's status over its control socket at ``path`` (None without one), or
+    ``{"error": ...}`` when it does not answer."""
+    if not path:
+        return None
+    try:
+        return request(path, "status", timeout=0.2)
+    except ControlError as exc:
+        return {"error": str(exc)}
+
+
+def watch(
+    bus: can.BusABC,
+    mon: BusMonitor,
+    writer: LogWriter | None,
+    *,
+    duration: float | None,
+    interval: float,
+    socket: str | None,
+    draw: Callable[[dict[str, Any]], object] | None,
+    warn: Callable[[str], object],
+) -> Any:
+    """Feed every frame of ``bus`` to ``mon`` (and ``writer``) for ``duration`` seconds (None:
+    until Ctrl-C); every ``interval`` s fetch the daemon's status at ``socket`` and (``draw``)
+    draw a snapshot. A bus error is ``warn``-ed and the loop goes on. Returns the daemon's
+    last status."""
+    t_end = time.monotonic() + duration if duration is not None else None
+    next_draw = time.monotonic() + interval
+    daemon: Any = None
+    try:
+        while t_end is None or time.monotonic() < t_end:
+            try:
+                msg = bus.recv(timeout=0.05)
+            except (can.CanError, OSError) as exc:
+                warn(f"bus error: {exc}")
+                msg = None
+                time.sleep(0.05)
+            if msg is not None:
+                frame = (
+                    msg.timestamp,
+                    msg.arbitration_id,
+                    bytes(msg.data),
+                    msg.is_extended_id,
+                    msg.is_error_frame,
+                )
+                mon.feed(*frame)
+                if writer is not None:
+                    writer.write(*frame)
+            if time.monotonic() >= next_draw:
+                next_draw += interval
+                daemon = daemon_status(socket)
+                if draw is not None:
+                    snap = mon.snapshot(time.time())
+                    snap["daemon_status"] = daemon
+                    draw(snap)
+    except KeyboardInterrupt:
+        pass
+    return daemon

@@ -1,21 +1,34 @@
 """Parameter sweeps: candidates from ``--param`` specs, each run on every scenario in the
-closed-loop simulator (:mod:`walkerd.sim.simulator`, deterministic), scored with
-:mod:`walkerd.tuning.metrics`. The command is :mod:`walkerd.cli.walker_tune`.
+closed-loop simulator (:mod:`walkerd.sim.simulator`, deterministic), in parallel, scored and
+ranked with :mod:`walkerd.tuning.metrics`, and the outputs (``results.csv``,
+``per_scenario.csv``, ``summary.md``, ``best.yaml``, the front plots) written. The command is
+:mod:`walkerd.cli.walker_tune`.
 """
 
 from __future__ import annotations
 
+import csv
 import dataclasses
+import io
 import itertools
 import math
+import multiprocessing
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from walkerd.config import WalkerConfig, override
+from walkerd.config import ConfigError, WalkerConfig, override, to_yaml
+from walkerd.errors import WalkerdError
+from walkerd.io.atomic import write_text
 from walkerd.sim.scenario import ForceSpec, PlantSpec, Scenario, SensorSpec
 from walkerd.sim.simulator import simulate
 from walkerd.tuning import metrics as mt
+from walkerd.tuning.progress import Progress
 
 PARAMS = {
     "v_bar": "controller.v_bar",
@@ -30,6 +43,17 @@ PARAMS = {
     "replan_period": "controller.replan_period_s",
 }
 """Sweepable parameters and their config keys (``Kc`` sets both wheels)."""
+
+Task = tuple[int, WalkerConfig, Scenario, float]
+"""One run: candidate index, its config, a scenario, the target speed."""
+
+Metrics = dict[str, Any]
+"""One run's metrics (:func:`walkerd.tuning.metrics.scenario_metrics`), with ``ok``."""
+
+
+class SweepError(WalkerdError, ValueError):
+    """A ``--param`` spec, a candidate set or a sweep that cannot be used (one line)."""
+
 
 EPILOG = f"""parameters (--param NAME=SPEC, repeatable): {", ".join(PARAMS)}
   SPEC is a list V1,V2,... (grid and random: chosen from), LO:HI (random: uniform), or
@@ -80,7 +104,7 @@ def parse_spec(text: str) -> tuple[str, list[float] | tuple[float, float]]:
     name, sep, spec = text.partition("=")
     name = name.strip()
     if not sep or name not in PARAMS:
-        raise ValueError(
+        raise SweepError(
             f"--param {text!r}: expected NAME=SPEC with NAME one of {', '.join(PARAMS)}"
         )
     try:
@@ -101,16 +125,18 @@ def parse_spec(text: str) -> tuple[str, list[float] | tuple[float, float]]:
             raise ValueError
         return name, values
     except ValueError:
-        raise ValueError(
+        raise SweepError(
             f"--param {text!r}: SPEC must be V1,V2,... or LO:HI (LO < HI) or LO:HI:N"
         ) from None
 
 
 def candidates(specs: dict[str, Any], random_n: int | None, seed: int) -> list[dict[str, float]]:
+    """Every combination of the value lists (``random_n`` None), or ``random_n`` samples
+    (seeded): uniform in a range, a random choice from a list."""
     if random_n is None:
         ranges = [k for k, s in specs.items() if isinstance(s, tuple)]
         if ranges:
-            raise ValueError(
+            raise SweepError(
                 f"a grid needs value lists, not ranges ({', '.join(ranges)}): "
                 "use LO:HI:N, or --random N"
             )
@@ -130,11 +156,12 @@ def candidates(specs: dict[str, Any], random_n: int | None, seed: int) -> list[d
 
 
 def candidate_config(base: WalkerConfig, params: dict[str, float]) -> WalkerConfig:
+    """``base`` with a candidate's parameters; raises :class:`ConfigError` if invalid."""
     changes = {PARAMS[k]: ([v, v] if k == "Kc" else v) for k, v in params.items()}
     return override(base, changes, "<candidate>")
 
 
-def evaluate(task: tuple[int, WalkerConfig, Scenario, float]) -> tuple[int, str, dict[str, Any]]:
+def evaluate(task: Task) -> tuple[int, str, Metrics]:
     """One candidate on one scenario (a worker process); never raises."""
     i, cfg, sc, target = task
     try:
@@ -142,3 +169,269 @@ def evaluate(task: tuple[int, WalkerConfig, Scenario, float]) -> tuple[int, str,
         return i, sc.name, {"ok": True, **mt.scenario_metrics(res.summary, res.trace, target)}
     except Exception as exc:  # a candidate that breaks the simulator is a result, not a crash
         return i, sc.name, {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+
+
+@dataclass
+class Sweep:
+    """A finished sweep: one row per candidate (``ok``, the parameters, the aggregates or
+    ``error``; ranked rows also ``rank``), every run's metrics, the candidates' configs, the
+    ranking (best first) and the Pareto front."""
+
+    rows: list[dict[str, Any]]
+    per: dict[int, dict[str, Metrics]]
+    configs: dict[int, WalkerConfig]
+    names: list[str]
+    params: list[str]
+    ranked: list[dict[str, Any]]
+    front: list[int]
+    target_speed: float
+    p_floor: float
+
+    @property
+    def failed(self) -> list[dict[str, Any]]:
+        """The rows of invalid or failed candidates."""
+        return [r for r in self.rows if not r["ok"]]
+
+    @property
+    def best(self) -> dict[str, Any]:
+        """The best-ranked row."""
+        return self.ranked[0]
+
+
+def plan(
+    base: WalkerConfig, cands: list[dict[str, float]], scenarios: list[Scenario], target: float
+) -> tuple[list[dict[str, Any]], dict[int, WalkerConfig], list[Task]]:
+    """One row per candidate, the valid candidates' configs and their runs (an invalid config
+    is a row with ``ok`` false, not an error)."""
+    rows: list[dict[str, Any]] = []
+    configs: dict[int, WalkerConfig] = {}
+    tasks: list[Task] = []
+    for i, params in enumerate(cands):
+        row: dict[str, Any] = {"candidate": i, **params}
+        try:
+            configs[i] = candidate_config(base, params)
+            tasks += [(i, configs[i], sc, target) for sc in scenarios]
+            row["ok"] = True
+        except ConfigError as exc:
+            row.update(ok=False, error=f"invalid: {exc.key}: {exc.problem}")
+        rows.append(row)
+    return rows, configs, tasks
+
+
+def run_tasks(
+    tasks: list[Task],
+    jobs: int,
+    per: dict[int, dict[str, Metrics]],
+    advance: Callable[[], object],
+) -> None:
+    """:func:`evaluate` every task, in ``jobs`` worker processes (1: in this one), into
+    ``per[candidate][scenario]``; ``advance()`` after each."""
+    if jobs == 1:
+        for t in tasks:
+            i, name, m = evaluate(t)
+            per[i][name] = m
+            advance()
+        return
+    # One BLAS thread per worker: the planner's small matrices gain nothing from
+    # threads, and N workers x N BLAS threads spin the cores for nothing.
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        for fut in as_completed([pool.submit(evaluate, t) for t in tasks]):
+            i, name, m = fut.result()
+            per[i][name] = m
+            advance()
+
+
+def rank(
+    rows: list[dict[str, Any]],
+    per: dict[int, dict[str, Metrics]],
+    names: list[str],
+    p_floor: float,
+) -> list[dict[str, Any]]:
+    """Aggregate each valid candidate's runs into its row (a failed run fails the candidate)
+    and rank by score; raises :class:`SweepError` when no candidate can be ranked."""
+    for row in rows:
+        i = row["candidate"]
+        if not row["ok"]:
+            continue
+        bad = [f"{n}: {m['error']}" for n, m in per[i].items() if not m["ok"]]
+        if bad:
+            row.update(ok=False, error="failed: " + "; ".join(bad))
+        else:
+            row.update(mt.aggregate([per[i][n] for n in names], p_floor))
+    ok = sorted((r for r in rows if r["ok"]), key=lambda r: (r["score"], r["candidate"]))
+    for position, r in enumerate(ok, start=1):
+        r["rank"] = position
+    if not ok:
+        failed = [r for r in rows if not r["ok"]]
+        raise SweepError(
+            "no candidate could be ranked: "
+            + "; ".join(f"#{r['candidate']} {r['error']}" for r in failed[:3])
+        )
+    return ok
+
+
+def run_sweep(
+    base: WalkerConfig,
+    specs: dict[str, Any],
+    cands: list[dict[str, float]],
+    scenarios: list[Scenario],
+    *,
+    target_speed: float,
+    p_floor: float,
+    jobs: int,
+    progress: bool | None = None,
+) -> Sweep:
+    """Every candidate on every scenario, ranked (``progress``: the bar's ``enabled``)."""
+    names = [s.name for s in scenarios]
+    rows, configs, tasks = plan(base, cands, scenarios, target_speed)
+    per: dict[int, dict[str, Metrics]] = {i: {} for i in configs}
+    with Progress(
+        len(tasks),
+        f"runs ({len(configs)} candidates x {len(scenarios)} scenarios)",
+        enabled=progress,
+    ) as bar:
+        run_tasks(tasks, jobs, per, bar.advance)
+    ok = rank(rows, per, names, p_floor)
+    return Sweep(
+        rows, per, configs, names, list(specs), ok, mt.pareto_front(ok), target_speed, p_floor
+    )
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return "" if v is None else str(v)
+
+
+def results_csv(sweep: Sweep) -> str:
+    """``results.csv``: one row per candidate, floats as ``repr``."""
+    cols = [
+        "candidate",
+        "rank",
+        "ok",
+        *sweep.params,
+        "score",
+        "reached",
+        "scenarios",
+        *mt.RANKED,
+        "error",
+    ]
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(cols)
+    for r in sorted(sweep.rows, key=lambda r: r["candidate"]):
+        w.writerow([r.get(c, "") if not isinstance(r.get(c), float) else repr(r[c]) for c in cols])
+    return buf.getvalue()
+
+
+PER_SCENARIO_COLUMNS = ("ok", "reached", *mt.RANKED, "error")
+"""The metric columns of ``per_scenario.csv``."""
+
+
+def per_scenario_csv(sweep: Sweep) -> str:
+    """``per_scenario.csv``: one row per run."""
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["candidate", "scenario", *PER_SCENARIO_COLUMNS])
+    for i in sorted(sweep.per):
+        for n in sweep.names:
+            m = sweep.per[i].get(n, {})
+            w.writerow([i, n, *(m.get(c, "") for c in PER_SCENARIO_COLUMNS)])
+    return buf.getvalue()
+
+
+def summary_md(sweep: Sweep) -> str:
+    """``summary.md``: the settings, the 20 best candidates and the failures."""
+    rows, ok, params, front, failed = (
+        sweep.rows,
+        sweep.ranked,
+        sweep.params,
+        sweep.front,
+        sweep.failed,
+    )
+    md = [
+        f"# walker-tune: {len(rows)} candidates x {len(sweep.names)} scenarios",
+        "",
+        f"Scenarios: {', '.join(sweep.names)}. Target speed {sweep.target_speed:g} m/s, passive "
+        f"floor {sweep.p_floor:g}. Metrics are worst cases over the scenarios (speed error: "
+        "mean); score and metrics as in docs/tuning.md.",
+        "",
+        f"**{len(failed)} of {len(rows)} candidates invalid or failed**"
+        if failed
+        else "All candidates ran.",
+        "",
+        "| rank | candidate | "
+        + " | ".join(params)
+        + " | score | reached | "
+        + " | ".join(mt.RANKED)
+        + " | front |",
+        "|" + "---|" * (len(params) + len(mt.RANKED) + 5),
+    ]
+    for r in ok[:20]:
+        md.append(
+            f"| {r['rank']} | {r['candidate']} | "
+            + " | ".join(_fmt(r[p]) for p in params)
+            + f" | {r['score']:.3f} | {r['reached']}/{r['scenarios']} | "
+            + " | ".join(_fmt(r[k]) for k in mt.RANKED)
+            + f" | {'yes' if r['candidate'] in front else ''} |"
+        )
+    if len(ok) > 20:
+        md.append(f"\n({len(ok) - 20} more in results.csv)")
+    for r in failed:
+        md.append(f"\n- candidate {r['candidate']}: {r['error']}")
+    md += ["", f"Best: candidate {sweep.best['candidate']} (best.yaml)."]
+    return "\n".join(md) + "\n"
+
+
+def write_outputs(sweep: Sweep, out: Path, plots: bool) -> list[str]:
+    """Write the tables, ``summary.md``, ``best.yaml`` and (``plots``) the front plots into
+    ``out``; the files written. Raises ``OSError``."""
+    out.mkdir(parents=True, exist_ok=True)
+    best = sweep.best
+    files = [str(write_text(out / "results.csv", results_csv(sweep)))]
+    files.append(str(write_text(out / "per_scenario.csv", per_scenario_csv(sweep))))
+    files.append(str(write_text(out / "summary.md", summary_md(sweep))))
+    header = (
+        f"walker-tune best candidate #{best['candidate']}, score {best['score']:.4f}\n"
+        + ", ".join(f"{p} = {best[p]:g}" for p in sweep.params)
+    )
+    best_cfg = sweep.configs[best["candidate"]]
+    files.append(str(write_text(out / "best.yaml", to_yaml(best_cfg, header))))
+    if plots:
+        from walkerd.tuning.plots import front_plot
+
+        for x, y in (("goal_error_m", "torque_roughness_Nmps"), ("goal_error_m", "time_s")):
+            files.append(str(front_plot(sweep.ranked, out, x, y, sweep.front, best["candidate"])))
+    return files
+
+
+def result(sweep: Sweep, files: list[str]) -> dict[str, Any]:
+    """The ``--json`` object: counts, the best candidate, the front, the files written."""
+    best = sweep.best
+    return {
+        "candidates": len(sweep.rows),
+        "failed": len(sweep.failed),
+        "best": {
+            k: best[k]
+            for k in ("candidate", "score", *sweep.params, *mt.RANKED, "reached", "scenarios")
+        },
+        "front": sweep.front,
+        "files": files,
+    }
+
+
+def format_result(sweep: Sweep, files: list[str]) -> str:
+    """The printed result: counts and front, the best candidate, the files written."""
+    best = sweep.best
+    return "\n".join(
+        [
+            f"{len(sweep.rows)} candidates x {len(sweep.names)} scenarios; "
+            f"{len(sweep.failed)} invalid or failed; Pareto front {sweep.front}",
+            f"best: #{best['candidate']} score {best['score']:.3f}: "
+            + ", ".join(f"{k}={best[k]:g}" for k in sweep.params),
+            "wrote " + ", ".join(files),
+        ]
+    )
