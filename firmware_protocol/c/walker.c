@@ -1342,6 +1342,8 @@ int walker_controller_status_pack(
     dst_p[0] |= pack_left_shift_u8(src_p->fallback_reason, 4u, 0xf0u);
     dst_p[1] |= pack_right_shift_u8(src_p->fallback_reason, 4u, 0x01u);
     dst_p[1] |= pack_left_shift_u8(src_p->passive_valid, 1u, 0x02u);
+    dst_p[1] |= pack_left_shift_u8(src_p->pose_uncertain, 2u, 0x04u);
+    dst_p[1] |= pack_left_shift_u8(src_p->speed_limiting, 3u, 0x08u);
     dst_p[2] |= pack_left_shift_u16(src_p->waypoint_index, 0u, 0xffu);
     dst_p[3] |= pack_right_shift_u16(src_p->waypoint_index, 8u, 0xffu);
     passive_index = (uint16_t)src_p->passive_index;
@@ -1366,6 +1368,8 @@ int walker_controller_status_unpack(
     dst_p->fallback_reason = unpack_right_shift_u8(src_p[0], 4u, 0xf0u);
     dst_p->fallback_reason |= unpack_left_shift_u8(src_p[1], 4u, 0x01u);
     dst_p->passive_valid = unpack_right_shift_u8(src_p[1], 1u, 0x02u);
+    dst_p->pose_uncertain = unpack_right_shift_u8(src_p[1], 2u, 0x04u);
+    dst_p->speed_limiting = unpack_right_shift_u8(src_p[1], 3u, 0x08u);
     dst_p->waypoint_index = unpack_right_shift_u16(src_p[2], 0u, 0xffu);
     dst_p->waypoint_index |= unpack_left_shift_u16(src_p[3], 8u, 0xffu);
     passive_index = unpack_right_shift_u16(src_p[4], 0u, 0xffu);
@@ -1416,12 +1420,12 @@ double walker_controller_status_fallback_reason_decode(uint8_t value)
 
 bool walker_controller_status_fallback_reason_is_in_range(uint8_t value)
 {
-    return (value <= 23u);
+    return (value <= 31u);
 }
 
 bool walker_controller_status_fallback_reason_is_in_phys_range(double value)
 {
-    return ((value >= 0.0) && (value <= 23.0));
+    return ((value >= 0.0) && (value <= 31.0));
 }
 
 uint8_t walker_controller_status_passive_valid_encode(double value)
@@ -1440,6 +1444,46 @@ bool walker_controller_status_passive_valid_is_in_range(uint8_t value)
 }
 
 bool walker_controller_status_passive_valid_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 1.0));
+}
+
+uint8_t walker_controller_status_pose_uncertain_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double walker_controller_status_pose_uncertain_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool walker_controller_status_pose_uncertain_is_in_range(uint8_t value)
+{
+    return (value <= 1u);
+}
+
+bool walker_controller_status_pose_uncertain_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 1.0));
+}
+
+uint8_t walker_controller_status_speed_limiting_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double walker_controller_status_speed_limiting_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool walker_controller_status_speed_limiting_is_in_range(uint8_t value)
+{
+    return (value <= 1u);
+}
+
+bool walker_controller_status_speed_limiting_is_in_phys_range(double value)
 {
     return ((value >= 0.0) && (value <= 1.0));
 }

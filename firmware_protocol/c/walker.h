@@ -159,6 +159,14 @@ extern "C" {
 #define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_FAULT_LATCHED_CHOICE (21u)
 #define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_SHUTDOWN_CHOICE (22u)
 #define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_SENSOR_INVALID_CHOICE (23u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_DUPLICATE_SENDER_CHOICE (24u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_FOREIGN_CONTROLLER_CHOICE (25u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_BRAKE_MISMATCH_CHOICE (26u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_WHEEL_STUCK_CHOICE (27u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_IMPLAUSIBLE_MOTION_CHOICE (28u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_OVERSPEED_CHOICE (29u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_MOVING_WITHOUT_PUSH_CHOICE (30u)
+#define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_POSE_UNKNOWN_CHOICE (31u)
 
 #define WALKER_HEARTBEAT_PC_NODE_ID_PC_CHOICE (1u)
 
@@ -252,6 +260,8 @@ extern "C" {
 #define WALKER_CONTROLLER_STATUS_MODE_NAME "mode"
 #define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_NAME "fallback_reason"
 #define WALKER_CONTROLLER_STATUS_PASSIVE_VALID_NAME "passive_valid"
+#define WALKER_CONTROLLER_STATUS_POSE_UNCERTAIN_NAME "pose_uncertain"
+#define WALKER_CONTROLLER_STATUS_SPEED_LIMITING_NAME "speed_limiting"
 #define WALKER_CONTROLLER_STATUS_WAYPOINT_INDEX_NAME "waypoint_index"
 #define WALKER_CONTROLLER_STATUS_PASSIVE_INDEX_NAME "passive_index"
 #define WALKER_HEARTBEAT_PC_E2E_CRC_NAME "e2e_crc"
@@ -676,7 +686,7 @@ struct walker_controller_status_t {
     /**
      * Why the gains are what they are (NONE: Algorithm 1 guiding).
      *
-     * Range: 0..23 (0..23 -)
+     * Range: 0..31 (0..31 -)
      * Scale: 1
      * Offset: 0
      */
@@ -690,6 +700,24 @@ struct walker_controller_status_t {
      * Offset: 0
      */
     uint8_t passive_valid;
+
+    /**
+     * 1 when the pose estimate may be wrong by more than odometry drift (a rebased encoder, a resumed pose) until an absolute fix bounds it.
+     *
+     * Range: 0..1 (0..1 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t pose_uncertain;
+
+    /**
+     * 1 while a physical safety monitor (overspeed, moving without push) raises the damping above the planned gains.
+     *
+     * Range: 0..1 (0..1 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t speed_limiting;
 
     /**
      * Index of the current waypoint of the plan.
@@ -2853,6 +2881,86 @@ bool walker_controller_status_passive_valid_is_in_range(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool walker_controller_status_passive_valid_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_controller_status_pose_uncertain_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_controller_status_pose_uncertain_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_controller_status_pose_uncertain_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_controller_status_pose_uncertain_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_controller_status_speed_limiting_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_controller_status_speed_limiting_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_controller_status_speed_limiting_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_controller_status_speed_limiting_is_in_phys_range(double value);
 
 /**
  * Encode given signal by applying scaling and offset.

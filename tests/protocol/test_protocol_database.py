@@ -19,6 +19,8 @@ DAEMON_SIGNALS = {
         "waypoint_index",
         "passive_index",
         "passive_valid",
+        "pose_uncertain",
+        "speed_limiting",
         "fallback_reason",
     },
     "GoalCommand": {"x", "y", "theta"},

@@ -24,8 +24,8 @@ def test_values_drift_is_detected(proto: Protocol, tmp_path) -> None:
     enum that disagree, stop the generator."""
     text = proto.path.read_text()
     dbc = tmp_path / "walker.dbc"
-    dbc.write_text(text.replace('23 "SENSOR_INVALID" ;', '23 "SENSOR_INVALID" 24 "NEW_REASON" ;'))
-    assert 'NEW_REASON = "NEW_REASON", 24' in generate.values_source(Protocol(dbc))
+    dbc.write_text(text.replace('4 "INTERNAL_FAULT" ;', '4 "INTERNAL_FAULT" 5 "NEW_REASON" ;'))
+    assert 'NEW_REASON = "NEW_REASON", 5' in generate.values_source(Protocol(dbc))
     dbc.write_text(
         text.replace("VAL_ 1793 node_id 1", 'VAL_ 1793 e2e_counter 0 "ZERO" ;\nVAL_ 1793 node_id 1')
     )

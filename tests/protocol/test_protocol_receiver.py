@@ -71,6 +71,8 @@ def test_unprotected_message_has_no_counter(proto: Protocol) -> None:
         "mode": "GUIDING",
         "fallback_reason": "NONE",
         "passive_valid": 1,
+        "pose_uncertain": 1,
+        "speed_limiting": 0,
         "waypoint_index": 7,
         "passive_index": 0.25,
     }
@@ -81,6 +83,8 @@ def test_unprotected_message_has_no_counter(proto: Protocol) -> None:
         "mode": 2,
         "fallback_reason": 0,
         "passive_valid": 1,
+        "pose_uncertain": 1,
+        "speed_limiting": 0,
         "waypoint_index": 7,
         "passive_index": 0.25,
     }

@@ -232,6 +232,8 @@ class Loop:
                     "mode": out.mode.value,
                     "fallback_reason": out.reason,
                     "passive_valid": int(math.isfinite(out.p)),
+                    "pose_uncertain": int(out.pose_uncertain),
+                    "speed_limiting": int(out.speed_limiting),
                     "waypoint_index": out.waypoint,
                     "passive_index": min(max(p, -32.0), 32.0),
                 },

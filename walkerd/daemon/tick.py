@@ -204,6 +204,8 @@ class TickOutput:
     replan_cost_s: float
     faults: tuple[FallbackReason, ...]
     events: tuple[Event, ...]
+    pose_uncertain: bool = False  # the pose may be off by more than odometry drift
+    speed_limiting: bool = False  # a physical safety monitor raised the damping
 
     @property
     def healthy(self) -> bool:
