@@ -5,10 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from testkit import ROOT
 
 from walkerd.config import ConfigError, load_config
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_shipped_config_is_section_v() -> None:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from testkit import assert_safe_gains
 
 from walkerd.control.algorithm1 import Decision, Direction, Planner, Reason, algorithm1
 from walkerd.control.model import State
@@ -38,6 +39,7 @@ def decide(
     return state, target, algorithm1(state, F, target, planner)
 
 
+@pytest.mark.slow  # the paper's plain loops, 60 times (a second or more)
 @given(situations())
 @settings(max_examples=60)
 def test_vectorised_equals_the_papers_loops(planner: Planner, sit: tuple) -> None:
@@ -90,22 +92,17 @@ def test_straight_line_speed_up_matches_closed_form(planner: Planner, v0: float,
 @settings(max_examples=300)
 def test_any_input_gives_safe_gains(planner: Planner, s: tuple, F: float, target: tuple) -> None:
     d = algorithm1(State(*s), F, target, planner)
-    assert math.isfinite(d.K_r) and math.isfinite(d.K_l)
-    assert 0.0 <= d.K_r <= planner.K_max and 0.0 <= d.K_l <= planner.K_max
-    if d.reason is not Reason.GUIDING:
-        assert (d.K_r, d.K_l) == planner.Kc
+    # Finite, 0 <= K <= K_max; Kc unless guiding.
+    assert_safe_gains(d.K_r, d.K_l, planner.K_max, planner.Kc, kc=d.reason is not Reason.GUIDING)
 
 
 @given(situations())
 @settings(max_examples=100)
 def test_plausible_input_gives_safe_gains(planner: Planner, sit: tuple) -> None:
     *_, d = decide(planner, *sit)
-    assert math.isfinite(d.K_r) and math.isfinite(d.K_l)
-    assert min(d.K_r, d.K_l) >= 0.0 and max(d.K_r, d.K_l) <= planner.K_max
+    assert_safe_gains(d.K_r, d.K_l, planner.K_max, planner.Kc, kc=d.reason is not Reason.GUIDING)
     if d.reason is Reason.GUIDING:
         assert d.plan is not None and d.p >= 0.0
-    else:
-        assert (d.K_r, d.K_l) == planner.Kc
 
 
 @pytest.mark.parametrize(

@@ -7,14 +7,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from testkit import PAPER_WALKER
 
 from walkerd.control.flatness import evaluate, flat_to_state
-from walkerd.control.model import WalkerParams, a_matrix, b_vector, body_speeds, derivative
+from walkerd.control.model import a_matrix, b_vector, body_speeds, derivative
 from walkerd.control.trajectory import Boundary, FlatTrajectory, TimeTransform, scale_derivatives
 
-P = WalkerParams(m=50.0, I=11.56, r=0.0616, b=0.34)
+P = PAPER_WALKER
 
 
 def plan_strategy():
@@ -41,10 +43,7 @@ def make_traj(
 def test_wheel_speeds_round_trip() -> None:
     v, w = 0.27, -0.13
     wr, wl = (v + P.b * w) / P.r, (v - P.b * w) / P.r
-    assert body_speeds(wr, wl, P) == (
-        __import__("pytest").approx(v),
-        __import__("pytest").approx(w),
-    )
+    assert body_speeds(wr, wl, P) == (pytest.approx(v), pytest.approx(w))
 
 
 @given(plan_strategy(), st.floats(1.0, 30.0))

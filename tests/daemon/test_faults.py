@@ -1,8 +1,9 @@
 """The fault matrix: one test per row, each asserting the reaction (Kc within one tick of the
 fault becoming detectable, and why) and the recovery, on the simulated clock (exact).
 
-In every row the commanded gains are never negative and never absent for longer than the
-brake node's command timeout (the emulator's brake node never falls back on its own)."""
+In every row every tick is safe (``testkit.assert_always_safe``: finite gains in
+[0, K_max], Kc and DAMP outside GUIDING) and the commands are never absent for longer than
+the brake node's command timeout (the emulator's brake node never falls back on its own)."""
 
 from __future__ import annotations
 
@@ -11,26 +12,34 @@ import signal
 import threading
 
 import pytest
+from testkit import PROTO, Run, assert_always_safe, scenario, walk
 
-from firmware_protocol import Receiver, load
+from firmware_protocol import FrameStatus, Receiver
 from walkerd.config import WalkerConfig
 from walkerd.control.guidance import step as guidance_step
 from walkerd.daemon.tick import Mode
 from walkerd.io.bus import CanPort, open_bus
 from walkerd.rig.faults import FaultSpec
 
-from .conftest import Run, scenario, walk
-
-T0, DUR = 8.0, 1.0  # fault window: the walker is guiding at about 0.27 m/s by then
-PROTO = load()
+# The fault window [T0, T0 + DUR). The walker is guiding from 0.19 s on (at about 0.18 m/s
+# by T0), so by T0 it has been guiding for the 2 s every row looks back on; each row walks
+# on after T0 as long as it did when the window was at 8 s (5.5 s more of the S-shape before
+# every fault, for the same reactions: detection, reason, Kc and recovery do not depend on
+# where on the path the fault comes).
+T0, DUR = 2.5, 1.0
 TICK = 0.01
+# The daemon killed at full speed (0.27 m/s, above the speed Kc holds against the push), so
+# that Kc visibly damps the walker.
+T_KILL = 8.0
 
 
 def timeout(name: str) -> float:
     return float(PROTO.message(name).timeout)
 
 
-def faulted(kind: str, until: float = 12.0, cfg: WalkerConfig | None = None, **spec: object) -> Run:
+def faulted(
+    kind: str, until: float = T0 + 4.0, cfg: WalkerConfig | None = None, **spec: object
+) -> Run:
     assert cfg is not None
     f = FaultSpec(
         kind=kind,
@@ -39,18 +48,6 @@ def faulted(kind: str, until: float = 12.0, cfg: WalkerConfig | None = None, **s
         **spec,
     )  # type: ignore[arg-type]
     return walk(scenario(faults=(f,)), cfg, until=until)
-
-
-def assert_always_safe(run: Run, cfg: WalkerConfig) -> None:
-    kc = cfg.controller.Kc
-    for o in run.outs:
-        assert math.isfinite(o.K_r) and math.isfinite(o.K_l)
-        assert 0.0 <= o.K_r <= cfg.brake.K_max and 0.0 <= o.K_l <= cfg.brake.K_max
-        if o.mode in (Mode.FAULT, Mode.STARTING):
-            assert (o.K_r, o.K_l) == kc
-    # Commands never absent longer than the brake node's timeout: it never fell back.
-    assert all(src == "command" for *_, src in run.emu.gain_log[1:])
-    assert not run.emu.brake_fallback
 
 
 def assert_fault_then_recovery(
@@ -72,6 +69,20 @@ def assert_fault_then_recovery(
     assert lo - 1e-9 <= back.t <= hi + TICK + 1e-9, (back.t, lo, hi)
     assert run.first(lambda o: o.mode is Mode.GUIDING, after=back.t) is not None
     assert_always_safe(run, cfg)
+
+
+def assert_bad_frames_fault(
+    run: Run, cfg: WalkerConfig, reason: str, period: float, duration: float
+) -> None:
+    """Every frame of a message of ``period`` bad for ``duration`` from T0: the fault by the
+    tick after the first bad frame, healthy from the first good frame after the window."""
+    assert_fault_then_recovery(
+        run,
+        cfg,
+        reason,
+        detect_by=T0 + period + TICK,
+        healthy_from=(T0 + duration, T0 + duration + period + TICK),
+    )
 
 
 @pytest.mark.parametrize(
@@ -99,40 +110,40 @@ def test_node_silent(cfg: WalkerConfig, node: str, message: str, reason: str) ->
 
 def test_crc_errors(cfg: WalkerConfig) -> None:
     run = faulted("corrupt_crc", node="force", message="HandleForce", duration_s=0.2, cfg=cfg)
-    assert_fault_then_recovery(
-        run,
-        cfg,
-        "E2E_ERROR",
-        detect_by=T0 + 0.01 + TICK,
-        healthy_from=(T0 + 0.2, T0 + 0.2 + 0.01 + TICK),
-    )
-    assert (
-        run.loop.rx.stats()["HandleForce"].counts[
-            __import__("firmware_protocol").FrameStatus.CRC_ERROR
-        ]
-        == 20
-    )
+    assert_bad_frames_fault(run, cfg, "E2E_ERROR", period=0.01, duration=0.2)
+    assert run.loop.rx.stats()["HandleForce"].counts[FrameStatus.CRC_ERROR] == 20
 
 
-def test_stuck_counter_times_out(cfg: WalkerConfig) -> None:
-    """Every frame with the previous counter: stale values, so the input times out."""
+def test_stuck_counter_with_new_values_is_a_second_sender(cfg: WalkerConfig) -> None:
+    """Every frame with the previous counter but new values: a REPEATED frame whose bytes
+    differ is a second sender (DUPLICATE_SENDER) at the first one; suspect until the last
+    has left the message's repeat window (``repeat_window_frames`` frames)."""
     run = faulted("repeat_counter", node="encoder", message="EncoderData", cfg=cfg)
+    clean = T0 + DUR + cfg.daemon.repeat_window_frames * 0.01
     assert_fault_then_recovery(
         run,
         cfg,
-        "ENCODER_TIMEOUT",
-        detect_by=T0 + timeout("EncoderData") + TICK,
-        healthy_from=(T0 + DUR, T0 + DUR + 0.01 + TICK),
+        "DUPLICATE_SENDER",
+        detect_by=T0 + 0.01 + TICK,
+        healthy_from=(clean - 0.01, clean + 0.01 + TICK),
     )
 
 
-def test_duplicated_frames_are_counted_and_harmless(cfg: WalkerConfig) -> None:
+def test_duplicated_frames_at_a_sustained_rate_are_a_second_sender(cfg: WalkerConfig) -> None:
+    """Every frame twice (the copy REPEATED, the same bytes): counted; more than
+    ``max_repeated_frames`` in the repeat window is DUPLICATE_SENDER, until the copies have
+    left the window (16 clean frames of 20)."""
     run = faulted("repeat_counter", node="force", message="HandleForce", duplicate=True, cfg=cfg)
-    assert all(o.mode is Mode.GUIDING for o in run.between(T0 - 1, T0 + DUR + 1))
-    from firmware_protocol import FrameStatus
-
     assert run.loop.rx.stats()["HandleForce"].counts[FrameStatus.REPEATED] == 100
-    assert_always_safe(run, cfg)
+    d = cfg.daemon
+    assert (d.repeat_window_frames, d.max_repeated_frames) == (20, 2)
+    assert_fault_then_recovery(
+        run,
+        cfg,
+        "DUPLICATE_SENDER",
+        detect_by=T0 + 3 * 0.01 + TICK,
+        healthy_from=(T0 + DUR + 0.15, T0 + DUR + 0.17 + TICK),
+    )
 
 
 def test_few_skipped_frames_are_counted_many_are_a_fault(cfg: WalkerConfig) -> None:
@@ -150,13 +161,7 @@ def test_few_skipped_frames_are_counted_many_are_a_fault(cfg: WalkerConfig) -> N
         duration_s=0.5,
         cfg=cfg,
     )
-    assert_fault_then_recovery(
-        many,
-        cfg,
-        "E2E_ERROR",
-        detect_by=T0 + 0.01 + TICK,
-        healthy_from=(T0 + 0.5, T0 + 0.5 + 0.01 + TICK),
-    )
+    assert_bad_frames_fault(many, cfg, "E2E_ERROR", period=0.01, duration=0.5)
 
 
 def test_dropped_frames_lose_no_distance(cfg: WalkerConfig) -> None:
@@ -171,13 +176,7 @@ def test_dropped_frames_lose_no_distance(cfg: WalkerConfig) -> None:
 
 def test_wrong_dlc(cfg: WalkerConfig) -> None:
     run = faulted("wrong_dlc", node="brake", message="BrakeStatus", duration_s=0.1, cfg=cfg)
-    assert_fault_then_recovery(
-        run,
-        cfg,
-        "E2E_ERROR",
-        detect_by=T0 + 0.02 + TICK,
-        healthy_from=(T0 + 0.1, T0 + 0.1 + 0.02 + TICK),
-    )
+    assert_bad_frames_fault(run, cfg, "E2E_ERROR", period=0.02, duration=0.1)
 
 
 @pytest.mark.parametrize(
@@ -187,24 +186,12 @@ def test_nan_force(cfg: WalkerConfig, nan_as: str, reason: str) -> None:
     run = faulted(
         "nan", node="force", message="HandleForce", nan_as=nan_as, duration_s=0.3, cfg=cfg
     )
-    assert_fault_then_recovery(
-        run,
-        cfg,
-        reason,
-        detect_by=T0 + 0.01 + TICK,
-        healthy_from=(T0 + 0.3, T0 + 0.3 + 0.01 + TICK),
-    )
+    assert_bad_frames_fault(run, cfg, reason, period=0.01, duration=0.3)
 
 
 def test_out_of_range(cfg: WalkerConfig) -> None:
     run = faulted("out_of_range", node="force", message="HandleForce", duration_s=0.3, cfg=cfg)
-    assert_fault_then_recovery(
-        run,
-        cfg,
-        "OUT_OF_RANGE",
-        detect_by=T0 + 0.01 + TICK,
-        healthy_from=(T0 + 0.3, T0 + 0.3 + 0.01 + TICK),
-    )
+    assert_bad_frames_fault(run, cfg, "OUT_OF_RANGE", period=0.01, duration=0.3)
 
 
 def test_unknown_id_flood(cfg: WalkerConfig) -> None:
@@ -223,7 +210,7 @@ def test_controller_exception_gives_kc_for_that_tick(cfg: WalkerConfig) -> None:
             raise RuntimeError("injected")
         return guidance_step(gs, t, *a, **k)
 
-    run = walk(scenario(), cfg, until=10.0, env_guide=guide)
+    run = walk(scenario(), cfg, until=T0 + 2.0, env_guide=guide)
     bad = [o for o in run.outs if o.reason == "CONTROLLER_EXCEPTION"]
     assert len(bad) == 5 and all((o.K_r, o.K_l) == cfg.controller.Kc for o in bad)
     assert [o.t for o in bad] == pytest.approx([T0 + i * TICK for i in range(5)])
@@ -249,7 +236,7 @@ def slow_replans(cfg: WalkerConfig, t0: float, t1: float, cost: float, until: fl
 def test_replan_over_budget_keeps_the_last_plan(cfg: WalkerConfig) -> None:
     slow = 1.5 * cfg.daemon.tick_period_s  # over the budget, and over the whole tick
     period = cfg.controller.replan_period_s
-    run = slow_replans(cfg, T0, T0 + 0.6, slow, until=11.0)
+    run = slow_replans(cfg, T0, T0 + 0.6, slow, until=T0 + 3.0)
     over = [o for o in run.outs if o.reason == "REPLAN_OVER_BUDGET"]
     # Backed off: one attempt per replan period, not one per tick.
     assert len(over) == pytest.approx(0.6 / period, abs=1) and run.loop.state.over_budget == len(
@@ -271,7 +258,7 @@ def test_replan_over_budget_keeps_the_last_plan(cfg: WalkerConfig) -> None:
 
 def test_a_plan_too_old_to_hold_gives_kc(cfg: WalkerConfig) -> None:
     """Replans over budget for longer than max_plan_age_s: the held plan ages out, Kc."""
-    run = slow_replans(cfg, T0, T0 + 3.0, 2 * cfg.daemon.replan_budget_s, until=13.0)
+    run = slow_replans(cfg, T0, T0 + 3.0, 2 * cfg.daemon.replan_budget_s, until=T0 + 5.0)
     over = [o for o in run.outs if o.reason == "REPLAN_OVER_BUDGET"]
     kc = [o for o in over if o.mode is Mode.STANDBY]
     held = [o for o in over if o.mode is Mode.GUIDING]
@@ -303,7 +290,7 @@ def test_a_failing_tick_gives_kc_and_the_loop_goes_on(cfg: WalkerConfig) -> None
     run = walk(
         scenario(),
         cfg,
-        until=10.0,
+        until=T0 + 2.0,
         actions={0.0: lambda r: setattr(r.loop, "recorder", FullDisk())},
     )
     assert run.loop.stats.tick_errors == 5
@@ -320,14 +307,14 @@ def test_status_and_heartbeat_keep_their_period(cfg: WalkerConfig) -> None:
 
 
 def test_daemon_killed_brake_node_falls_back_to_kc(cfg: WalkerConfig) -> None:
-    """The loop stops at T0 (as SIGKILL would stop it); the emulator's brake node applies Kc
-    once its command timeout passes, and the walker is damped."""
-    run = walk(scenario(), cfg, until=T0)
+    """The loop stops at T_KILL (as SIGKILL would stop it); the emulator's brake node applies
+    Kc once its command timeout passes, and the walker is damped."""
+    run = walk(scenario(), cfg, until=T_KILL)
     last_cmd = max(o.t for o in run.outs)
     assert run.outs[-1].mode is Mode.GUIDING
     run.emu.port = CanPort(open_bus("virtual", "walkerd-killed-test"))  # nobody is sending
     v0 = run.emu.state.v
-    run.emu.advance_to(T0 + 2.0)
+    run.emu.advance_to(T_KILL + 2.0)
     t_fb, kr, kl, _ = next(e for e in run.emu.gain_log[1:] if e[3] == "timeout")
     assert (kr, kl) == cfg.controller.Kc
     assert t_fb - last_cmd <= timeout("BrakeCommand") + 0.002

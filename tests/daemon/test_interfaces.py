@@ -15,18 +15,15 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from testkit import PROTO, ROOT, Run, scenario, walk
 
-from firmware_protocol import E2ESender, load
+from firmware_protocol import E2ESender
 from walkerd.config import WalkerConfig
 from walkerd.control.guidance import step as guidance_step
 from walkerd.daemon.tick import Mode
 from walkerd.io.control_socket import ControlServer, parse, request
 from walkerd.io.sdnotify import Notifier
 from walkerd.rig.faults import FaultSpec
-
-from .conftest import Run, scenario, walk
-
-PROTO = load()
 
 
 @pytest.fixture
@@ -95,6 +92,7 @@ def test_sd_notify_ready_watchdog_status_stopping(cfg: WalkerConfig, notify_sock
     assert any("STOPPING=1" in m for m in tail)
 
 
+@pytest.mark.slow  # a whole walk, to a goal set at run time
 def test_control_socket_goal_status_reset(tmp_path: Path, cfg: WalkerConfig) -> None:
     """A goal set at run time over the control socket is planned from the current pose and
     reached; status reports it. Each request is answered at a set simulated time: the
@@ -180,9 +178,9 @@ def run_cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.mark.slow  # two fresh interpreters (a second or more)
 def test_check_config(tmp_path: Path) -> None:
-    root = Path(__file__).resolve().parents[2]
-    ok = run_cli("check-config", str(root / "config/walkerd.yaml"))
+    ok = run_cli("check-config", str(ROOT / "config/walkerd.yaml"))
     assert ok.returncode == 0 and ": ok" in ok.stdout
     bad = tmp_path / "bad.yaml"
     bad.write_text("daemon: {tick_period_s: 0.01, replan_budget_s: 0.02}\n")
@@ -191,6 +189,7 @@ def test_check_config(tmp_path: Path) -> None:
     assert f"{bad}: daemon.replan_budget_s: " in r.stderr
 
 
+@pytest.mark.slow  # two fresh interpreters (a second or more)
 def test_unavailable_bus_is_one_line_before_anything_is_sent(tmp_path: Path) -> None:
     r = run_cli(
         "run",

@@ -6,12 +6,11 @@ from __future__ import annotations
 import dataclasses
 
 from structlog.testing import capture_logs
+from testkit import Run, scenario, walk
 
 from walkerd.config import WalkerConfig
 from walkerd.control.guidance import step as guidance_step
 from walkerd.rig.faults import FaultSpec
-
-from .conftest import Run, scenario, walk
 
 
 def test_health_line_transitions_and_rate_limited_warnings(cfg: WalkerConfig) -> None:

@@ -8,22 +8,14 @@ import math
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from testkit import CFG, PROTO, assert_safe_tick, meter, scenario, walk
 
-from firmware_protocol import E2ESender, Receiver, load
-from walkerd.config import load_config
+from firmware_protocol import E2ESender, Receiver
+from walkerd.config import WalkerConfig
 from walkerd.daemon.env import Env
 from walkerd.daemon.tick import Command, DaemonState, Mode, TickInput, step
 
-from .conftest import scenario, walk
-
-PROTO = load()
-CFG = load_config()
-ENV = Env.build(CFG, PROTO)
 TICK = CFG.daemon.tick_period_s
-
-
-def meter(fn):
-    return fn(), 0.0
 
 
 class Nodes:
@@ -75,71 +67,80 @@ class Nodes:
         return tuple(out)
 
 
-def started() -> tuple[DaemonState, Nodes]:
-    nodes, s = Nodes(), DaemonState.initial(CFG)
-    s, out = step(s, TickInput(0.0, nodes.all(0.0)), ENV, meter)
+def started(env: Env) -> tuple[DaemonState, Nodes]:
+    nodes, s = Nodes(), DaemonState.initial(env.cfg)
+    s, out = step(s, TickInput(0.0, nodes.all(0.0)), env, meter)
     assert out.mode is Mode.STANDBY
     return s, nodes
 
 
-def test_input_is_stale_only_past_its_timeout() -> None:
+def test_input_is_stale_only_past_its_timeout(env: Env) -> None:
     """Encoder frames stop after t = 0; its timeout is 30 ms: at 30 ms (three ticks) the
     input is not stale yet, at 40 ms it is, exactly, for any time offset."""
     timeout = float(PROTO.message("EncoderData").timeout)
     for t0 in (0.0, 12345.678901, 1e6 + 0.1):
-        s, nodes = started()
-        s = step(s, TickInput(t0, nodes.all(t0)), ENV, meter)[0]
+        s, nodes = started(env)
+        s = step(s, TickInput(t0, nodes.all(t0)), env, meter)[0]
         modes = []
         for k in range(1, 6):
             t = t0 + k * TICK
-            s, out = step(s, TickInput(t, nodes.all(t, skip=("EncoderData",))), ENV, meter)
+            s, out = step(s, TickInput(t, nodes.all(t, skip=("EncoderData",))), env, meter)
             modes.append((round(k * TICK, 3), out.mode, out.reason))
         stale_at = next(dt for dt, m, _ in modes if m is Mode.FAULT)
         assert stale_at == pytest.approx(timeout + TICK), (t0, modes)
         assert modes[round(timeout / TICK)][2] == "ENCODER_TIMEOUT"
 
 
-def test_reset_does_not_clear_a_brake_fault_that_persists() -> None:
-    s, nodes = started()
+def test_reset_does_not_clear_a_brake_fault_that_persists(env: Env, cfg: WalkerConfig) -> None:
+    s, nodes = started(env)
     t = 0.0
     for k in range(2, 40):  # brake status every 20 ms, with a servo fault bit set
         t = k * TICK
         frames = nodes.all(t, skip=() if k % 2 == 0 else ("BrakeStatus",), fault_servo_r=1)
         cmds = (Command("reset"),) if k in (21, 31) else ()
-        s, out = step(s, TickInput(t, frames, cmds), ENV, meter)
+        s, out = step(s, TickInput(t, frames, cmds), env, meter)
         assert out.mode is Mode.FAULT and out.reason == "BRAKE_FAULT", k
-        assert (out.K_r, out.K_l) == CFG.controller.Kc
+        assert (out.K_r, out.K_l) == cfg.controller.Kc
     # The fault bit clears; a reset while healthy ends the fault at once.
-    s, out = step(s, TickInput(t + TICK, nodes.all(t + TICK)), ENV, meter)
+    s, out = step(s, TickInput(t + TICK, nodes.all(t + TICK)), env, meter)
     assert out.mode is Mode.FAULT
     s, out = step(
         s,
         TickInput(
             t + 2 * TICK, nodes.all(t + 2 * TICK, skip=("BrakeStatus",)), (Command("reset"),)
         ),
-        ENV,
+        env,
         meter,
     )
     assert out.mode is not Mode.FAULT
 
 
-def test_encoder_reset_is_not_motion() -> None:
-    """Counts jump by millions (the node restarted): a fault, and the pose does not move."""
-    s, nodes = started()
+def test_encoder_reset_is_not_motion(env: Env) -> None:
+    """Counts jump by millions (the node restarted): a fault, and the pose does not move;
+    ``rebase_frames`` frames agreeing with the new counts are the new baseline (the pose
+    uncertain), and a real step from it is motion."""
+    s, nodes = started(env)
     pose = s.estimate.state()[:3]
     nodes.counts = [5_000_000, -3_000_000]
-    s, out = step(s, TickInput(TICK, nodes.all(TICK)), ENV, meter)
-    assert out.mode is Mode.FAULT and out.reason == "SENSOR_INVALID"
-    assert s.estimate.state()[:3] == pose
-    nodes.counts = [5_000_100, -3_000_000]  # then a real step from the new baseline
-    s, _ = step(s, TickInput(2 * TICK, nodes.all(2 * TICK)), ENV, meter)
-    assert s.estimate.odometry.wheel_r == pytest.approx(100 * 2 * math.pi / 4096)
+    n = env.cfg.daemon.rebase_frames
+    for k in range(1, n + 1):
+        s, out = step(s, TickInput(k * TICK, nodes.all(k * TICK)), env, meter)
+        assert out.mode is Mode.FAULT and out.reason == "IMPLAUSIBLE_MOTION"
+        assert s.estimate.state()[:3] == pose
+        assert s.pose_uncertain is (k == n) and out.pose_uncertain is (k == n)
+    assert s.estimate.counts == (5_000_000, -3_000_000)
+    # Then a real step from the new baseline (10 counts: 100 would be 0.9 m/s from rest in
+    # 10 ms, no walker's acceleration).
+    nodes.counts = [5_000_010, -3_000_000]
+    wheel_r = s.estimate.odometry.wheel_r
+    s, _ = step(s, TickInput((n + 1) * TICK, nodes.all((n + 1) * TICK)), env, meter)
+    assert s.estimate.odometry.wheel_r - wheel_r == pytest.approx(10 * 2 * math.pi / 4096)
 
 
 @pytest.fixture(scope="module")
-def guiding() -> tuple[DaemonState, float]:
+def guiding(cfg: WalkerConfig) -> tuple[DaemonState, float]:
     """The daemon's state in the middle of an S-shape walk (guiding)."""
-    run = walk(scenario(), CFG, until=8.0)
+    run = walk(scenario(), cfg, until=8.0)
     assert run.outs[-1].mode is Mode.GUIDING
     return run.loop.state, run.outs[-1].t
 
@@ -170,7 +171,9 @@ garbage = st.tuples(
     )
 )
 @settings(max_examples=80)
-def test_any_input_while_guiding_is_safe(guiding: tuple[DaemonState, float], ticks: list) -> None:
+def test_any_input_while_guiding_is_safe(
+    env: Env, cfg: WalkerConfig, guiding: tuple[DaemonState, float], ticks: list
+) -> None:
     """From a guided walk: random encoder steps, forces (in and out of range), brake fault
     and fallback bits, garbage frames, replan costs (over budget and not) and commands."""
     s, t = guiding
@@ -203,14 +206,10 @@ def test_any_input_while_guiding_is_safe(guiding: tuple[DaemonState, float], tic
             else:
                 decoded.append(nodes.rx.decode(*f[1], timestamp=t))
         commands = tuple(Command(c, (3.0, 5.0, 1.0) if c == "goal" else None) for c in cmds)
-        s, out = step(s, TickInput(t, tuple(decoded), commands), ENV, lambda fn, c=cost: (fn(), c))
+        s, out = step(s, TickInput(t, tuple(decoded), commands), env, lambda fn, c=cost: (fn(), c))
         guided += out.mode is Mode.GUIDING
-        assert math.isfinite(out.K_r) and math.isfinite(out.K_l)
-        assert 0.0 <= out.K_r <= CFG.brake.K_max and 0.0 <= out.K_l <= CFG.brake.K_max
-        if out.mode is not Mode.GUIDING:
-            assert (out.K_r, out.K_l) == CFG.controller.Kc and out.brake_mode == "DAMP"
-        else:
-            assert out.brake_mode == "GUIDE"
-            if out.reason == "REPLAN_OVER_BUDGET":
-                assert s.guidance.plan is not None
-                assert t - s.guidance.plan_time <= CFG.daemon.max_plan_age_s
+        # Safe gains; Kc and DAMP outside GUIDING, GUIDE while guiding.
+        assert_safe_tick(out, cfg)
+        if out.mode is Mode.GUIDING and out.reason == "REPLAN_OVER_BUDGET":
+            assert s.guidance.plan is not None
+            assert t - s.guidance.plan_time <= cfg.daemon.max_plan_age_s

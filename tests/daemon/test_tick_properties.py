@@ -4,24 +4,17 @@ above the brake limit; outside GUIDING the gains are Kc."""
 
 from __future__ import annotations
 
-import math
-
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from testkit import PROTO, assert_safe_tick, meter
 
-from firmware_protocol import E2ESender, Receiver, load
-from walkerd.config import WalkerConfig, load_config
+from firmware_protocol import E2ESender, Receiver
+from walkerd.config import WalkerConfig
 from walkerd.daemon.env import Env
-from walkerd.daemon.tick import Command, DaemonState, Mode, TickInput, step
+from walkerd.daemon.tick import Command, DaemonState, TickInput, step
 
-PROTO = load()
-CFG: WalkerConfig = load_config()
-ENV = Env.build(CFG, PROTO)
 IDS = [m.frame_id for m in PROTO.messages]
-
-
-def meter(fn):
-    return fn(), 0.0
 
 
 valid_frame = st.builds(
@@ -67,6 +60,7 @@ def encode(tx: E2ESender, name: str, vals: dict) -> tuple[int, bytes]:
     return fr.arbitration_id, fr.data
 
 
+@pytest.mark.slow  # 150 sequences of up to 40 ticks (a second or more)
 @given(
     st.lists(
         st.tuples(
@@ -84,9 +78,9 @@ def encode(tx: E2ESender, name: str, vals: dict) -> tuple[int, bytes]:
     )
 )
 @settings(max_examples=150)
-def test_any_input_sequence_is_safe(ticks: list) -> None:
+def test_any_input_sequence_is_safe(env: Env, cfg: WalkerConfig, ticks: list) -> None:
     rx, tx = Receiver(PROTO, node="PC"), E2ESender(PROTO)
-    s = DaemonState.initial(CFG)
+    s = DaemonState.initial(cfg)
     t = 0.0
     for dt, frames, cmds in ticks:
         t += dt
@@ -94,19 +88,16 @@ def test_any_input_sequence_is_safe(ticks: list) -> None:
         for kind, item in frames:
             fid, data = encode(tx, *item) if kind == "valid" else item
             decoded.append(rx.decode(fid, data, timestamp=t))
-        s, out = step(s, TickInput(t, tuple(decoded), tuple(cmds)), ENV, meter)
-        assert math.isfinite(out.K_r) and math.isfinite(out.K_l)
-        assert 0.0 <= out.K_r <= CFG.brake.K_max and 0.0 <= out.K_l <= CFG.brake.K_max
-        if out.mode is not Mode.GUIDING:
-            assert (out.K_r, out.K_l) == CFG.controller.Kc
-            assert out.brake_mode == "DAMP"
+        s, out = step(s, TickInput(t, tuple(decoded), tuple(cmds)), env, meter)
+        # Safe gains; Kc and DAMP outside GUIDING, GUIDE while guiding.
+        assert_safe_tick(out, cfg)
 
 
-def test_goals_outside_the_workspace_are_rejected() -> None:
-    lim = CFG.path.workspace_m
-    s = DaemonState.initial(CFG)
+def test_goals_outside_the_workspace_are_rejected(env: Env, cfg: WalkerConfig) -> None:
+    lim = cfg.path.workspace_m
+    s = DaemonState.initial(cfg)
     for pose in ((lim * 1.01, 0.0, 0.0), (0.0, -1e300, 0.0), (1.0, float("nan"), 0.0)):
-        s2, out = step(s, TickInput(0.0, (), (Command("goal", pose),)), ENV, meter)
+        s2, out = step(s, TickInput(0.0, (), (Command("goal", pose),)), env, meter)
         assert s2.goal is None and out.events[0][0] == "goal_rejected"
-    s2, out = step(s, TickInput(0.0, (), (Command("goal", (lim, -lim, 1.0)),)), ENV, meter)
+    s2, out = step(s, TickInput(0.0, (), (Command("goal", (lim, -lim, 1.0)),)), env, meter)
     assert s2.goal == (lim, -lim, 1.0) and s2.route_pending

@@ -3,18 +3,22 @@ and bit-identical replay."""
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
 import numpy as np
+import pytest
+from testkit import Run, assert_always_safe, assert_passive, scenario, walk
 
 from walkerd.config import WalkerConfig
+from walkerd.control.guidance import step as guidance_step
 from walkerd.daemon.replay import first_divergence
 from walkerd.daemon.tick import Mode
 from walkerd.rig.demo import run_demo
 from walkerd.sim.simulator import simulate
 
-from .conftest import Run, scenario
+pytestmark = pytest.mark.slow  # whole walks (the S-shape to its goal, two 6 s, 12 s, 20 s)
 
 
 def test_s_shape_through_the_bus_meets_section_v(s_shape_run: Run, cfg: WalkerConfig) -> None:
@@ -31,10 +35,12 @@ def test_s_shape_through_the_bus_meets_section_v(s_shape_run: Run, cfg: WalkerCo
     guided = [o for o in run.outs if o.mode is Mode.GUIDING]
     assert guided
     # Passive throughout: gains never negative, brake torque never forward, power never in.
-    assert all(o.K_r >= 0 and o.K_l >= 0 for o in run.outs)
-    assert run.emu.state.max_forward_torque <= 0.0 and run.emu.state.max_brake_power <= 0.0
-    # The brake node never fell back to its own timeout after the boot.
-    assert [s for *_, s in run.emu.gain_log[1:]].count("timeout") == 0
+    st = run.emu.state
+    assert_passive(
+        min(min(o.K_r, o.K_l) for o in run.outs), st.max_forward_torque, st.max_brake_power
+    )
+    # Every tick safe; the brake node never fell back to its own timeout after the boot.
+    assert_always_safe(run, cfg)
 
 
 def test_trajectory_matches_walker_sim(s_shape_run: Run, cfg: WalkerConfig) -> None:
@@ -57,8 +63,6 @@ def test_demo_summary_has_walker_sim_keys(cfg: WalkerConfig) -> None:
 
 
 def test_two_runs_give_identical_command_streams(cfg: WalkerConfig) -> None:
-    from .conftest import walk
-
     a = walk(scenario(), cfg, until=6.0)
     b = walk(scenario(), cfg, until=6.0)
     ka = [(o.t, o.K_r, o.K_l, o.mode, o.reason) for o in a.outs]
@@ -74,8 +78,6 @@ def test_recorded_run_replays_bit_identically(tmp_path: Path, cfg: WalkerConfig)
     assert n == 2000 and div is None
     # And a tampered recording is caught at the tampered tick.
     lines = rec.read_text().splitlines()
-    import json
-
     d = json.loads(lines[501])
     d["out"]["K_r"] = d["out"]["K_r"] + 1e-12
     lines[501] = json.dumps(d)
@@ -87,26 +89,19 @@ def test_recorded_run_replays_bit_identically(tmp_path: Path, cfg: WalkerConfig)
 def test_replay_reproduces_replans_over_budget(tmp_path: Path, cfg: WalkerConfig) -> None:
     """The recorded CPU costs make replay take the same over-budget decisions, including
     the ticks that call the meter twice (a slow replan, then the held plan)."""
-    from firmware_protocol import load
-    from walkerd.control.guidance import step as guidance_step
-    from walkerd.io.clock import SimClock
-    from walkerd.rig.demo import build_pair
-
-    clock, proto = SimClock(), load()
+    ref: list[Run] = []
 
     def guide(gs, t, state, F, replan, pl, path):
         out = guidance_step(gs, t, state, F, replan, pl, path)
         if replan and out[1].replanned and int(t * 4) % 3 == 0:
-            clock.charge(0.007)  # every third replan period: over the 5 ms budget
+            ref[0].clock.charge(0.007)  # every third replan period: over the 5 ms budget
         return out
 
     rec = tmp_path / "slow.jsonl"
-    loop, emu = build_pair(scenario(), cfg, clock, proto, guide=guide, record=str(rec))
-    clock.hooks.append(emu.advance_to)
-    loop.run(until=12.0)
-    loop.port.close()
-    emu.port.close()
-    assert loop.state.over_budget >= 10
+    run = walk(
+        scenario(), cfg, until=12.0, env_guide=guide, actions={0.0: ref.append}, record=str(rec)
+    )
+    assert run.loop.state.over_budget >= 10
     n, div = first_divergence(rec)
     assert div is None, div
-    assert n == loop.stats.ticks
+    assert n == run.loop.stats.ticks

@@ -1,11 +1,10 @@
-"""Shared fixtures of the firmware_protocol tests."""
+"""The firmware_protocol tests' path set-up; their ``proto`` fixture is the shared one
+(tests/conftest.py)."""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
-
-import pytest
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
@@ -14,10 +13,3 @@ REPO = HERE.parents[1]
 for path in (REPO, HERE):
     if str(path) not in sys.path:
         sys.path.insert(0, str(path))
-
-from firmware_protocol import Protocol, load  # noqa: E402
-
-
-@pytest.fixture(scope="session")
-def proto() -> Protocol:
-    return load()

@@ -14,6 +14,7 @@ from protocol_cvectors import make_sequences, make_vectors, render
 from firmware_protocol import FrameStatus, Protocol, Receiver
 from firmware_protocol.cgen import C_DIR
 
+pytestmark = pytest.mark.slow  # gcc builds the C codec and its vector test (seconds)
 GCC = shutil.which("gcc")
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 SOURCES = ["walker.c", "e2e.c", "test_vectors.c"]

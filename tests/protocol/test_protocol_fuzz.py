@@ -5,6 +5,7 @@ from __future__ import annotations
 import random
 import time
 
+import pytest
 from protocol_strategies import random_values
 
 from firmware_protocol import E2ESender, Frame, FrameStatus, Protocol, Receiver
@@ -43,6 +44,7 @@ def _random_frame(rng: random.Random, known: list[int], good: list) -> tuple[int
     return fid, rng.randbytes(n), extended
 
 
+@pytest.mark.slow  # runs for DURATION_S of wall time
 def test_fuzz_receiver_never_raises(proto: Protocol) -> None:
     rng = random.Random(0x5EED)
     rx = Receiver(proto)

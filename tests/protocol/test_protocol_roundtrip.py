@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from protocol_strategies import invalid_raw, message_values, narrow_signals
+from testkit import PROTO
 
 from firmware_protocol import (
     E2ESender,
@@ -17,10 +18,8 @@ from firmware_protocol import (
     Protocol,
     Receiver,
     encode,
-    load,
 )
 
-PROTO = load()
 MESSAGES = [m.name for m in PROTO.messages]
 PROTECTED = [m.name for m in PROTO.messages if m.protected]
 SETTINGS = settings(max_examples=60, deadline=None)
@@ -198,6 +197,8 @@ def test_encode_input_errors(proto: Protocol) -> None:
                 "mode": 1,
                 "fallback_reason": 0,
                 "passive_valid": 0,
+                "pose_uncertain": 0,
+                "speed_limiting": 0,
                 "waypoint_index": 0,
                 "passive_index": 0,
             },

@@ -10,10 +10,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from testkit import ROOT
 
 from walkerd.cli.walker_sim import main
 
-ROOT = Path(__file__).resolve().parents[2]
 SUMMARY_KEYS = {
     "reached",
     "final_pose",
@@ -33,6 +33,7 @@ SUMMARY_KEYS = {
 }
 
 
+@pytest.mark.slow  # the whole S-shape, and its plots
 def test_json_summary_trace_and_plots(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     rc = main([str(ROOT / "scenarios/s-shape.yaml"), "--out", str(tmp_path), "--json"])
     assert rc == 0
@@ -112,6 +113,7 @@ def test_bad_config_is_one_clear_line(
     assert "\n" not in err and str(f) in err and f": {key}: " in err
 
 
+@pytest.mark.slow  # the whole push-pull-push walk, in a fresh interpreter
 def test_console_script_runs_as_a_process(tmp_path: Path) -> None:
     out = subprocess.run(
         [

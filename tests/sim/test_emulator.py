@@ -15,14 +15,15 @@ import signal
 import threading
 import uuid
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+from testkit import PROTO, ROOT, port_pair
 
-from firmware_protocol import E2ESender, FrameStatus, Receiver, load
+from firmware_protocol import E2ESender, FrameStatus, Receiver
 from walkerd.cli.walker_plant import main
 from walkerd.config import BrakeConfig, WalkerConfig, build
 from walkerd.control.guidance import goal_reached
@@ -32,8 +33,6 @@ from walkerd.rig.emulator import PHASE_MS, PlantEmulator, hold_gain
 from walkerd.sim.plant import Plant, PlantState
 from walkerd.sim.scenario import Scenario
 
-ROOT = Path(__file__).resolve().parents[2]
-PROTO = load()
 H = 1e-3
 CMD = PROTO.message("BrakeCommand")
 NODE_MESSAGES = (
@@ -50,16 +49,6 @@ HALF_PI = math.pi / 2
 def make_scenario(**kw: object) -> Scenario:
     data = {"start": [0.0, 0.0, HALF_PI], "goal": [0.0, 20.0, HALF_PI], **kw}
     return build(Scenario, data, "<test>")
-
-
-@pytest.fixture
-def ports() -> Iterator[tuple[CanPort, CanPort]]:
-    """Two ports on a fresh virtual channel: the emulator's and the test's (the 'PC')."""
-    channel = f"emu-{uuid.uuid4().hex}"
-    a, b = CanPort(open_bus("virtual", channel)), CanPort(open_bus("virtual", channel))
-    yield a, b
-    a.close()
-    b.close()
 
 
 def run(
@@ -385,18 +374,13 @@ def test_two_runs_are_identical(cfg: WalkerConfig) -> None:
     )
     results = []
     for _ in range(2):
-        channel = f"emu-{uuid.uuid4().hex}"
-        a, b = CanPort(open_bus("virtual", channel)), CanPort(open_bus("virtual", channel))
-        try:
+        with port_pair("emu") as (a, b):
             emu = PlantEmulator(a, sc, cfg, start_time=5.0)
             cmd = Commander(
                 b, lambda k: guide(0.2 + 1e-3 * (k % 300), 0.25), lambda k: k % 700 < 400
             )
             frames = [(k, fr.frame_id, fr.data) for k, fr in run(emu, b, 1500, before=cmd)]
             results.append((emu.trace(), frames, emu.gain_log, replace(emu.state)))
-        finally:
-            a.close()
-            b.close()
     (t1, f1, g1, s1), (t2, f2, g2, s2) = results
     assert set(t1) == set(t2) and all(np.array_equal(t1[c], t2[c]) for c in t1)
     assert f1 == f2 and g1 == g2 and s1 == s2

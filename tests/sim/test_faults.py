@@ -9,22 +9,19 @@ what the fault does.
 from __future__ import annotations
 
 import math
-import uuid
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 import pytest
+from testkit import PROTO, ROOT, port_pair
 
-from firmware_protocol import Frame, FrameStatus, Receiver, load
+from firmware_protocol import Frame, FrameStatus, Receiver
 from walkerd.config import ConfigError, WalkerConfig, build
-from walkerd.io.bus import CanPort, open_bus
 from walkerd.rig.emulator import PlantEmulator
 from walkerd.rig.faults import FaultSpec, node_messages
 from walkerd.sim.scenario import Scenario, load_scenario
 
-ROOT = Path(__file__).resolve().parents[2]
-PROTO = load()
 H = 1e-3
 K0, K1 = 300, 600  # the fault window [0.3 s, 0.6 s) in ticks
 K_END = 999
@@ -62,11 +59,9 @@ def emulate(
         },
         "<test>",
     )
-    channel = f"faults-{uuid.uuid4().hex}"
-    a, b = CanPort(open_bus("virtual", channel)), CanPort(open_bus("virtual", channel))
     rx = Receiver(PROTO, node="PC")
     out: list[Rec] = []
-    try:
+    with port_pair("faults") as (a, b):
         emu = PlantEmulator(a, sc, cfg)
         for k in range(K_END + 1):
             emu.advance_to(k * H)
@@ -74,9 +69,6 @@ def emulate(
                 out.append(
                     Rec(k, fr.frame_id, fr.data, rx.decode(fr.frame_id, fr.data, timestamp=k * H))
                 )
-    finally:
-        a.close()
-        b.close()
     return emu, out
 
 

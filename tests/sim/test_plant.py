@@ -5,12 +5,12 @@ from __future__ import annotations
 import math
 
 import pytest
+from testkit import PAPER_WALKER
 
-from walkerd.control.model import WalkerParams
 from walkerd.sim.force import PaperForce, PushPullPush, StepForce, TableForce
 from walkerd.sim.plant import Plant, PlantState
 
-P = WalkerParams(m=50.0, I=11.56, r=0.0616, b=0.34)
+P = PAPER_WALKER
 
 
 def test_straight_line_with_constant_gain_is_exponential() -> None:

@@ -5,31 +5,30 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from testkit import assert_summary_passive, scenario
 
 from walkerd.config import WalkerConfig
 from walkerd.control.algorithm1 import Reason
-from walkerd.sim.scenario import ForceSpec, PlantSpec, Scenario, load_scenario
+from walkerd.sim.scenario import ForceSpec, PlantSpec
 from walkerd.sim.simulator import SimResult, simulate
 
-SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+pytestmark = pytest.mark.slow  # every test a whole closed-loop walk (walker-sim)
 _cache: dict[str, SimResult] = {}
 
 
 def run(name: str, cfg: WalkerConfig) -> SimResult:
     if name not in _cache:
-        _cache[name] = simulate(load_scenario(SCENARIOS / f"{name}.yaml"), cfg)
+        _cache[name] = simulate(scenario(name), cfg)
     return _cache[name]
 
 
-def assert_passive(res: SimResult) -> None:
+def assert_reached(res: SimResult) -> None:
+    """At the goal: within 0.10 m and 0.05 rad."""
     s = res.summary
-    assert s["min_gain"] >= 0.0
-    assert s["max_forward_torque_Nm"] <= 0.0
-    assert s["max_brake_power_W"] <= 0.0
+    assert s["reached"] and s["goal_error_m"] <= 0.10 and s["heading_error_rad"] <= 0.05
 
 
 def path_distance(a: SimResult, b: SimResult) -> float:
@@ -50,7 +49,7 @@ def test_s_shape_10N_meets_section_v(cfg: WalkerConfig) -> None:
     assert s["reached"]
     assert s["goal_error_m"] <= 0.10
     assert s["heading_error_rad"] <= 0.05
-    assert_passive(res)
+    assert_summary_passive(res.summary)
     assert s["max_abs_w_radps"] <= 0.2
     assert 0.24 <= s["mean_speed_mps"] <= 0.30
     assert s["waypoints"] == 2
@@ -69,7 +68,7 @@ def test_s_shape_10N_meets_section_v(cfg: WalkerConfig) -> None:
 def test_force_variants_overlap_the_10N_path(cfg: WalkerConfig, fp: int) -> None:
     res = run(f"s-shape-{fp}N", cfg)
     assert res.summary["reached"]
-    assert_passive(res)
+    assert_summary_passive(res.summary)
     assert path_distance(res, run("s-shape", cfg)) <= 0.15
 
 
@@ -77,7 +76,7 @@ def test_push_pull_push_is_stable_and_passive(cfg: WalkerConfig) -> None:
     res = run("push-pull-push", cfg)
     tr, s = res.trace, res.summary
     assert s["reached"]
-    assert_passive(res)
+    assert_summary_passive(res.summary)
     c = cfg.controller
     # While the user pulls (12-15 s) and rests (15-17 s), from the first controller sample
     # inside that span on, the gains are Kc.
@@ -104,46 +103,40 @@ def test_push_pull_push_is_stable_and_passive(cfg: WalkerConfig) -> None:
     ],
 )
 def test_other_poses_reach_their_goals(cfg: WalkerConfig, start: tuple, goal: tuple) -> None:
-    base = load_scenario(SCENARIOS / "s-shape.yaml")
-    res = simulate(dataclasses.replace(base, start=start, goal=goal), cfg)
-    s = res.summary
-    assert s["reached"] and s["goal_error_m"] <= 0.10 and s["heading_error_rad"] <= 0.05
-    assert_passive(res)
+    res = simulate(scenario(start=start, goal=goal), cfg)
+    assert_reached(res)
+    assert_summary_passive(res.summary)
 
 
 @pytest.mark.parametrize("k", [0.7, 1.3])
 def test_plant_mismatch_30_percent_reaches_goal(cfg: WalkerConfig, k: float) -> None:
-    base = load_scenario(SCENARIOS / "s-shape.yaml")
-    sc = dataclasses.replace(base, plant=PlantSpec(m=50.0 * k, I=11.56 * k))
-    res = simulate(sc, cfg)
-    s = res.summary
-    assert s["reached"] and s["goal_error_m"] <= 0.10 and s["heading_error_rad"] <= 0.05
-    assert_passive(res)
+    res = simulate(scenario(plant=PlantSpec(m=50.0 * k, I=11.56 * k)), cfg)
+    assert_reached(res)
+    assert_summary_passive(res.summary)
 
 
 def test_encoder_odometry_and_force_noise_still_reach(cfg: WalkerConfig) -> None:
-    base = load_scenario(SCENARIOS / "s-shape.yaml")
+    base = scenario()
     sc = dataclasses.replace(
         base, sensors=dataclasses.replace(base.sensors, encoder_cpr=4096, force_noise_N=0.5, seed=7)
     )
     res = simulate(sc, cfg)
     assert res.summary["reached"] and res.summary["goal_error_m"] <= 0.15
-    assert_passive(res)
+    assert_summary_passive(res.summary)
 
 
 def test_controller_at_10ms_with_replan_every_0_25s(cfg: WalkerConfig) -> None:
-    base = load_scenario(SCENARIOS / "s-shape.yaml")
+    base = scenario()
     sc = dataclasses.replace(base, controller=dataclasses.replace(base.controller, period_s=0.01))
     res = simulate(sc, cfg)
     s = res.summary
-    assert s["reached"] and s["goal_error_m"] <= 0.10 and s["heading_error_rad"] <= 0.05
-    assert_passive(res)
+    assert_reached(res)
+    assert_summary_passive(res.summary)
     assert s["controller_ticks"] > 20 * s["replans"]
 
 
 def test_simulation_is_deterministic(cfg: WalkerConfig) -> None:
-    sc: Scenario = load_scenario(SCENARIOS / "s-shape-5N.yaml")
-    sc = dataclasses.replace(sc, force=ForceSpec(f_p=5.0), duration_s=8.0)
+    sc = scenario("s-shape-5N", force=ForceSpec(f_p=5.0), duration_s=8.0)
     a, b = simulate(sc, cfg), simulate(sc, cfg)
     for k in ("x", "y", "K_r", "K_l"):
         np.testing.assert_array_equal(a.trace[k], b.trace[k])

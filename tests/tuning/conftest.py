@@ -5,20 +5,31 @@ offset and noise, so that walker-identify has something to find."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from testkit import SCENARIOS, scenario
 
-from walkerd.config import WalkerConfig, load_config
+from walkerd.config import WalkerConfig
 from walkerd.io.logsetup import silence
 from walkerd.rig.capture import CapturedWalk, capture_walk
-from walkerd.sim.scenario import PlantSpec, Scenario, SensorSpec, load_scenario
+from walkerd.sim.scenario import PlantSpec, Scenario, SensorSpec
 
-ROOT = Path(__file__).resolve().parents[2]
 TRUE_M, TRUE_I, TRUE_OFFSET = 60.0, 9.0, 1.5  # the config says 50 kg, 11.56 kg m^2, 0 N
+HERE = Path(__file__).resolve().parent
+SLOW_FIXTURES = ("walk", "straight")  # whole walks, captured: seconds
+
+
+@pytest.hookimpl(tryfirst=True)  # before `-m "not slow"` deselects
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """This folder's tests that use a captured walk are ``slow``, as the walk is."""
+    for item in items:
+        if HERE in item.path.parents and any(
+            f in getattr(item, "fixturenames", ()) for f in SLOW_FIXTURES
+        ):
+            item.add_marker(pytest.mark.slow)
 
 
 @dataclass
@@ -46,13 +57,11 @@ class Walk:
 
 
 @pytest.fixture(scope="session")
-def walk(tmp_path_factory: pytest.TempPathFactory) -> Walk:
+def walk(tmp_path_factory: pytest.TempPathFactory, cfg: WalkerConfig) -> Walk:
+    """The S-shape walked to its goal and captured (seconds: its users are ``slow``)."""
     silence()
     d = tmp_path_factory.mktemp("walk")
-    cfg = load_config()
-    base = load_scenario(ROOT / "scenarios" / "s-shape.yaml")
-    sc = dataclasses.replace(
-        base,
+    sc = scenario(
         plant=PlantSpec(m=TRUE_M, I=TRUE_I),
         sensors=SensorSpec(force_bias_N=TRUE_OFFSET, force_noise_N=0.2, seed=3),
     )
@@ -60,15 +69,14 @@ def walk(tmp_path_factory: pytest.TempPathFactory) -> Walk:
         sc, cfg, [d / "walk.log", d / "walk.asc", d / "walk.blf"], record=d / "walk.jsonl"
     )
     assert run.emu.reached_at is not None
-    return Walk(d, cfg, ROOT / "scenarios" / "s-shape.yaml", run)
+    return Walk(d, cfg, SCENARIOS / "s-shape.yaml", run)
 
 
 @pytest.fixture(scope="session")
-def straight(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, float]:
+def straight(tmp_path_factory: pytest.TempPathFactory, cfg: WalkerConfig) -> tuple[Path, float]:
     """A straight push east (3 m) and its true length (from the emulator)."""
     silence()
     d = tmp_path_factory.mktemp("straight")
-    cfg = load_config()
     sc = Scenario(start=(0.0, 0.0, 0.0), goal=(3.0, 0.0, 0.0), name="straight", duration_s=60.0)
     run = capture_walk(sc, cfg, [d / "straight.log"])
     st = run.emu.state
@@ -87,3 +95,10 @@ def drop_window(src: Path, dst: Path, t0: float, t1: float) -> int:
                 continue
             fo.write(line)
     return n
+
+
+def drop_commands(src: Path, dst: Path) -> None:
+    """Copy a candump log without its BrakeCommand frames (id 0x100): the sensors only."""
+    dst.write_text(
+        "".join(l for l in src.read_text().splitlines(keepends=True) if " 100#" not in l)
+    )

@@ -9,12 +9,11 @@ from pathlib import Path
 
 import pytest
 import yaml
+from testkit import ROOT
 
 from walkerd.cli.walker_config import main
-from walkerd.config import load_config
+from walkerd.config import WalkerConfig, load_config
 from walkerd.io.control_socket import ControlServer
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def run(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, str, str]:
@@ -91,17 +90,17 @@ def test_validate(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert "controller.rho_d" in res[str(bad)]
 
 
-def test_running_daemon_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_running_daemon_config(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], cfg: WalkerConfig
+) -> None:
     sock = str(tmp_path / "ctl.sock")
     server = ControlServer(sock)
-    cfg = dataclasses.replace(
-        load_config(), controller=dataclasses.replace(load_config().controller, v_bar=0.28)
-    )
+    running = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, v_bar=0.28))
     stop = threading.Event()
 
     def serve() -> None:
         while not stop.is_set():
-            server.poll(lambda req: {"ok": True, "config": dataclasses.asdict(cfg)})
+            server.poll(lambda req: {"ok": True, "config": dataclasses.asdict(running)})
             stop.wait(0.005)
 
     th = threading.Thread(target=serve)

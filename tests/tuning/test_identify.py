@@ -3,21 +3,15 @@ force offset within 5 %, each 95 % interval containing the truth."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pytest
+from testkit import call_json
 
 from walkerd.cli.walker_identify import main
 from walkerd.config import load_config
 
-from .conftest import TRUE_I, TRUE_M, TRUE_OFFSET, Walk, drop_window
-
-
-def run(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, dict, str]:
-    code = main([str(a) for a in argv] + ["--json"])
-    out, err = capsys.readouterr()
-    return code, (json.loads(out) if out.strip() else {}), err
+from .conftest import TRUE_I, TRUE_M, TRUE_OFFSET, Walk, drop_commands, drop_window
 
 
 def check(r: dict) -> None:
@@ -33,7 +27,7 @@ def check(r: dict) -> None:
 def test_estimates_land_within_5_percent_with_honest_intervals(
     walk: Walk, fmt: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    code, r, _ = run(capsys, getattr(walk, fmt), "--out", tmp_path)
+    code, r, _ = call_json(main, capsys, getattr(walk, fmt), "--out", tmp_path)
     assert code == 0
     check(r)
     assert r["spans"] >= 30
@@ -41,7 +35,7 @@ def test_estimates_land_within_5_percent_with_honest_intervals(
     cfg = load_config(tmp_path / "identified.yaml")
     assert cfg.robot.m == pytest.approx(r["m"]["value"], rel=1e-5)
     assert pytest.approx(r["I"]["value"], rel=1e-5) == cfg.robot.I
-    assert cfg.robot.r == load_config().robot.r
+    assert cfg.robot.r == walk.cfg.robot.r  # the default config's
     assert (tmp_path / "identify.png").read_bytes()[:4] == b"\x89PNG"
 
 
@@ -56,7 +50,7 @@ def test_gaps_are_excluded_not_guessed(
 ) -> None:
     gapped = tmp_path / "gap.log"
     drop_window(walk.log, gapped, 10.0, 12.0)
-    code, r, _ = run(capsys, gapped)
+    code, r, _ = call_json(main, capsys, gapped)
     assert code == 0 and r["gaps"]
     ex = r["steps_excluded"]
     assert ex.get("encoder_timing", 0) + ex.get("encoder_frames_lost", 0) >= 1
@@ -67,8 +61,16 @@ def test_wheel_radius_from_a_straight_push(
     walk: Walk, straight: tuple[Path, float], capsys: pytest.CaptureFixture[str]
 ) -> None:
     log, length = straight
-    code, r, _ = run(
-        capsys, walk.log, "--straight", log, "--length", f"{length:.6f}", "--length-sd", "0.001"
+    code, r, _ = call_json(
+        main,
+        capsys,
+        walk.log,
+        "--straight",
+        log,
+        "--length",
+        f"{length:.6f}",
+        "--length-sd",
+        "0.001",
     )
     assert code == 0
     true_r = walk.cfg.robot.r  # the emulator's wheels are the config's
@@ -83,7 +85,7 @@ def test_too_little_data_exits_2_without_a_fragment(
     lines = walk.log.read_text().splitlines(keepends=True)
     short.write_text("".join(lines[:4000]))  # about 10 s
     frag = tmp_path / "frag.yaml"
-    code, r, err = run(capsys, short, "--fragment", frag)
+    code, r, err = call_json(main, capsys, short, "--fragment", frag)
     assert code == 2 and r == {} and "usable spans" in err
     assert not frag.exists()
 
@@ -92,9 +94,7 @@ def test_no_commands_exits_2(
     walk: Walk, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     p = tmp_path / "nocmd.log"
-    p.write_text(
-        "".join(l for l in walk.log.read_text().splitlines(keepends=True) if " 100#" not in l)
-    )
-    code, _, err = run(capsys, p, "--out", tmp_path / "o")
+    drop_commands(walk.log, p)
+    code, _, err = call_json(main, capsys, p, "--out", tmp_path / "o")
     assert code == 2 and "BrakeCommand" in err
     assert not (tmp_path / "o").exists()

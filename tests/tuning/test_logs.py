@@ -6,8 +6,8 @@ import io
 from pathlib import Path
 
 import pytest
+from testkit import PROTO
 
-from firmware_protocol import load
 from walkerd.io.atomic import write_text, write_with
 from walkerd.tuning.logs import LogError, find_gaps, read_log
 from walkerd.tuning.progress import Progress
@@ -20,15 +20,14 @@ def test_three_formats_hold_the_same_frames(walk: Walk) -> None:
     ref = [(f.t, f.frame_id, f.data) for f in logs[0].frames]
     for lg in logs[1:]:
         assert [(f.t, f.frame_id, f.data) for f in lg.frames] == ref
-    proto = load()
-    cmd = proto.message("BrakeCommand").frame_id
+    cmd = PROTO.message("BrakeCommand").frame_id
     # One BrakeCommand per daemon tick, plus the one sent at shutdown.
     assert sum(f.frame_id == cmd for f in logs[0].frames) == walk.run.loop.stats.ticks + 1
-    enc = proto.message("EncoderData").frame_id
+    enc = PROTO.message("EncoderData").frame_id
     assert (
         sum(f.frame_id == enc for f in logs[0].frames) == walk.run.emu.frames_sent()["EncoderData"]
     )
-    assert find_gaps(logs[0], proto) == []
+    assert find_gaps(logs[0], PROTO) == []
 
 
 def test_recording_is_read_as_one(walk: Walk) -> None:
@@ -68,7 +67,7 @@ def test_missing_file(tmp_path: Path) -> None:
 def test_gaps_are_found(walk: Walk, tmp_path: Path) -> None:
     gapped = tmp_path / "gap.log"
     assert drop_window(walk.log, gapped, 10.0, 11.5) > 300
-    gaps = find_gaps(read_log(gapped), load())
+    gaps = find_gaps(read_log(gapped), PROTO)
     names = {g.message for g in gaps}
     assert {"EncoderData", "HandleForce", "BrakeStatus", "BrakeCommand"} <= names
     for g in gaps:

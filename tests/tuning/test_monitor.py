@@ -10,8 +10,8 @@ from pathlib import Path
 import can
 import can.interfaces.virtual as virtual
 import pytest
+from testkit import PROTO
 
-from firmware_protocol import load
 from walkerd.cli.walker_monitor import main
 from walkerd.tuning.logs import read_log
 from walkerd.tuning.monitor import BusMonitor
@@ -20,8 +20,7 @@ from .conftest import Walk
 
 
 def test_rates_heartbeats_and_status_from_log_times(walk: Walk) -> None:
-    proto = load()
-    mon = BusMonitor(proto)
+    mon = BusMonitor(PROTO)
     frames = [f for f in read_log(walk.log).frames if f.t < 5.0]
     for f in frames:
         mon.feed(f.t, f.frame_id, f.data)
@@ -83,7 +82,7 @@ def test_live_on_a_virtual_bus_with_record(
     assert code == 0
     assert snap["frames"] == snap["recorded"] == len(frames) + 1
     counts = {
-        n: sum(1 for f in frames if f.frame_id == load().message(n).frame_id)
+        n: sum(1 for f in frames if f.frame_id == PROTO.message(n).frame_id)
         for n in snap["messages"]
     }
     assert {n: m["count"] for n, m in snap["messages"].items()} == counts

@@ -6,27 +6,22 @@ import json
 from pathlib import Path
 
 import pytest
+from testkit import PROTO, call_json
 
-from firmware_protocol import MessageCodec, load
+from firmware_protocol import MessageCodec
 from walkerd.cli.walker_replay import main
 from walkerd.tuning import log_replay as rc
 from walkerd.tuning.logs import read_log
 
-from .conftest import Walk, drop_window
+from .conftest import Walk, drop_commands, drop_window
 
 HALF_LSB = 0.5 * 5e-5  # BrakeCommand gain resolution (DBC scale), halved
-
-
-def run(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, dict, str]:
-    rc_ = main([str(a) for a in argv] + ["--json"])
-    out, err = capsys.readouterr()
-    return rc_, (json.loads(out) if out.strip() else {}), err
 
 
 def test_recording_replays_bit_identically(
     walk: Walk, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    code, r, _ = run(capsys, walk.rec, "--out", tmp_path)
+    code, r, _ = call_json(main, capsys, walk.rec, "--out", tmp_path)
     assert code == 0 and r["identical"] and r["comparison"] == "bit-identical"
     assert r["ticks"] == r["agree"] == walk.run.loop.stats.ticks
     assert r["gain_error_max_abs"] == 0.0
@@ -39,7 +34,7 @@ def test_recording_replays_bit_identically(
 def test_can_log_reconstruction_agrees_with_every_command(
     walk: Walk, fmt: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    code, r, _ = run(capsys, getattr(walk, fmt), "--scenario", walk.scenario_file)
+    code, r, _ = call_json(main, capsys, getattr(walk, fmt), "--scenario", walk.scenario_file)
     assert code == 0, r["first_divergence"]
     assert r["first_divergence"] is None and r["complete"]
     assert r["ticks"] == r["compared"] == r["agree"] == walk.run.loop.stats.ticks + 1
@@ -47,8 +42,7 @@ def test_can_log_reconstruction_agrees_with_every_command(
 
 
 def test_reconstructed_ticks_are_the_daemons_ticks(walk: Walk) -> None:
-    proto = load()
-    ticks = rc.reconstruct_ticks(read_log(walk.log), proto)
+    ticks = rc.reconstruct_ticks(read_log(walk.log), PROTO)
     outs = walk.run.outputs
     assert [t.t for t in ticks[:-1]] == pytest.approx([o.t for o in outs], abs=1e-6)
     # Inputs: the frames the daemon drained in each tick (its recording is the truth).
@@ -59,8 +53,7 @@ def test_reconstructed_ticks_are_the_daemons_ticks(walk: Walk) -> None:
 def test_a_changed_command_is_the_first_divergence(
     walk: Walk, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    proto = load()
-    codec = MessageCodec(proto.message("BrakeCommand"))
+    codec = MessageCodec(PROTO.message("BrakeCommand"))
     lines = walk.log.read_text().splitlines(keepends=True)
     k, target = -1, 1500  # the 1500th BrakeCommand, t = 14.99 s, GUIDING
     for i, line in enumerate(lines):
@@ -75,7 +68,7 @@ def test_a_changed_command_is_the_first_divergence(
                 break
     bad = tmp_path / "changed.log"
     bad.write_text("".join(lines))
-    code, r, _ = run(capsys, bad, "--scenario", walk.scenario_file)
+    code, r, _ = call_json(main, capsys, bad, "--scenario", walk.scenario_file)
     assert code == 1 and not r["identical"]
     d = r["first_divergence"]
     assert d["index"] == target and d["t"] == pytest.approx(walk.run.outputs[target].t)
@@ -89,7 +82,9 @@ def test_gaps_make_the_result_incomplete(
     gapped = tmp_path / "gap.log"
     drop_window(walk.log, gapped, 10.0, 11.5)
     out = tmp_path / "out"
-    code, r, _ = run(capsys, gapped, "--scenario", walk.scenario_file, "--out", out, "--no-plots")
+    code, r, _ = call_json(
+        main, capsys, gapped, "--scenario", walk.scenario_file, "--out", out, "--no-plots"
+    )
     assert code == 1 and not r["complete"] and not r["identical"]
     assert {g["message"] for g in r["gaps"]} >= {"EncoderData", "BrakeCommand"}
     saved = json.loads((out / "summary.json").read_text())
@@ -108,7 +103,7 @@ def test_unknown_frames_are_counted_and_ignored(
             fo.write(line)
             if i % 100 == 0:
                 fo.write(line.split(")")[0] + ") vcan0 5A5#DEADBEEF R\n")
-    code, r, _ = run(capsys, extra, "--scenario", walk.scenario_file)
+    code, r, _ = call_json(main, capsys, extra, "--scenario", walk.scenario_file)
     assert code == 0 and r["identical"]
     assert r["log"]["unknown_ids"] == {"0x5A5": len(range(0, len(lines), 100))}
 
@@ -125,13 +120,13 @@ def test_unreadable_log_exits_2_and_writes_nothing(
 ) -> None:
     p = make(tmp_path)
     out = tmp_path / "out"
-    code, r, err = run(capsys, p, "--out", out)
+    code, r, err = call_json(main, capsys, p, "--out", out)
     assert code == 2 and r == {} and match in err and err.count("\n") == 1
     assert not out.exists()
 
 
 def test_no_goal_is_a_clear_error(walk: Walk, capsys: pytest.CaptureFixture[str]) -> None:
-    code, _, err = run(capsys, walk.log)
+    code, _, err = call_json(main, capsys, walk.log)
     assert code == 2 and "no goal" in err and "--scenario" in err
 
 
@@ -139,8 +134,6 @@ def test_no_brake_command_is_a_clear_error(
     walk: Walk, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     p = tmp_path / "sensors.log"
-    p.write_text(
-        "".join(l for l in walk.log.read_text().splitlines(keepends=True) if " 100#" not in l)
-    )
-    code, _, err = run(capsys, p, "--scenario", walk.scenario_file)
+    drop_commands(walk.log, p)
+    code, _, err = call_json(main, capsys, p, "--scenario", walk.scenario_file)
     assert code == 2 and "no BrakeCommand" in err

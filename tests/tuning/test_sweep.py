@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
 import pytest
+from testkit import call_json
 
 from walkerd.cli.walker_tune import main
-from walkerd.config import load_config, override
+from walkerd.config import WalkerConfig, load_config, override
 from walkerd.sim.scenario import load_scenario
 from walkerd.sim.simulator import simulate
 from walkerd.tuning import metrics as mt
@@ -32,14 +32,9 @@ def scenarios(tmp_path: Path) -> list[Path]:
     return out
 
 
-def run(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, dict, str]:
-    code = main([str(a) for a in argv] + ["--json"])
-    out, err = capsys.readouterr()
-    return code, (json.loads(out) if out.strip() else {}), err
-
-
+@pytest.mark.slow  # two sweeps of 2 candidates x 2 walks, in processes, and 4 walks here
 def test_tiny_sweep_ranks_as_direct_simulation(
-    scenarios: list[Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    scenarios: list[Path], tmp_path: Path, capsys: pytest.CaptureFixture[str], cfg: WalkerConfig
 ) -> None:
     out = tmp_path / "tune"
     args = [
@@ -53,18 +48,17 @@ def test_tiny_sweep_ranks_as_direct_simulation(
         "--out",
         out,
     ]
-    code, r, _ = run(capsys, *args)
+    code, r, _ = call_json(main, capsys, *args)
     assert code == 0 and r["candidates"] == 2 and r["failed"] == 0
     rows = list(csv.DictReader((out / "results.csv").open()))
     assert [row["candidate"] for row in rows] == ["0", "1"]
     # Independent reference: the same candidates simulated here, one by one.
-    base = load_config()
     expect = {}
     for i, v in enumerate((0.25, 0.3)):
-        cfg = override(base, {"controller.v_bar": v, "controller.alpha": 1.0})
+        cand = override(cfg, {"controller.v_bar": v, "controller.alpha": 1.0})
         per = []
         for s in scenarios:
-            res = simulate(load_scenario(s), cfg)
+            res = simulate(load_scenario(s), cand)
             per.append(mt.scenario_metrics(res.summary, res.trace, 0.27))
         expect[i] = mt.aggregate(per, 0.05)
     for row in rows:
@@ -74,15 +68,15 @@ def test_tiny_sweep_ranks_as_direct_simulation(
         assert int(row["reached"]) == e["reached"] == 2
     best = min(expect, key=lambda i: expect[i]["score"])
     assert r["best"]["candidate"] == best
-    cfg = load_config(out / "best.yaml")
-    assert cfg.controller.v_bar == (0.25, 0.3)[best] and cfg.controller.alpha == 1.0
+    written = load_config(out / "best.yaml")
+    assert written.controller.v_bar == (0.25, 0.3)[best] and written.controller.alpha == 1.0
     assert (out / "summary.md").read_text().count("| yes |") == len(r["front"])
     assert set(r["front"]) <= {0, 1} and r["front"]
     for f in r["files"]:
         assert Path(f).stat().st_size > 0
     # Deterministic: the same sweep in one process gives the same table.
     out2 = tmp_path / "tune2"
-    code2, _, _ = run(capsys, *args[:-4], "--jobs", "1", "--out", out2, "--no-plots")
+    code2, _, _ = call_json(main, capsys, *args[:-4], "--jobs", "1", "--out", out2, "--no-plots")
     assert code2 == 0
     assert (out2 / "results.csv").read_text() == (out / "results.csv").read_text()
 
@@ -92,7 +86,8 @@ def test_invalid_candidates_are_listed_not_hidden(
 ) -> None:
     out = tmp_path / "t"
     # turning radius 1.0 m is below v_bar / w_bar = 1.5 m: walkerd would refuse that config.
-    code, r, _ = run(
+    code, r, _ = call_json(
+        main,
         capsys,
         "--param",
         "turning_radius=1.0,2.0",
@@ -114,8 +109,8 @@ def test_nothing_rankable_exits_2_without_output(
     scenarios: list[Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "t"
-    code, r, err = run(
-        capsys, "--param", "turning_radius=0.5,1.0", "--scenario", scenarios[0], "--out", out
+    code, r, err = call_json(
+        main, capsys, "--param", "turning_radius=0.5,1.0", "--scenario", scenarios[0], "--out", out
     )
     assert code == 2 and r == {} and "no candidate could be ranked" in err
     assert not out.exists()
@@ -133,7 +128,7 @@ def test_nothing_rankable_exits_2_without_output(
 def test_bad_arguments(
     argv: list[str], match: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    code, _, err = run(capsys, *argv, "--out", tmp_path / "t")
+    code, _, err = call_json(main, capsys, *argv, "--out", tmp_path / "t")
     assert code == 2 and match in err
 
 
