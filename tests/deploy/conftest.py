@@ -1,18 +1,20 @@
-"""Shared pieces of the deployment tests: paths, and tools/vcan-vm loaded as a module."""
+"""Shared pieces of the deployment tests: paths, and the tools/vcan_vm package loaded."""
 
 from __future__ import annotations
 
-import importlib.machinery
+import importlib
 import importlib.util
 import os
 import shutil
+import sys
 import types
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-VCAN_VM = REPO / "tools" / "vcan-vm"
+VCAN_VM = REPO / "tools" / "vcan_vm"
+"""The guest tool's package folder; ``python3 tools/vcan_vm ...`` runs it."""
 SYSTEMD = REPO / "systemd"
 DEPLOY = REPO / "deploy"
 
@@ -22,13 +24,21 @@ into a throwaway chroot (minutes, not seconds)."""
 
 
 def load_vcan_vm() -> types.ModuleType:
-    """The tool as a module (its file has no .py suffix)."""
-    loader = importlib.machinery.SourceFileLoader("vcan_vm_tool", str(VCAN_VM))
-    spec = importlib.util.spec_from_loader("vcan_vm_tool", loader)
-    assert spec is not None
-    module = importlib.util.module_from_spec(spec)
-    loader.exec_module(module)
-    return module
+    """The tool's package, ``vcan_vm``, with its modules (kernel, initramfs, guest, cli).
+
+    tools/ is no package and not on sys.path: the package is loaded from its folder.
+    """
+    if "vcan_vm" not in sys.modules:
+        spec = importlib.util.spec_from_file_location(
+            "vcan_vm", VCAN_VM / "__init__.py", submodule_search_locations=[str(VCAN_VM)]
+        )
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["vcan_vm"] = module
+        spec.loader.exec_module(module)
+    for name in ("failure", "kernel", "initramfs", "guest", "cli"):
+        importlib.import_module(f"vcan_vm.{name}")
+    return sys.modules["vcan_vm"]
 
 
 @pytest.fixture(scope="session")

@@ -2,7 +2,7 @@
 
 The chroot is an overlay of the host's root (the host's files below, a tmpfs above) in a
 private mount namespace (unshare), so the scripts run against the real Debian system and
-every change vanishes with the namespace. (The same run in the tools/vcan-vm guest with
+every change vanishes with the namespace. (The same run in the tools/vcan_vm guest with
 --overlay works but takes over ten minutes under TCG: pip unpacks and byte-compiles numpy.)
 The install is offline, from a wheelhouse made here (walkerd's wheel plus its dependencies'
 wheels, downloaded once and cached). Opt-in: WALKERD_SLOW_DEPLOY_TESTS=1 (.ci/socketcan).

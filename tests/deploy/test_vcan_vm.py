@@ -1,4 +1,4 @@
-"""tools/vcan-vm without booting: the initramfs, module order, checks and error lines."""
+"""tools/vcan_vm without booting: the initramfs, module order, checks and error lines."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-VCAN_VM = Path(__file__).resolve().parents[2] / "tools" / "vcan-vm"
+VCAN_VM = Path(__file__).resolve().parents[2] / "tools" / "vcan_vm"
 
 
 def parse_newc(blob: bytes) -> dict[str, tuple[int, bytes, int]]:
@@ -42,7 +42,7 @@ def test_cpio_newc_roundtrip(vcan_vm: types.ModuleType) -> None:
         ("dev/console", 0o020600, b"", os.makedev(5, 1)),
         ("bin/sh", 0o120777, b"busybox", 0),
     ]
-    blob = vcan_vm.cpio_newc(entries)
+    blob = vcan_vm.initramfs.cpio_newc(entries)
     assert len(blob) % 4 == 0
     got = parse_newc(blob)
     assert got == {n: (m, d, r) for n, m, d, r in entries}
@@ -68,6 +68,7 @@ def fake_module(directory: Path, name: str, depends: str) -> Path:
 
 
 def test_load_order_puts_dependencies_first(vcan_vm: types.ModuleType, tmp_path: Path) -> None:
+    kernel = vcan_vm.kernel
     mods = {
         "vcan": "can-dev",
         "can-dev": "",
@@ -78,37 +79,37 @@ def test_load_order_puts_dependencies_first(vcan_vm: types.ModuleType, tmp_path:
         "netfs": "",
         "ext": "builtin_one",
     }
-    index = {vcan_vm.modname(n): fake_module(tmp_path, n, d) for n, d in mods.items()}
-    order = vcan_vm.load_order(["vcan", "can_raw", "9p", "ext"], index, {"builtin_one"})
-    assert sorted(order) == sorted(vcan_vm.modname(n) for n in mods)
+    index = {kernel.modname(n): fake_module(tmp_path, n, d) for n, d in mods.items()}
+    order = kernel.load_order(["vcan", "can_raw", "9p", "ext"], index, {"builtin_one"})
+    assert sorted(order) == sorted(kernel.modname(n) for n in mods)
     for name, deps in mods.items():
         for dep in filter(None, deps.split(",")):
             if dep != "builtin_one":
-                assert order.index(vcan_vm.modname(dep)) < order.index(vcan_vm.modname(name))
-    with pytest.raises(vcan_vm.MissingError, match="kernel module nosuch not found"):
-        vcan_vm.load_order(["nosuch"], index, set())
+                assert order.index(kernel.modname(dep)) < order.index(kernel.modname(name))
+    with pytest.raises(vcan_vm.failure.MissingError, match="kernel module nosuch not found"):
+        kernel.load_order(["nosuch"], index, set())
 
 
 def test_static_elf_detection(vcan_vm: types.ModuleType) -> None:
-    assert not vcan_vm.is_static_elf(Path(sys.executable).resolve())  # dynamic
-    assert not vcan_vm.is_static_elf(VCAN_VM)  # not ELF
+    assert not vcan_vm.initramfs.is_static_elf(Path(sys.executable).resolve())  # dynamic
+    assert not vcan_vm.initramfs.is_static_elf(VCAN_VM / "__main__.py")  # not ELF
     busybox = Path("/bin/busybox")
     if busybox.is_file() and shutil.which("file"):
         described = subprocess.run(
             ["file", "-L", str(busybox)], capture_output=True, text=True
         ).stdout
-        assert vcan_vm.is_static_elf(busybox) == ("statically linked" in described)
+        assert vcan_vm.initramfs.is_static_elf(busybox) == ("statically linked" in described)
 
 
 def test_command_script_quotes_every_argument(vcan_vm: types.ModuleType, tmp_path: Path) -> None:
     argv = ["printf", "%s|", "a b", "it's", "$HOME", "*", ""]
-    script = vcan_vm.command_script(argv, str(tmp_path), {"X": "1 2", "HOME": "/nowhere"})
+    script = vcan_vm.guest.command_script(argv, str(tmp_path), {"X": "1 2", "HOME": "/nowhere"})
     (tmp_path / "cmd.sh").write_text(script)
     out = subprocess.run(
         ["/bin/sh", str(tmp_path / "cmd.sh")], capture_output=True, text=True, check=True, cwd="/"
     ).stdout
     assert out == "a b|it's|$HOME|*||"
-    script = vcan_vm.command_script(
+    script = vcan_vm.guest.command_script(
         ["/bin/sh", "-c", 'pwd; echo "$X"'], str(tmp_path), {"X": "1 2"}
     )
     out = subprocess.run(["/bin/sh", "-c", script], capture_output=True, text=True, cwd="/").stdout
@@ -150,7 +151,7 @@ def test_missing_kernel_is_one_clear_line(tmp_path: Path) -> None:
     assert r.returncode == 125
     lines = r.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith("vcan-vm: ")
-    assert ("busybox-static" in lines[0]) or ("tools/vcan-vm fetch" in lines[0])
+    assert ("busybox-static" in lines[0]) or ("python3 tools/vcan_vm fetch" in lines[0])
     r = run_tool("check", env=env)
     assert r.returncode == 1
     assert "kernel: MISSING: no kernel cached" in r.stdout

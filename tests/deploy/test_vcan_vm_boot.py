@@ -1,4 +1,4 @@
-"""tools/vcan-vm booting the guest for real (opt-in: WALKERD_SLOW_DEPLOY_TESTS=1, .ci/socketcan).
+"""tools/vcan_vm booting the guest for real (opt-in: WALKERD_SLOW_DEPLOY_TESTS=1, .ci/socketcan).
 
 One boot runs a probe that checks the guest from inside; the host checks the exit status,
 the output and the scratch folder. A second boot shows the --overlay root: writable inside,
@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
-VCAN_VM = REPO / "tools" / "vcan-vm"
+VCAN_VM = REPO / "tools" / "vcan_vm"
 
 PROBE = r"""
 set -u

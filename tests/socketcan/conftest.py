@@ -1,6 +1,6 @@
 """Tests over real SocketCAN (a vcan link): skipped unless the kernel has it.
 
-They run where ``WALKERD_SOCKETCAN=1`` is set (inside the ``tools/vcan-vm`` guest, which
+They run where ``WALKERD_SOCKETCAN=1`` is set (inside the ``tools/vcan_vm`` guest, which
 sets it; ``.ci/socketcan`` boots that guest) or where the host itself has AF_CAN and the
 link (``ip link add dev vcan0 type vcan && ip link set up vcan0``). With
 ``WALKERD_SOCKETCAN=1`` a missing link fails the tests instead of skipping them, so a broken
@@ -26,7 +26,7 @@ HERE = Path(__file__).resolve().parent
 if str(HERE) not in sys.path:  # the helpers (socketcan_harness.py), as in tests/protocol
     sys.path.insert(0, str(HERE))
 
-from socketcan_harness import BusWatch, Candump  # noqa: E402
+from socketcan_harness import BusWatch, Candump, stop_leftovers  # noqa: E402
 
 CHANNEL = os.environ.get("WALKERD_VCAN", "vcan0")
 FORCED = os.environ.get("WALKERD_SOCKETCAN") == "1"
@@ -42,7 +42,7 @@ def socketcan_unavailable(channel: str = CHANNEL) -> str | None:
     except OSError as exc:
         return (
             f"the kernel has no SocketCAN (socket(AF_CAN): {exc.strerror}); "
-            ".ci/socketcan runs these tests in a QEMU guest (tools/vcan-vm)"
+            ".ci/socketcan runs these tests in a QEMU guest (tools/vcan_vm)"
         )
     if not Path(f"/sys/class/net/{channel}").exists():
         return (
@@ -61,6 +61,13 @@ def _need_socketcan() -> None:
     if FORCED:
         pytest.fail(f"WALKERD_SOCKETCAN=1 but {_WHY}")
     pytest.skip(f"SocketCAN not available: {_WHY}")
+
+
+@pytest.fixture(autouse=True)
+def _no_leftover_processes() -> Iterator[None]:
+    """A failed test's walkerd and walker-plant are killed at its end, not left running."""
+    yield
+    stop_leftovers()
 
 
 @pytest.fixture

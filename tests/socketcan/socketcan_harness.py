@@ -17,7 +17,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import can
 import pytest
@@ -134,7 +134,7 @@ class Candump:
 
 BIN = Path(sys.executable).parent
 SLOW_GUEST = "VCAN_VM_SCRATCH" in os.environ
-"""Inside the tools/vcan-vm guest (TCG, some 30x slower than the host) a replan takes 10-60 ms
+"""Inside the tools/vcan_vm guest (TCG, some 30x slower than the host) a replan takes 10-60 ms
 of CPU and a plain tick about 10 ms, so the daemon ticks every 40 ms with a 35 ms replan
 budget instead of 10 ms and 5 ms (still within BrakeCommand's 50 ms timeout), and a fault
 clears once the inputs are healthy for 0.1 s (``fault_clear_s``, instead of 1 s): a slow
@@ -167,6 +167,9 @@ def write_config(path: Path, **daemon: object) -> Path:
 class Proc:
     """A child process whose stdout is read line by line (JSON lines parsed) in a thread."""
 
+    live: ClassVar[list[Proc]] = []
+    """Those started and not stopped yet (what a failed test leaves: ``stop_leftovers``)."""
+
     def __init__(self, argv: list[str], log: Path, env: dict[str, str] | None = None) -> None:
         self.argv = argv
         self.log = log
@@ -183,6 +186,7 @@ class Proc:
         )
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
+        Proc.live.append(self)
 
     def _read(self) -> None:
         assert self.proc.stdout is not None
@@ -240,7 +244,22 @@ class Proc:
             rc = self.proc.wait()
         self._reader.join(timeout=5)
         self._file.close()
+        if self in Proc.live:
+            Proc.live.remove(self)
         return rc
+
+
+def stop_leftovers() -> list[str]:
+    """SIGKILL what a test left running (it failed before stopping its walkerd or
+    walker-plant), so that it does not load the guest or talk on the bus in the next test;
+    the names of those still running."""
+    left = []
+    while Proc.live:
+        p = Proc.live.pop()
+        if p.proc.poll() is None:
+            left.append(Path(p.argv[0]).name)
+        p.stop(signal.SIGKILL, timeout=10.0)
+    return left
 
 
 @dataclass(frozen=True)

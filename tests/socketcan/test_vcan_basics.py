@@ -1,6 +1,6 @@
 """python-can's socketcan interface over a real vcan link: frames, kernel filters, candump.
 
-These prove the SocketCAN set-up itself (the guest of tools/vcan-vm or a host with vcan)
+These prove the SocketCAN set-up itself (the guest of tools/vcan_vm or a host with vcan)
 before the daemon's tests rely on it.
 """
 

@@ -4,7 +4,7 @@ Separate processes on vcan0: ``walkerd run --bus-interface socketcan`` (the daem
 stand-in for systemd's notification socket), ``walker-plant`` (the walker and its encoder,
 force and brake nodes), ``candump`` (can-utils, recording the bus) and this test, which
 watches the bus with its own socket and decodes everything with the project's protocol
-(firmware_protocol). Timing bounds are loose on purpose: in the tools/vcan-vm guest
+(firmware_protocol). Timing bounds are loose on purpose: in the tools/vcan_vm guest
 everything runs some 30x slower than on the host. What is tested is behaviour.
 """
 

@@ -1,5 +1,5 @@
 #!/bin/busybox sh
-# PID 1 of the vcan-vm guest (copied into the initramfs as /init by tools/vcan-vm).
+# PID 1 of the vcan-vm guest (copied into the initramfs as /init by tools/vcan_vm).
 #
 # Loads the kernel modules listed in /vcan-vm.conf, mounts the host's root (9p, read-only;
 # or an overlay of it over a tmpfs with --overlay), a tmpfs on /tmp, /run and /var/tmp, the
