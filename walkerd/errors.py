@@ -10,11 +10,12 @@ the problem. The tree (each also derives from the builtin shown, for callers tha
      +-- BusError              walkerd.io.bus           the CAN bus cannot be opened (RuntimeError)
      +-- ControlError          walkerd.io.control_socket  the control socket (RuntimeError)
      +-- RecordingError        walkerd.io.recorder      a tick recording (ValueError)
+     +-- FileError             walkerd.io.files         a file refused before parsing (ValueError)
      +-- LogError              walkerd.tuning.logs      a CAN log (ValueError)
      +-- IdentificationError   walkerd.tuning.identify  too little excitation in a log (ValueError)
      +-- SweepError            walkerd.tuning.sweep     a --param spec or candidate set (ValueError)
-     +-- CommandError          walkerd.cli              a command's own refusal (bad argument
-                                                        combination, daemon refusal, unwritable output)
+     +-- CommandError          walkerd.cli              a command's own refusal (arguments,
+                                                        a daemon's refusal, an unwritable output)
 
 :mod:`firmware_protocol` is shared with the firmware and knows nothing of walkerd: its
 ``ProtocolError`` and ``EncodeError`` stand alone, and the command line catches them beside

@@ -28,5 +28,6 @@ empty, stdout and stderr both on the console.
 
 Modules: ``kernel`` (the cached kernel package and the module load order), ``initramfs``
 (busybox, the modules and ``init.sh`` as a newc cpio), ``guest`` (booting QEMU and relaying
-the command's output and status), ``cli`` (the command line), ``failure`` (its name, usage line, and how it stops).
+the command's output and status), ``cli`` (the command line), ``failure`` (its name, usage
+line, and how it stops).
 """
