@@ -1,11 +1,16 @@
 """Benchmark of the daemon's real-time loop (issue 4), in real time on the virtual bus.
 
-Two phases in one run, each ``--seconds`` long (default 60), both with the plant emulator
+Three phases in one run, each ``--seconds`` long (default 60), all with the plant emulator
 advancing in its own thread (the same background load):
 
 1. the floor: a bare loop on absolute 10 ms deadlines of the monotonic clock, doing nothing;
 2. walkerd's :class:`~walkerd.daemon.loop.Loop` at the default 10 ms tick with a replan every tick
-   (``replan_period_s`` = the tick), guiding along a long route so that it replans all along.
+   (``replan_period_s`` = the tick), guiding along a long route so that it replans all along,
+   with the garbage collector at its points (the default: :class:`~walkerd.daemon.loop.GcPoints`,
+   ``gc.freeze()`` at start, a young collection between ticks every
+   ``daemon.gc_young_every_ticks``, a full one every ``daemon.gc_full_period_s``);
+3. the same with Python's automatic collector (``gc_young_every_ticks: 0``), which collects
+   wherever an allocation trips its threshold, inside ticks too.
 
 The emulator thread shares the interpreter with the loop; the GIL switch interval is set
 to 0.5 ms (``sys.setswitchinterval``) so that the loop waits less for it behind the
@@ -14,8 +19,12 @@ emulator's integration (a bench-only setting: the daemon runs alone in productio
 Reported: per-tick CPU time (``time.thread_time_ns``) and wall execution time, tick lateness
 (start of a tick after its deadline) p50/p99/max for both phases, overruns (deadlines
 missed and skipped), frame-to-setpoint latency (an encoder frame sent by the emulator to the
-brake command computed from it), replans, and memory (RSS) at the start, every 10 s, and at
-the end. Prints a table and writes JSON (default ``bench/results/daemon.json``).
+brake command computed from it), replans, memory (RSS) at the start, every 10 s, and at
+the end, and the garbage collections (from ``gc.callbacks``, any thread: how many, of which
+generation, the CPU time of each and in all) with the tick CPU p99 with the collector at its
+points and automatic. Prints a table and writes JSON (default ``bench/results/daemon.json``;
+``walkerd`` is phase 2, ``walkerd_gc_automatic`` phase 3, ``gc_comparison`` the two side by
+side).
 
 Run: ``.venv/bin/python bench/bench_daemon.py [--seconds 60]``.
 """
@@ -24,13 +33,15 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import json
 import logging
 import math
 import platform
 import sys
+import threading
 import time
-from collections import deque
+from collections import Counter, deque
 from pathlib import Path
 
 import numpy as np
@@ -87,6 +98,41 @@ def bare_loop(seconds: float) -> dict[str, object]:
         "overruns": n_over,
         "late_over_period": float(np.mean(lat > PERIOD)),
     }
+
+
+class GcMeter:
+    """Every collection while installed (``gc.callbacks``, any thread): its generation and
+    its CPU time (``time.thread_time`` of the thread that collects), s."""
+
+    def __init__(self) -> None:
+        self.started: dict[int, float] = {}
+        self.costs: list[float] = []
+        self.generations: Counter[int] = Counter()
+
+    def __call__(self, phase: str, info: dict) -> None:
+        tid = threading.get_ident()
+        if phase == "start":
+            self.started[tid] = time.thread_time()
+        elif tid in self.started:
+            self.costs.append(time.thread_time() - self.started.pop(tid))
+            self.generations[info["generation"]] += 1
+
+    def __enter__(self) -> GcMeter:
+        gc.callbacks.append(self)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        gc.callbacks.remove(self)
+
+    def summary(self, seconds: float) -> dict[str, object]:
+        total = float(sum(self.costs))
+        return {
+            "collections": len(self.costs),
+            "by_generation": {str(g): n for g, n in sorted(self.generations.items())},
+            "cpu_s": pct(self.costs),
+            "cpu_total_s": total,
+            "cpu_fraction_of_run": total / seconds,
+        }
 
 
 def walkerd_loop(seconds: float, cfg, sc) -> dict[str, object]:
@@ -155,11 +201,14 @@ def walkerd_loop(seconds: float, cfg, sc) -> dict[str, object]:
             next_rss[0] = now + 10.0
         return False
 
-    try:
-        loop.run(stop=stop, until=t_start + seconds)
-    finally:
-        stop_world()
+    with GcMeter() as meter:
+        try:
+            loop.run(stop=stop, until=t_start + seconds)
+        finally:
+            stop_world()
     rss.append((clock.now() - t_start, rss_kib()))
+    # The loop's own collections between ticks (not the one before gc.freeze() at start).
+    points = {**loop.gc.report(), "cpu_total_s": loop.gc.cpu_total_s}
     st = loop.stats
     cpu = st.exec_cpu.buf[: st.exec_cpu.n]
     wall = st.exec_wall.buf[: st.exec_wall.n]
@@ -188,6 +237,9 @@ def walkerd_loop(seconds: float, cfg, sc) -> dict[str, object]:
         "fault_reasons": sorted(fault_reasons),
         "rss_kib": rss,
         "rss_growth_after_10s_kib": rss[-1][1] - next(r for t, r in rss if t >= 9.9),
+        "gc_mode": "points" if cfg.daemon.gc_young_every_ticks else "automatic",
+        "gc": meter.summary(seconds),
+        "gc_points": points,
     }
 
 
@@ -214,6 +266,18 @@ def main() -> None:
     )
     floor = bare_loop(args.seconds)
     wd = walkerd_loop(args.seconds, cfg, sc)
+    auto_cfg = dataclasses.replace(
+        cfg, daemon=dataclasses.replace(cfg.daemon, gc_young_every_ticks=0)
+    )
+    wd_auto = walkerd_loop(args.seconds, auto_cfg, sc)
+    gc_cmp = {
+        "cpu_p99_points_s": wd["cpu_s"]["p99"],
+        "cpu_p99_automatic_s": wd_auto["cpu_s"]["p99"],
+        "cpu_max_points_s": wd["cpu_s"]["max"],
+        "cpu_max_automatic_s": wd_auto["cpu_s"]["max"],
+        "gc_cpu_total_points_s": wd["gc"]["cpu_total_s"],
+        "gc_cpu_total_automatic_s": wd_auto["gc"]["cpu_total_s"],
+    }
     result = {
         "machine": platform.platform(),
         "python": platform.python_version(),
@@ -222,6 +286,8 @@ def main() -> None:
         "seconds": args.seconds,
         "bare_loop": floor,
         "walkerd": wd,
+        "walkerd_gc_automatic": wd_auto,
+        "gc_comparison": gc_cmp,
     }
 
     def ms(d: dict[str, float]) -> str:
@@ -259,6 +325,22 @@ def main() -> None:
         "RSS KiB over the run: "
         + ", ".join(f"{t:.0f}s {r}" for t, r in wd["rss_kib"])
         + f"; growth after 10 s: {wd['rss_growth_after_10s_kib']} KiB"
+    )
+    for name, run in (("gc at its points", wd), ("gc automatic", wd_auto)):
+        print(
+            f"{'walkerd CPU per tick, ' + name:<34} {ms(run['cpu_s'])}   lateness p99 "
+            f"{run['lateness_s']['p99'] * 1e3:.3f}, overruns {run['overruns']}"
+        )
+    pts, g, ga = wd["gc_points"], wd["gc"], wd_auto["gc"]
+    print(
+        f"{'  collections between ticks':<34} {ms(pts['cpu_s'])}   {pts['young']} young, "
+        f"{pts['full']} full, {pts['cpu_total_s'] * 1e3:.1f} ms in all "
+        f"(+ {(g['cpu_total_s'] - pts['cpu_total_s']) * 1e3:.1f} ms once, before gc.freeze())"
+    )
+    print(
+        f"{'  automatic collections':<34} {ms(ga['cpu_s'])}   {ga['collections']} "
+        f"(by generation {ga['by_generation']}), {ga['cpu_total_s'] * 1e3:.1f} ms in all, "
+        "inside ticks and the emulator's thread"
     )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")

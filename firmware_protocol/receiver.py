@@ -57,6 +57,9 @@ class Frame(NamedTuple):
     """Frames lost just before this one (``SKIPPED`` only), from the alive counter."""
     detail: str
     """The offending signal of an ``OUT_OF_RANGE`` frame, else empty."""
+    data: bytes = b""
+    """The frame's bytes as received (any status): a ``REPEATED`` frame whose bytes differ
+    from the last fresh frame of its message is not a repetition but a second sender."""
 
     @property
     def fresh(self) -> bool:
@@ -120,23 +123,26 @@ class Receiver:
         if st is None:
             self.unknown += 1
             self.last_unknown_id = arbitration_id
-            return Frame(FrameStatus.UNKNOWN_ID, arbitration_id, None, _EMPTY, None, 0, "")
+            return Frame(
+                FrameStatus.UNKNOWN_ID, arbitration_id, None, _EMPTY, None, 0, "", bytes(data)
+            )
         name = st.message.name
-        if len(data) != st.codec.length:
-            return self._count(st, FrameStatus.WRONG_LENGTH, arbitration_id, None, "")
+        raw = bytes(data)
+        if len(raw) != st.codec.length:
+            return self._count(st, FrameStatus.WRONG_LENGTH, arbitration_id, None, "", raw)
         seed = st.seed
         counter = None
         if seed is not None:
-            if crc8_update(seed, data[1:]) != data[0]:
-                return self._count(st, FrameStatus.CRC_ERROR, arbitration_id, None, "")
-            counter = data[1] & 0x0F
+            if crc8_update(seed, raw[1:]) != raw[0]:
+                return self._count(st, FrameStatus.CRC_ERROR, arbitration_id, None, "", raw)
+            counter = raw[1] & 0x0F
             if counter > MAX_COUNTER:
                 return self._count(
-                    st, FrameStatus.OUT_OF_RANGE, arbitration_id, counter, "e2e_counter"
+                    st, FrameStatus.OUT_OF_RANGE, arbitration_id, counter, "e2e_counter", raw
                 )
-        signals, bad = st.codec.decode(data)
+        signals, bad = st.codec.decode(raw)
         if bad is not None:
-            return self._count(st, FrameStatus.OUT_OF_RANGE, arbitration_id, counter, bad)
+            return self._count(st, FrameStatus.OUT_OF_RANGE, arbitration_id, counter, bad, raw)
         lost = 0
         status = FrameStatus.OK
         if counter is not None:
@@ -145,7 +151,7 @@ class Receiver:
             if last is not None:
                 delta = (counter - last) % COUNTER_MODULUS
                 if delta == 0:
-                    return self._count(st, FrameStatus.REPEATED, arbitration_id, counter, "")
+                    return self._count(st, FrameStatus.REPEATED, arbitration_id, counter, "", raw)
                 if delta > 1:
                     status = FrameStatus.SKIPPED
                     lost = delta - 1
@@ -153,14 +159,19 @@ class Receiver:
         st.counts[status] += 1
         if timestamp is not None:
             st.last_fresh = timestamp
-        return Frame(status, arbitration_id, name, signals, counter, lost, "")
+        return Frame(status, arbitration_id, name, signals, counter, lost, "", raw)
 
     @staticmethod
     def _count(
-        st: _State, status: FrameStatus, frame_id: int, counter: int | None, detail: str
+        st: _State,
+        status: FrameStatus,
+        frame_id: int,
+        counter: int | None,
+        detail: str,
+        data: bytes,
     ) -> Frame:
         st.counts[status] += 1
-        return Frame(status, frame_id, st.message.name, _EMPTY, counter, 0, detail)
+        return Frame(status, frame_id, st.message.name, _EMPTY, counter, 0, detail, data)
 
     def expired(self, now: float) -> tuple[str, ...]:
         """Watched cyclic messages with no fresh frame within their DBC timeout of ``now``.

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import reprlib
 import types
 import typing
 from collections.abc import Mapping
@@ -22,6 +23,7 @@ from typing import TYPE_CHECKING, Any, Literal, TypeVar, cast
 import yaml
 
 from walkerd.errors import WalkerdError
+from walkerd.io.files import MAX_YAML_BYTES, FileError, read_bounded
 
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
@@ -57,15 +59,30 @@ def bounded(
     )
 
 
+_SHOW = reprlib.Repr()
+_SHOW.maxstring = _SHOW.maxother = _SHOW.maxlong = 40
+_SHOW.maxlist = _SHOW.maxtuple = _SHOW.maxdict = 6
+_SHOW.maxlevel = 3
+
+
+def _show(value: Any) -> str:
+    """``repr(value)``, cut short: an error line stays one short line whatever the file held."""
+    return _SHOW.repr(value)
+
+
 def _check_range(value: float, meta: Mapping[str, Any]) -> str | None:
     lo, hi = meta.get("lo"), meta.get("hi")
     if not math.isfinite(value):
         return f"must be finite, got {value!r}"
     if lo is not None and (value < lo or (meta.get("lo_open") and value == lo)):
-        return f"must be {'>' if meta.get('lo_open') else '>='} {lo}, got {value!r}"
+        return f"must be {'>' if meta.get('lo_open') else '>='} {lo}, got {_show(value)}"
     if hi is not None and (value > hi or (meta.get("hi_open") and value == hi)):
-        return f"must be {'<' if meta.get('hi_open') else '<='} {hi}, got {value!r}"
+        return f"must be {'<' if meta.get('hi_open') else '<='} {hi}, got {_show(value)}"
     return None
+
+
+_MAX_EXACT = 2**63
+"""Integers beyond this are out of every range (and would overflow a float at 2^1024)."""
 
 
 def _convert(value: Any, tp: Any, key: str, source: str, meta: Mapping[str, Any]) -> Any:
@@ -105,29 +122,33 @@ def _convert(value: Any, tp: Any, key: str, source: str, meta: Mapping[str, Any]
     if origin is typing.Literal:
         choices = typing.get_args(tp)
         if value not in choices:
-            raise ConfigError(source, key, f"must be one of {list(choices)}, got {value!r}")
+            raise ConfigError(source, key, f"must be one of {list(choices)}, got {_show(value)}")
         return value
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(source, key, f"must be true or false, got {value!r}")
+            raise ConfigError(source, key, f"must be true or false, got {_show(value)}")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(source, key, f"must be an integer, got {value!r}")
+            raise ConfigError(source, key, f"must be an integer, got {_show(value)}")
+        if abs(value) > _MAX_EXACT:
+            raise ConfigError(source, key, f"out of range, got {_show(value)}")
         problem = _check_range(float(value), meta)
         if problem:
             raise ConfigError(source, key, problem)
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(source, key, f"must be a number, got {value!r}")
+            raise ConfigError(source, key, f"must be a number, got {_show(value)}")
+        if isinstance(value, int) and abs(value) > _MAX_EXACT:
+            raise ConfigError(source, key, f"out of range, got {_show(value)}")
         problem = _check_range(float(value), meta)
         if problem:
             raise ConfigError(source, key, problem)
         return float(value)
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(source, key, f"must be a string, got {value!r}")
+            raise ConfigError(source, key, f"must be a string, got {_show(value)}")
         return value
     raise TypeError(f"unsupported config annotation {tp!r} at {key}")  # a programming error
 
@@ -138,7 +159,8 @@ def build(cls: type[T], data: Mapping[str, Any], source: str, prefix: str = "") 
     names = {f.name for f in dataclasses.fields(cls)}
     for k in data:
         if k not in names:
-            where = f"{prefix}.{k}" if prefix else str(k)
+            shown = k if isinstance(k, str) and len(k) <= 40 else _show(k)
+            where = f"{prefix}.{shown}" if prefix else str(shown)
             raise ConfigError(source, where, f"unknown key (known: {', '.join(sorted(names))})")
     kwargs = {}
     for f in dataclasses.fields(cls):
@@ -154,21 +176,96 @@ def build(cls: type[T], data: Mapping[str, Any], source: str, prefix: str = "") 
     return obj
 
 
-def read_yaml(path: str | Path) -> Mapping[str, Any]:
-    """Read a YAML mapping from ``path``; raise :class:`ConfigError` on any failure."""
-    source = str(path)
+MAX_YAML_NODES = 100_000
+"""Nodes of a YAML document counted with every alias expanded (an alias bomb of 8 levels of 9
+references is 9^8 = 43 million): the shipped config has about 100."""
+MAX_YAML_DEPTH = 32
+"""Nesting of YAML collections (the composer recurses: 100 000 ``[`` are a RecursionError)."""
+MAX_INT_CHARS = 32
+"""Characters of a YAML integer (2^64 has 20 digits; 5000 digits exceed Python's limit of
+integer string conversion, 400 overflow a float)."""
+
+
+class BoundedLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, bounded while composing: at most :data:`MAX_YAML_NODES` nodes with
+    aliases expanded, at most :data:`MAX_YAML_DEPTH` levels, integers of at most
+    :data:`MAX_INT_CHARS` characters. A violation is a :class:`ConfigError` naming the line,
+    raised before anything large is built."""
+
+    def __init__(self, stream: str, source: str) -> None:
+        super().__init__(stream)
+        self.source = source
+        self._depth = 0
+        self._nodes = 0  # composed so far, aliases expanded
+        self._weight: dict[int, int] = {}  # id(node) -> its nodes, aliases expanded
+
+    def _refuse(self, problem: str, mark: yaml.Mark | None = None) -> typing.NoReturn:
+        if mark is None:
+            mark = self.peek_event().start_mark
+        raise ConfigError(self.source, "", f"line {mark.line + 1}: {problem}")
+
+    def _count(self, n: int) -> None:
+        self._nodes += n
+        if self._nodes > MAX_YAML_NODES:
+            self._refuse(f"more than {MAX_YAML_NODES} YAML nodes with aliases expanded")
+
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node | None:
+        """PyYAML's, counting nodes (an alias counts what it stands for) and depth."""
+        if self.check_event(yaml.AliasEvent):
+            target = self.anchors.get(self.peek_event().anchor)
+            self._count(self._weight.get(id(target), 1))
+            return super().compose_node(parent, index)
+        self._depth += 1
+        if self._depth > MAX_YAML_DEPTH:
+            self._refuse(f"YAML nested deeper than {MAX_YAML_DEPTH}")
+        before = self._nodes
+        try:
+            node = super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+        self._count(1)
+        self._weight[id(node)] = self._nodes - before
+        return node
+
+    def construct_bounded_int(self, node: yaml.ScalarNode) -> int:
+        """An integer of at most :data:`MAX_INT_CHARS` characters."""
+        if len(node.value) > MAX_INT_CHARS:
+            self._refuse(
+                f"integer of {len(node.value)} characters (at most {MAX_INT_CHARS})",
+                node.start_mark,
+            )
+        return int(self.construct_yaml_int(node))
+
+
+BoundedLoader.add_constructor("tag:yaml.org,2002:int", BoundedLoader.construct_bounded_int)
+
+
+def load_yaml_text(text: str, source: str) -> Any:
+    """One YAML document from ``text`` with :class:`BoundedLoader`; :class:`ConfigError`
+    (one line, with the line number) on any failure."""
+    loader = BoundedLoader(text, source)
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(source, "", f"cannot read file: {exc.strerror or exc}") from exc
-    try:
-        data = yaml.safe_load(text)
+        return loader.get_single_data()
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}: " if mark is not None else ""
-        raise ConfigError(
-            source, "", f"{where}invalid YAML: {getattr(exc, 'problem', None) or exc}"
-        ) from exc
+        problem = getattr(exc, "problem", None) or str(exc).replace("\n", " ")
+        raise ConfigError(source, "", f"{where}invalid YAML: {problem}") from exc
+    finally:
+        loader.dispose()
+
+
+def read_yaml(path: str | Path) -> Mapping[str, Any]:
+    """Read a YAML mapping from ``path``; raise :class:`ConfigError` on any failure.
+
+    Only a regular file of at most :data:`walkerd.io.files.MAX_YAML_BYTES`, UTF-8, is read
+    (:func:`walkerd.io.files.read_bounded`); parsing is bounded (:class:`BoundedLoader`)."""
+    source = str(path)
+    try:
+        text = read_bounded(path, MAX_YAML_BYTES, "YAML file")
+    except FileError as exc:
+        raise ConfigError(source, "", exc.problem) from exc
+    data = load_yaml_text(text, source)
     if data is None:
         data = {}
     if not isinstance(data, Mapping):
@@ -280,8 +377,26 @@ class DaemonConfig:
     max_plan_age_s: float = bounded(
         1.0, 0.001, 60.0, doc="a held plan older than this is not used (Kc), s"
     )
-    max_wheel_speed_rad_s: float = bounded(
-        100.0, 1.0, 10_000.0, doc="an encoder step implying more is invalid"
+    max_wheel_speed_mps: float = bounded(
+        2.0, 0.1, 20.0, doc="an encoder step implying a faster wheel (ground) is not motion, m/s"
+    )
+    max_wheel_accel_mps2: float = bounded(
+        10.0, 0.5, 200.0, doc="nor one implying a wheel accelerating faster (at the ground), m/s^2"
+    )
+    max_wheel_speed_rad_s: float | None = bounded(
+        None, 0.0, 1e6, doc="deprecated, ignored (max_wheel_speed_mps): older configs load"
+    )
+    rebase_frames: int = bounded(
+        10, 2, 1000, doc="implausible encoder frames agreeing with each other: the new baseline"
+    )
+    max_pivot_rad: float = bounded(
+        0.5, 0.01, 6.3, doc="a wheel standing while the other turns more than this pivot: stuck"
+    )
+    repeat_window_frames: int = bounded(
+        20, 2, 1000, doc="frames of a message over which repeated counters are counted"
+    )
+    max_repeated_frames: int = bounded(
+        2, 0, 999, doc="more repeated counters in that window: a second sender"
     )
     max_lost_frames: int = bounded(
         3, 0, 12, doc="frames a counter may skip before it is an E2E error"
@@ -292,11 +407,76 @@ class DaemonConfig:
     speed_window_frames: int = bounded(
         4, 1, 50, doc="encoder frames over which v and w are estimated"
     )
+    brake_mismatch_s: float = bounded(
+        0.1, 0.02, 10.0, doc="the brake node's report may disagree with the command this long, s"
+    )
+    brake_torque_tol_Nm: float = bounded(
+        1.0, 0.01, 40.0, doc="reported torque off K * wheel speed by more: a disagreement, N m"
+    )
     control_socket: str | None = "/run/walkerd/control.sock"
     record: str | None = None  # tick recording (JSON lines), opt-in
+    record_max_bytes: int = bounded(
+        64 * 1024 * 1024, 64 * 1024, 1 << 40, doc="a recording file is rotated at this size, B"
+    )
+    record_files: int = bounded(
+        8, 1, 1000, doc="recording files kept (with restarts and rotations); older are removed"
+    )
+    state_dir: str | None = bounded(
+        None, doc="directory of the pose snapshot (resume after a restart); null: none"
+    )
+    state_period_s: float = bounded(0.5, 0.01, 60.0, doc="period of the pose snapshot, s")
+    resume_max_age_s: float = bounded(
+        30.0, 0.0, 3600.0, doc="an older snapshot is not resumed from (standby), s"
+    )
+    resume_max_speed_mps: float = bounded(
+        1.5, 0.0, 10.0, doc="the mean speed the first encoder frame after a resume may imply, m/s"
+    )
     start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)  # odometry origin (x m, y m, rad)
     goal: tuple[float, float, float] | None = None  # goal pose at start-up (x m, y m, theta rad)
     log_format: Literal["json", "console"] = "json"
+    log_priority_prefix: Literal["auto", "always", "never"] = bounded(
+        "auto", doc="<N> syslog priority before each line; auto: when stdout is the journal"
+    )
+    control_group: str | None = bounded(
+        None, doc="group (name or gid) allowed on the control socket besides root and our uid"
+    )
+    lock_memory: Literal["off", "try", "required"] = bounded(
+        "try", doc="mlockall at start-up; try: a failure is a warning; required: exit 2"
+    )
+    gc_young_every_ticks: int = bounded(
+        100, 0, 100_000, doc="gc.collect(0) between ticks every this many; 0: automatic gc"
+    )
+    gc_full_period_s: float = bounded(
+        10.0, 0.1, 3600.0, doc="a full gc.collect() between ticks this often, s"
+    )
+
+
+@dataclass(frozen=True)
+class MonitorConfig:
+    """The physical safety monitors (ISO 13482 speed control; ``limit_speed`` in
+    :mod:`walkerd.daemon.tick`): overspeed, and moving without a push. Both raise the
+    damping, equally on both wheels, towards ``brake.K_max``."""
+
+    enabled: bool = True
+    overspeed_factor: float = bounded(
+        1.5, 1.0, 10.0, lo_open=True, doc="speed limit as a multiple of controller.v_bar"
+    )
+    overspeed_band_mps: float = bounded(
+        1.0, 0.01, 10.0, doc="excess over the speed limit at which the gains reach K_max, m/s"
+    )
+    release_rise_mps: float = bounded(
+        0.02, 0.001, 1.0, doc="speed gained since the push ended that is a runaway, m/s"
+    )
+    release_speed_mps: float = bounded(
+        0.05, 0.001, 1.0, doc="moving without push: above this speed, m/s ..."
+    )
+    release_time_s: float = bounded(3.0, 0.1, 60.0, doc="... for longer than this is a runaway, s")
+    ramp_s: float = bounded(
+        0.5, 0.0, 10.0, doc="the monitor's gain moves by at most K_max in this time, s"
+    )
+    quiet_s: float = bounded(
+        1.0, 0.0, 60.0, doc="an episode (one warning) ends after this long without acting, s"
+    )
 
 
 @dataclass(frozen=True)
@@ -309,11 +489,64 @@ class WalkerConfig:
     brake: BrakeConfig = field(default_factory=BrakeConfig)
     bus: BusConfig = field(default_factory=BusConfig)
     daemon: DaemonConfig = field(default_factory=DaemonConfig)
+    monitor: MonitorConfig = field(default_factory=MonitorConfig)
+
+
+def _validate_monitor(cfg: WalkerConfig, source: str) -> None:
+    """The monitors must not call ordinary coasting a runaway: on level ground, ``Kc`` brings
+    the walker from the speed limit down to ``release_speed_mps`` in ``tau ln(limit /
+    release_speed)`` with ``tau = m r^2 / (Kc_r + Kc_l)``; ``release_time_s`` must be longer."""
+    mon, c, rb = cfg.monitor, cfg.controller, cfg.robot
+    limit = mon.overspeed_factor * c.v_bar
+    tau = rb.m * rb.r**2 / (c.Kc[0] + c.Kc[1])
+    coast = tau * math.log(max(limit / mon.release_speed_mps, 1.0))
+    _cross(
+        source,
+        "monitor.release_time_s",
+        mon.release_time_s > coast,
+        f"must exceed the coast-down time on Kc from the speed limit ({limit:.3g} m/s) to "
+        f"release_speed_mps, {coast:.3g} s, got {mon.release_time_s}",
+    )
+
+
+KC_MAX_RATIO = 1.1
+"""The safe state must not steer: ``max(Kc) / min(Kc)`` at most this (10 %, for wheels whose
+brakes differ a little). Unequal gains turn the walker (``I w' = b (T_l - T_r)``)."""
+KC_MAX_COAST_M = 1.0
+"""The safe state must stop the walker: released at ``v_bar``, on ``Kc`` alone (no friction,
+level floor) it coasts ``v_bar m r^2 / (Kc_r + Kc_l)``, at most this (Section V: 0.36 m)."""
+TIMEOUT_MARGIN = 2.0
+"""The status and heartbeat periods are at most their receivers' timeout (walker.dbc)
+divided by this: one late period must not trip the receiver's timeout."""
+TICK_MARGIN = 1.25
+"""The tick is at most ``BrakeCommand``'s timeout divided by this: a tick may be a quarter
+period late before the brake node falls back (to Kc, by itself: safe, but not guiding). A
+slow machine (the SocketCAN guest, 40 ms) still fits under the 50 ms timeout."""
+MAX_HEADING_RAD = 2.0 * math.pi
+"""A configured heading is within one turn either way."""
 
 
 def validate(cfg: WalkerConfig, source: str) -> WalkerConfig:
-    """Cross-field checks (docs/paper-notes.md: the turning-radius bounds)."""
-    c, rb, p, br = cfg.controller, cfg.robot, cfg.path, cfg.brake
+    """Cross-field checks: the safety-relevant relations between keys and with walker.dbc's
+    periods, timeouts and signal ranges (docs/paper-notes.md: the turning-radius bounds).
+    Each failure is a :class:`ConfigError` naming the file, the key and the problem."""
+    _validate_model(cfg, source)
+    _validate_safe_state(cfg, source)
+    _validate_timing(cfg, source)
+    _validate_poses(cfg, source)
+    _cross(
+        source,
+        "bus.interface",
+        cfg.bus.interface != "udp_multicast",
+        "udp_multicast is not allowed: its traffic leaves the machine",
+    )
+    _validate_monitor(cfg, source)
+    return cfg
+
+
+def _validate_model(cfg: WalkerConfig, source: str) -> None:
+    """The planner's own bounds: ``p_min < p_max``, ``v_min < v_bar``, the turning radius."""
+    c, rb, p = cfg.controller, cfg.robot, cfg.path
     _cross(
         source,
         "controller.p_max",
@@ -335,20 +568,48 @@ def validate(cfg: WalkerConfig, source: str) -> WalkerConfig:
     )
     _cross(
         source,
-        "controller.Kc",
-        max(c.Kc) <= br.K_max,
-        f"Kc {list(c.Kc)} must not exceed brake.K_max ({br.K_max})",
-    )
-    _cross(
-        source,
         "controller.v_min",
         c.v_min < c.v_bar,
         f"v_min ({c.v_min}) must be below v_bar ({c.v_bar})",
     )
-    # What the brake command can carry (walker.dbc): a gain or limit beyond it cannot be sent.
-    from firmware_protocol import load as load_protocol
 
-    cmd = load_protocol().message("BrakeCommand")
+
+def _validate_safe_state(cfg: WalkerConfig, source: str) -> None:
+    """``Kc`` is a safe state (within ``K_max``, symmetric, damping enough, not saturated),
+    and the brake limits fit what ``BrakeCommand`` carries (walker.dbc)."""
+    c, rb, br = cfg.controller, cfg.robot, cfg.brake
+    kc = list(c.Kc)
+    _cross(
+        source,
+        "controller.Kc",
+        max(c.Kc) <= br.K_max,
+        f"Kc {kc} must not exceed brake.K_max ({br.K_max})",
+    )
+    ratio = max(c.Kc) / min(c.Kc)
+    _cross(
+        source,
+        "controller.Kc",
+        ratio <= KC_MAX_RATIO,
+        f"Kc {kc} is asymmetric (ratio {ratio:.3g}, at most {KC_MAX_RATIO}): the safe state "
+        "would steer the walker",
+    )
+    coast = c.v_bar * rb.m * rb.r**2 / sum(c.Kc)
+    _cross(
+        source,
+        "controller.Kc",
+        coast <= KC_MAX_COAST_M,
+        f"Kc {kc} damps too little: released at v_bar the walker would coast {coast:.3g} m "
+        f"on it (v_bar m r^2 / (Kc_r + Kc_l), at most {KC_MAX_COAST_M} m)",
+    )
+    omega = 2.0 * c.v_bar / rb.r
+    _cross(
+        source,
+        "brake.torque_max_Nm",
+        max(c.Kc) * omega <= br.torque_max_Nm,
+        f"must hold Kc's torque at twice v_bar ({max(c.Kc) * omega:.3g} N m): the safe state "
+        f"would saturate, got {br.torque_max_Nm}",
+    )
+    cmd = _protocol().message("BrakeCommand")
     k_wire, tq_wire = cmd.signal("K_r").maximum, cmd.signal("torque_limit").maximum
     _cross(
         source,
@@ -362,7 +623,81 @@ def validate(cfg: WalkerConfig, source: str) -> WalkerConfig:
         br.torque_max_Nm <= tq_wire,
         f"must not exceed what BrakeCommand carries ({tq_wire} N m), got {br.torque_max_Nm}",
     )
-    d = cfg.daemon
+
+
+def _protocol() -> Any:
+    """walker.dbc (loaded once), for its periods, timeouts and signal ranges."""
+    from firmware_protocol import load as load_protocol
+
+    return load_protocol()
+
+
+def _ms(seconds: float) -> str:
+    return f"{seconds * 1e3:g} ms"
+
+
+def _validate_timing(cfg: WalkerConfig, source: str) -> None:
+    """The daemon's periods against walker.dbc's timeouts, and against each other."""
+    c, d = cfg.controller, cfg.daemon
+    proto = _protocol()
+    brake_to = proto.message("BrakeCommand").timeout_s
+    # The inputs the daemon watches: cyclic messages to the PC other than the heartbeats
+    # (staleness is checked at each tick, so a tick above an input's timeout delays its
+    # detection by at most that tick).
+    inputs = [
+        m
+        for m in proto.messages
+        if "PC" in m.receivers and m.timeout is not None and not m.name.startswith("Heartbeat_")
+    ]
+    slowest = max(inputs, key=lambda m: m.timeout_s)
+    tick = d.tick_period_s
+    _cross(
+        source,
+        "daemon.tick_period_s",
+        tick <= brake_to / TICK_MARGIN,
+        f"must be at most {_ms(brake_to / TICK_MARGIN)}, 1/{TICK_MARGIN:g} of "
+        f"BrakeCommand's timeout ({_ms(brake_to)}, walker.dbc): a late tick would let the "
+        f"brake node fall back, got {tick}",
+    )
+    for key, name, period in (
+        ("daemon.status_period_s", "ControllerStatus", d.status_period_s),
+        ("daemon.heartbeat_period_s", "Heartbeat_PC", d.heartbeat_period_s),
+    ):
+        to = proto.message(name).timeout_s
+        _cross(
+            source,
+            key,
+            tick <= period <= to / TIMEOUT_MARGIN,
+            f"must be between daemon.tick_period_s ({tick}) and {_ms(to / TIMEOUT_MARGIN)}, "
+            f"1/{TIMEOUT_MARGIN:g} of {name}'s timeout ({_ms(to)}, walker.dbc), got {period}",
+        )
+    _cross(
+        source,
+        "daemon.replan_budget_s",
+        d.replan_budget_s < tick,
+        f"must be below daemon.tick_period_s ({tick}), got {d.replan_budget_s}",
+    )
+    _cross(
+        source,
+        "controller.replan_period_s",
+        c.replan_period_s >= tick,
+        f"must be at least daemon.tick_period_s ({tick}), got {c.replan_period_s}",
+    )
+    _validate_plan_age(cfg, source)
+    clear = slowest.timeout_s + tick
+    _cross(
+        source,
+        "daemon.fault_clear_s",
+        d.fault_clear_s >= clear,
+        f"must be at least the longest input timeout ({slowest.name}, "
+        f"{_ms(slowest.timeout_s)}, walker.dbc) plus a tick, {clear:g} s: a fault must not clear"
+        f" before a silent input is seen, got {d.fault_clear_s}",
+    )
+
+
+def _validate_plan_age(cfg: WalkerConfig, source: str) -> None:
+    """A held plan is used between replans, and only over the window Algorithm 1 tested."""
+    c, d = cfg.controller, cfg.daemon
     _cross(
         source,
         "daemon.max_plan_age_s",
@@ -372,17 +707,34 @@ def validate(cfg: WalkerConfig, source: str) -> WalkerConfig:
     )
     _cross(
         source,
-        "daemon.replan_budget_s",
-        d.replan_budget_s < d.tick_period_s,
-        f"must be below daemon.tick_period_s ({d.tick_period_s}), got {d.replan_budget_s}",
+        "daemon.max_plan_age_s",
+        d.max_plan_age_s <= c.window_s,
+        f"must be at most controller.window_s ({c.window_s}), the span over which Algorithm 1 "
+        f"tested the plan, got {d.max_plan_age_s}",
     )
-    _cross(
-        source,
-        "bus.interface",
-        cfg.bus.interface != "udp_multicast",
-        "udp_multicast is not allowed: its traffic leaves the machine",
-    )
-    return cfg
+
+
+def _validate_poses(cfg: WalkerConfig, source: str) -> None:
+    """``daemon.start_pose`` and ``daemon.goal``: finite, within ``path.workspace_m``, headings
+    within one turn."""
+    d, ws = cfg.daemon, cfg.path.workspace_m
+    for key, pose in (("daemon.start_pose", d.start_pose), ("daemon.goal", d.goal)):
+        if pose is None:
+            continue
+        _cross(source, key, all(map(math.isfinite, pose)), f"must be finite, got {list(pose)}")
+        _cross(
+            source,
+            key,
+            max(abs(pose[0]), abs(pose[1])) <= ws,
+            f"{list(pose)} is outside the workspace: |x| and |y| must be at most "
+            f"path.workspace_m ({ws} m)",
+        )
+        _cross(
+            source,
+            key,
+            abs(pose[2]) <= MAX_HEADING_RAD,
+            f"heading {pose[2]} rad must be within one turn (|theta| <= 2 pi)",
+        )
 
 
 def load_config(path: str | Path | None = None) -> WalkerConfig:
@@ -459,7 +811,10 @@ def to_yaml(cfg: WalkerConfig, header: str = "") -> str:
 
 def parse_value(text: str) -> Any:
     """A command-line value as YAML (``0.25``, ``[0.1, 0.1]``, ``null``, ``vcan0``)."""
+    loader = BoundedLoader(text, "<command line>")
     try:
-        return yaml.safe_load(text)
+        return loader.get_single_data()
     except yaml.YAMLError:
-        return text
+        return text  # not YAML: the text itself (a bound exceeded is a ConfigError)
+    finally:
+        loader.dispose()

@@ -136,9 +136,10 @@ def test_control_socket_goal_status_reset(tmp_path: Path, cfg: WalkerConfig) -> 
     assert math.hypot(st.x - 2.0, st.y - 8.0) < 0.4
 
 
-def test_goal_and_reset_over_can(cfg: WalkerConfig) -> None:
-    """A GoalCommand frame sets the goal; a NodeCommand CLEAR_FAULTS ends a latched fault
-    early once the inputs are healthy again."""
+def test_goal_over_can_and_no_reset_over_can(cfg: WalkerConfig) -> None:
+    """A GoalCommand frame sets the goal; a NodeCommand CLEAR_FAULTS (only the PC sends one:
+    a second controller's) does not end a latched fault: FOREIGN_CONTROLLER, and the latch
+    runs its full fault_clear_s from it (the reset is the control socket's)."""
     tx = E2ESender(PROTO)
     f = FaultSpec(
         kind="corrupt_crc", node="force", message="HandleForce", start_s=6.0, duration_s=0.05
@@ -158,7 +159,9 @@ def test_goal_and_reset_over_can(cfg: WalkerConfig) -> None:
     assert run.first(lambda o: o.mode is Mode.GUIDING, after=1.0) is not None
     fault = run.first(lambda o: o.mode is Mode.FAULT)
     back = run.first(lambda o: o.mode is not Mode.FAULT, after=fault.t)
-    assert 6.5 <= back.t <= 6.52  # cleared by the reset, well before fault_clear_s
+    foreign = run.first(lambda o: "FOREIGN_CONTROLLER" in o.faults)
+    assert foreign is not None and 6.5 <= foreign.t <= 6.52
+    assert back.t >= foreign.t + cfg.daemon.fault_clear_s  # not cleared by the frame
 
 
 def test_parse_requests() -> None:

@@ -109,13 +109,16 @@ def test_a_goal_outside_the_workspace_is_rejected(env: Env, cfg: WalkerConfig) -
     assert w.state.goal == edge
 
 
-def test_goal_frame_and_clear_faults_frame_are_commands(env: Env) -> None:
+def test_goal_frame_is_a_command_and_clear_faults_frame_never_is(env: Env) -> None:
+    """GoalCommand (the HMI's) is a goal; NodeCommand is the PC's own message: a frame of it
+    is a second controller (tests/daemon/test_foreign_senders.py), never a reset."""
     goal = frame("GoalCommand", {"x": 2.0, "y": -1.0, "theta": 0.25})
     w = tick.read_frame(Working(DaemonState()), goal, T, env)
     assert w.state.goal == (2.0, -1.0, 0.25) and w.events[0][1]["source"] == "can"
-    for target, resets in ((0, True), (1, True), (2, False), (4, False)):
+    for target in (0, 1, 2, 4):
         clear = frame("NodeCommand", {"command": 240, "target_node": target})  # CLEAR_FAULTS
-        assert tick.read_frame(Working(DaemonState()), clear, T, env).reset is resets
+        w = tick.read_frame(Working(DaemonState()), clear, T, env)
+        assert not w.reset and w.state == DaemonState() and not w.events
     stop = frame("NodeCommand", {"command": 2, "target_node": 1})  # STOP to the PC
     assert not tick.read_frame(Working(DaemonState()), stop, T, env).reset
 
@@ -129,7 +132,7 @@ def test_classify_by_e2e_status(cfg: WalkerConfig) -> None:
     cases = {
         (FrameStatus.OK, 0): (True, ()),
         (FrameStatus.SKIPPED, n): (True, ()),
-        (FrameStatus.SKIPPED, n + 1): (True, (R.E2E_ERROR,)),
+        (FrameStatus.SKIPPED, n + 1): (False, (R.E2E_ERROR,)),  # failed: never used
         (FrameStatus.REPEATED, 0): (False, ()),
         (FrameStatus.CRC_ERROR, 0): (False, (R.E2E_ERROR,)),
         (FrameStatus.WRONG_LENGTH, 0): (False, (R.E2E_ERROR,)),
@@ -153,7 +156,8 @@ def test_classify_by_content(cfg: WalkerConfig) -> None:
     nan = frame(
         "HandleForce", {"force": math.nan, "valid": 1, "saturated": 0}, FrameStatus.SKIPPED, n + 1
     )
-    assert tick.classify(nan, n) == (False, (R.E2E_ERROR, R.NON_FINITE_INPUT))
+    assert tick.classify(nan, n) == (False, (R.E2E_ERROR,))  # failed E2E: not looked at
+    assert tick.classify(nan._replace(lost=n), n) == (False, (R.NON_FINITE_INPUT,))
 
 
 def test_a_replayed_frame_is_not_used(env: Env, proto: Protocol) -> None:
@@ -167,7 +171,9 @@ def test_a_replayed_frame_is_not_used(env: Env, proto: Protocol) -> None:
     w = tick.read_frames(Working(s), TickInput(T, (first,)), env)
     assert w.state.tracks["HandleForce"] == Track(T, {"force": 42.0, "valid": 1, "saturated": 0})
     w2 = tick.read_frames(w, TickInput(T + 0.01, (copy,)), env)
-    assert w2.state == w.state and w2.faults == () and w2.events == ()
+    # (one copy is counted, not a second sender: tests/daemon/test_frame_integrity.py)
+    assert replace(w2.state, senders=w.state.senders) == w.state
+    assert w2.faults == () and w2.events == ()
 
 
 def test_estimate_starts_then_integrates(env: Env, cfg: WalkerConfig) -> None:
@@ -185,21 +191,17 @@ def test_estimate_starts_then_integrates(env: Env, cfg: WalkerConfig) -> None:
 
 
 def test_an_encoder_jump_is_a_fault_not_motion(env: Env, cfg: WalkerConfig) -> None:
-    """A step of a wheel faster than ``max_wheel_speed_rad_s`` (a node reset): fault, the pose
-    kept, the counts rebased, the input not fresh."""
+    """A step of a wheel faster than ``max_wheel_speed_mps`` at the ground (a glitch, a node
+    reset): IMPLAUSIBLE_MOTION, not integrated: the pose and the baseline counts kept, the
+    input not fresh (rebasing: tests/daemon/test_plausibility.py)."""
     s = healthy(t=T - 0.01)
     period = env.encoders.period
-    jump = (
-        math.ceil(
-            cfg.daemon.max_wheel_speed_rad_s * period / (2 * math.pi) * env.encoders.counts_per_rev
-        )
-        + 1
-    )
+    rate = cfg.daemon.max_wheel_speed_mps / cfg.robot.r  # rad/s
+    jump = math.ceil(rate * period / (2 * math.pi) * env.encoders.counts_per_rev) + 2
     enc = {"counts_r": jump, "counts_l": 0, "fault_r": 0, "fault_l": 0}
     w = tick.estimate(Working(s), frame("EncoderData", enc), T, env)
-    assert w.faults == (R.SENSOR_INVALID,) and w.events[0][0] == "encoder_jump"
-    assert w.state.estimate.counts == (jump, 0)
-    assert w.state.estimate.state()[:3] == s.estimate.state()[:3]
+    assert w.faults == (R.IMPLAUSIBLE_MOTION,) and w.events[0][0] == "implausible_motion"
+    assert w.state.estimate == s.estimate
     assert w.state.tracks["EncoderData"].last == T - 0.01
 
 

@@ -57,7 +57,8 @@ def test_trajectory_matches_walker_sim(s_shape_run: Run, cfg: WalkerConfig) -> N
 def test_demo_summary_has_walker_sim_keys(cfg: WalkerConfig) -> None:
     res = run_demo(scenario("s-shape-20N"), cfg)
     off = simulate(scenario("s-shape-20N"), cfg)
-    assert set(res.summary) == set(off.summary)
+    assert set(res.summary) == set(off.summary) | {"faults"}  # faults: the daemon's (demo only)
+    assert res.summary["faults"] == []
     assert res.summary["reached"] and res.summary["goal_error_m"] <= 0.10
     assert abs(res.summary["mean_speed_mps"] - off.summary["mean_speed_mps"]) < 0.02
 

@@ -138,7 +138,12 @@ def test_service_settings() -> None:
         "socketcan",
         "--bus-channel",
         "can0",
+        "--state-dir",
+        "/var/lib/walkerd",
     ]
+    # The pose snapshot's directory is the unit's StateDirectory= (issue 11, item 8).
+    assert one(e, s, "StateDirectory") == "walkerd"
+    assert one(e, s, "LogsDirectory") == "walkerd"
     # Real time by systemd, no capability left, RestrictRealtime= off (it forbids FIFO).
     assert one(e, s, "CPUSchedulingPolicy") == "fifo"
     assert 1 <= int(one(e, s, "CPUSchedulingPriority")) <= 99

@@ -203,8 +203,24 @@ def fault_cases(env: Env, proto: Protocol) -> Iterable[list[TickOutput]]:
     ]
     for fr in frames:
         yield run(env, s, [TickInput(0.01, (fr,))])
-    jump = bus.frame("EncoderData", 0.01, counts_r=2**22)
+    jump = bus.frame("EncoderData", 0.01, counts_r=2**22)  # IMPLAUSIBLE_MOTION
     yield run(env, s, [TickInput(0.01, (jump,))])
+    enc = proto.message("EncoderData")
+    genuine = bus.frame("EncoderData", 0.01)
+    forged = MessageCodec(enc).encode(some_signals(enc, counts_r=5), genuine.counter)
+    twin = bus.raw("EncoderData", 0.01, forged)  # REPEATED, other bytes: DUPLICATE_SENDER
+    yield run(env, s, [TickInput(0.01, (genuine, twin))])
+    clear = bus.frame("NodeCommand", 0.01, target_node="PC", command="CLEAR_FAULTS")
+    yield run(env, s, [TickInput(0.01, (clear,))])  # only the PC sends it: FOREIGN_CONTROLLER
+    release = [k * TICK for k in range(1, 20)]  # BrakeStatus RELEASE, DAMP sent: BRAKE_MISMATCH
+    brake = [bus.frame("BrakeStatus", t, mode="RELEASE", torque_r=0, torque_l=0) for t in release]
+    yield run(env, s, [TickInput(t, (fr,)) for t, fr in zip(release, brake, strict=True)])
+    pushes = []  # the right wheel turns, the left stands, under a push: WHEEL_STUCK
+    for k in range(1, 200):
+        t = k * TICK
+        right = int(enc.signal("counts_r").minimum) + 30 * k
+        pushes.append(TickInput(t, (bus.frame("EncoderData", t, counts_r=right),)))
+    yield run(env, s, pushes)
     guiding = replace(s, guidance=replace(s.guidance, route=((5.0, 0.0, 0.0),)))
     for r in Reason:  # the core's reasons, through the guidance step
         e = replace(env, guide=fake_guide((0.1, 0.1), r))

@@ -95,7 +95,7 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
 
 def _print_cfg(cfg: WalkerConfig, as_json: bool, header: str) -> None:
     if as_json:
-        print(json.dumps(wconfig.as_dict(cfg)))
+        print(json.dumps(wconfig.as_dict(cfg), allow_nan=False))
     else:
         sys.stdout.write(wconfig.to_yaml(cfg, header))
 
@@ -124,7 +124,7 @@ def validate(args: argparse.Namespace) -> int:
         except ConfigError as exc:
             results[f] = str(exc)
     if args.json:
-        print(json.dumps(results))
+        print(json.dumps(results, allow_nan=False))
     else:
         for f, err in results.items():
             print(f"{f}: ok" if err is None else f"{err}")
@@ -137,7 +137,7 @@ def diff(args: argparse.Namespace) -> int:
     b = _load(args.b, args.socket) if args.b else load_config(None)
     d = wconfig.diff(a, b)
     if args.json:
-        print(json.dumps([list(x) for x in d]))
+        print(json.dumps([list(x) for x in d], allow_nan=False))
     else:
         for k, va, vb in d:
             print(f"{k}: {va!r} -> {vb!r}")

@@ -23,6 +23,7 @@ from pathlib import Path
 from firmware_protocol import load
 from walkerd.cli import EXIT_OK, CommandError, Subparsers, run_script, writing
 from walkerd.config import load_config
+from walkerd.io.files import null_nonfinite
 from walkerd.tuning.identify import format_result, identify_log, write_outputs
 
 PROG = "walker-identify"
@@ -117,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
     with writing():
         write_outputs(result, fits, str(args.log), args.out, frag_path, not args.no_plots)
     if args.json:
-        print(json.dumps(result))
+        print(json.dumps(null_nonfinite(result), allow_nan=False))
     else:
         print(format_result(result, str(args.log)))
         if frag_path is not None:

@@ -24,6 +24,7 @@ from typing import Any
 from firmware_protocol import load
 from walkerd.cli import EXIT_OK, Subparsers, fail, run_script
 from walkerd.io.bus import open_bus
+from walkerd.io.files import null_nonfinite
 from walkerd.tuning.logs import LogError, LogWriter
 from walkerd.tuning.monitor import BusMonitor, daemon_status, render, watch
 
@@ -105,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     snap["daemon_status"] = daemon
     snap["recorded"] = writer.count if writer is not None else None
     if args.json:
-        print(json.dumps(snap, default=str))
+        print(json.dumps(null_nonfinite(snap), default=str, allow_nan=False))
     else:
         print(render(snap))
         if writer is not None:

@@ -28,6 +28,7 @@ from firmware_protocol import load
 from walkerd.cli import EXIT_OK, CommandError, Subparsers, run_script
 from walkerd.config import WalkerConfig, load_config
 from walkerd.io.bus import CanPort, open_bus
+from walkerd.io.files import null_nonfinite
 from walkerd.rig.emulator import PlantEmulator
 from walkerd.sim.scenario import Scenario, load_scenario
 
@@ -90,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise CommandError(f"--duration must be > 0, got {args.duration}")
     cfg = load_config(args.config)
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario, cfg)
     sc.force_profile()  # a bad force CSV is a bad scenario: report it before the bus
     # The brake node listens to BrakeCommand only (kernel filters where supported).
     bus = open_bus(
@@ -101,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     duration = sc.duration_s if args.duration is None else args.duration
     emu = emulate(CanPort(bus), sc, cfg, duration, args.realtime)
     summary = {**emu.summary(), "frames_sent": emu.frames_sent()}
-    print(json.dumps(summary))
+    print(json.dumps(null_nonfinite(summary), allow_nan=False))
     return EXIT_OK
 
 

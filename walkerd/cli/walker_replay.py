@@ -22,6 +22,7 @@ from pathlib import Path
 
 from firmware_protocol import load
 from walkerd.cli import EXIT_NOT_CLEAN, EXIT_OK, Subparsers, run_script, writing
+from walkerd.io.files import null_nonfinite
 from walkerd.tuning.log_replay import format_result, prepare, replay_log, result, write_outputs
 from walkerd.tuning.logs import read_log
 
@@ -105,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
         with writing(args.out):
             write_outputs(args.out, log, proto, cfg, route, rows, res, not args.no_plots)
     if args.json:
-        print(json.dumps(res))
+        print(json.dumps(null_nonfinite(res), allow_nan=False))
     else:
         print(format_result(res))
     return EXIT_OK if res["identical"] else EXIT_NOT_CLEAN

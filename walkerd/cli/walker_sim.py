@@ -49,7 +49,7 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Simulate the scenario, write the outputs (``--out``), print the summary."""
     cfg = load_config(args.config)
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario, cfg)
     res = simulate(sc, cfg)
     if args.out is not None:
         with writing(args.out):

@@ -25,6 +25,7 @@ from typing import Any
 
 from walkerd.cli import EXIT_NOT_CLEAN, EXIT_OK, CommandError, Subparsers, run_script, writing
 from walkerd.config import WalkerConfig, load_config
+from walkerd.io.files import null_nonfinite
 from walkerd.sim.scenario import Scenario, load_scenario
 from walkerd.tuning.sweep import (
     EPILOG,
@@ -111,7 +112,7 @@ def inputs(
         raise CommandError("--random must be at least 1")
     if args.jobs < 1:
         raise CommandError("--jobs must be at least 1")
-    scenarios = [load_scenario(p) for p in args.scenario] or standard_suite(S_SHAPE, base)
+    scenarios = [load_scenario(p, base) for p in args.scenario] or standard_suite(S_SHAPE, base)
     names = [s.name for s in scenarios]
     if len(set(names)) != len(names):
         raise CommandError(f"scenario names must differ: {names}")
@@ -134,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
     with writing(args.out):
         files = write_outputs(sweep, args.out, not args.no_plots)
     if args.json:
-        print(json.dumps(result(sweep, files)))
+        print(json.dumps(null_nonfinite(result(sweep, files)), allow_nan=False))
     else:
         print(format_result(sweep, files))
     return EXIT_NOT_CLEAN if sweep.failed else EXIT_OK

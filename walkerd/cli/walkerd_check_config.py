@@ -26,7 +26,7 @@ def run(args: argparse.Namespace) -> int:
     """Load and validate ``args.file``; print the config (``--json``) or a one-line summary."""
     cfg = load_config(args.file)
     if args.json:
-        print(json.dumps(dataclasses.asdict(cfg)))
+        print(json.dumps(dataclasses.asdict(cfg), allow_nan=False))
     else:
         print(
             f"{args.file}: ok (bus {cfg.bus.interface}:{cfg.bus.channel}, tick "

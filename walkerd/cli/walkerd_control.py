@@ -9,6 +9,7 @@ import json
 from walkerd.cli import EXIT_OK, CommandError, Subparsers
 from walkerd.config import DaemonConfig
 from walkerd.io.control_socket import request
+from walkerd.io.files import null_nonfinite
 
 DEFAULT_SOCKET = DaemonConfig().control_socket
 
@@ -41,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     """Send the request, print the reply (JSON); a refused request is an error."""
     line = args.verb if args.verb != "goal" else f"goal {args.x!r} {args.y!r} {args.theta!r}"
     reply = request(args.socket, line)
-    print(json.dumps(reply))
+    print(json.dumps(null_nonfinite(reply), allow_nan=False))  # a daemon may send NaN
     if not reply.get("ok"):
         raise CommandError(reply.get("error"))
     return EXIT_OK

@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     from walkerd.rig.demo import run_demo
 
     cfg = load_config(args.config)
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario, cfg)
     if args.realtime:
         configure("console", stream=sys.stderr)
     else:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from walkerd.cli import EXIT_NOT_CLEAN, EXIT_OK, Subparsers
 from walkerd.daemon.replay import first_divergence
+from walkerd.io.files import null_nonfinite
 
 
 def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
@@ -28,8 +29,10 @@ def run(args: argparse.Namespace) -> int:
             {
                 "ticks": n,
                 "identical": div is None,
-                "first_divergence": None if div is None else div.__dict__,
-            }
+                # a recorded output read from the file may hold NaN
+                "first_divergence": None if div is None else null_nonfinite(div.__dict__),
+            },
+            allow_nan=False,
         )
     )
     return EXIT_OK if div is None else EXIT_NOT_CLEAN

@@ -1,9 +1,25 @@
-"""State estimate from the wheel encoders: odometry with speeds over the node's own period.
+"""State estimate from the wheel encoders: odometry with speeds over the node's own period,
+and the plausibility of each encoder step.
 
 Pure. The encoder node sends accumulated counts (a dropped frame loses no distance) every
 ``period`` seconds of its own clock; the E2E alive counter says how many periods passed
-between two received frames. Speeds are the wheel-angle change over the last
-``window`` frames divided by the elapsed periods: the PC's tick jitter does not enter.
+between two received frames (:func:`periods_between`, with the time between them to count
+whole turns of the counter). Speeds are the wheel-angle change over the last ``window``
+frames divided by the elapsed periods: the PC's tick jitter does not enter.
+
+Plausibility (the daemon decides what to do: :func:`walkerd.daemon.tick.estimate`):
+
+- :func:`implausible`: a step whose wheel speed or change of wheel speed no walker can
+  make (:class:`MotionLimits`, wheel angles: the ground limits divided by the wheel radius),
+  beyond the encoder's quantisation of one count per wheel and step.
+- :class:`StuckWatch`: one wheel standing (within :data:`STILL_COUNTS`) while the other
+  turns, with force on the handle, through more than a pivot about the standing wheel can
+  explain.
+
+The gyro cross-check (issue 10: odometry's yaw rate against the gyro's, beyond their
+bounds) belongs here too, as a pure function of an :class:`Estimate` step and a gyro
+sample returning the disagreement; the tick stage would fault on it like
+:func:`implausible`. It waits for the gyro.
 """
 
 from __future__ import annotations
@@ -11,6 +27,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 from walkerd.control.model import State, WalkerParams, body_speeds
 from walkerd.control.odometry import Odometry
@@ -24,6 +41,12 @@ class Encoders:
     period: float  # the node's cycle time, s
     window: int  # frames for the speed estimate
     delta: Callable[[int, int], int]  # signed count difference across the counter's wrap
+    counter_modulus: int = 15  # E2E alive counter values (0..14: 15)
+
+    @property
+    def quantum(self) -> float:
+        """One count of wheel angle, rad."""
+        return 2.0 * math.pi / self.counts_per_rev
 
 
 @dataclass(frozen=True)
@@ -38,13 +61,6 @@ class Estimate:
     @classmethod
     def start(cls, pose: tuple[float, float, float], counts: tuple[int, int]) -> Estimate:
         return cls(Odometry.start(pose, 0.0, 0.0), counts, 0, ((0, 0.0, 0.0),))
-
-    def wheel_speed(self, counts: tuple[int, int], periods: int, enc: Encoders) -> float:
-        """The larger wheel speed (rad/s) the step to ``counts`` implies."""
-        k = 2.0 * math.pi / enc.counts_per_rev / (periods * enc.period)
-        return k * max(
-            abs(enc.delta(counts[0], self.counts[0])), abs(enc.delta(counts[1], self.counts[1]))
-        )
 
     def rebase(self, counts: tuple[int, int]) -> Estimate:
         """The same pose, with ``counts`` as the new reference and no speed history."""
@@ -73,3 +89,126 @@ class Estimate:
 
     def state(self) -> State:
         return self.odometry.state()
+
+    def last_step(self, enc: Encoders) -> tuple[tuple[float, float], int] | None:
+        """The last step taken: its wheel speeds (rad/s) and node periods; ``None`` right
+        after :meth:`start` or :meth:`rebase` (no step yet)."""
+        if len(self.history) < 2:
+            return None
+        (s0, r0, l0), (s1, r1, l1) = self.history[-2:]
+        n = s1 - s0
+        if n <= 0:
+            return None
+        dt = n * enc.period
+        return ((r1 - r0) / dt, (l1 - l0) / dt), n
+
+    def step_angles(self, counts: tuple[int, int], enc: Encoders) -> tuple[float, float]:
+        """The wheel angles (rad) turned from the last counts to ``counts``."""
+        q = enc.quantum
+        return enc.delta(counts[0], self.counts[0]) * q, enc.delta(counts[1], self.counts[1]) * q
+
+
+# -- plausibility -----------------------------------------------------------------------------
+
+STILL_COUNTS = 2
+"""A wheel stands while its counts stay within this many of where they were when it last
+moved (0.19 mm at the ground with 4096 counts per turn and r = 0.0616 m): a frozen encoder
+sends exactly the same counts; a standing wheel may twitch by a count."""
+
+
+@dataclass(frozen=True)
+class MotionLimits:
+    """What a walker's wheels can do, in wheel angles.
+
+    ``max_rate``: wheel speed, rad/s; ``max_accel``: wheel acceleration, rad/s^2 (the
+    ground speed and acceleration limits divided by the wheel radius); ``stuck_travel``: the
+    other wheel's angle (rad) that a standing wheel may see turned under a push before it is
+    stuck (a pivot by ``phi`` about one wheel turns the other ``2 b phi / r``)."""
+
+    max_rate: float
+    max_accel: float
+    stuck_travel: float
+
+    @classmethod
+    def at_ground(
+        cls, speed_mps: float, accel_mps2: float, pivot_rad: float, r: float, b: float
+    ) -> MotionLimits:
+        """From ground limits (m/s, m/s^2), the largest pivot about one wheel (rad) and the
+        wheel radius and half track (m)."""
+        return cls(speed_mps / r, accel_mps2 / r, 2.0 * b * pivot_rad / r)
+
+
+Implausibility = Literal["speed", "acceleration"]
+
+
+def periods_between(
+    counter: int, last: int, elapsed: float, period: float, modulus: int = 15
+) -> int:
+    """Node periods between two frames with alive counters ``last`` then ``counter``,
+    received ``elapsed`` seconds apart (tick times): the number congruent to the counter
+    difference modulo ``modulus`` (a repeated counter: a whole turn) nearest to
+    ``elapsed / period``, so that a gap of many turns of the counter is counted whole."""
+    diff = (counter - last) % modulus or modulus
+    turns = round((elapsed / period - diff) / modulus) if math.isfinite(elapsed) else 0
+    return diff + modulus * max(0, turns)
+
+
+def implausible(
+    est: Estimate, counts: tuple[int, int], periods: int, enc: Encoders, lim: MotionLimits
+) -> Implausibility | None:
+    """Whether the step from ``est``'s counts to ``counts`` over ``periods`` node periods is
+    one no walker makes: a wheel faster than ``max_rate`` (``"speed"``), or whose speed
+    changed from the last step's by more than ``max_accel`` over the time between the two
+    steps' midpoints (``"acceleration"``; not checked without a last step). Each step's
+    speed is allowed one count of quantisation. ``None``: plausible."""
+    n = max(periods, 1)
+    dt = n * enc.period
+    dr, dl = est.step_angles(counts, enc)
+    rates = (dr / dt, dl / dt)
+    q = enc.quantum
+    if max(map(abs, rates)) > lim.max_rate + q / dt:
+        return "speed"
+    last = est.last_step(enc)
+    if last is None:
+        return None
+    (pr, pl), pn = last
+    allow = lim.max_accel * 0.5 * (n + pn) * enc.period + q / dt + q / (pn * enc.period)
+    if max(abs(rates[0] - pr), abs(rates[1] - pl)) > allow:
+        return "acceleration"
+    return None
+
+
+@dataclass(frozen=True)
+class StuckWatch:
+    """Per wheel (right, left): its counts when it last moved, and the other wheel's angle
+    (rad) turned since while the handle was pushed."""
+
+    anchor: tuple[int, int]
+    travel: tuple[float, float] = (0.0, 0.0)
+
+    @classmethod
+    def start(cls, counts: tuple[int, int]) -> StuckWatch:
+        return cls(counts)
+
+    def moved(self, counts: tuple[int, int], enc: Encoders) -> tuple[bool, bool]:
+        """Whether each wheel has left its anchor by more than :data:`STILL_COUNTS`."""
+        return (
+            abs(enc.delta(counts[0], self.anchor[0])) > STILL_COUNTS,
+            abs(enc.delta(counts[1], self.anchor[1])) > STILL_COUNTS,
+        )
+
+    def update(
+        self, counts: tuple[int, int], angles: tuple[float, float], pushed: bool, enc: Encoders
+    ) -> StuckWatch:
+        """After a step to ``counts`` that turned the wheels ``angles`` (rad): a wheel that
+        moved is re-anchored; a standing one adds the other's turn if ``pushed``."""
+        mr, ml = self.moved(counts, enc)
+        anchor = (counts[0] if mr else self.anchor[0], counts[1] if ml else self.anchor[1])
+        add_r = abs(angles[1]) if pushed else 0.0  # a standing right wheel: the left turns
+        add_l = abs(angles[0]) if pushed else 0.0
+        travel = (0.0 if mr else self.travel[0] + add_r, 0.0 if ml else self.travel[1] + add_l)
+        return StuckWatch(anchor, travel)
+
+    def stuck(self, lim: MotionLimits) -> tuple[bool, bool]:
+        """Each wheel: stood while the other turned more than ``lim.stuck_travel``."""
+        return (self.travel[0] > lim.stuck_travel, self.travel[1] > lim.stuck_travel)

@@ -5,15 +5,17 @@ from config sections to the core's parameter objects live here and nowhere else.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from firmware_protocol import FallbackReason, Protocol
+from firmware_protocol.e2e import COUNTER_MODULUS
 from walkerd.config import RobotConfig, WalkerConfig
 from walkerd.control.algorithm1 import Planner
-from walkerd.control.estimator import Encoders
+from walkerd.control.estimator import Encoders, MotionLimits
 from walkerd.control.guidance import Command as GuidanceCommand
 from walkerd.control.guidance import GuidanceState
 from walkerd.control.guidance import step as guidance_step
@@ -29,6 +31,57 @@ INPUTS: dict[str, FallbackReason] = {
 
 GuideFn = Callable[..., tuple[GuidanceState, GuidanceCommand]]
 """The guidance step's signature (:func:`walkerd.control.guidance.step`; tests replace it)."""
+
+
+def pc_sent(proto: Protocol) -> frozenset[str]:
+    """The messages walkerd alone sends: the DBC's messages whose only sender is the PC.
+    walkerd never hears its own frames (``receive_own_messages`` is off on every bus), so
+    a frame of one of them on the bus comes from a second controller."""
+    return frozenset(m.name for m in proto.messages if m.senders == ("PC",))
+
+
+@dataclass(frozen=True)
+class SpeedLimits:
+    """The speed monitors' limits (the ``monitor`` section; ``limit_speed`` in tick.py)."""
+
+    enabled: bool
+    speed_mps: float  # overspeed above this, m/s
+    band_mps: float  # excess over speed_mps at which the gains reach K_max, m/s
+    rise_mps: float  # speed gained without push that is a runaway, m/s
+    moving_mps: float  # without push, moving faster than this ...
+    moving_s: float  # ... for this long is a runaway, s
+    rate: float  # largest change of the monitor's gain, N m s/rad per s (inf: no ramp)
+    quiet_s: float  # an episode ends after this long without acting, s
+    F_min: float  # a push is |F| >= F_min, N
+    K_max: float  # N m s/rad
+    Kc: float  # the larger of the constant damping gains, N m s/rad
+
+
+def speed_limits(cfg: WalkerConfig) -> SpeedLimits:
+    """The monitors' limits from the config: the speed limit is ``overspeed_factor * v_bar``."""
+    m, c, K_max = cfg.monitor, cfg.controller, cfg.brake.K_max
+    return SpeedLimits(
+        enabled=m.enabled,
+        speed_mps=m.overspeed_factor * c.v_bar,
+        band_mps=m.overspeed_band_mps,
+        rise_mps=m.release_rise_mps,
+        moving_mps=m.release_speed_mps,
+        moving_s=m.release_time_s,
+        rate=K_max / m.ramp_s if m.ramp_s > 0 else math.inf,
+        quiet_s=m.quiet_s,
+        F_min=c.F_min,
+        K_max=K_max,
+        Kc=max(c.Kc),
+    )
+
+
+def motion_limits(cfg: WalkerConfig) -> MotionLimits:
+    """The encoder plausibility limits (``daemon`` section, at the ground) as wheel angles,
+    with the wheel radius and half track of the ``robot`` section."""
+    d, rb = cfg.daemon, cfg.robot
+    return MotionLimits.at_ground(
+        d.max_wheel_speed_mps, d.max_wheel_accel_mps2, d.max_pivot_rad, rb.r, rb.b
+    )
 
 
 def walker_params(c: RobotConfig) -> WalkerParams:
@@ -71,6 +124,9 @@ class Env:
     planner: Planner
     encoders: Encoders
     timeouts: Mapping[str, float]
+    pc_sent: frozenset[str]  # messages only walkerd sends (:func:`pc_sent`): never input
+    limits: SpeedLimits  # the speed monitors' (:func:`speed_limits`)
+    motion: MotionLimits  # the encoder plausibility limits (:func:`motion_limits`)
     guide: GuideFn = guidance_step
 
     @classmethod
@@ -85,7 +141,11 @@ class Env:
                 period=enc.period_s,
                 window=cfg.daemon.speed_window_frames,
                 delta=counts.delta,
+                counter_modulus=COUNTER_MODULUS,
             ),
             timeouts={n: proto.message(n).timeout_s for n in INPUTS},
+            pc_sent=pc_sent(proto),
+            limits=speed_limits(cfg),
+            motion=motion_limits(cfg),
             guide=guide,
         )

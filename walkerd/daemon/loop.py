@@ -11,7 +11,9 @@ production, a simulated clock and python-can's virtual bus in tests and the demo
 from __future__ import annotations
 
 import dataclasses
+import gc
 import math
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -28,9 +30,10 @@ from firmware_protocol import (
     Receiver,
 )
 from walkerd.config import WalkerConfig
+from walkerd.daemon import persistence
 from walkerd.daemon.env import Env
 from walkerd.daemon.recording import command_record, output_record
-from walkerd.daemon.stats import LoopStats, RateLimit
+from walkerd.daemon.stats import LoopStats, RateLimit, Window
 from walkerd.daemon.tick import (
     TIME_EPS,
     Command,
@@ -42,6 +45,7 @@ from walkerd.daemon.tick import (
     in_workspace,
     step,
 )
+from walkerd.io.atomic import DurableFile
 from walkerd.io.bus import Port
 from walkerd.io.clock import Clock
 from walkerd.io.control_socket import ControlServer, Request, Verb
@@ -54,6 +58,24 @@ log = structlog.get_logger("walkerd")
 WARN_EVERY_S = 5.0  # rate limit of repeated warnings (overruns, bus errors)
 COMMANDS = {Verb.RESET: CommandKind.RESET, Verb.CLEAR: CommandKind.CLEAR_GOAL}
 """The control socket's requests that are tick commands (besides ``goal``)."""
+COUNTED = frozenset({FrameStatus.OK, FrameStatus.SKIPPED, FrameStatus.REPEATED})
+"""Frame statuses after which the receiver holds the frame's alive counter."""
+EVENT_LEVELS = {
+    "fault": "warning",  # a latched fault (Kc): the safety function working, not a bug
+    "encoder_jump": "warning",
+    "goal_rejected": "warning",
+    "foreign_frame": "warning",
+    "brake_mismatch": "warning",
+    "duplicate_sender": "warning",
+    "encoder_rebase": "warning",
+    "pose_uncertain": "warning",
+    "wheel_stuck": "warning",
+    "implausible_motion": "warning",
+    "speed_limit": "warning",  # a speed monitor raised the damping (once per episode)
+    "controller_exception": "error",  # a bug or a numeric failure: that tick gave Kc
+    "numeric": "error",
+}
+"""Log level of a tick event (syslog priority 4 or 3 in the journal); any other: info."""
 
 
 class Loop:
@@ -75,6 +97,8 @@ class Loop:
         recorder: Recorder | None = None,
         env: Env | None = None,
         on_tick: Callable[[TickOutput], Any] | None = None,
+        state_file: DurableFile | None = None,
+        wall: Callable[[], float] = time.time,
     ) -> None:
         self.cfg, self.port, self.clock, self.proto = cfg, port, clock, proto
         self.env = env or Env.build(cfg, proto)
@@ -99,6 +123,17 @@ class Loop:
         self._next_health = math.inf
         self._health_t0 = 0.0
         self._frames_at_health: dict[str, tuple[int, int]] = {}
+        d = cfg.daemon
+        self.gc = GcPoints(d.gc_young_every_ticks, d.gc_full_period_s, clock.cpu)
+        self._refused_logged = 0
+        # The pose snapshot (persistence): its file, the wall clock (s since the epoch), the
+        # config's fingerprint, and how the state began (for the recording's header).
+        self.state_file, self.wall = state_file, wall
+        self.config_id = persistence.fingerprint(cfg, self.env)
+        self._next_snapshot = -math.inf
+        self._start: dict[str, Any] = {}
+        self._counted: dict[int, bytes] = {}  # last frame per id that set its alive counter
+        self._resumed = False
 
     # -- the tick ---------------------------------------------------------------------------
 
@@ -111,7 +146,8 @@ class Loop:
 
     def tick(self, deadline: float) -> TickOutput:
         """One tick scheduled at ``deadline`` (s). Never raises: whatever fails in a tick
-        (an encode, the recorder's disk, a bug) gives ``Kc`` for that tick."""
+        (an encode, a bug) gives ``Kc`` for that tick; the recorder and the snapshot never
+        raise (their disk errors stop them, logged, and the ticks go on)."""
         clock = self.clock
         now = clock.now()
         c0 = clock.cpu()
@@ -119,6 +155,7 @@ class Loop:
             out = self._tick(now)
         except Exception as exc:  # the loop must not die: brakes on Kc, count, go on
             out = self._failed_tick(now, exc)
+        self._persist(now)
         st = self.stats
         st.ticks += 1
         st.lateness.add(now - deadline)
@@ -143,8 +180,13 @@ class Loop:
                     suppressed=n,
                 )
         frames = decode_raw(self.rx, raw, now)
+        if self.recorder is not None:  # the alive counters, for a rotated file's header
+            for fr in frames:
+                if fr.counter is not None and fr.status in COUNTED:
+                    self._counted[fr.frame_id] = fr.data
         if self.control is not None:
             self.control.poll(self._handle)
+            self._log_refused(now)
         commands, self._commands = tuple(self._commands), []
         self._costs = []
         self.state, out = step(self.state, TickInput(now, frames, commands), self.env, self._meter)
@@ -265,14 +307,25 @@ class Loop:
 
     def _log_events(self, out: TickOutput) -> None:
         for name, fields in out.events:
-            if name in ("fault", "controller_exception", "numeric"):
-                log.error(name, t=out.t, mode=out.mode.value, **fields)
-            elif name == "replan_over_budget":
+            level = EVENT_LEVELS.get(name, "info")
+            if name == "replan_over_budget":
                 n = self.limit(name, out.t)
                 if n is not None:
                     log.warning(name, t=out.t, suppressed=n, **fields)
-            else:
+            elif level == "info":
                 log.info(name, t=out.t, **fields)
+            else:  # warning or error: journalctl -p warning shows it
+                getattr(log, level)(name, **{"t": out.t, "mode": out.mode.value, **fields})
+
+    def _log_refused(self, now: float) -> None:
+        """A warning (rate-limited) when the control socket refused a client (SO_PEERCRED)."""
+        st = self.control.stats if self.control is not None else None
+        if st is None or st.refused == self._refused_logged:
+            return
+        n = self.limit("control_refused", now)
+        if n is not None:
+            log.warning("control_refused", t=now, refused=st.refused, last=st.last_refused)
+            self._refused_logged = st.refused
 
     def _handle(self, req: Request) -> dict[str, Any]:
         if req.verb == Verb.GOAL:
@@ -301,6 +354,8 @@ class Loop:
             "K": [out.K_r, out.K_l] if out else None,
             "pose": list(est[:3]) if est else None,
             "speed": [est.v, est.w] if est else None,
+            "pose_uncertain": s.pose_uncertain,
+            "pose_unknown": s.pose_unknown,
             "goal": list(s.goal) if s.goal else None,
             "waypoint": s.guidance.index,
             "route": [list(w) for w in s.guidance.route],
@@ -313,6 +368,7 @@ class Loop:
             "error_frames": self.stats.error_frames,
             "send_failures": self.stats.send_failures,
             "frames": frame_counts(self.rx),
+            "control": dataclasses.asdict(self.control.stats) if self.control else None,
         }
 
     # -- health -----------------------------------------------------------------------------
@@ -347,6 +403,7 @@ class Loop:
             tick_errors=st.tick_errors,
             frames=frames,
             mode=self.last.mode.value if self.last else None,
+            gc=self.gc.report(),
         )
         st.lateness.clear()
         st.exec_wall.clear()
@@ -377,19 +434,28 @@ class Loop:
     def run(self, stop: Callable[[], bool] = lambda: False, until: float | None = None) -> None:
         """Tick until ``stop()`` is true or the clock reaches ``until``; then shut down."""
         t0 = self.clock.now()
+        self.resume()
+        if isinstance(self.recorder, Recorder):
+            self.recorder.continuation = self._continuation
         if self.recorder is not None and not self.recorder.started:
             self.recorder.header(
-                dataclasses.asdict(self.cfg), self.state.guidance.route, self.state.goal
+                dataclasses.asdict(self.cfg),
+                self.state.guidance.route,
+                self.state.goal,
+                self._start,
             )
         self._health_t0 = t0
         self._next_health = t0 + self.cfg.daemon.health_period_s
         k = 0
+        self.gc.start(t0)
         try:
             while not stop() and (until is None or t0 + k * self.period < until - 1e-9):
                 self.tick(t0 + k * self.period)
+                self.gc.after_tick(self.clock.now())  # between ticks, never inside one
                 k = self.next_index(k, t0)
                 self.clock.sleep_until(t0 + k * self.period)
         finally:
+            self.gc.stop()
             self.shutdown()
 
     def shutdown(self) -> None:
@@ -420,3 +486,129 @@ class Loop:
         )
         if self.recorder is not None:
             self.recorder.close()
+        if self.state_file is not None:
+            self._persist(self.clock.now(), force=True)
+            self.state_file.close()
+
+    # -- the pose across restarts (walkerd.daemon.persistence) ------------------------------
+
+    def resume(self) -> None:
+        """Begin from the state directory's snapshot: resumed, stood by (POSE_UNKNOWN) or a
+        first start, logged. Once, before the first tick; nothing without a state file."""
+        if self.state_file is None or self._resumed:
+            return
+        self._resumed = True
+        data, error = self.state_file.read(persistence.MAX_BYTES)
+        now, wall = self.clock.now(), self.wall()
+        r = persistence.resume(data, error, self.cfg, self.config_id, now, wall)
+        if r.state is not None:
+            self.state = r.state
+        self._start = r.header
+        emit = log.warning if r.event == "resume_refused" else log.info
+        emit(r.event, t=now, path=str(self.state_file.path), **r.fields)
+
+    def _continuation(self) -> dict[str, Any]:
+        """A rotated recording file's header: the whole state after this tick, and the
+        last frame of each message that set the receiver's alive counter (a replay decodes
+        them first): the file replays on its own, bit for bit. A state the checkpoint cannot
+        write: the pose snapshot (it replays as a resume would, not bit for bit), logged."""
+        try:
+            counted = [[i, d.hex()] for i, d in self._counted.items()]
+            return {"state": persistence.checkpoint(self.state), "receiver": counted}
+        except TypeError as exc:
+            log.warning("recording_checkpoint_failed", error=str(exc))
+        t = self.clock.now()
+        snap = persistence.take(self.state, self.config_id, t, self.wall())
+        return {} if snap is None else {"resume": {"snapshot": persistence.as_record(snap), "t": t}}
+
+    def _persist(self, now: float, force: bool = False) -> None:
+        """The snapshot, every ``daemon.state_period_s`` from the first tick with a pose (or
+        now if ``force``). Never raises: a failure is logged (rate-limited), the loop goes on."""
+        if self.state_file is None or not (force or now >= self._next_snapshot - TIME_EPS):
+            return
+        try:
+            snap = persistence.take(self.state, self.config_id, now, self.wall())
+            if snap is None:
+                return
+            period = self.cfg.daemon.state_period_s
+            self._next_snapshot = self._next(self._next_snapshot, now, period)
+            self.state_file.save(persistence.encode(snap))
+        except Exception as exc:  # a bug in the snapshot must not stop the loop
+            n = self.limit("snapshot", now)
+            if n is not None:
+                log.error("snapshot_failed", error=f"{type(exc).__name__}: {exc}", suppressed=n)
+
+
+class GcPoints:
+    """Python's garbage collector kept out of the tick. ``start`` collects once, freezes
+    what start-up made (``gc.freeze``: never scanned again) and turns the automatic
+    collector off; ``after_tick``, between ticks, collects the young generation every
+    ``every_ticks`` ticks and everything every ``full_period_s`` (s); ``stop`` restores the
+    collector. ``every_ticks`` 0: the automatic collector is left alone. ``cpu`` is the
+    clock's CPU time (s): the cost of each collection, reported by ``report``."""
+
+    _active = 0  # loops running with the collector off (it is process-wide)
+    _was_enabled = True
+
+    def __init__(self, every_ticks: int, full_period_s: float, cpu: Callable[[], float]) -> None:
+        self.every, self.full_period, self.cpu = every_ticks, full_period_s, cpu
+        self.active = False
+        self.ticks = 0
+        self.next_full = math.inf
+        self.cost = Window(4096)
+        """CPU time of each collection since the last report, s."""
+        self.counts = {"young": 0, "full": 0, "collected": 0}
+        self.cpu_total_s = 0.0
+
+    def start(self, now: float) -> None:
+        if self.every <= 0 or self.active:
+            return
+        if GcPoints._active == 0:
+            GcPoints._was_enabled = gc.isenabled()
+            gc.collect()
+            gc.freeze()
+            gc.disable()
+        GcPoints._active += 1
+        self.active = True
+        self.next_full = now + self.full_period
+
+    def after_tick(self, now: float) -> None:
+        """The collection point after a tick at ``now`` (s), if one is due."""
+        if not self.active:
+            return
+        self.ticks += 1
+        if now >= self.next_full - TIME_EPS:
+            self.next_full = now + self.full_period
+            self._collect(2, "full")
+        elif self.ticks % self.every == 0:
+            self._collect(0, "young")
+
+    def _collect(self, generation: int, kind: str) -> None:
+        c0 = self.cpu()
+        self.counts["collected"] += gc.collect(generation)
+        cost = self.cpu() - c0
+        self.counts[kind] += 1
+        self.cost.add(cost)
+        self.cpu_total_s += cost
+
+    def stop(self) -> None:
+        if not self.active:
+            return
+        self.active = False
+        GcPoints._active -= 1
+        if GcPoints._active == 0:
+            gc.unfreeze()
+            if GcPoints._was_enabled:
+                gc.enable()
+
+    def report(self) -> dict[str, Any]:
+        """Collections and their CPU time since the last report (the health line)."""
+        out = {
+            "mode": "points" if self.active else "automatic",
+            **self.counts,
+            "cpu_s": self.cost.stats(),
+            "garbage": len(gc.garbage),
+        }
+        self.counts = {"young": 0, "full": 0, "collected": 0}
+        self.cost.clear()
+        return out

@@ -13,27 +13,51 @@ the tick ends it; :func:`finish` turns the decision into the output.
 1. :func:`take_commands`: the operator's goal, clear-goal and reset commands.
 2. :func:`read_frames`: each frame in order: an input is classified (:func:`classify`: E2E
    status, range, the nodes' own validity bits), then feeds the odometry
-   (:func:`estimate`) or its track; a GoalCommand or NodeCommand frame is a command.
+   (:func:`estimate`: only a plausible step is integrated) or its track, unless its
+   message has a second sender (:func:`watch_sender`); a GoalCommand frame is a goal.
+   :func:`check_foreign`:
+   a frame of a message only walkerd sends (a second controller: FOREIGN_CONTROLLER) is
+   never input, so a CLEAR_FAULTS frame never resets (the control socket's reset does).
 3. :func:`check_staleness`: each input's freshness against the timeout in the DBC;
-   :func:`check_brake`: the brake node's fault bits.
+   :func:`check_brake`: the brake node's fault bits; :func:`match_brake`: its reported
+   mode and torques against the last command (BRAKE_MISMATCH).
 4. :func:`choose_route`: the Dubins route to a new goal.
-5. :func:`mode_machine`: STARTING and FAULT decide ``Kc``; a latched fault clears.
+5. :func:`mode_machine`: STARTING and FAULT decide ``Kc``; a latched fault clears;
+   :func:`stand_by_pose_unknown`: after a restart that could not resume, Kc until a goal.
 6. :func:`guide`: the guidance step (Algorithm 1); :func:`keep_within_budget`: a replan
    over its CPU-time budget keeps the last plan; :func:`check_gains`: the gains' limits.
+7. After the deciding stage, always: :func:`limit_speed`, the physical safety monitors
+   (overspeed, moving without push): in STANDBY, REACHED and GUIDING they may raise the
+   decided gains, equally on both wheels, up to ``K_max`` (``speed_limiting``).
 
 Modes (the DBC's ``ControllerStatus.mode``):
 
 - ``STARTING``: ``Kc`` until every input has been fresh once and the brake node has left
   its own fallback (it does once our commands reach it).
-- ``STANDBY``: ``Kc``: force or speed below the minimum, or no goal.
+- ``STANDBY``: ``Kc``: force or speed below the minimum, or no goal, or (POSE_UNKNOWN)
+  a restart that could not resume its pose, until a new goal.
 - ``GUIDING``: Algorithm 1's gains.
 - ``REACHED``: ``Kc`` after the stop criterion, until a new goal.
 - ``FAULT``: ``Kc``; entered within the tick that sees a stale, corrupt, out-of-range,
-  invalid or non-finite input or a brake fault; latched until all inputs have been healthy
+  invalid or non-finite input, a brake fault, a brake node that does not do what it was
+  told, or a second controller on the bus; latched until all inputs have been healthy
   for ``fault_clear_s``, or a reset command while healthy.
 
 A controller exception, a non-finite or out-of-limit gain give ``Kc`` for that tick; a
 replan over its budget keeps the last plan (or ``Kc``); neither latches.
+
+Encoder frames (issue 11): a frame that failed a check (E2E, range, a second sender) is
+never integrated; the next accepted frame is integrated from the last accepted counts,
+over the periods the alive counters and tick times say passed (accumulated counts: no
+distance is lost). A step no walker makes (IMPLAUSIBLE_MOTION) is not integrated either;
+only ``rebase_frames`` frames in a row that agree with each other but not with the last
+accepted counts (a node restart) become the new baseline. A wheel standing while the other
+turns (WHEEL_STUCK) stops the integration until it turns again. After a rebase, a stuck
+wheel or a second encoder sender the pose is *uncertain* (``pose_uncertain``, published in
+``ControllerStatus``, one ``pose_uncertain`` event): the odometry may have missed or
+mis-counted motion. It stays uncertain until a pose fix or the gyro bounds the error;
+neither exists yet (issue 10 adds them), and neither an operator reset nor a new goal
+makes the pose certain again.
 """
 
 from __future__ import annotations
@@ -58,15 +82,26 @@ from firmware_protocol import (
 from walkerd.config import WalkerConfig
 from walkerd.control import dubins
 from walkerd.control.algorithm1 import Reason
-from walkerd.control.estimator import Estimate
+from walkerd.control.estimator import (
+    Encoders,
+    Estimate,
+    Implausibility,
+    StuckWatch,
+    implausible,
+    periods_between,
+)
 from walkerd.control.guidance import Command as GuidanceCommand
 from walkerd.control.guidance import GuidanceState
 from walkerd.control.guidance import Mode as GuidanceMode
-from walkerd.daemon.env import INPUTS, Env
+from walkerd.control.model import wheel_speeds
+from walkerd.control.odometry import Odometry
+from walkerd.daemon.env import INPUTS, Env, SpeedLimits
 
 Pose = tuple[float, float, float]
 Event = tuple[str, dict[str, Any]]
 """A tick's event: its name and fields (plain JSON values), logged by the loop."""
+BrakeCommand = tuple[BrakeMode, float, float]
+"""A brake command as sent: mode, ``K_r``, ``K_l`` (N m s/rad)."""
 
 Mode = ControllerMode
 """walkerd's modes: the DBC's ``ControllerStatus.mode`` table."""
@@ -75,11 +110,16 @@ R = FallbackReason  # (short: the reasons name most of this module's decisions)
 
 # A fault's reason ranks by this order when several are active at once.
 FAULT_ORDER = (
+    R.FOREIGN_CONTROLLER,
     R.BRAKE_FAULT,
+    R.BRAKE_MISMATCH,
+    R.DUPLICATE_SENDER,
     R.E2E_ERROR,
     R.OUT_OF_RANGE,
     R.SENSOR_INVALID,
     R.NON_FINITE_INPUT,
+    R.WHEEL_STUCK,
+    R.IMPLAUSIBLE_MOTION,
     R.ENCODER_TIMEOUT,
     R.FORCE_TIMEOUT,
     R.BRAKE_STATUS_TIMEOUT,
@@ -96,7 +136,8 @@ BRAKE_FAULT_BITS = (
 UNHEALTHY = frozenset({R.CONTROLLER_EXCEPTION, R.REPLAN_OVER_BUDGET, R.NUMERIC})
 """Reasons that say the controller itself failed (:attr:`TickOutput.healthy`)."""
 RESET_TARGETS = frozenset({Node.ALL.raw, Node.PC.raw})
-"""NodeCommand target nodes a CLEAR_FAULTS reaches walkerd at (all nodes, or the PC)."""
+"""NodeCommand target nodes a CLEAR_FAULTS addresses walkerd at (all nodes, or the PC): only
+the PC sends NodeCommand, so such a frame is a foreign controller's, ignored (and logged)."""
 GUIDANCE_MODES = {
     GuidanceMode.GUIDE: Mode.GUIDING,
     GuidanceMode.REACHED: Mode.REACHED,
@@ -166,6 +207,88 @@ class Track:
 
 
 @dataclass(frozen=True)
+class SenderWatch:
+    """One input message's repeated alive counters (:func:`watch_sender`): the bytes of its
+    last fresh frame, a code for each of its last ``repeat_window_frames`` frames with a
+    valid CRC (:data:`FRESH_FRAME`, :data:`REPEATED_SAME`, :data:`REPEATED_OTHER`), and
+    whether it has a second sender now."""
+
+    data: bytes = b""
+    recent: tuple[int, ...] = ()
+    suspect: bool = False
+
+
+FRESH_FRAME, REPEATED_SAME, REPEATED_OTHER = 0, 1, 2
+""":attr:`SenderWatch.recent`'s codes: fresh; repeated counter, the same bytes (a copy);
+repeated counter, other bytes (a second sender)."""
+
+
+@dataclass(frozen=True)
+class Chain:
+    """Encoder frames implausible from the last accepted counts but plausible among
+    themselves (:func:`confirm_baseline`): the estimate they make from the pose at the last
+    accepted frame, the alive counter and tick time (s) of the last of them, how many."""
+
+    est: Estimate
+    counter: int | None
+    t: float
+    frames: int = 1
+
+
+@dataclass(frozen=True)
+class EncoderCheck:
+    """The encoder frames' bookkeeping (:func:`estimate`): the alive counter, tick time (s)
+    and bytes of the last accepted frame; the estimate and check before it (restored if its
+    twin shows a second sender: :func:`undo_twin`); the frames that may become a new
+    baseline; the frozen-wheel watch, and the estimate and check at the frame each wheel
+    last moved (restored when it is found stuck); the tick time (s) of the last implausible
+    frame (one ``implausible_motion`` event per episode). Snapshots hold no snapshots."""
+
+    counter: int | None = None
+    t: float | None = None
+    before: Snapshot | None = None
+    chain: Chain | None = None
+    stuck: StuckWatch | None = None
+    data: bytes = b""
+    stood: tuple[Snapshot | None, Snapshot | None] = (None, None)
+    implausible_t: float | None = None
+
+    def snapshot(self, est: Estimate) -> Snapshot:
+        """``est`` with this check, without its own snapshots."""
+        return est, replace(self, before=None, stood=(None, None))
+
+
+Snapshot = tuple[Estimate, EncoderCheck]
+"""An estimate and the encoder check that goes with it (:class:`EncoderCheck`)."""
+
+
+@dataclass(frozen=True)
+class ResumePoint:
+    """Where a restart resumes the odometry (:mod:`walkerd.daemon.persistence`): the saved
+    pose (m, m, rad), the encoder counts it was integrated up to, and when (s, on this
+    loop's clock) they were saved."""
+
+    pose: Pose
+    counts: tuple[int, int]
+    t: float
+
+
+@dataclass(frozen=True)
+class MonitorState:
+    """The speed monitors' memory (:func:`limit_speed`); the default is "not acting"."""
+
+    gain: float | None = None  # the common gain it commanded last tick (N m s/rad), if it did
+    t: float | None = None  # ... at this tick time, s
+    holding: bool = False  # a runaway without push was seen: towards K_max until a push
+    low: float | None = None  # lowest |v| since the push ended, m/s (None while pushed)
+    moving_since: float | None = None  # faster than ``moving_mps`` without push since, s
+    episode: FallbackReason | None = None  # the reason of the episode under way
+    since: float = 0.0  # the episode's start, s
+    last_acted: float = -math.inf  # the last tick it acted, s
+    peak: float = 0.0  # the episode's largest |v|, m/s
+
+
+@dataclass(frozen=True)
 class DaemonState:
     """Everything a tick carries to the next."""
 
@@ -181,6 +304,23 @@ class DaemonState:
     replans: int = 0
     over_budget: int = 0
     exceptions: int = 0
+    monitor: MonitorState = field(default_factory=MonitorState)  # the speed monitors'
+    # The pose may be off by more than odometry drift (a resume, a rebase), shown in the
+    # status; the pose is unknown (a restart that could not resume): STANDBY/POSE_UNKNOWN
+    # until a new goal; where the odometry resumes at the first encoder frame after a restart.
+    pose_uncertain: bool = False
+    pose_unknown: bool = False
+    resume: ResumePoint | None = None
+    # The brake commands of the last two ticks, newest first: what BrakeStatus may show (one
+    # of them, the node's latency); since when (s) it has shown neither, if it has.
+    commanded: tuple[BrakeCommand, ...] = ()
+    brake_disagree_since: float | None = None
+    brake_mismatch: bool = False
+    # The last time (s) a frame of each PC-only message was heard (a second controller).
+    foreign_seen: Mapping[str, float] = field(default_factory=dict)
+    # The encoder frames' bookkeeping, and each input message's repeated counters.
+    encoder: EncoderCheck = field(default_factory=EncoderCheck)
+    senders: Mapping[str, SenderWatch] = field(default_factory=dict)
 
     @classmethod
     def initial(cls, cfg: WalkerConfig) -> DaemonState:
@@ -231,6 +371,7 @@ class Decision:
     replanned: bool = False
     cost: float = 0.0  # the replan's CPU time reported (s)
     active: tuple[FallbackReason, ...] = ()
+    speed_limiting: bool = False  # a speed monitor raised the gains (:func:`limit_speed`)
 
 
 @dataclass(frozen=True)
@@ -323,8 +464,10 @@ def frame_status(fr: Frame, max_lost: int) -> tuple[bool, tuple[FallbackReason, 
     st = fr.status
     if st is FrameStatus.OK:
         return True, ()
-    if st is FrameStatus.SKIPPED:  # the values are fresh; accumulated counts lose no distance
-        return True, (R.E2E_ERROR,) if fr.lost > max_lost else ()
+    if st is FrameStatus.SKIPPED:  # fresh values; accumulated counts lose no distance, but
+        # more than max_lost lost is an E2E error, and a frame that failed its check is not
+        # used (a replayed frame's counter looks like a large skip)
+        return (True, ()) if fr.lost <= max_lost else (False, (R.E2E_ERROR,))
     if st in (FrameStatus.CRC_ERROR, FrameStatus.WRONG_LENGTH):
         return False, (R.E2E_ERROR,)
     if st is FrameStatus.OUT_OF_RANGE:
@@ -357,22 +500,205 @@ def track(w: Working, name: str, t: float, signals: Mapping[str, Any]) -> Workin
     return w.with_state(tracks={**w.state.tracks, name: Track(t, signals)})
 
 
+def resume_estimate(w: Working, counts: tuple[int, int], t: float, env: Env) -> Working:
+    """The odometry at the first encoder frame after a restart, from the saved pose: the
+    step from the saved counts is motion (one step) if its rim distance (m) is at most
+    ``resume_max_speed_mps`` times the time since they were saved, else not (the saved pose
+    with ``counts`` as the reference). :mod:`walkerd.daemon.persistence` says why."""
+    rp, enc, d = w.state.resume, env.encoders, env.cfg.daemon
+    assert rp is not None
+    k = 2.0 * math.pi / enc.counts_per_rev
+    dr = enc.delta(counts[0], rp.counts[0]) * k
+    dl = enc.delta(counts[1], rp.counts[1]) * k
+    elapsed = t - rp.t
+    params = env.planner.params
+    moved = params.r * max(abs(dr), abs(dl))
+    plausible = moved <= d.resume_max_speed_mps * max(elapsed, enc.period)
+    odo = Odometry.start(rp.pose, 0.0, 0.0)
+    if plausible:
+        odo = odo.update(dr, dl, max(elapsed, enc.period), params)
+    pose = (odo.x, odo.y, odo.theta)
+    w = w.event(
+        "resume_odometry",
+        {
+            "integrated": plausible,
+            "moved_m": moved,
+            "elapsed_s": elapsed,
+            "pose": list(pose),
+            "counts": list(counts),
+            "saved_counts": list(rp.counts),
+        },
+    )
+    return w.with_state(estimate=Estimate.start(pose, counts), resume=None)
+
+
+def uncertain(w: Working, cause: str) -> Working:
+    """The pose uncertain from now on (module docstring), with a ``pose_uncertain`` event
+    the first time."""
+    if w.state.pose_uncertain:
+        return w
+    return w.with_state(pose_uncertain=True).event("pose_uncertain", {"cause": cause})
+
+
+def frame_periods(
+    counter: int | None, last_t: float | None, fr: Frame, t: float, enc: Encoders
+) -> int:
+    """Node periods from a frame with alive counter ``counter`` taken at tick time
+    ``last_t`` (s) to ``fr`` at ``t`` (:func:`~walkerd.control.estimator.periods_between`);
+    without them, the frames the receiver saw lost, plus one."""
+    if fr.counter is None or counter is None or last_t is None:
+        return 1 + fr.lost
+    return periods_between(fr.counter, counter, t - last_t, enc.period, enc.counter_modulus)
+
+
+def pushed(w: Working, env: Env) -> bool:
+    """Force on the handle: the last force at least ``controller.F_min`` (either way)."""
+    sig = w.state.tracks["HandleForce"].signals
+    if not sig:
+        return False
+    return abs(float(sig.get("force", 0.0))) >= env.cfg.controller.F_min
+
+
+def standing_stuck(watch: StuckWatch, counts: tuple[int, int], env: Env) -> bool:
+    """A wheel found stuck that still stands at ``counts``."""
+    moved = watch.moved(counts, env.encoders)
+    return any(st and not mv for st, mv in zip(watch.stuck(env.motion), moved, strict=True))
+
+
 def estimate(w: Working, fr: Frame, t: float, env: Env) -> Working:
-    """The odometry from one usable EncoderData frame, and its track."""
-    d = env.cfg.daemon
+    """The odometry from one usable EncoderData frame, and its track, if its step is motion.
+
+    The step is from the last accepted counts, over the periods since that frame
+    (:func:`frame_periods`). A wheel found stuck and still standing: WHEEL_STUCK, not
+    integrated. A step no walker makes (:func:`~walkerd.control.estimator.implausible`,
+    ``env.motion``): IMPLAUSIBLE_MOTION, not integrated (:func:`confirm_baseline`). A step
+    after which a wheel has stood, under a push, while the other turned more than
+    ``max_pivot_rad`` about it explains: WHEEL_STUCK, not integrated, the pose uncertain."""
     counts = (int(fr.signals["counts_r"]), int(fr.signals["counts_l"]))
-    est = w.state.estimate
+    s, enc = w.state, env.encoders
+    est = s.estimate
+    if est is None and s.resume is not None:
+        return track(resume_estimate(w, counts, t, env), "EncoderData", t, fr.signals)
     if est is None:
-        est = Estimate.start(d.start_pose, counts)
-    elif est.wheel_speed(counts, 1 + fr.lost, env.encoders) > d.max_wheel_speed_rad_s:
-        # A jump no wheel can make (the node restarted, its counts reset): not motion. Take
-        # the new counts as the baseline, keep the pose, and fault.
-        w = w.fault(R.SENSOR_INVALID)
-        w = w.event("encoder_jump", {"counts": list(counts), "last": list(est.counts)})
-        return w.with_state(estimate=est.rebase(counts))
+        est = Estimate.start(env.cfg.daemon.start_pose, counts)
+        w = w.with_state(estimate=est, encoder=EncoderCheck(fr.counter, t))
+        return track(w, "EncoderData", t, fr.signals)
+    chk = s.encoder
+    watch = chk.stuck or StuckWatch.start(est.counts)
+    if standing_stuck(watch, counts, env):
+        return w.fault(R.WHEEL_STUCK)
+    periods = frame_periods(chk.counter, chk.t, fr, t, enc)
+    why = implausible(est, counts, periods, enc, env.motion)
+    if why is not None:
+        return confirm_baseline(w, fr, t, counts, why, env)
+    after = watch.update(counts, est.step_angles(counts, enc), pushed(w, env), enc)
+    if any(stuck := after.stuck(env.motion)):
+        return found_stuck(w, after, stuck)
+    new = est.update(counts, periods, enc, env.planner.params)
+    nxt = replace(chk, counter=fr.counter, t=t, before=chk.snapshot(est), chain=None)
+    nxt = replace(nxt, stuck=after, data=fr.data)
+    snap = nxt.snapshot(new)
+    moved = watch.moved(counts, enc)
+    stood = (snap if moved[0] else chk.stood[0], snap if moved[1] else chk.stood[1])
+    w = w.with_state(estimate=new, encoder=replace(nxt, stood=stood))
+    return track(w, "EncoderData", t, fr.signals)
+
+
+def found_stuck(w: Working, watch: StuckWatch, stuck: tuple[bool, bool]) -> Working:
+    """A wheel found stuck (``watch``, ``stuck``): WHEEL_STUCK, a ``wheel_stuck`` event, the
+    pose uncertain, and the odometry back at the frame that wheel last moved (the frames
+    since counted a pivot there may not have been); when it turns again, the step from there
+    is motion if plausible (accumulated counts: no distance is lost)."""
+    i = 0 if stuck[0] else 1
+    chk = w.state.encoder
+    snap = chk.stood[i]
+    fields = {"wheel": ("right", "left")[i], "other_rad": watch.travel[i], "since": None}
+    if snap is None:
+        w = w.with_state(encoder=replace(chk, stuck=watch, chain=None))
     else:
-        est = est.update(counts, 1 + fr.lost, env.encoders, env.planner.params)
-    return track(w.with_state(estimate=est), "EncoderData", t, fr.signals)
+        est, old = snap
+        fields["since"] = old.t
+        w = w.with_state(estimate=est, encoder=replace(old, stuck=watch, stood=(snap, snap)))
+    return uncertain(w.fault(R.WHEEL_STUCK).event("wheel_stuck", fields), "wheel_stuck")
+
+
+def confirm_baseline(
+    w: Working, fr: Frame, t: float, counts: tuple[int, int], why: Implausibility, env: Env
+) -> Working:
+    """An implausible step, not integrated: IMPLAUSIBLE_MOTION (an ``implausible_motion``
+    event at the first of an episode: none in the ``fault_clear_s`` before); the last
+    accepted counts stay the baseline. The frame extends the chain of rejected frames that
+    are plausible each from the one before (or starts a new one); once ``rebase_frames``
+    are (the node restarted, its counts reset), the chain is the estimate (pose kept, the
+    motion since its first frame integrated; the step to that frame lost):
+    ``encoder_rebase``, pose uncertain."""
+    s, enc, lim = w.state, env.encoders, env.motion
+    est, chk = s.estimate, s.encoder
+    assert est is not None  # (estimate: started)
+    c, last = chk.chain, chk.implausible_t
+    if last is None or t - last > env.cfg.daemon.fault_clear_s + TIME_EPS:  # a new episode
+        fields = {"why": why, "counts": list(counts), "last": list(est.counts)}
+        w = w.event("implausible_motion", fields)
+    chk = replace(chk, implausible_t=t)
+    if c is not None:
+        n = frame_periods(c.counter, c.t, fr, t, enc)
+        if implausible(c.est, counts, n, enc, lim) is None:
+            c = Chain(c.est.update(counts, n, enc, env.planner.params), fr.counter, t, c.frames + 1)
+        else:
+            c = None
+    if c is None:
+        c = Chain(est.rebase(counts), fr.counter, t)
+    if c.frames < env.cfg.daemon.rebase_frames:
+        return w.fault(R.IMPLAUSIBLE_MOTION).with_state(encoder=replace(chk, chain=c))
+    w = uncertain(w.event("encoder_rebase", {"counts": list(counts), "frames": c.frames}), "rebase")
+    fresh = EncoderCheck(fr.counter, t, data=fr.data, implausible_t=chk.implausible_t)
+    return track(w.with_state(estimate=c.est, encoder=fresh), "EncoderData", t, fr.signals)
+
+
+def undo_twin(w: Working, fr: Frame, twin: bytes) -> Working:
+    """A REPEATED EncoderData frame with other bytes than ``twin``, the fresh frame of its
+    counter: one of the two is forged, so if ``twin`` is the last accepted frame its step is
+    undone (``encoder_undo``)."""
+    chk = w.state.encoder
+    if chk.before is None or chk.counter != fr.counter or chk.data != twin:
+        return w
+    est, prev = chk.before
+    w = w.event("encoder_undo", {"counter": fr.counter})
+    return w.with_state(estimate=est, encoder=prev)
+
+
+def watch_sender(w: Working, fr: Frame, env: Env) -> tuple[Working, bool]:
+    """Whether input frame ``fr`` may be used: not if its message has a second sender.
+
+    A REPEATED frame whose bytes differ from the message's last fresh frame (a sender one
+    counter ahead: the genuine frames arrive REPEATED), or more than
+    ``max_repeated_frames`` REPEATED among the message's last ``repeat_window_frames``
+    frames with a valid CRC, is a second sender: the message is suspect until neither holds
+    over its window (DUPLICATE_SENDER every tick meanwhile, :func:`read_frames`; a
+    ``duplicate_sender`` event at the onset). EncoderData: the twin's step is undone
+    (:func:`undo_twin`) and the pose is uncertain."""
+    if fr.counter is None or fr.name is None or not (fr.fresh or fr.status is FrameStatus.REPEATED):
+        return w, True
+    d, name = env.cfg.daemon, fr.name
+    sw = w.state.senders.get(name, SenderWatch())
+    if fr.status is FrameStatus.REPEATED:
+        code, data = (REPEATED_SAME if fr.data == sw.data else REPEATED_OTHER), sw.data
+    else:
+        code, data = FRESH_FRAME, fr.data
+    recent = (*sw.recent, code)[-d.repeat_window_frames :]
+    other = REPEATED_OTHER in recent
+    suspect = other or sum(c != FRESH_FRAME for c in recent) > d.max_repeated_frames
+    w = w.with_state(senders={**w.state.senders, name: SenderWatch(data, recent, suspect)})
+    if code == REPEATED_OTHER and name == "EncoderData":
+        w = undo_twin(w, fr, data)
+    if suspect and not sw.suspect:
+        why = "payload" if other else "rate"
+        w = w.event("duplicate_sender", {"message": name, "why": why, "counter": fr.counter})
+        if name == "EncoderData":
+            w = uncertain(w, "duplicate_sender")
+    elif sw.suspect and not suspect:
+        w = w.event("duplicate_sender_cleared", {"message": name})
+    return w, not suspect
 
 
 def is_clear_faults(sig: Mapping[str, Any]) -> bool:
@@ -385,9 +711,15 @@ def is_clear_faults(sig: Mapping[str, Any]) -> bool:
 
 def read_frame(w: Working, fr: Frame, t: float, env: Env) -> Working:
     """One frame at tick time ``t`` (s): an input is classified, then feeds the odometry or
-    its track; a fresh GoalCommand is a goal, a fresh CLEAR_FAULTS a reset."""
+    its track; a fresh GoalCommand is a goal. A frame of a message only walkerd sends is
+    never input (:func:`check_foreign`): a CLEAR_FAULTS resets only over the control socket."""
     name = fr.name
-    if name is not None and name in INPUTS:
+    if name is None or name in env.pc_sent:
+        return w
+    if name in INPUTS:
+        w, single = watch_sender(w, fr, env)
+        if not single:
+            return w
         usable, faults = classify(fr, env.cfg.daemon.max_lost_frames)
         w = w.fault(*faults)
         if not usable:
@@ -398,16 +730,50 @@ def read_frame(w: Working, fr: Frame, t: float, env: Env) -> Working:
     sig = fr.signals
     if name == "GoalCommand":
         return take_goal(w, (float(sig["x"]), float(sig["y"]), float(sig["theta"])), "can", env.cfg)
-    if name == "NodeCommand" and is_clear_faults(sig):
-        return replace(w, reset=True)
     return w
 
 
 def read_frames(w: Working, inp: TickInput, env: Env) -> Working:
-    """Every frame of the tick, in order (:func:`read_frame`)."""
+    """Every frame of the tick, in order (:func:`read_frame`); then, every tick while they
+    last, DUPLICATE_SENDER for a message with a second sender and WHEEL_STUCK for a wheel
+    found stuck (whether or not a frame came this tick)."""
     for fr in inp.frames:
         w = read_frame(w, fr, inp.t, env)
+    s = w.state
+    if any(sw.suspect for sw in s.senders.values()):
+        w = w.fault(R.DUPLICATE_SENDER)
+    if s.encoder.stuck is not None and any(s.encoder.stuck.stuck(env.motion)):
+        w = w.fault(R.WHEEL_STUCK)
     return w
+
+
+def foreign_fields(fr: Frame) -> dict[str, Any]:
+    """A foreign frame for its event: id, message, E2E status and (fresh) its payload; a
+    CLEAR_FAULTS to walkerd is marked ``ignored: reset``."""
+    fields: dict[str, Any] = {"id": fr.frame_id, "message": fr.name, "status": fr.status.value}
+    if fr.fresh:
+        fields["signals"] = dict(fr.signals)
+        if fr.name == "NodeCommand" and is_clear_faults(fr.signals):
+            fields["ignored"] = "reset"
+    return fields
+
+
+def check_foreign(w: Working, inp: TickInput, env: Env) -> Working:
+    """A frame of a message only walkerd sends (``env.pc_sent``), in any E2E status, is a
+    second controller on the bus: FOREIGN_CONTROLLER in the tick it arrives (then latched as
+    any fault). One ``foreign_frame`` event per message and episode (none of it heard for
+    ``fault_clear_s`` before), with its id."""
+    seen = w.state.foreign_seen
+    heard = dict(seen)
+    for fr in inp.frames:
+        if fr.name is None or fr.name not in env.pc_sent:
+            continue
+        w = w.fault(R.FOREIGN_CONTROLLER)
+        last = heard.get(fr.name)
+        if last is None or inp.t - last > env.cfg.daemon.fault_clear_s + TIME_EPS:
+            w = w.event("foreign_frame", foreign_fields(fr))
+        heard[fr.name] = inp.t
+    return w.with_state(foreign_seen=heard) if heard != seen else w
 
 
 # -- checks, route, modes ---------------------------------------------------------------------
@@ -432,6 +798,72 @@ def check_brake(w: Working, inp: TickInput, env: Env) -> Working:
     if brake and any(brake.get(b) for b in BRAKE_FAULT_BITS):
         return w.fault(R.BRAKE_FAULT)
     return w
+
+
+def brake_disagreement(
+    sig: Mapping[str, Any], cmds: tuple[BrakeCommand, ...], est: Estimate | None, env: Env
+) -> str | None:
+    """How the brake node's status disagrees with each of the commands ``cmds`` (either may
+    still be in force: the node's latency), or ``None`` if it shows one of them: ``mode``,
+    it applies a mode none has; ``torque``, a wheel's torque is off that command's
+    ``K * wheel speed`` (saturated at ``brake.torque_max_Nm``; wheel speeds of the estimate)
+    by more than ``daemon.brake_torque_tol_Nm``."""
+    same = [c for c in cmds if sig.get("mode") == c[0].raw]
+    if not same:
+        return "mode"
+    tau_r, tau_l = sig.get("torque_r"), sig.get("torque_l")
+    if est is None or not (isinstance(tau_r, int | float) and isinstance(tau_l, int | float)):
+        return None
+    taus = (float(tau_r), float(tau_l))
+    x = est.state()
+    speeds = wheel_speeds(x.v, x.w, env.planner.params)
+    lim, tol = env.cfg.brake.torque_max_Nm, env.cfg.daemon.brake_torque_tol_Nm
+    for _, K_r, K_l in same:
+        expected = [min(max(K * om, -lim), lim) for K, om in zip((K_r, K_l), speeds, strict=True)]
+        if all(abs(tau - e) <= tol for tau, e in zip(taus, expected, strict=True)):
+            return None
+    return "torque"
+
+
+def match_brake(w: Working, inp: TickInput, env: Env) -> Working:
+    """BRAKE_MISMATCH once the brake node's last status has disagreed with the last two
+    commands (:func:`brake_disagreement`) for ``daemon.brake_mismatch_s``, one
+    ``brake_mismatch`` event at the onset. Its own fallback (``fallback_active``: that is
+    BRAKE_FALLBACK) and a stale status (BRAKE_STATUS_TIMEOUT) are not compared."""
+    s, t = w.state, inp.t
+    tr = s.tracks["BrakeStatus"]
+    sig, why = tr.signals, None
+    if (
+        s.commanded
+        and sig
+        and tr.last is not None
+        and t - tr.last <= env.timeouts["BrakeStatus"] + TIME_EPS
+        and not sig.get("fallback_active")
+    ):
+        why = brake_disagreement(sig, s.commanded, s.estimate, env)
+    if why is None or not sig:
+        if s.brake_disagree_since is None and not s.brake_mismatch:
+            return w
+        return w.with_state(brake_disagree_since=None, brake_mismatch=False)
+    since = t if s.brake_disagree_since is None else s.brake_disagree_since
+    w = w.with_state(brake_disagree_since=since)
+    if t - since < env.cfg.daemon.brake_mismatch_s - TIME_EPS:
+        return w
+    if not s.brake_mismatch:
+        mode, K_r, K_l = s.commanded[0]
+        reported = sig.get("mode")
+        w = w.with_state(brake_mismatch=True).event(
+            "brake_mismatch",
+            {
+                "why": why,
+                "commanded": mode.value,
+                "K": [K_r, K_l],
+                "reported": next((m.value for m in BrakeMode if m.raw == reported), reported),
+                "torque": [sig.get("torque_r"), sig.get("torque_l")],
+                "since": since,
+            },
+        )
+    return w.fault(R.BRAKE_MISMATCH)
 
 
 def choose_route(w: Working, inp: TickInput, env: Env) -> Working:
@@ -476,6 +908,18 @@ def mode_machine(w: Working, inp: TickInput, env: Env) -> Working:
     return w.with_state(healthy_since=None).event(
         "fault_cleared", {"reason": str(s.reason), "by": by}
     )
+
+
+def stand_by_pose_unknown(w: Working, inp: TickInput, env: Env) -> Working:
+    """A restart that could not resume (:mod:`walkerd.daemon.persistence`): Kc, STANDBY with
+    reason POSE_UNKNOWN, until a new goal is given (then guidance from the odometry as it
+    is, still uncertain)."""
+    s = w.state
+    if not s.pose_unknown:
+        return w
+    if s.goal is not None:
+        return w.with_state(pose_unknown=False).event("pose_unknown_cleared", {"by": "goal"})
+    return w.decide(Mode.STANDBY, R.POSE_UNKNOWN, env.planner.Kc)
 
 
 # -- guidance ---------------------------------------------------------------------------------
@@ -546,15 +990,124 @@ def check_gains(w: Working, inp: TickInput, env: Env) -> Working:
     return w.decide(mode, a.why, K, p=cmd.p, replanned=cmd.replanned, cost=a.cost)
 
 
+# -- the physical safety monitors ------------------------------------------------------------
+
+MONITORED = frozenset({Mode.STANDBY, Mode.REACHED, Mode.GUIDING})
+"""The modes the speed monitors act in. STARTING and FAULT keep ``Kc``: there the speed they
+would judge may itself be what failed."""
+
+
+def released(m: MonitorState, v: float, F: float, t: float, lim: SpeedLimits) -> MonitorState:
+    """The moving-without-push detector at speed ``v`` (m/s), force ``F`` (N), time ``t`` (s):
+    with no push (``|F| < F_min``), a speed above the speed limit, or risen ``rise_mps`` above
+    its lowest since the push ended, or above ``moving_mps`` for ``moving_s``, is a runaway;
+    ``holding`` then lasts until the next push. On level ground the walker only slows down
+    once let go (``Kc`` is damping), so ordinary coasting is none of these."""
+    if abs(F) >= lim.F_min:
+        return replace(m, holding=False, low=None, moving_since=None)
+    low = v if m.low is None else min(m.low, v)
+    since = (t if m.moving_since is None else m.moving_since) if v > lim.moving_mps else None
+    runaway = (
+        v > lim.speed_mps
+        or v - low >= lim.rise_mps
+        or (since is not None and t - since >= lim.moving_s - TIME_EPS)
+    )
+    return replace(m, holding=m.holding or runaway, low=low, moving_since=since)
+
+
+def overspeed_gain(v: float, lim: SpeedLimits) -> float:
+    """The overspeed law at speed ``v`` (m/s): none (0) up to ``speed_mps``, then from ``Kc``
+    up in proportion to the excess, ``K_max`` at ``band_mps`` above the limit (N m s/rad)."""
+    e = v - lim.speed_mps
+    if not e > 0.0:
+        return 0.0
+    return lim.Kc + (lim.K_max - lim.Kc) * min(e / lim.band_mps, 1.0)
+
+
+def ramp(start: float, target: float, rate: float, dt: float, K_max: float) -> float:
+    """From ``start`` towards ``target`` by at most ``rate * dt`` (N m s/rad), in
+    ``[0, K_max]``."""
+    step = math.inf if math.isinf(rate) else rate * max(dt, 0.0)
+    return min(max(start + min(max(target - start, -step), step), 0.0), K_max)
+
+
+def _episode_over(w: Working, t: float, quiet_s: float) -> Working:
+    """The end of a monitor episode (an event) once it has not acted for ``quiet_s``."""
+    m = w.state.monitor
+    if m.episode is None or t - m.last_acted < quiet_s - TIME_EPS:
+        return w
+    w = w.event(
+        "speed_limit_end",
+        {
+            "reason": str(m.episode),
+            "duration_s": m.last_acted - m.since,
+            "peak_speed_mps": m.peak,
+        },
+    )
+    return w.with_state(monitor=replace(m, episode=None, peak=0.0))
+
+
+def _limiting(w: Working, m: MonitorState, v: float, K: float, why: FallbackReason) -> Working:
+    """The monitor acts this tick: gains ``(K, K)``, ``speed_limiting``, and its reason (but a
+    failure of the controller itself keeps its own: the watchdog must see it)."""
+    d, t = w.decision, m.t
+    assert d is not None and t is not None
+    if m.episode is None:
+        m = replace(m, since=t, peak=v)
+    if m.episode is not why:  # a new episode, or it turned from one reason to the other
+        w = w.event("speed_limit", {"reason": str(why), "speed_mps": v, "K": K})
+    m = replace(m, episode=why, gain=K, last_acted=t, peak=max(m.peak, v))
+    reason = d.reason if d.reason in UNHEALTHY else why
+    dec = replace(d, K=(K, K), reason=reason, p=math.nan, speed_limiting=True)
+    return replace(w.with_state(monitor=m), decision=dec)
+
+
+def limit_speed(w: Working, inp: TickInput, env: Env) -> Working:
+    """The physical safety monitors (ISO 13482 speed control), after the decision: an
+    overspeed (:func:`overspeed_gain`) or a runaway without push (:func:`released`: towards
+    ``K_max``) raises the damping above the decided gains, equally on both wheels (never a
+    lock, never steering), within ``[0, K_max]`` and by at most ``K_max`` per ``ramp_s``,
+    up and down; ``speed_limiting`` and the reason (OVERSPEED, MOVING_WITHOUT_PUSH) say so,
+    and a ``speed_limit`` event opens each episode. While GUIDING it overrides the plan."""
+    d, s, lim, t = w.decision, w.state, env.limits, inp.t
+    assert d is not None
+    force = s.tracks["HandleForce"].signals
+    if not (lim.enabled and d.mode in MONITORED and s.estimate is not None and force):
+        return _episode_over(w, t, 0.0).with_state(monitor=MonitorState())
+    v = abs(s.estimate.state().v)
+    m = released(s.monitor, v, float(force["force"]), t, lim)
+    over, base = overspeed_gain(v, lim), max(d.K)
+    target = lim.K_max if m.holding else over
+    if m.gain is None or m.t is None:  # from the decided gains, one tick's ramp
+        gain = ramp(base, target, lim.rate, env.cfg.daemon.tick_period_s, lim.K_max)
+    else:
+        gain = ramp(m.gain, target, lim.rate, t - m.t, lim.K_max)
+    if gain <= base:
+        m = replace(m, gain=None, t=None)
+        return _episode_over(w.with_state(monitor=m), t, lim.quiet_s)
+    m = replace(m, t=t)
+    why = (
+        R.MOVING_WITHOUT_PUSH
+        if m.holding
+        else R.OVERSPEED
+        if over > base or m.episode is None
+        else m.episode
+    )
+    return _limiting(w, m, v, gain, why)
+
+
 # -- the step ---------------------------------------------------------------------------------
 
 STAGES: tuple[Stage, ...] = (
     take_commands,
     read_frames,
+    check_foreign,
     check_staleness,
     check_brake,
+    match_brake,
     choose_route,
     mode_machine,
+    stand_by_pose_unknown,
 )
 """The stages before the guidance (which also needs the meter), in order."""
 
@@ -580,8 +1133,11 @@ def finish(w: Working, inp: TickInput) -> tuple[DaemonState, TickOutput]:
         d.cost,
         d.active,
         events,
+        pose_uncertain=s.pose_uncertain,
+        speed_limiting=d.speed_limiting,
     )
-    return replace(s, mode=d.mode, reason=d.reason), out
+    commanded = ((out.brake_mode, out.K_r, out.K_l), *s.commanded[:1])
+    return replace(s, mode=d.mode, reason=d.reason, commanded=commanded), out
 
 
 def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter) -> tuple[DaemonState, TickOutput]:
@@ -598,4 +1154,5 @@ def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter) -> tuple[Daemon
         w = stage(w, inp, env)
         if w.decision is not None:
             break
+    w = limit_speed(w, inp, env)
     return finish(w, inp)

@@ -1,13 +1,25 @@
 """Output files that are either complete or absent: written to a temporary name beside the
-target and renamed into place (``os.replace``) only when the whole content is there."""
+target and renamed into place (``os.replace``) only when the whole content is there.
+
+:class:`DurableFile` is the daemon's kind: a small file (the pose snapshot) replaced whole
+and fsync'ed every few ticks, from a background thread, whose write errors are logged once
+and never raised; :func:`read_small` reads such a file back, bounded, never blocking.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import stat
 import tempfile
+import threading
 from collections.abc import Callable
 from pathlib import Path
+
+import structlog
+
+log = structlog.get_logger("walkerd")
 
 
 def write_text(path: str | Path, text: str) -> Path:
@@ -29,3 +41,135 @@ def write_with(path: str | Path, writer: Callable[[str], object]) -> Path:
             os.unlink(tmp)
         raise
     return path
+
+
+def replace_durably(path: str | Path, data: bytes, tmp: str | Path) -> None:
+    """Write ``data`` to ``tmp`` (one fixed name: a crash leaves at most that one file
+    behind, rewritten next time), fsync it, rename it over ``path`` and fsync the folder:
+    after a crash at any point, ``path`` holds the old or the new content, whole. Raises
+    OSError (``tmp`` removed)."""
+    path, tmp = Path(path), Path(tmp)
+    flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_CLOEXEC | os.O_NOFOLLOW
+    try:
+        fd = os.open(tmp, flags, 0o600)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view) :]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    dfd = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+    try:
+        os.fsync(dfd)
+    finally:
+        os.close(dfd)
+
+
+def read_small(path: str | Path, max_bytes: int) -> bytes | None:
+    """The content of the regular file ``path`` (never a FIFO or a device: opened without
+    blocking, checked before reading), or ``None`` if there is none. Raises OSError, and
+    ValueError for a file that is not regular or larger than ``max_bytes``."""
+    flags = os.O_RDONLY | os.O_NONBLOCK | os.O_NOFOLLOW | os.O_CLOEXEC
+    try:
+        fd = os.open(path, flags)
+    except FileNotFoundError:
+        return None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError("not a regular file")
+        if st.st_size > max_bytes:
+            raise ValueError(f"larger than {max_bytes} bytes")
+        data = os.read(fd, max_bytes + 1)
+    finally:
+        os.close(fd)
+    if len(data) > max_bytes:
+        raise ValueError(f"larger than {max_bytes} bytes")
+    return data
+
+
+def check_writable_dir(path: str | Path) -> Path:
+    """``path`` if it is a folder this process may create files in; raises OSError."""
+    p = Path(path)
+    if not p.is_dir():
+        raise NotADirectoryError(errno.ENOTDIR, "not a directory", str(p))
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise PermissionError(errno.EACCES, "not writable", str(p))
+    return p
+
+
+class DurableFile:
+    """A small file replaced whole (:func:`replace_durably`) by a background thread, or in
+    the caller's thread (``background=False``: tests, on the simulated clock). ``save``
+    never raises and never blocks on the disk when in the background: a save waiting is
+    replaced by a newer one. The first failure is logged (``event``_failed, once until a
+    save succeeds again, then ``event``_recovered); the daemon never stops for it."""
+
+    def __init__(self, path: str | Path, *, background: bool = False, event: str = "file") -> None:
+        self.path = Path(path)
+        self.tmp = self.path.with_name(f".{self.path.name}.tmp")
+        self.event = event
+        self.failures = 0
+        self.writes = 0
+        self.error: str | None = None
+        self._pending: bytes | None = None
+        self._cv = threading.Condition()
+        self._closed = False
+        self._thread: threading.Thread | None = None
+        if background:
+            self._thread = threading.Thread(target=self._run, name=f"walkerd-{event}", daemon=True)
+            self._thread.start()
+
+    def read(self, max_bytes: int) -> tuple[bytes | None, str | None]:
+        """The file's content (``None``: no file) and why it could not be read (or None)."""
+        try:
+            return read_small(self.path, max_bytes), None
+        except (OSError, ValueError) as exc:
+            return None, str(exc)
+
+    def save(self, data: bytes) -> None:
+        """Replace the file's content with ``data`` (now, or soon in the background)."""
+        if self._thread is None:
+            self._write(data)
+            return
+        with self._cv:
+            self._pending = data
+            self._cv.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while self._pending is None and not self._closed:
+                    self._cv.wait()
+                data, self._pending = self._pending, None
+                if data is None:
+                    return
+            self._write(data)
+
+    def _write(self, data: bytes) -> None:
+        try:
+            replace_durably(self.path, data, self.tmp)
+        except OSError as exc:
+            self.failures += 1
+            if self.error is None:
+                self.error = f"{type(exc).__name__}: {exc}"
+                log.error(f"{self.event}_failed", path=str(self.path), error=self.error)
+            return
+        self.writes += 1
+        if self.error is not None:
+            log.info(f"{self.event}_recovered", path=str(self.path), failures=self.failures)
+            self.error = None
+
+    def close(self, timeout: float = 2.0) -> None:
+        """Write what is waiting, then stop the thread (at most ``timeout`` s)."""
+        with self._cv:
+            self._closed = True
+            self._cv.notify()
+        if self._thread is not None:
+            self._thread.join(timeout)

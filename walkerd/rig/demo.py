@@ -7,7 +7,8 @@ In simulated time (default) the emulator is a hook of the :class:`~walkerd.io.cl
 so the walk runs much faster than real time and the same way every time; with
 ``realtime=True`` the emulator runs in its own thread on the monotonic clock.
 
-The summary has the same keys as ``walker-sim --json`` (:func:`walkerd.sim.simulator.summarize`).
+The summary has the keys of ``walker-sim --json`` (:func:`walkerd.sim.simulator.summarize`),
+and ``faults`` (:func:`fault_summary`: walker-sim has no daemon).
 """
 
 from __future__ import annotations
@@ -150,7 +151,7 @@ def summarize_demo(
     fallback = sum(
         1 for o in outputs if o.t - t0 < t_stop and o.mode not in (Mode.GUIDING, Mode.REACHED)
     )
-    return summarize(
+    summary = summarize(
         trace,
         end,
         reached_at,
@@ -159,4 +160,19 @@ def summarize_demo(
         fallback,
         loop.stats.ticks,
         float(trace["t"][-1]),
+        F_min=loop.cfg.controller.F_min,
     )
+    return {**summary, "faults": fault_summary(outputs, t0)}
+
+
+def fault_summary(outputs: list[TickOutput], t0: float) -> list[dict[str, object]]:
+    """The faults the daemon raised, in order of first occurrence: each reason of
+    :attr:`TickOutput.faults`, its first tick's time (s after ``t0``) and the ticks it was
+    active in (a latched FAULT's quiet ticks carry none)."""
+    first: dict[str, float] = {}  # (in order of insertion: of first occurrence)
+    count: dict[str, int] = {}
+    for o in outputs:
+        for r in dict.fromkeys(o.faults):  # (ranked, as the tick gives them)
+            first.setdefault(r.value, o.t - t0)
+            count[r.value] = count.get(r.value, 0) + 1
+    return [{"reason": r, "first_s": t, "count": count[r]} for r, t in first.items()]

@@ -12,7 +12,12 @@ in this order:
 
 1. *Brake node, receive.* The port is drained; ``BrakeCommand`` frames are classified by a
    :class:`firmware_protocol.Receiver` (node ``BRAKE``), other ids are ignored. A frame is
-   taken at the first tick processed after it was sent. A fresh command is applied:
+   taken at the first tick processed after it was sent. The foreign ``BrakeCommand`` frames of
+   a ``foreign_command`` fault sent in the previous tick come first (the port does not hear
+   its own frames: they are handed to the brake node), and are obeyed as any valid command
+   (the E2E counter is checked across both senders, as a real node's receiver does); each
+   fresh command from the bus is heard by the foreign node
+   (:class:`~walkerd.rig.faults.ForeignSender`). A fresh command is applied:
    ``GUIDE`` and ``DAMP`` the sent ``K_r``, ``K_l``; ``RELEASE`` zero gains; ``HOLD`` the
    holding gain of :func:`hold_gain` on both wheels (the stiffest viscous gain the 1 kHz
    integration resolves; with the torque limit it stands for the DBC's "static holding
@@ -37,7 +42,8 @@ in this order:
    ``force_noise_N`` (one draw per sample, drawn even when a fault withholds the frame),
    clipped to the DBC range with ``saturated`` set at or beyond it, ``valid`` 1.
    ``BrakeStatus``: applied mode, torques (positive opposing forward rolling), fallback.
-   Heartbeats: node id, ``OPERATIONAL``.
+   Heartbeats: node id, ``OPERATIONAL``. Then the foreign node's frames due (a
+   ``foreign_command`` fault), on the same port.
 5. A :meth:`trace` row every 10 ms, then one RK4 step with the gains applied.
 """
 
@@ -53,6 +59,7 @@ import numpy as np
 from firmware_protocol import (
     BrakeFallbackReason,
     BrakeMode,
+    Frame,
     FrameStatus,
     Node,
     NodeState,
@@ -62,7 +69,7 @@ from firmware_protocol import (
 from walkerd.config import WalkerConfig
 from walkerd.control.guidance import goal_reached
 from walkerd.io.bus import Port
-from walkerd.rig.faults import EMULATED_NODES, Transmitter, node_messages
+from walkerd.rig.faults import EMULATED_NODES, ForeignSender, Transmitter, node_messages
 from walkerd.sim.plant import Plant, PlantState
 from walkerd.sim.scenario import Scenario
 from walkerd.sim.simulator import plant_for
@@ -157,6 +164,8 @@ class PlantEmulator:
         self.goal: Pose = (float(gx), float(gy), float(gth))
         self._rng = np.random.default_rng(scenario.sensors.seed)
         self._tx = Transmitter(scenario.faults, scenario.sensors.seed, proto, self.h)
+        self.foreign = ForeignSender(scenario.faults, cfg.brake.torque_max_Nm, proto, self.h)
+        self._loopback: list[tuple[int, bytes]] = []  # the foreign BrakeCommands, to our brake
         self._rx = Receiver(proto, node=Node.BRAKE)
         cmd = proto.message("BrakeCommand")
         self._cmd_id = cmd.frame_id
@@ -257,6 +266,10 @@ class PlantEmulator:
                 self._tx.produce(k, name, self._signals(name, tau))
         for fid, data in self._tx.release(k):
             self.port.send(fid, data)
+        for fid, data in self.foreign.release(k):
+            self.port.send(fid, data)
+            if fid == self._cmd_id:  # the port does not hear itself: our brake node must
+                self._loopback.append((fid, data))
         if k % TRACE_TICKS == 0:
             tr, tl = self._torques()
             self._rows.append(
@@ -279,6 +292,11 @@ class PlantEmulator:
     # -- brake node ----------------------------------------------------------------------
 
     def _receive(self, k: int, t: float) -> None:
+        # The foreign node's BrakeCommands of the last tick first (sent before the others
+        # arrived): the brake node obeys them as it obeys any valid one.
+        looped, self._loopback = self._loopback, []
+        for fid, data in looped:
+            self._command(k, t, fid, data)
         for fr in self.port.drain():
             if (
                 fr.frame_id != self._cmd_id
@@ -287,14 +305,21 @@ class PlantEmulator:
                 or fr.is_remote_frame
             ):
                 continue
-            f = self._rx.decode(fr.frame_id, fr.data, timestamp=t)
+            f = self._command(k, t, fr.frame_id, fr.data)
             if f.fresh:
-                self.commands += 1
-                self._last_cmd_k = k
-                self._cmd_mode = BrakeMode.from_raw(int(f.signals["mode"]))
-                self._cmd = f.signals
-            elif f.status in _INVALID_COMMAND:
-                self._last_bad_k = k
+                self.foreign.heard(k, f.counter)
+
+    def _command(self, k: int, t: float, frame_id: int, data: bytes) -> Frame:
+        """One BrakeCommand frame at the brake node, tick ``k``: a fresh one is applied."""
+        f = self._rx.decode(frame_id, data, timestamp=t)
+        if f.fresh:
+            self.commands += 1
+            self._last_cmd_k = k
+            self._cmd_mode = BrakeMode.from_raw(int(f.signals["mode"]))
+            self._cmd = f.signals
+        elif f.status in _INVALID_COMMAND:
+            self._last_bad_k = k
+        return f
 
     def _brake_law(self, k: int, t: float) -> None:
         if self._last_cmd_k is None or k - self._last_cmd_k > self._timeout_k:

@@ -56,6 +56,37 @@ Kinds and their parameters (a parameter given to a kind that does not use it is 
                     window's first tick): ``UNKNOWN_ID``. ``node`` and ``message`` do not
                     matter. (The virtual bus has no arbitration: a low flood id does not
                     starve the other frames as it would on a real bus.)
+``foreign_command`` A second controller: frames of ``message`` (required: ``BrakeCommand``
+                    or ``NodeCommand``, whose only DBC sender is the PC) from a foreign
+                    node, ``lag_s`` (default 0.005) after each fresh ``BrakeCommand`` heard
+                    on the bus, or at ``rate_hz`` (counted as ``flood``'s), in the window.
+                    ``BrakeCommand``: ``mode`` (RELEASE, GUIDE, DAMP, HOLD; default
+                    RELEASE), ``K_r``, ``K_l`` (default 0), torque limit
+                    ``brake.torque_max_Nm``. ``NodeCommand``: ``command`` (default
+                    CLEAR_FAULTS), ``target_node`` (default PC). E2E-valid, with the foreign
+                    node's own alive counter per message (a BrakeCommand's starts 7 past
+                    the controller's last, so in lock step the brake node takes both
+                    senders' frames, ``SKIPPED``). The emulated brake node obeys a foreign
+                    BrakeCommand as any valid one. ``node`` does not matter.
+``replay``          Right after each frame of an affected message in the window, a byte copy
+                    of the frame of that message sent ``after_s`` (required) earlier (the
+                    last one sent at or before then), on top of the genuine traffic: an old
+                    counter, usually ``SKIPPED`` with many ``lost``, ``OK`` or ``REPEATED``
+                    when ``after_s`` is a whole number of counter cycles away.
+``spoof``           A second sender: right after each frame of ``message`` (required, E2E
+                    protected) in the window, a frame whose alive counter is
+                    ``counter_lead`` (1..14, default 1) steps ahead of it (CRC valid), with
+                    ``signal`` (required) set to ``value``, or with ``offset`` plus
+                    ``offset_per_s`` times the time since the window's start (s) added to
+                    its genuine value (clamped to the DBC range). With a lead of one every
+                    genuine frame arrives ``REPEATED``, after the spoofed frame of its
+                    counter.
+``stuck_wheel``     ``EncoderData``: the ``wheel``'s (required: ``left`` or ``right``) counts
+                    frozen at their value of the window's first frame; the other wheel's
+                    count on. After the window the true counts again (a jump).
+``glitch``          ``EncoderData``: ``counts`` (required) added to the ``wheel``'s counts
+                    (default both) of every frame in the window (wrapped to int24): a window
+                    one period long (``duration_s: 0.01``) glitches one frame.
 ==================  ========================================================================
 
 Per-frame kinds (``drop``, ``repeat_counter``, ``skip_counter``, ``corrupt_crc``,
@@ -93,6 +124,11 @@ FaultKind = Literal[
     "nan",
     "delay",
     "flood",
+    "foreign_command",
+    "replay",
+    "spoof",
+    "stuck_wheel",
+    "glitch",
 ]
 NodeName = Literal["encoder", "force", "brake", "all"]
 
@@ -105,6 +141,9 @@ NODES = tuple(n.lower() for n in EMULATED_NODES)
 """Their names in a scenario's ``faults:`` (:data:`NodeName`)."""
 COUNTER_SIGNAL = "e2e_counter"
 DEFAULT_FLOOD_ID = 0x7FF
+FOREIGN_MESSAGES = ("BrakeCommand", "NodeCommand")
+"""The messages a ``foreign_command`` fault sends (the DBC's only sender of each: the PC)."""
+DEFAULT_FOREIGN_LAG_S = 0.005
 FOREVER_S = 1e5
 
 # Which kind uses which optional parameter (the others must stay unset).
@@ -115,12 +154,27 @@ _PARAMS: dict[str, frozenset[str]] = {
     "duplicate": frozenset({"repeat_counter"}),
     "xor": frozenset({"corrupt_crc"}),
     "dlc": frozenset({"wrong_dlc"}),
-    "signal": frozenset({"out_of_range"}),
+    "signal": frozenset({"out_of_range", "spoof"}),
     "nan_as": frozenset({"nan"}),
     "delay_s": frozenset({"delay"}),
-    "rate_hz": frozenset({"flood"}),
+    "rate_hz": frozenset({"flood", "foreign_command"}),
     "flood_id": frozenset({"flood"}),
+    "mode": frozenset({"foreign_command"}),
+    "K_r": frozenset({"foreign_command"}),
+    "K_l": frozenset({"foreign_command"}),
+    "command": frozenset({"foreign_command"}),
+    "target_node": frozenset({"foreign_command"}),
+    "lag_s": frozenset({"foreign_command"}),
+    "after_s": frozenset({"replay"}),
+    "counter_lead": frozenset({"spoof"}),
+    "offset": frozenset({"spoof"}),
+    "offset_per_s": frozenset({"spoof"}),
+    "value": frozenset({"spoof"}),
+    "wheel": frozenset({"stuck_wheel", "glitch"}),
+    "counts": frozenset({"glitch"}),
 }
+ATTACK_WHEELS = {"right": "counts_r", "left": "counts_l"}
+"""The ``wheel`` of a ``stuck_wheel`` or ``glitch`` fault, and its EncoderData signal."""
 
 
 def node_messages(node: str, proto: Protocol | None = None) -> tuple[str, ...]:
@@ -183,15 +237,40 @@ class FaultSpec:
     nan_as: Literal["pattern", "flag"] | None = None
     delay_s: float | None = bounded(None, 0.0, 60.0, lo_open=True, doc="delay: hold-back, s")
     rate_hz: float | None = bounded(
-        None, 0.0, 20_000.0, lo_open=True, doc="flood: unknown-id frames per second"
+        None, 0.0, 20_000.0, lo_open=True, doc="flood, foreign_command: frames per second"
     )
     flood_id: int | None = bounded(None, 0, 0x7FF, doc="flood: the unknown 11-bit id")
+    mode: str | None = None  # foreign_command BrakeCommand: its mode (default RELEASE)
+    K_r: float | None = bounded(None, 0.0, 10.0, doc="foreign_command: right gain, N m s/rad")
+    K_l: float | None = bounded(None, 0.0, 10.0, doc="foreign_command: left gain, N m s/rad")
+    command: str | None = None  # foreign_command NodeCommand: its command (default CLEAR_FAULTS)
+    target_node: str | None = None  # foreign_command NodeCommand: its target (default PC)
+    lag_s: float | None = bounded(
+        None, 0.0, 1.0, doc="foreign_command: after each heard BrakeCommand, s (default 0.005)"
+    )
+    after_s: float | None = bounded(
+        None, 0.0, 60.0, lo_open=True, doc="replay: age of the frame re-sent, s"
+    )
+    counter_lead: int | None = bounded(
+        None, 1, MAX_COUNTER, doc="spoof: alive-counter steps ahead of the genuine sender"
+    )
+    offset: float | None = bounded(None, -1e7, 1e7, doc="spoof: added to the signal (its unit)")
+    offset_per_s: float | None = bounded(
+        None, -1e7, 1e7, doc="spoof: added per second since the window's start (unit/s)"
+    )
+    value: float | None = bounded(None, -1e7, 1e7, doc="spoof: the signal's value (its unit)")
+    wheel: Literal["left", "right"] | None = None  # stuck_wheel, glitch: the wheel
+    counts: int | None = bounded(
+        None, -(1 << 23), (1 << 23) - 1, doc="glitch: counts added to the wheel's counts"
+    )
 
     def __post_init__(self) -> None:
         for param, kinds in _PARAMS.items():
             if getattr(self, param) is not None and self.kind not in kinds:
                 raise ValueError(f"'{param}' does not apply to a {self.kind} fault")
         proto = load()
+        if self.kind == "foreign_command":
+            return self._check_foreign(proto)
         names = node_messages(self.node, proto)
         if self.message is not None and self.message not in names:
             raise ValueError(
@@ -208,7 +287,8 @@ class FaultSpec:
                     f"flood_id 0x{self.flood_frame_id:03X} is a protocol id "
                     f"({proto.message(self.flood_frame_id).name})"
                 )
-        if self.signal is not None:
+        self._check_attack(proto)
+        if self.signal is not None and self.kind == "out_of_range":
             usable = [
                 m
                 for m in self.messages(proto)
@@ -223,6 +303,62 @@ class FaultSpec:
                     f"signal {self.signal!r} of {', '.join(self.messages(proto))} "
                     "has no raw value outside its range"
                 )
+
+    def _check_foreign(self, proto: Protocol) -> None:
+        """A ``foreign_command``: a PC-only message, the parameters of that message, values
+        its DBC signals can carry."""
+        if self.message not in FOREIGN_MESSAGES or proto.message(self.message).senders != ("PC",):
+            raise ValueError(
+                f"a foreign_command fault needs 'message': one of {', '.join(FOREIGN_MESSAGES)}"
+            )
+        brake = self.message == "BrakeCommand"
+        for param, used in (
+            ("mode", brake),
+            ("K_r", brake),
+            ("K_l", brake),
+            ("command", not brake),
+            ("target_node", not brake),
+        ):
+            if getattr(self, param) is not None and not used:
+                raise ValueError(f"'{param}' does not apply to a foreign {self.message}")
+        if self.lag_s is not None and self.rate_hz is not None:
+            raise ValueError("a foreign_command takes 'lag_s' or 'rate_hz', not both")
+        MessageCodec(proto.message(self.message)).raw(self.foreign_signals(0.0))  # EncodeError
+
+    def foreign_signals(self, torque_limit: float) -> dict[str, Value | str]:
+        """The payload of a ``foreign_command``'s frames (``torque_limit``, N m: a
+        BrakeCommand's)."""
+        if self.message == "BrakeCommand":
+            return {
+                "mode": self.mode or "RELEASE",
+                "K_r": self.K_r or 0.0,
+                "K_l": self.K_l or 0.0,
+                "torque_limit": torque_limit,
+            }
+        return {"command": self.command or "CLEAR_FAULTS", "target_node": self.target_node or "PC"}
+
+    def _check_attack(self, proto: Protocol) -> None:
+        """``replay``, ``spoof``, ``stuck_wheel``, ``glitch``: their required parameters,
+        and messages they can act on (module docstring)."""
+        needs = {"replay": "after_s", "stuck_wheel": "wheel", "glitch": "counts"}
+        if self.kind in needs and getattr(self, needs[self.kind]) is None:
+            raise ValueError(f"a {self.kind} fault needs '{needs[self.kind]}'")
+        if self.kind in ("stuck_wheel", "glitch") and "EncoderData" not in self.messages(proto):
+            raise ValueError(f"a {self.kind} fault acts on EncoderData (node encoder)")
+        if self.kind != "spoof":
+            return
+        if self.message is None or not proto.message(self.message).protected:
+            raise ValueError("a spoof fault needs 'message', an E2E-protected one")
+        msg = proto.message(self.message)
+        sig = next((x for x in msg.payload_signals if x.name == self.signal), None)
+        if sig is None:
+            names = ", ".join(x.name for x in msg.payload_signals)
+            raise ValueError(f"a spoof fault needs 'signal', one of {names}")
+        adds = self.offset is not None or self.offset_per_s is not None
+        if (self.value is None) == (not adds):
+            raise ValueError("a spoof fault takes 'value', or 'offset' and/or 'offset_per_s'")
+        if adds and sig.choices:
+            raise ValueError(f"signal {sig.name!r} is a value table: give 'value'")
 
     @property
     def flood_frame_id(self) -> int:
@@ -246,6 +382,7 @@ class _Active:
     rng: np.random.Generator
     seen: dict[str, int] = field(default_factory=dict)
     flood_sent: int = 0
+    held: int | None = None  # stuck_wheel: the frozen counts
 
     def on(self, k: int) -> bool:
         return self.start_k <= k < self.end_k
@@ -294,6 +431,7 @@ class Transmitter:
         self.produced = dict.fromkeys(names, 0)
         self.dropped = dict.fromkeys(names, 0)
         self.flooded = 0
+        self._history = self._replay_history(faults)
 
     def _active(self, k: int, name: str) -> list[_Active]:
         return [f for f in self._faults if name in f.messages and f.on(k)]
@@ -338,6 +476,7 @@ class Transmitter:
         if not frozen and nan is None:
             self._good[name] = signals
         raw = codec.raw(signals)
+        self._wheels(name, faults, raw)
         if nan is not None:
             self._nan(name, raw, nan)
         for sig in oor:
@@ -358,10 +497,17 @@ class Transmitter:
         data[CRC_BYTE] ^= xor
         if dlc is not None:
             data = data[:dlc] + bytes(max(0, dlc - len(data)))
+        extras = self._extras(k, name, faults, signals, counter, None if drop else bytes(data))
         if drop:
             self.dropped[name] += 1
+        frames = ([] if drop else [bytes(data)] * (2 if duplicate else 1)) + extras
+        self._send(k, name, faults, frames)
+
+    def _send(self, k: int, name: str, faults: list[_Active], frames: list[bytes]) -> None:
+        """Frames of ``name`` produced at tick ``k``: out now, or behind a delay or queue."""
+        if not frames:
             return
-        frames = [bytes(data)] * (2 if duplicate else 1)
+        frame_id = self._codecs[name].definition.frame_id
         delay = max(
             (
                 round(f.spec.delay_s / self.h)
@@ -372,9 +518,85 @@ class Transmitter:
         )
         q = self._queue[name]
         if delay or q:
-            q.extend((k + delay, msg.frame_id, d) for d in frames)
+            q.extend((k + delay, frame_id, d) for d in frames)
         else:
-            self._out.extend((msg.frame_id, d) for d in frames)
+            self._out.extend((frame_id, d) for d in frames)
+
+    def _replay_history(self, faults: Sequence[FaultSpec]) -> dict[str, deque[tuple[int, bytes]]]:
+        """The frames sent of each message a ``replay`` fault acts on, ``(tick, bytes)``, as
+        many as its oldest replay reaches back."""
+        reach: dict[str, int] = {}
+        for f in faults:
+            if f.kind == "replay" and f.after_s is not None:
+                for n in f.messages(self.proto):
+                    period = max(1, round(self.proto.message(n).period_s / self.h))
+                    frames = round(f.after_s / self.h) // period + 2
+                    reach[n] = max(reach.get(n, 0), frames)
+        return {n: deque(maxlen=m) for n, m in reach.items()}
+
+    def _extras(
+        self,
+        k: int,
+        name: str,
+        faults: list[_Active],
+        signals: Mapping[str, Value | str],
+        counter: int,
+        sent: bytes | None,
+    ) -> list[bytes]:
+        """The second senders' frames that follow a genuine one of ``name`` at tick ``k`` (its
+        alive ``counter``; ``sent``: its bytes, None if dropped): ``replay`` copies of older
+        frames, ``spoof`` frames (module docstring). ``sent`` joins the replay history."""
+        out, hist = [], self._history.get(name)
+        for f in faults:
+            s = f.spec
+            if s.kind == "replay" and hist and s.after_s is not None:
+                then = k - round(s.after_s / self.h)
+                old = next((d for kk, d in reversed(hist) if kk <= then), None)
+                if old is not None:
+                    out.append(old)
+            elif s.kind == "spoof":
+                out.append(self._spoof(name, s, signals, counter, (k - f.start_k) * self.h))
+        if hist is not None and sent is not None:
+            hist.append((k, sent))
+        return out
+
+    def _spoof(
+        self,
+        name: str,
+        s: FaultSpec,
+        signals: Mapping[str, Value | str],
+        counter: int,
+        elapsed: float,
+    ) -> bytes:
+        """A ``spoof`` frame: ``signals`` with ``s.signal`` changed, ``counter_lead`` steps
+        ahead of the genuine ``counter``; ``elapsed``: s since the window's start."""
+        codec = self._codecs[name]
+        sig = codec.definition.signal(s.signal)  # type: ignore[arg-type]  # checked: a spoof has one
+        if s.value is not None:
+            x = s.value
+        else:
+            x = float(signals[sig.name]) + (s.offset or 0.0) + (s.offset_per_s or 0.0) * elapsed
+        x = min(max(x, sig.minimum), sig.maximum)
+        vals = {**signals, sig.name: round(x) if sig.is_integer else x}
+        lead = 1 if s.counter_lead is None else s.counter_lead
+        return codec.encode(vals, (counter + lead) % (MAX_COUNTER + 1))
+
+    def _wheels(self, name: str, faults: list[_Active], raw: dict[str, int]) -> None:
+        """``stuck_wheel`` and ``glitch`` on an EncoderData frame's raw counts (in place)."""
+        if name != "EncoderData":
+            return
+        for f in faults:
+            s = f.spec
+            if s.kind == "stuck_wheel" and s.wheel is not None:
+                key = ATTACK_WHEELS[s.wheel]
+                f.held = raw[key] if f.held is None else f.held
+                raw[key] = f.held
+            elif s.kind == "glitch" and s.counts is not None:
+                sig = self._codecs[name].definition.signal("counts_r")
+                mod, half = 1 << sig.length, 1 << (sig.length - 1)
+                keys = ATTACK_WHEELS.values() if s.wheel is None else (ATTACK_WHEELS[s.wheel],)
+                for key in keys:
+                    raw[key] = (raw[key] + s.counts + half) % mod - half
 
     def _nan(self, name: str, raw: dict[str, int], mode: str) -> None:
         """A NaN measurement on the wire (module docstring)."""
@@ -410,3 +632,76 @@ class Transmitter:
                     f.flood_sent += 1
                     self.flooded += 1
         return out
+
+
+FOREIGN_COUNTER_OFFSET = 7
+"""Where a foreign BrakeCommand's counter starts: this many steps past the last counter heard
+from the controller (half the cycle of 15), so that in lock step neither sender's frames look
+REPEATED to the brake node: it takes both (``SKIPPED``)."""
+
+
+class ForeignSender:
+    """A second controller on the bus: the ``foreign_command`` faults (module docstring).
+
+    :meth:`heard` is told of each fresh ``BrakeCommand`` heard on the bus (tick ``k``, its
+    alive counter); :meth:`release` returns the ``(frame_id, data)`` it sends at tick ``k``,
+    E2E-valid with its own alive counter per message."""
+
+    def __init__(
+        self,
+        faults: Sequence[FaultSpec],
+        torque_limit: float,
+        proto: Protocol | None = None,
+        h: float = 1e-3,
+    ) -> None:
+        proto = proto or load()
+        self.h, self.torque_limit = h, torque_limit
+        self._faults = [
+            (f, round(f.start_s / h), round(f.start_s / h) + round(f.duration_s / h))
+            for f in faults
+            if f.kind == "foreign_command"
+        ]
+        self._codecs = {n: MessageCodec(proto.message(n)) for n in FOREIGN_MESSAGES}
+        self._counter: dict[str, int | None] = dict.fromkeys(FOREIGN_MESSAGES, None)
+        self._heard: int | None = None
+        self._due: list[tuple[int, int]] = []  # (tick, fault index), in order
+        self._rate_sent = [0] * len(self._faults)
+        self.sent = dict.fromkeys(FOREIGN_MESSAGES, 0)
+
+    def heard(self, k: int, counter: int | None) -> None:
+        """A fresh ``BrakeCommand`` of the controller heard at tick ``k``: the lag-driven
+        faults answer it ``lag_s`` later (within their window)."""
+        self._heard = counter
+        for i, (f, start, end) in enumerate(self._faults):
+            if f.rate_hz is None:
+                lag = DEFAULT_FOREIGN_LAG_S if f.lag_s is None else f.lag_s
+                due = k + round(lag / self.h)
+                if start <= due < end:
+                    self._due.append((due, i))
+
+    def release(self, k: int) -> list[tuple[int, bytes]]:
+        """The frames to send at tick ``k``: lag-driven ones due, then rate-driven ones (by
+        the end of tick ``k``, ``ceil(ticks * h * rate_hz)`` from the window's first tick)."""
+        out = []
+        while self._due and self._due[0][0] <= k:
+            out.append(self._frame(self._faults[self._due.pop(0)[1]][0]))
+        for i, (f, start, end) in enumerate(self._faults):
+            if f.rate_hz is not None and start <= k < end:
+                due = math.ceil((k - start + 1) * self.h * f.rate_hz - 1e-9)
+                while self._rate_sent[i] < due:
+                    out.append(self._frame(f))
+                    self._rate_sent[i] += 1
+        return out
+
+    def _frame(self, f: FaultSpec) -> tuple[int, bytes]:
+        name = f.message
+        assert name is not None  # a foreign_command has one (FaultSpec)
+        counter = self._counter[name]
+        if counter is None:
+            heard = self._heard if name == "BrakeCommand" else None
+            counter = 0 if heard is None else (heard + FOREIGN_COUNTER_OFFSET) % (MAX_COUNTER + 1)
+        codec = self._codecs[name]
+        data = codec.encode(f.foreign_signals(self.torque_limit), counter)
+        self._counter[name] = next_counter(counter)
+        self.sent[name] += 1
+        return codec.definition.frame_id, data

@@ -6,11 +6,15 @@ emulator wrap it so that the user stops pushing once the goal is reached.
 
 from __future__ import annotations
 
+import io
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from walkerd.io.files import MAX_CSV_BYTES, read_bounded
 
 
 @dataclass(frozen=True)
@@ -67,8 +71,16 @@ class TableForce:
 
     @classmethod
     def from_csv(cls, path: str | Path) -> TableForce:
-        """Read columns ``t`` and ``F`` (a header line naming them) from ``path``."""
-        data = np.genfromtxt(path, delimiter=",", names=True)
+        """Read columns ``t`` (s) and ``F`` (N) (a header line naming them) from ``path``: a
+        regular UTF-8 file of at most :data:`~walkerd.io.files.MAX_CSV_BYTES` (else
+        :class:`~walkerd.io.files.FileError`); a bad table is a one-line ``ValueError``."""
+        text = read_bounded(path, MAX_CSV_BYTES, "force table (CSV)")
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # an empty table warns before it is refused
+                data = np.genfromtxt(io.StringIO(text), delimiter=",", names=True)
+        except (ValueError, TypeError, IndexError) as exc:
+            raise ValueError("unreadable CSV: " + " ".join(str(exc).split())[:200]) from exc
         if data.dtype.names is None or not {"t", "F"} <= set(data.dtype.names):
             raise ValueError("CSV needs a header with columns t and F")
         t, F = np.atleast_1d(data["t"]), np.atleast_1d(data["F"])

@@ -7,6 +7,7 @@ import csv
 import json
 from pathlib import Path
 
+from walkerd.io.files import null_nonfinite
 from walkerd.sim.simulator import TRACE_COLUMNS, SimResult
 
 SUMMARY_HELP = """summary keys (printed, and with --json one JSON object on stdout):
@@ -27,6 +28,12 @@ SUMMARY_HELP = """summary keys (printed, and with --json one JSON object on stdo
   replans                plans made
   controller_ticks       controller samples
   fallback_ticks         controller samples on Kc (damping) before the goal
+  faults                 demo only: [{reason, first_s, count}], in order of first occurrence:
+                         each fault reason the daemon raised, its first tick (s after the
+                         start) and the ticks it was active in (ControllerStatus reasons)
+  max_speed_after_release_mps  largest true |v| after the user's push ended for good (after
+                         the last time |F| >= controller.F_min: the stop criterion, or
+                         letting go; all of the run if never pushed), m/s
 """
 
 
@@ -50,7 +57,9 @@ def write_outputs(res: SimResult, out: Path, title: str, plots: bool) -> None:
     ``OSError``."""
     out.mkdir(parents=True, exist_ok=True)
     write_trace(res, out / "trace.csv")
-    (out / "summary.json").write_text(json.dumps(res.summary, indent=2) + "\n")
+    (out / "summary.json").write_text(
+        json.dumps(null_nonfinite(res.summary), indent=2, allow_nan=False) + "\n"
+    )
     if plots:
         from walkerd.sim.plots import write_plots
 
@@ -62,7 +71,7 @@ def report(
 ) -> None:
     """Print the summary: one JSON object, or aligned lines and the files written."""
     if as_json:
-        print(json.dumps(summary))
+        print(json.dumps(null_nonfinite(summary), allow_nan=False))
         return
     print(heading)
     print(format_summary(summary))
@@ -80,7 +89,10 @@ def format_summary(summary: dict[str, object]) -> str:
         if isinstance(v, float):
             return f"{v:.4g}"
         if isinstance(v, list):
-            return "[" + ", ".join(f"{x:.4f}" for x in v) + "]"
+            items = (f"{x:.4f}" if isinstance(x, int | float) else fmt(x) for x in v)
+            return "[" + ", ".join(items) + "]"
+        if isinstance(v, dict):  # (an entry of the demo's faults)
+            return "{" + ", ".join(f"{k}: {fmt(x)}" for k, x in v.items()) + "}"
         return str(v)
 
     width = max(map(len, summary))

@@ -22,6 +22,11 @@ Schema (every key optional unless said; units SI, angles in radians)::
       I: 11.56                          # kg m^2
       slip_r: 0.0                       # wheel slip ratio seen by the right encoder
       slip_l: 0.0
+      slope_rad: 0.0                    # ground slope, rad (negative: descends towards the
+                                        # heading below); 0.0873 is 5 degrees
+      slope_heading_rad: 0.0            # world direction of steepest ascent, rad (0: uphill
+                                        # towards +x); gravity's pull along the walker's
+                                        # heading theta is -m g sin(slope) cos(theta - this)
     sensors:
       encoder_cpr: 0                    # counts per wheel turn; 0: the controller sees the
                                         # true state, else odometry from quantised counts
@@ -47,7 +52,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from walkerd.config import ConfigError, bounded, build, read_yaml
+from walkerd.config import ConfigError, WalkerConfig, bounded, build, read_yaml
+from walkerd.control import dubins
+from walkerd.io.files import FileError
 from walkerd.rig.faults import FaultSpec
 from walkerd.sim.force import PaperForce, PushPullPush, StepForce, TableForce
 
@@ -81,12 +88,19 @@ class ForceSpec:
 
 @dataclass(frozen=True)
 class PlantSpec:
-    """Plant overrides: the simulated walker's ``m`` (kg), ``I`` (kg m^2) and wheel slip."""
+    """Plant overrides: the simulated walker's ``m`` (kg), ``I`` (kg m^2), wheel slip, and the
+    ground's slope (rad) and direction of steepest ascent (rad; :mod:`walkerd.sim.plant`)."""
 
     m: float | None = bounded(None, 0.0, 1000.0, lo_open=True)
     I: float | None = bounded(None, 0.0, 1000.0, lo_open=True)
     slip_r: float = bounded(0.0, -0.5, 0.5)
     slip_l: float = bounded(0.0, -0.5, 0.5)
+    slope_rad: float = bounded(
+        0.0, -0.35, 0.35, doc="ground slope, rad (20 degrees at most; negative: downhill)"
+    )
+    slope_heading_rad: float = bounded(
+        0.0, -math.tau, math.tau, doc="world direction of steepest ascent, rad (0: +x)"
+    )
 
 
 @dataclass(frozen=True)
@@ -148,23 +162,62 @@ class Scenario:
         path = Path(self.base_dir) / str(f.file)
         try:
             return TableForce.from_csv(path)
+        except FileError as exc:
+            raise ConfigError(str(path), "force.file", exc.problem) from exc
         except (OSError, ValueError) as exc:
             raise ConfigError(str(path), "force.file", str(exc)) from exc
 
 
-_POSE_KEYS = ("start", "goal")
+MAX_POSE_M = 1e5
+"""Scenario coordinates are within this, m (a config's ``path.workspace_m`` may bound them
+further: :func:`load_scenario` with a config)."""
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Load and validate a scenario file; raise :class:`~walkerd.config.ConfigError`."""
+def _poses(sc: Scenario) -> list[tuple[str, Pose]]:
+    """Every pose of ``sc`` with its key."""
+    named = [("start", sc.start)]
+    if sc.goal is not None:
+        named.append(("goal", sc.goal))
+    named += [(f"waypoints[{i}]", w) for i, w in enumerate(sc.waypoints or ())]
+    return named
+
+
+def check_scenario(sc: Scenario, cfg: WalkerConfig, source: str) -> None:
+    """What a run of ``sc`` with ``cfg`` needs, checked before it starts: every pose within
+    ``path.workspace_m`` (the daemon rejects a goal beyond it), the route from ``start`` to
+    ``goal`` planned (a :class:`~walkerd.control.dubins.DubinsError` names the key), the
+    force table read. Raise :class:`~walkerd.config.ConfigError`."""
+    ws = cfg.path.workspace_m
+    for key, pose in _poses(sc):
+        if max(abs(pose[0]), abs(pose[1])) > ws:
+            raise ConfigError(
+                source,
+                key,
+                f"{list(pose)} is outside the workspace: |x| and |y| must be at most "
+                f"path.workspace_m ({ws} m) of the config",
+            )
+    if sc.goal is not None:
+        try:
+            dubins.waypoints(sc.start, sc.goal, cfg.path.turning_radius, cfg.path.max_leg_m)
+        except dubins.DubinsError as exc:
+            raise ConfigError(source, "goal", f"no route from start: {exc}") from exc
+
+
+def load_scenario(path: str | Path, cfg: WalkerConfig | None = None) -> Scenario:
+    """Load and validate a scenario file; raise :class:`~walkerd.config.ConfigError`.
+
+    Every pose is finite and within :data:`MAX_POSE_M`; a force table is read now, so a bad
+    one is refused before a run starts. With ``cfg``, also :func:`check_scenario`."""
     source = str(path)
     data = dict(read_yaml(path))
     if "base_dir" in data:
         raise ConfigError(source, "base_dir", "unknown key (set by the loader)")
     data["base_dir"] = str(Path(path).resolve().parent)
     sc = build(Scenario, data, source)
-    poses = [sc.start, *([sc.goal] if sc.goal else []), *(sc.waypoints or ())]
-    for pose in poses:
-        if not all(math.isfinite(c) and abs(c) < 1e5 for c in pose):
-            raise ConfigError(source, "start/goal/waypoints", f"pose {list(pose)} out of range")
+    for key, pose in _poses(sc):
+        if not all(math.isfinite(c) and abs(c) < MAX_POSE_M for c in pose):
+            raise ConfigError(source, key, f"pose {list(pose)} out of range (|c| < {MAX_POSE_M:g})")
+    sc.force_profile()
+    if cfg is not None:
+        check_scenario(sc, cfg, source)
     return sc

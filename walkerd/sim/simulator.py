@@ -68,10 +68,18 @@ def make_route(
 
 
 def plant_for(sc: Scenario, cfg: WalkerConfig) -> Plant:
-    """The simulated walker: the model's parameters with the scenario's overrides."""
-    rb = cfg.robot
-    params = WalkerParams(m=sc.plant.m or rb.m, I=sc.plant.I or rb.I, r=rb.r, b=rb.b)
-    return Plant(params, cfg.brake.torque_max_Nm, slip_r=sc.plant.slip_r, slip_l=sc.plant.slip_l)
+    """The simulated walker: the model's parameters with the scenario's overrides (mass,
+    inertia, wheel slip, the ground's slope)."""
+    rb, sp = cfg.robot, sc.plant
+    params = WalkerParams(m=sp.m or rb.m, I=sp.I or rb.I, r=rb.r, b=rb.b)
+    return Plant(
+        params,
+        cfg.brake.torque_max_Nm,
+        slip_r=sp.slip_r,
+        slip_l=sp.slip_l,
+        slope_rad=sp.slope_rad,
+        slope_heading_rad=sp.slope_heading_rad,
+    )
 
 
 class _User:
@@ -145,7 +153,9 @@ def simulate(sc: Scenario, cfg: WalkerConfig) -> SimResult:
     if cmd is not None:
         rows.append(_row(t, ps, user(t), cmd, plant))
     trace = {c: np.array([r[i] for r in rows]) for i, c in enumerate(TRACE_COLUMNS)}
-    summary = summarize(trace, ps, reached_at, route, gs.replans, fallback, ticks, t)
+    summary = summarize(
+        trace, ps, reached_at, route, gs.replans, fallback, ticks, t, F_min=cfg.controller.F_min
+    )
     return SimResult(trace, summary, route, dpath)
 
 
@@ -183,8 +193,11 @@ def summarize(
     fallback: int,
     ticks: int,
     t_end: float,
+    *,
+    F_min: float,
 ) -> dict[str, object]:
-    """The run's summary (see ``walker-sim --help`` for every key)."""
+    """The run's summary (see ``walker-sim --help`` for every key); ``F_min`` (N) is the
+    smallest force that is a push (``max_speed_after_release_mps``)."""
     goal = route[-1]
     t_stop, at = reached_at if reached_at else (t_end, end)
     upto = trace["t"] <= t_stop + 1e-9
@@ -210,4 +223,14 @@ def summarize(
         "replans": replans,
         "controller_ticks": ticks,
         "fallback_ticks": fallback,
+        "max_speed_after_release_mps": max_speed_after_release(trace, F_min),
     }
+
+
+def max_speed_after_release(trace: dict[str, np.ndarray], F_min: float) -> float:
+    """The largest true ``|v|`` (m/s) after the user's push ended for good: after the last
+    trace row with ``|F| >= F_min`` (the stop criterion, or letting go); over the whole run
+    if it never pushed, 0 if it pushed to the end."""
+    pushed = np.flatnonzero(np.abs(trace["F"]) >= F_min)
+    after = np.abs(trace["v"][pushed[-1] + 1 :] if pushed.size else trace["v"])
+    return float(after.max()) if after.size else 0.0

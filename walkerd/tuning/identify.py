@@ -57,6 +57,7 @@ from firmware_protocol import MessageDef, Protocol, Receiver
 from walkerd.config import WalkerConfig
 from walkerd.errors import WalkerdError
 from walkerd.io.atomic import write_text
+from walkerd.io.files import null_nonfinite
 from walkerd.tuning.logs import BusLog, find_gaps, read_log
 
 MIN_SPANS = 30
@@ -454,7 +455,10 @@ def write_outputs(
     fragment to ``fragment_path`` (each if not None). Raises ``OSError``."""
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        write_text(out / "identify.json", json.dumps(result, indent=2) + "\n")
+        write_text(
+            out / "identify.json",
+            json.dumps(null_nonfinite(result), indent=2, allow_nan=False) + "\n",
+        )
         if plots:
             from walkerd.tuning.plots import identify_plot
 

@@ -52,6 +52,7 @@ from walkerd.daemon.replay import replay as replay_recording
 from walkerd.daemon.tick import DaemonState, TickInput, TickOutput, step
 from walkerd.io.atomic import write_text
 from walkerd.io.bus import RxFrame
+from walkerd.io.files import null_nonfinite
 from walkerd.io.frames import decode_raw
 from walkerd.sim.scenario import load_scenario
 from walkerd.sim.simulator import make_route
@@ -296,7 +297,7 @@ def prepare(
     if scenario:
         if goal or start:
             raise ConfigError(str(scenario), "", "give --scenario or --start/--goal")
-        sc = load_scenario(scenario)
+        sc = load_scenario(scenario, cfg)
         start_pose, (route, _) = sc.start, make_route(sc, cfg)
     cfg = dataclasses.replace(cfg, daemon=dataclasses.replace(cfg.daemon, start_pose=start_pose))
     ticks = reconstruct_ticks(log, proto)
@@ -371,7 +372,9 @@ def write_outputs(
         from walkerd.tuning.plots import replay_plots
 
         replay_plots(rows, xy, route, torques, out, Path(log.path).name)
-    write_text(out / "summary.json", json.dumps(res, indent=2) + "\n")
+    write_text(
+        out / "summary.json", json.dumps(null_nonfinite(res), indent=2, allow_nan=False) + "\n"
+    )
 
 
 def path_and_torques(

@@ -13,7 +13,6 @@ Only this module and :mod:`.capture` touch python-can's message type.
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from dataclasses import dataclass, field
 from itertools import pairwise
@@ -24,6 +23,7 @@ import can
 
 from firmware_protocol import Protocol, load
 from walkerd.errors import WalkerdError
+from walkerd.io.files import MAX_CAN_LOG_BYTES, FileError, bounded_lines, loads_json, open_regular
 from walkerd.io.recorder import RecordedTick, RecordingError
 from walkerd.io.recorder import read as read_recording
 
@@ -95,11 +95,12 @@ class BusLog:
 
 
 def is_recording(path: str | Path) -> bool:
-    """The file starts with a walkerd tick recording header."""
+    """The file is a regular file that starts with a walkerd tick recording header."""
     try:
-        with Path(path).open("rb") as fh:
-            head = json.loads(fh.readline(1 << 20).decode("utf-8"))
-    except (OSError, ValueError):
+        with open_regular(path, "log") as fh:
+            _, line = next(bounded_lines(fh, path, "log"), (1, ""))
+        head = loads_json(line, path, 1)
+    except FileError:
         return False
     return isinstance(head, dict) and "walkerd_recording" in head
 
@@ -108,8 +109,10 @@ def read_log(path: str | Path, proto: Protocol | None = None) -> BusLog:
     """Read a CAN log or a tick recording (by content, then suffix); raise :class:`LogError`."""
     proto = proto or load()
     p = Path(path)
-    if not p.is_file():
-        raise LogError(f"{path}: no such file")
+    try:  # a regular file of a bounded size (python-can's readers open it again by name)
+        open_regular(p, "log", MAX_CAN_LOG_BYTES).close()
+    except FileError as exc:
+        raise LogError(str(exc)) from exc
     known = {m.frame_id for m in proto.messages}
     if is_recording(p):
         return _read_recording(p, known)
