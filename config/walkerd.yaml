@@ -139,7 +139,8 @@ monitor:               # physical safety monitors (ISO 13482 speed control): the
   release_rise_mps: 0.02    # no push (|F| < F_min) and the speed has risen this much above its
                             # lowest since the push ended: a runaway (rolling downhill), m/s
   release_speed_mps: 0.05   # no push and faster than this, m/s ...
-  release_time_s: 3.0       # ... for longer than this: a runaway too, s (must exceed the Kc
-                            # coast-down from the limit on level ground, 2.6 s: checked on load)
+  release_time_s: 5.0       # ... for longer than this: a runaway too, s (must exceed the Kc
+                            # coast-down from the limit on level ground, 2.6 s at 50 kg, 3.1 s
+                            # at 60 kg: checked on load; 5 s leaves room for heavier walkers)
   ramp_s: 0.5               # the monitor's gain moves by at most K_max in this time, s
   quiet_s: 1.0              # an episode (one warning event) ends after this long without acting, s

@@ -470,7 +470,7 @@ class MonitorConfig:
     release_speed_mps: float = bounded(
         0.05, 0.001, 1.0, doc="moving without push: above this speed, m/s ..."
     )
-    release_time_s: float = bounded(3.0, 0.1, 60.0, doc="... for longer than this is a runaway, s")
+    release_time_s: float = bounded(5.0, 0.1, 60.0, doc="... for longer than this is a runaway, s")
     ramp_s: float = bounded(
         0.5, 0.0, 10.0, doc="the monitor's gain moves by at most K_max in this time, s"
     )
