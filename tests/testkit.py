@@ -156,10 +156,15 @@ def assert_safe_gains(
 
 
 def assert_safe_tick(out: TickOutput, cfg: WalkerConfig) -> None:
-    """One tick of the daemon: safe gains, ``Kc`` and brake mode DAMP outside GUIDING,
-    brake mode GUIDE while guiding."""
+    """One tick of the daemon: safe gains, ``Kc`` and brake mode DAMP outside GUIDING (or,
+    while a speed monitor acts, equal gains from ``Kc`` up to ``K_max``), brake mode GUIDE
+    while guiding."""
     guiding = out.mode is Mode.GUIDING
-    assert_safe_gains(out.K_r, out.K_l, cfg.brake.K_max, cfg.controller.Kc, kc=not guiding)
+    if out.speed_limiting:
+        assert_safe_gains(out.K_r, out.K_l, cfg.brake.K_max, cfg.controller.Kc, kc=False)
+        assert out.K_r == out.K_l and out.K_r >= min(cfg.controller.Kc), (out.t, out.K_r, out.K_l)
+    else:
+        assert_safe_gains(out.K_r, out.K_l, cfg.brake.K_max, cfg.controller.Kc, kc=not guiding)
     assert out.brake_mode == ("GUIDE" if guiding else "DAMP"), (out.t, out.mode, out.brake_mode)
 
 

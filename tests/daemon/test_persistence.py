@@ -375,6 +375,7 @@ def good_record() -> dict:
         {"route": []},
         {"pose_uncertain": 1},
         {"wall_s": 1e400},
+        {"wall_s": 10**400},  # an int no float holds: OverflowError, not a crash
     ],
 )
 def test_a_bad_snapshot_is_refused(change: dict) -> None:

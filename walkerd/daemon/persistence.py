@@ -181,9 +181,15 @@ def encode(snap: Snapshot) -> bytes:
 
 def _number(d: Mapping[str, Any], key: str) -> float:
     v = d.get(key)
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+    if isinstance(v, bool) or not isinstance(v, int | float):
         raise SnapshotError(f"{key}: not a finite number")
-    return float(v)
+    try:
+        x = float(v)  # an int too large for a float (10**400) overflows here
+    except OverflowError:
+        raise SnapshotError(f"{key}: not a finite number") from None
+    if not math.isfinite(x):
+        raise SnapshotError(f"{key}: not a finite number")
+    return x
 
 
 def _flag(d: Mapping[str, Any], key: str) -> bool:

@@ -3,7 +3,8 @@ target and renamed into place (``os.replace``) only when the whole content is th
 
 :class:`DurableFile` is the daemon's kind: a small file (the pose snapshot) replaced whole
 and fsync'ed every few ticks, from a background thread, whose write errors are logged once
-and never raised; :func:`read_small` reads such a file back, bounded, never blocking.
+and never raised; :meth:`DurableFile.read` reads such a file back with
+:func:`walkerd.io.files.read_bounded_bytes` (bounded, never blocking).
 """
 
 from __future__ import annotations
@@ -11,13 +12,14 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
-import stat
 import tempfile
 import threading
 from collections.abc import Callable
 from pathlib import Path
 
 import structlog
+
+from walkerd.io.files import FileError, read_bounded_bytes
 
 log = structlog.get_logger("walkerd")
 
@@ -71,29 +73,6 @@ def replace_durably(path: str | Path, data: bytes, tmp: str | Path) -> None:
         os.close(dfd)
 
 
-def read_small(path: str | Path, max_bytes: int) -> bytes | None:
-    """The content of the regular file ``path`` (never a FIFO or a device: opened without
-    blocking, checked before reading), or ``None`` if there is none. Raises OSError, and
-    ValueError for a file that is not regular or larger than ``max_bytes``."""
-    flags = os.O_RDONLY | os.O_NONBLOCK | os.O_NOFOLLOW | os.O_CLOEXEC
-    try:
-        fd = os.open(path, flags)
-    except FileNotFoundError:
-        return None
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise ValueError("not a regular file")
-        if st.st_size > max_bytes:
-            raise ValueError(f"larger than {max_bytes} bytes")
-        data = os.read(fd, max_bytes + 1)
-    finally:
-        os.close(fd)
-    if len(data) > max_bytes:
-        raise ValueError(f"larger than {max_bytes} bytes")
-    return data
-
-
 def check_writable_dir(path: str | Path) -> Path:
     """``path`` if it is a folder this process may create files in; raises OSError."""
     p = Path(path)
@@ -128,10 +107,12 @@ class DurableFile:
 
     def read(self, max_bytes: int) -> tuple[bytes | None, str | None]:
         """The file's content (``None``: no file) and why it could not be read (or None)."""
+        if not os.path.lexists(self.path):
+            return None, None
         try:
-            return read_small(self.path, max_bytes), None
-        except (OSError, ValueError) as exc:
-            return None, str(exc)
+            return read_bounded_bytes(self.path, max_bytes, "state file"), None
+        except FileError as exc:
+            return None, exc.problem
 
     def save(self, data: bytes) -> None:
         """Replace the file's content with ``data`` (now, or soon in the background)."""
