@@ -56,11 +56,12 @@ def build_pair(
     scenario's start); ``guide`` replaces the guidance step (fault injection)."""
     channel = channel or f"walkerd-demo-{next(_channels)}"
     ids = [m.frame_id for m in proto.messages]
-    dport = open_port("virtual", channel, receive_ids=ids)
-    pport = CanPort(open_bus("virtual", channel))
     dcfg = daemon_config(sc, cfg)
     route, _ = make_route(sc, cfg)
     env = Env.build(dcfg, proto, guide) if guide is not None else None
+    recorder = Recorder(record) if record else None  # a bad path fails before a bus is open
+    dport = open_port("virtual", channel, receive_ids=ids)
+    pport = CanPort(open_bus("virtual", channel))
     loop = Loop(
         dcfg,
         dport,
@@ -68,7 +69,7 @@ def build_pair(
         proto,
         env=env,
         on_tick=on_tick,
-        recorder=Recorder(record) if record else None,
+        recorder=recorder,
     )
     loop.state = dataclasses.replace(
         loop.state, guidance=GuidanceState.with_route(route), goal=route[-1], route_pending=False
