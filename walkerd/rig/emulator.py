@@ -72,26 +72,13 @@ from walkerd.io.bus import Port
 from walkerd.rig.faults import EMULATED_NODES, ForeignSender, Transmitter, node_messages
 from walkerd.sim.plant import Plant, PlantState
 from walkerd.sim.scenario import Scenario
-from walkerd.sim.simulator import plant_for
+from walkerd.sim.simulator import PLANT_COLUMNS, plant_for
 
 Pose = tuple[float, float, float]
 GainChange = tuple[float, float, float, str]
 """A change of the applied gains: time (s), K_r, K_l (N m s/rad), and its source."""
 
-TRACE_COLUMNS = (
-    "t",
-    "x",
-    "y",
-    "theta",
-    "v",
-    "w",
-    "F",
-    "K_r",
-    "K_l",
-    "tau_r",
-    "tau_l",
-    "brake_fallback",
-)
+TRACE_COLUMNS = (*PLANT_COLUMNS, "brake_fallback")
 TRACE_TICKS = 10  # a trace row every 10 ms
 
 PHASE_MS = {

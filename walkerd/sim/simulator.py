@@ -24,23 +24,10 @@ from walkerd.daemon.env import planner_for
 from walkerd.sim.plant import Plant, PlantState
 from walkerd.sim.scenario import Scenario
 
-TRACE_COLUMNS = (
-    "t",
-    "x",
-    "y",
-    "theta",
-    "v",
-    "w",
-    "F",
-    "K_r",
-    "K_l",
-    "tau_r",
-    "tau_l",
-    "p",
-    "mode",
-    "reason",
-    "waypoint",
-)
+PLANT_COLUMNS = ("t", "x", "y", "theta", "v", "w", "F", "K_r", "K_l", "tau_r", "tau_l")
+"""The physical trace columns: time (s), pose (m, rad), speeds (m/s, rad/s), push (N), applied
+gains (N m s/rad) and brake torques (N m); walker-sim's and the emulator's traces start so."""
+TRACE_COLUMNS = (*PLANT_COLUMNS, "p", "mode", "reason", "waypoint")
 TRACE_PERIOD_S = 0.01
 REST_SPEED = 0.005  # m/s: the walker is at rest
 
