@@ -15,6 +15,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import structlog
 from hypothesis import HealthCheck, settings
 
 HERE = Path(__file__).resolve().parent
@@ -64,3 +65,19 @@ def ports() -> Iterator[tuple[CanPort, CanPort]]:
     """Two ports on a fresh virtual channel: e.g. the emulator's and the test's (the 'PC')."""
     with testkit.port_pair("ports") as pair:
         yield pair
+
+
+@pytest.fixture
+def restore_structlog() -> Iterator[None]:
+    """A test that configures structlog (``walkerd run`` and ``walkerd demo`` point it at the
+    test's own stream, closed once the test ends) leaves back what was there before."""
+    saved = structlog.get_config()
+    yield
+    structlog.configure(**saved)
+
+
+@pytest.fixture
+def default_structlog(restore_structlog: None) -> None:
+    """structlog as by default (every level: another test may have silenced it below errors,
+    and ``capture_logs`` keeps the filter), and afterwards what was there before."""
+    structlog.reset_defaults()

@@ -11,7 +11,6 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -26,12 +25,8 @@ from walkerd.rig.faults import FaultSpec
 
 
 @pytest.fixture(autouse=True)
-def _restore_structlog() -> Iterator[None]:
-    """Each test configures structlog onto its own stream; the next test gets back what was
-    there before (not a stream of this test's, closed once it ends)."""
-    saved = structlog.get_config()
-    yield
-    structlog.configure(**saved)
+def _structlog(restore_structlog: None) -> None:
+    """Every test here leaves structlog as it found it (tests/conftest.py)."""
 
 
 def lines_of(fn, prefix: bool = True, fmt: str = "json") -> list[str]:

@@ -11,13 +11,12 @@ import json
 import math
 import os
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import pytest
-import structlog
 from structlog.testing import capture_logs
 from testkit import CFG, PROTO, assert_safe_tick, scenario
 
@@ -49,14 +48,8 @@ def wall_of(clock: SimClock, offset: float = 0.0) -> Callable[[], float]:
 
 
 @pytest.fixture(autouse=True)
-def _restore_structlog() -> Iterator[None]:
-    """structlog as by default (every level: another test may have silenced it below
-    errors, and ``capture_logs`` keeps the filter), and afterwards what was there before
-    (``walkerd run`` configures it onto this test's own stdout, closed once it ends)."""
-    saved = structlog.get_config()
-    structlog.reset_defaults()
-    yield
-    structlog.configure(**saved)
+def _structlog(default_structlog: None) -> None:
+    """Every test here leaves structlog as it found it (tests/conftest.py)."""
 
 
 # -- the rig: a daemon that stops mid-walk and a new one against the same emulator -----------

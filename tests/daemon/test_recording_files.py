@@ -12,11 +12,9 @@ import itertools
 import json
 import signal
 import uuid
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-import structlog
 from structlog.testing import capture_logs
 from testkit import CFG, PROTO, scenario, walk
 
@@ -46,14 +44,8 @@ def replayed(path: Path) -> tuple[int, bool]:
 
 
 @pytest.fixture(autouse=True)
-def _restore_structlog() -> Iterator[None]:
-    """structlog as by default (every level: another test may have silenced it below
-    errors, and ``capture_logs`` keeps the filter), and afterwards what was there before
-    (``walkerd run`` configures it onto this test's own stdout, closed once it ends)."""
-    saved = structlog.get_config()
-    structlog.reset_defaults()
-    yield
-    structlog.configure(**saved)
+def _structlog(default_structlog: None) -> None:
+    """Every test here leaves structlog as it found it (tests/conftest.py)."""
 
 
 # -- write errors -----------------------------------------------------------------------------

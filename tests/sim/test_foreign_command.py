@@ -8,12 +8,10 @@ from __future__ import annotations
 import json
 import math
 import threading
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-import structlog
 from testkit import CFG, PROTO, Run, assert_always_safe, call_json, scenario, walk
 
 from firmware_protocol import BrakeMode, FallbackReason, FrameStatus, Receiver
@@ -308,15 +306,6 @@ def expected_faults(outs: list[TickOutput]) -> list[dict]:
             row = rows.setdefault(str(r), {"reason": str(r), "first_s": o.t - t0, "count": 0})
             row["count"] += 1
     return sorted(rows.values(), key=lambda row: row["first_s"])
-
-
-@pytest.fixture
-def restore_structlog() -> Iterator[None]:
-    """``walkerd demo`` points structlog at this test's captured stderr (closed once the test
-    ends): the next test gets back what was there before."""
-    saved = structlog.get_config()
-    yield
-    structlog.configure(**saved)
 
 
 @pytest.mark.slow  # the S-shape to its goal through walkerd demo
