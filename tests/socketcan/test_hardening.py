@@ -76,6 +76,12 @@ pytestmark = [
         bool(missing_tools()) or shutil.which("unshare") is None,
         reason=f"needs util-linux's prlimit, chrt, setpriv, unshare: {missing_tools()}",
     ),
+    # The sandbox mounts a private /tmp and /var/tmp (the unit's PrivateTmp=), which would
+    # hide a checkout that lives there (a CI clone may): its venv and sources with it.
+    pytest.mark.skipif(
+        any(REPO.is_relative_to(d) for d in ("/tmp", "/var/tmp")),
+        reason=f"the sandbox's private /tmp would hide the checkout at {REPO}",
+    ),
 ]
 
 

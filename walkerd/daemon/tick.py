@@ -65,10 +65,10 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from functools import partial
 from types import MappingProxyType
-from typing import Any, TypeGuard
+from typing import Any, TypeGuard, TypeVar
 
 from firmware_protocol import (
     BrakeMode,
@@ -147,6 +147,22 @@ GUIDANCE_MODES = {
 # Time comparisons (staleness, fault clearing) allow for the rounding of float tick times: an
 # input exactly one timeout old is not stale yet.
 TIME_EPS = 1e-6
+
+_Record = TypeVar("_Record")
+
+
+def evolve(obj: _Record, **changes: Any) -> _Record:
+    """``dataclasses.replace`` for the tick's own frozen records (none has a
+    ``__post_init__`` or slots): a copy of ``obj``'s fields with ``changes``, without the
+    generated ``__init__``: the tick copies its working record about 16 times a tick, and
+    ``replace`` was a quarter of the tick's CPU time. Unknown fields raise TypeError."""
+    fields = obj.__dataclass_fields__  # type: ignore[attr-defined]  # a dataclass
+    if not changes.keys() <= fields.keys():
+        raise TypeError(f"{type(obj).__name__} has no field {sorted(changes.keys() - fields)}")
+    new = object.__new__(type(obj))
+    new.__dict__.update(obj.__dict__, **changes)
+    return new
+
 
 Meter = Callable[[Callable[[], Any]], tuple[Any, float]]
 """Runs a callable and returns its result and the CPU time it took (s)."""
@@ -255,7 +271,7 @@ class EncoderCheck:
 
     def snapshot(self, est: Estimate) -> Snapshot:
         """``est`` with this check, without its own snapshots."""
-        return est, replace(self, before=None, stood=(None, None))
+        return est, evolve(self, before=None, stood=(None, None))
 
 
 Snapshot = tuple[Estimate, EncoderCheck]
@@ -399,21 +415,21 @@ class Working:
 
     def event(self, name: str, fields: dict[str, Any]) -> Working:
         """With one more event."""
-        return replace(self, events=(*self.events, (name, fields)))
+        return evolve(self, events=(*self.events, (name, fields)))
 
     def fault(self, *reasons: FallbackReason) -> Working:
         """With more faults seen (ranked later, by :data:`FAULT_ORDER`)."""
-        return replace(self, faults=(*self.faults, *reasons)) if reasons else self
+        return evolve(self, faults=(*self.faults, *reasons)) if reasons else self
 
     def with_state(self, **changes: Any) -> Working:
         """With ``changes`` to the state being built."""
-        return replace(self, state=replace(self.state, **changes))
+        return evolve(self, state=evolve(self.state, **changes))
 
     def decide(
         self, mode: Mode, reason: FallbackReason, K: tuple[float, float], **kw: Any
     ) -> Working:
         """Decided: the tick ends here (gains ``K`` in N m s/rad; ``kw``: :class:`Decision`)."""
-        return replace(self, decision=Decision(mode, reason, K, **kw))
+        return evolve(self, decision=Decision(mode, reason, K, **kw))
 
 
 Stage = Callable[[Working, TickInput, Env], Working]
@@ -455,7 +471,7 @@ def take_commands(w: Working, inp: TickInput, env: Env) -> Working:
             w = w.with_state(goal=None, route_pending=False, guidance=GuidanceState())
             w = w.event("goal_cleared", {})
         elif c.kind == CommandKind.RESET:
-            w = replace(w, reset=True)
+            w = evolve(w, reset=True)
     return w
 
 
@@ -595,12 +611,12 @@ def estimate(w: Working, fr: Frame, t: float, env: Env) -> Working:
     if any(stuck := after.stuck(env.motion)):
         return found_stuck(w, after, stuck)
     new = est.update(counts, periods, enc, env.planner.params)
-    nxt = replace(chk, counter=fr.counter, t=t, before=chk.snapshot(est), chain=None)
-    nxt = replace(nxt, stuck=after, data=fr.data)
+    nxt = evolve(chk, counter=fr.counter, t=t, before=chk.snapshot(est), chain=None)
+    nxt = evolve(nxt, stuck=after, data=fr.data)
     snap = nxt.snapshot(new)
     moved = watch.moved(counts, enc)
     stood = (snap if moved[0] else chk.stood[0], snap if moved[1] else chk.stood[1])
-    w = w.with_state(estimate=new, encoder=replace(nxt, stood=stood))
+    w = w.with_state(estimate=new, encoder=evolve(nxt, stood=stood))
     return track(w, "EncoderData", t, fr.signals)
 
 
@@ -614,11 +630,11 @@ def found_stuck(w: Working, watch: StuckWatch, stuck: tuple[bool, bool]) -> Work
     snap = chk.stood[i]
     fields = {"wheel": ("right", "left")[i], "other_rad": watch.travel[i], "since": None}
     if snap is None:
-        w = w.with_state(encoder=replace(chk, stuck=watch, chain=None))
+        w = w.with_state(encoder=evolve(chk, stuck=watch, chain=None))
     else:
         est, old = snap
         fields["since"] = old.t
-        w = w.with_state(estimate=est, encoder=replace(old, stuck=watch, stood=(snap, snap)))
+        w = w.with_state(estimate=est, encoder=evolve(old, stuck=watch, stood=(snap, snap)))
     return uncertain(w.fault(R.WHEEL_STUCK).event("wheel_stuck", fields), "wheel_stuck")
 
 
@@ -639,7 +655,7 @@ def confirm_baseline(
     if last is None or t - last > env.cfg.daemon.fault_clear_s + TIME_EPS:  # a new episode
         fields = {"why": why, "counts": list(counts), "last": list(est.counts)}
         w = w.event("implausible_motion", fields)
-    chk = replace(chk, implausible_t=t)
+    chk = evolve(chk, implausible_t=t)
     if c is not None:
         n = frame_periods(c.counter, c.t, fr, t, enc)
         if implausible(c.est, counts, n, enc, lim) is None:
@@ -649,7 +665,7 @@ def confirm_baseline(
     if c is None:
         c = Chain(est.rebase(counts), fr.counter, t)
     if c.frames < env.cfg.daemon.rebase_frames:
-        return w.fault(R.IMPLAUSIBLE_MOTION).with_state(encoder=replace(chk, chain=c))
+        return w.fault(R.IMPLAUSIBLE_MOTION).with_state(encoder=evolve(chk, chain=c))
     w = uncertain(w.event("encoder_rebase", {"counts": list(counts), "frames": c.frames}), "rebase")
     fresh = EncoderCheck(fr.counter, t, data=fr.data, implausible_t=chk.implausible_t)
     return track(w.with_state(estimate=c.est, encoder=fresh), "EncoderData", t, fr.signals)
@@ -938,7 +954,7 @@ def _attempt(
     try:
         (gs, cmd), cost = meter(run)
         why = reason_name(cmd.reason) if explain else R.REPLAN_OVER_BUDGET
-        return replace(w, attempt=Attempt(gs, cmd, cmd.replanned, cost, why))
+        return evolve(w, attempt=Attempt(gs, cmd, cmd.replanned, cost, why))
     except Exception as exc:  # any failure of the controller gives Kc for this tick
         w = w.event("controller_exception", {"error": f"{type(exc).__name__}: {exc}"})
         w = w.with_state(exceptions=s.exceptions + 1)
@@ -973,7 +989,7 @@ def keep_within_budget(w: Working, inp: TickInput, env: Env, meter: Meter) -> Wo
         return w
     if b.replanned and b.cost > d.replan_budget_s:  # (it had to plan anew: slow too)
         return w.decide(Mode.STANDBY, R.REPLAN_OVER_BUDGET, kc, cost=a.cost + b.cost)
-    return replace(w, attempt=replace(b, cost=a.cost))
+    return evolve(w, attempt=evolve(b, cost=a.cost))
 
 
 def check_gains(w: Working, inp: TickInput, env: Env) -> Working:
@@ -1004,7 +1020,7 @@ def released(m: MonitorState, v: float, F: float, t: float, lim: SpeedLimits) ->
     ``holding`` then lasts until the next push. On level ground the walker only slows down
     once let go (``Kc`` is damping), so ordinary coasting is none of these."""
     if abs(F) >= lim.F_min:
-        return replace(m, holding=False, low=None, moving_since=None)
+        return evolve(m, holding=False, low=None, moving_since=None)
     low = v if m.low is None else min(m.low, v)
     since = (t if m.moving_since is None else m.moving_since) if v > lim.moving_mps else None
     runaway = (
@@ -1012,7 +1028,7 @@ def released(m: MonitorState, v: float, F: float, t: float, lim: SpeedLimits) ->
         or v - low >= lim.rise_mps
         or (since is not None and t - since >= lim.moving_s - TIME_EPS)
     )
-    return replace(m, holding=m.holding or runaway, low=low, moving_since=since)
+    return evolve(m, holding=m.holding or runaway, low=low, moving_since=since)
 
 
 def overspeed_gain(v: float, lim: SpeedLimits) -> float:
@@ -1044,7 +1060,7 @@ def _episode_over(w: Working, t: float, quiet_s: float) -> Working:
             "peak_speed_mps": m.peak,
         },
     )
-    return w.with_state(monitor=replace(m, episode=None, peak=0.0))
+    return w.with_state(monitor=evolve(m, episode=None, peak=0.0))
 
 
 def _limiting(w: Working, m: MonitorState, v: float, K: float, why: FallbackReason) -> Working:
@@ -1053,13 +1069,13 @@ def _limiting(w: Working, m: MonitorState, v: float, K: float, why: FallbackReas
     d, t = w.decision, m.t
     assert d is not None and t is not None
     if m.episode is None:
-        m = replace(m, since=t, peak=v)
+        m = evolve(m, since=t, peak=v)
     if m.episode is not why:  # a new episode, or it turned from one reason to the other
         w = w.event("speed_limit", {"reason": str(why), "speed_mps": v, "K": K})
-    m = replace(m, episode=why, gain=K, last_acted=t, peak=max(m.peak, v))
+    m = evolve(m, episode=why, gain=K, last_acted=t, peak=max(m.peak, v))
     reason = d.reason if d.reason in UNHEALTHY else why
-    dec = replace(d, K=(K, K), reason=reason, p=math.nan, speed_limiting=True)
-    return replace(w.with_state(monitor=m), decision=dec)
+    dec = evolve(d, K=(K, K), reason=reason, p=math.nan, speed_limiting=True)
+    return evolve(w.with_state(monitor=m), decision=dec)
 
 
 def limit_speed(w: Working, inp: TickInput, env: Env) -> Working:
@@ -1083,9 +1099,9 @@ def limit_speed(w: Working, inp: TickInput, env: Env) -> Working:
     else:
         gain = ramp(m.gain, target, lim.rate, t - m.t, lim.K_max)
     if gain <= base:
-        m = replace(m, gain=None, t=None)
+        m = evolve(m, gain=None, t=None)
         return _episode_over(w.with_state(monitor=m), t, lim.quiet_s)
-    m = replace(m, t=t)
+    m = evolve(m, t=t)
     why = (
         R.MOVING_WITHOUT_PUSH
         if m.holding
@@ -1137,7 +1153,7 @@ def finish(w: Working, inp: TickInput) -> tuple[DaemonState, TickOutput]:
         speed_limiting=d.speed_limiting,
     )
     commanded = ((out.brake_mode, out.K_r, out.K_l), *s.commanded[:1])
-    return replace(s, mode=d.mode, reason=d.reason, commanded=commanded), out
+    return evolve(s, mode=d.mode, reason=d.reason, commanded=commanded), out
 
 
 def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter) -> tuple[DaemonState, TickOutput]:
