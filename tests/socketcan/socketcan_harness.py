@@ -26,6 +26,8 @@ import yaml
 from firmware_protocol import FrameStatus, Receiver, load
 
 REPO = Path(__file__).resolve().parents[2]
+SCENARIO = REPO / "scenarios" / "s-shape.yaml"
+"""The walk of the SocketCAN tests: the paper's S-shape."""
 
 CAN_ERR_FLAG = 0x20000000
 CAN_EFF_MASK = 0x1FFFFFFF
@@ -247,6 +249,26 @@ class Proc:
         if self in Proc.live:
             Proc.live.remove(self)
         return rc
+
+
+def plant(bins: dict[str, str], cfg: Path, vcan: str, log: Path, duration: float) -> Proc:
+    """walker-plant on ``vcan`` walking :data:`SCENARIO` for ``duration`` s, output in ``log``."""
+    return Proc(
+        [
+            bins["walker-plant"],
+            "--bus-interface",
+            "socketcan",
+            "--bus-channel",
+            vcan,
+            "--scenario",
+            str(SCENARIO),
+            "--config",
+            str(cfg),
+            "--duration",
+            str(duration),
+        ],
+        log,
+    )
 
 
 def stop_leftovers() -> list[str]:

@@ -37,10 +37,10 @@ from pathlib import Path
 
 import pytest
 from socketcan_harness import SLOW_GUEST, Proc, need_binaries, write_config
+from socketcan_harness import plant as harness_plant
 from unit_limits import hardened, missing_tools, proc_limit, proc_status, unit_limits
 
 REPO = Path(__file__).resolve().parents[2]
-SCENARIO = REPO / "scenarios" / "s-shape.yaml"
 START = [0.0, 0.0, 1.5707963267948966]
 GOAL = [6.0, 6.0, 1.5707963267948966]
 UP_S = 180.0  # bound for a process to start (imports over 9p under TCG are slow)
@@ -183,22 +183,7 @@ def test_walkerd_runs_hardened_and_locks_its_memory(
         user=NOBODY,
     )
     d = Proc(in_sandbox(sandbox, cmd), artifacts / "walkerd.log")
-    plant = Proc(
-        [
-            bins["walker-plant"],
-            "--bus-interface",
-            "socketcan",
-            "--bus-channel",
-            vcan,
-            "--scenario",
-            str(SCENARIO),
-            "--config",
-            str(cfg),
-            "--duration",
-            "200",
-        ],
-        artifacts / "plant.log",
-    )
+    plant = harness_plant(bins, cfg, vcan, artifacts / "plant.log", duration=200)
     try:
         start = d.wait_event(lambda e: e.get("event") == "start", UP_S, "walkerd's start line")
         # READY: out of STARTING on the plant's frames (under TCG at the 25 ms tick a config

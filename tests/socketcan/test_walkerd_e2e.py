@@ -28,13 +28,13 @@ from socketcan_harness import (
     NotifySocket,
     Proc,
     need_binaries,
+    plant,
     write_config,
 )
 
 from firmware_protocol import FrameStatus, Receiver, load
 
 REPO = Path(__file__).resolve().parents[2]
-SCENARIO = REPO / "scenarios" / "s-shape.yaml"
 START = [0.0, 0.0, math.pi / 2]  # the scenario's start and goal
 GOAL = [6.0, 6.0, math.pi / 2]
 UP_S = 180.0  # bound for a process to start (imports over 9p under TCG are slow)
@@ -74,25 +74,6 @@ def walkerd(
     )
     p.wait_event(lambda e: e.get("event") == "start", UP_S, "walkerd's start line")
     return p
-
-
-def plant(bins: dict[str, str], cfg: Path, vcan: str, log: Path, duration: float) -> Proc:
-    return Proc(
-        [
-            bins["walker-plant"],
-            "--bus-interface",
-            "socketcan",
-            "--bus-channel",
-            vcan,
-            "--scenario",
-            str(SCENARIO),
-            "--config",
-            str(cfg),
-            "--duration",
-            str(duration),
-        ],
-        log,
-    )
 
 
 def plant_summary(p: Proc) -> dict:
