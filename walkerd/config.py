@@ -317,6 +317,25 @@ class ControllerConfig:
     window_samples: int = bounded(41, 2, 1000, doc="samples in the look-ahead window")
     tf_grid: int = bounded(24, 4, 1000, doc="candidates per pass of the t_f search (16)")
     quadrature_nodes: int = bounded(16, 4, 64, doc="Gauss-Legendre nodes for the integral (16)")
+    force_filter_s: float = bounded(
+        0.5, 0.0, 10.0, doc="time constant of the low-pass on the measured force, s (0: off)"
+    )
+    K_rate_max: float | None = bounded(
+        2.0, 0.0, 1000.0, lo_open=True, doc="largest change of a guiding gain, N m s/rad per s"
+    )
+    observer_s: float | None = bounded(
+        1.5, 0.05, 60.0, doc="time constant of the disturbance observer, s (null: off)"
+    )
+    observer_max_N: float = bounded(
+        60.0, 0.0, 500.0, doc="largest force offset the observer may estimate, N"
+    )
+    observer_max_Nm: float = bounded(
+        15.0, 0.0, 200.0, doc="largest yaw moment the observer may estimate, N m"
+    )
+    v_min_kc_ratio: float = bounded(
+        0.5, 0.0, 1.0, hi_open=True,
+        doc="guidance starts above min(v_min, this x the Kc equilibrium speed at the force)",
+    )
 
 
 @dataclass(frozen=True)
@@ -338,6 +357,70 @@ class PathConfig:
     )
     goal_tolerance_m: float = bounded(
         0.05, 0.0, 10.0, doc="goal reached when this close to the goal, m"
+    )
+    goal_gate_m: float = bounded(
+        0.25, 0.0, 10.0, doc="the goal line counts only this close to the goal along it, m"
+    )
+    reroute: bool = bounded(True, doc="replan the route from the pose when off it")
+    max_cross_track_m: float = bounded(
+        0.6, 0.01, 100.0, doc="off the route beyond this distance from it, m"
+    )
+    max_heading_error_rad: float = bounded(
+        1.2, 0.05, math.pi, doc="off the route beyond this angle to the target's bearing, rad"
+    )
+    reroute_interval_s: float = bounded(
+        2.0, 0.0, 600.0, doc="at most one reroute this often, s"
+    )
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """The walker as measured (``walker-identify --calibrate`` writes this section): effective
+    wheel radii and half track for the odometry, each brake's torque per commanded gain."""
+
+    r_r: float | None = bounded(
+        None, 0.0, 1.0, lo_open=True, doc="effective right wheel radius, m (null: robot.r)"
+    )
+    r_l: float | None = bounded(
+        None, 0.0, 1.0, lo_open=True, doc="effective left wheel radius, m (null: robot.r)"
+    )
+    b: float | None = bounded(
+        None, 0.0, 2.0, lo_open=True, doc="effective half track, m (null: robot.b)"
+    )
+    brake_gain_r: float = bounded(
+        1.0, 0.05, 20.0, doc="right brake torque per commanded gain / nominal"
+    )
+    brake_gain_l: float = bounded(
+        1.0, 0.05, 20.0, doc="left brake torque per commanded gain / nominal"
+    )
+    brake_lag_s: float = bounded(0.0, 0.0, 5.0, doc="brake servo time constant, s")
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """The pose estimate: wheel odometry fused with the gyro and pose fixes
+    (:mod:`walkerd.control.fusion`)."""
+
+    gyro_noise_radps: float = bounded(
+        0.005, 0.0, 1.0, lo_open=True, doc="gyro white noise per sample, rad/s (1 sigma)"
+    )
+    gyro_bias_sigma_radps: float = bounded(
+        0.01, 0.0, 1.0, lo_open=True, doc="gyro bias before it is learnt, rad/s (1 sigma)"
+    )
+    gyro_bias_walk_radps2: float = bounded(
+        1e-4, 0.0, 1.0, doc="gyro bias random walk, rad/s per sqrt(s)"
+    )
+    still_s: float = bounded(
+        0.5, 0.05, 60.0, doc="both wheels standing this long: the gyro bias is learnt, s"
+    )
+    odometry_scale_sigma: float = bounded(
+        0.05, 0.0, 1.0, lo_open=True, doc="relative error of the odometry's distance (1 sigma)"
+    )
+    odometry_yaw_sigma_radpm: float = bounded(
+        0.05, 0.0, 10.0, lo_open=True, doc="heading error per metre of odometry alone, rad/m"
+    )
+    fix_gate: float = bounded(
+        16.27, 0.1, 1000.0, doc="a pose fix beyond this Mahalanobis distance^2 is rejected"
     )
 
 
@@ -487,6 +570,8 @@ class WalkerConfig:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     path: PathConfig = field(default_factory=PathConfig)
     brake: BrakeConfig = field(default_factory=BrakeConfig)
+    calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     bus: BusConfig = field(default_factory=BusConfig)
     daemon: DaemonConfig = field(default_factory=DaemonConfig)
     monitor: MonitorConfig = field(default_factory=MonitorConfig)

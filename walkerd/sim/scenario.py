@@ -27,12 +27,23 @@ Schema (every key optional unless said; units SI, angles in radians)::
       slope_heading_rad: 0.0            # world direction of steepest ascent, rad (0: uphill
                                         # towards +x); gravity's pull along the walker's
                                         # heading theta is -m g sin(slope) cos(theta - this)
+      r_scale_r: 1.0                    # effective wheel radius / model radius, right
+      r_scale_l: 1.0                    # (ground distance per wheel turn); left
+      b_scale: 1.0                      # effective half track / model
+      brake_gain_r: 1.0                 # actual brake torque per commanded gain / nominal
+      brake_gain_l: 1.0
+      brake_lag_s: 0.0                  # first-order brake servo time constant, s
+      push_offset_m: 0.0                # lateral offset of the push, m (+ left)
+      yaw_moment_Nm: 0.0                # a constant yaw disturbance, N m
     sensors:
-      encoder_cpr: 0                    # counts per wheel turn; 0: the controller sees the
-                                        # true state, else odometry from quantised counts
+      encoder_cpr: 0                    # counts per wheel turn; 0: unquantised odometry
+                                        # (never the true state)
       force_noise_N: 0.0                # Gaussian force-sensor noise, N (1 sigma)
       force_bias_N: 0.0                 # force-sensor offset, N
       seed: 0                           # noise seed (runs are reproducible)
+      gyro: {noise_radps: 0.005, bias_radps: 0.002, period_s: 0.01}  # null: no gyro
+      pose_fix: null                    # or {period_s: 1.0, noise_m: 0.05, noise_rad: 0.02}
+      delay_s: 0.0                      # transport delay of every sensor frame, s
     controller:
       period_s: null                    # controller sample period, s (default: replan period)
     duration_s: 150                     # simulated time limit, s
@@ -101,16 +112,55 @@ class PlantSpec:
     slope_heading_rad: float = bounded(
         0.0, -math.tau, math.tau, doc="world direction of steepest ascent, rad (0: +x)"
     )
+    r_scale_r: float = bounded(
+        1.0, 0.5, 1.5, doc="effective right wheel radius / model radius (ground per turn)"
+    )
+    r_scale_l: float = bounded(1.0, 0.5, 1.5, doc="effective left wheel radius / model radius")
+    b_scale: float = bounded(1.0, 0.5, 1.5, doc="effective half track / model half track")
+    brake_gain_r: float = bounded(
+        1.0, 0.0, 10.0, doc="actual right brake torque per commanded gain / nominal"
+    )
+    brake_gain_l: float = bounded(
+        1.0, 0.0, 10.0, doc="actual left brake torque per commanded gain / nominal"
+    )
+    brake_lag_s: float = bounded(0.0, 0.0, 5.0, doc="first-order brake servo time constant, s")
+    push_offset_m: float = bounded(
+        0.0, -0.5, 0.5, doc="lateral offset of the push from the centre line, m (+ left)"
+    )
+    yaw_moment_Nm: float = bounded(0.0, -50.0, 50.0, doc="constant yaw disturbance, N m")
+
+
+@dataclass(frozen=True)
+class GyroSpec:
+    """The yaw-rate gyro: white noise (1 sigma, rad/s), a constant bias (rad/s), period (s)."""
+
+    noise_radps: float = bounded(0.005, 0.0, 1.0)
+    bias_radps: float = bounded(0.002, -0.5, 0.5)
+    period_s: float = bounded(0.01, 0.001, 1.0)
+
+
+@dataclass(frozen=True)
+class PoseFixSpec:
+    """An external localiser: a pose fix every ``period_s`` (s) with Gaussian noise
+    ``noise_m`` (m, each of x and y) and ``noise_rad`` (rad), stated as its uncertainty."""
+
+    period_s: float = bounded(1.0, 0.01, 600.0)
+    noise_m: float = bounded(0.05, 0.0, 10.0)
+    noise_rad: float = bounded(0.02, 0.0, 3.0)
 
 
 @dataclass(frozen=True)
 class SensorSpec:
-    """Sensor models: encoder quantisation, force noise and bias; off by default."""
+    """Sensor models: encoder quantisation, force noise and bias, the gyro (on by default),
+    pose fixes (off by default) and a transport delay of every sensor frame."""
 
     encoder_cpr: int = bounded(0, 0, 10_000_000)
     force_noise_N: float = bounded(0.0, 0.0, 100.0)
     force_bias_N: float = bounded(0.0, -100.0, 100.0)
     seed: int = bounded(0, 0, 2**32 - 1)
+    gyro: GyroSpec | None = field(default_factory=GyroSpec)
+    pose_fix: PoseFixSpec | None = None
+    delay_s: float = bounded(0.0, 0.0, 2.0)
 
 
 @dataclass(frozen=True)
