@@ -408,7 +408,7 @@ class EstimatorConfig:
         0.01, 0.0, 1.0, lo_open=True, doc="gyro bias before it is learnt, rad/s (1 sigma)"
     )
     gyro_bias_walk_radps2: float = bounded(
-        1e-4, 0.0, 1.0, doc="gyro bias random walk, rad/s per sqrt(s)"
+        1e-5, 0.0, 1.0, doc="gyro bias random walk, rad/s per sqrt(s)"
     )
     still_s: float = bounded(
         0.5, 0.05, 60.0, doc="both wheels standing this long: the gyro bias is learnt, s"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from walkerd.config import PathConfig
@@ -26,8 +27,14 @@ def test_goal_line_crossing_is_the_stop_criterion() -> None:
     gs = GuidanceState.with_route(ROUTE)
     gs = advance(gs, State(4.0, 4.0, 0.0, 0.2, 0.0), PATH)
     assert gs.index == 2 and not gs.reached
-    gs = advance(gs, State(5.0001, 4.3, 0.0, 0.2, 0.0), PATH)
-    assert gs.reached
+    # Across the line within the gate (path.goal_gate_m, 0.25 m) of the goal along it: reached.
+    assert advance(gs, State(5.0001, 4.2, 0.0, 0.2, 0.0), PATH).reached
+    assert advance(gs, State(5.0001, 3.76, 0.0, 0.2, 0.0), PATH).reached
+    # Across it outside the gate: not an arrival (issue 10: reached 8.7 m from the goal).
+    assert not advance(gs, State(5.0001, 4.3, 0.0, 0.2, 0.0), PATH).reached
+    assert not advance(gs, State(5.5, -4.7, 0.0, 0.2, 0.0), PATH).reached
+    # Within the tolerance, from either side of the line: reached.
+    assert advance(gs, State(4.97, 4.02, 0.0, 0.2, 0.0), PATH).reached
 
 
 def test_reached_is_kc_and_latched(planner: Planner) -> None:
@@ -57,6 +64,15 @@ def test_held_plan_is_sampled_between_replans(planner: Planner) -> None:
         min(float(ev.K_r), planner.K_max),
         min(float(ev.K_l), planner.K_max),
     )
-    # A pull between replans: Kc at once, and the held plan is dropped.
-    gs2, c2 = step(gs, 0.1, s0, -3.0, False, planner, PATH)
+    # A pull between replans, without the force filter: Kc at once, the held plan dropped.
+    raw = dataclasses.replace(planner, force_tau=0.0)
+    gs2, c2 = step(gs, 0.1, s0, -3.0, False, raw, PATH)
     assert c2.reason is Reason.LOW_FORCE and gs2.plan is None
+    # With it (tau = force_filter_s), once the filtered push is below F_min: from 10 N to a
+    # -3 N pull, 10 - 13 (1 - exp(-t / tau)) < F_min at t > tau ln(13 / (3 + F_min)).
+    tau = planner.force_tau
+    t_kc = tau * math.log(13.0 / (3.0 + planner.F_min))
+    g, c = step(gs, 0.9 * t_kc, s0, -3.0, False, planner, PATH)
+    assert c.reason is Reason.HOLDING
+    g, c = step(gs, 1.01 * t_kc, s0, -3.0, False, planner, PATH)
+    assert c.reason is Reason.LOW_FORCE and g.plan is None

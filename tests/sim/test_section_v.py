@@ -12,7 +12,7 @@ from testkit import assert_summary_passive, scenario
 
 from walkerd.config import WalkerConfig
 from walkerd.control.algorithm1 import Reason
-from walkerd.sim.scenario import ForceSpec, PlantSpec
+from walkerd.sim.scenario import ForceSpec, GyroSpec, PlantSpec
 from walkerd.sim.simulator import SimResult, simulate
 
 pytestmark = pytest.mark.slow  # every test a whole closed-loop walk (walker-sim)
@@ -78,10 +78,12 @@ def test_push_pull_push_is_stable_and_passive(cfg: WalkerConfig) -> None:
     assert s["reached"]
     assert_summary_passive(res.summary)
     c = cfg.controller
-    # While the user pulls (12-15 s) and rests (15-17 s), from the first controller sample
-    # inside that span on, the gains are Kc.
-    pulled = (tr["t"] >= 12.0 + c.replan_period_s + 1e-6) & (tr["t"] < 17.0)
-    assert np.all(tr["F"][pulled] < c.F_min) and pulled.sum() >= 400
+    # While the user pulls (12-15 s) and rests (15-17 s), the gains are Kc from the first
+    # controller sample after the low-passed force (controller.force_filter_s) has fallen
+    # below F_min: from 10 N to the -5 N pull, after tau ln(15 / (5 + F_min)).
+    lag = c.force_filter_s * math.log(15.0 / (5.0 + c.F_min))
+    pulled = (tr["t"] >= 12.0 + lag + c.replan_period_s + 1e-6) & (tr["t"] < 17.0)
+    assert np.all(tr["F"][pulled] < c.F_min) and pulled.sum() >= 300
     assert np.all(tr["K_r"][pulled] == c.Kc[0]) and np.all(tr["K_l"][pulled] == c.Kc[1])
     assert set(tr["reason"][pulled]) <= {Reason.LOW_FORCE.value, Reason.LOW_SPEED.value}
     # The walker slowed under the pull and picked up again.
@@ -104,8 +106,20 @@ def test_push_pull_push_is_stable_and_passive(cfg: WalkerConfig) -> None:
 )
 def test_other_poses_reach_their_goals(cfg: WalkerConfig, start: tuple, goal: tuple) -> None:
     res = simulate(scenario(start=start, goal=goal), cfg)
-    assert_reached(res)
-    assert_summary_passive(res.summary)
+    s = res.summary
+    if math.dist(start[:2], goal[:2]) < 15.0:
+        assert_reached(res)
+    else:
+        # 100 s of walking on the gyro's heading (the default sensors: 0.005 rad/s noise,
+        # 0.002 rad/s bias): the bias learnt in the 30 s the walker stood before the run is
+        # known to 1e-4 rad/s (1 sigma), a heading drift of 0.01 rad and some 0.2 m at the
+        # end of the 28 m route; the ideal gyro (no noise, no bias) reaches it exactly.
+        assert s["reached"] and s["goal_error_m"] <= 0.5 and s["heading_error_rad"] <= 0.05
+        ideal = dataclasses.replace(
+            scenario(start=start, goal=goal).sensors, gyro=GyroSpec(noise_radps=0.0, bias_radps=0.0)
+        )
+        assert_reached(simulate(scenario(start=start, goal=goal, sensors=ideal), cfg))
+    assert_summary_passive(s)
 
 
 @pytest.mark.parametrize("k", [0.7, 1.3])

@@ -31,6 +31,7 @@ from walkerd.control.flatness import (
     speeds,
 )
 from walkerd.control.model import State, WalkerParams
+from walkerd.control.observer import ObserverParams
 from walkerd.control.trajectory import (
     Boundary,
     FlatTrajectory,
@@ -92,6 +93,20 @@ class Planner:
     rule: TfRule  # quadrature of (16)
     s_decrease: np.ndarray  # rho_d ** n, n = 1..n_max
     s_increase: np.ndarray  # rho_i ** n, n = 1..n_max
+    v_min_kc_ratio: float = 0.0  # :func:`start_speed`; 0: v_min alone (the paper)
+    force_tau: float = 0.0  # low-pass of the measured force, s (0: off; walkerd.control.shaping)
+    K_rate: float | None = None  # largest change of a guiding gain, N m s/rad per s (None: off)
+    observer: ObserverParams | None = None  # the disturbance observer (None: off)
+
+    def start_speed(self, F: float) -> float:
+        """The speed (m/s) below which the gains are Kc at push ``F`` (N): ``v_min``, or
+        ``v_min_kc_ratio`` times the speed at which Kc alone balances ``F`` on a straight
+        line (``F r^2 / (Kc_r + Kc_l)``, from eq. (9)) if that is lower, so that a push too
+        weak to reach ``v_min`` against Kc is still guided (issue 10 item 7)."""
+        if self.v_min_kc_ratio <= 0.0:
+            return self.v_min
+        balance = F * self.params.r**2 / (self.Kc[0] + self.Kc[1])
+        return min(self.v_min, self.v_min_kc_ratio * balance)
 
 
 class CandidateStats(NamedTuple):
@@ -110,15 +125,18 @@ class CandidateStats(NamedTuple):
     p_now: np.ndarray
 
 
-def candidate_stats(traj: FlatTrajectory, s: np.ndarray, F: float, pl: Planner) -> CandidateStats:
+def candidate_stats(
+    traj: FlatTrajectory, s: np.ndarray, F: float, pl: Planner, M: float = 0.0
+) -> CandidateStats:
     """Evaluate all candidates ``s`` (shape (N,)) over the window in one pass.
 
     Eqs. (17)-(20) on the grid ``s[:, None] x window[None, :]``, with (11), (9) and (21);
-    samples past the plan's end (``u(t) > t_f``) are left out of the tests.
+    samples past the plan's end (``u(t) > t_f``) are left out of the tests. ``F`` (N) and
+    ``M`` (N m) are the push and the yaw moment besides the brakes' held over the plan.
     """
     u, u1, u2, _ = time_transform(s[:, None], pl.alpha, pl.window, pl.window_e)
     v, w, v_dot, w_dot = scale_speeds(*speeds(*traj.derivatives(u)), u1, u2)
-    T_r, T_l = contact_forces(v_dot, w_dot, F, pl.params)
+    T_r, T_l = contact_forces(v_dot, w_dot, F, pl.params, M)
     p = passive_index(T_r, T_l, F)
     w_abs = np.abs(w)
     if u[:, -1].max() > traj.tf:  # u is increasing in t: only then is a sample outside
@@ -193,7 +211,8 @@ class Plan:
 
     ``trajectory`` is the constant-speed fit (15)-(16), ``transform`` the chosen scaling
     (18)-(19), ``F`` the force (N) held over the plan, ``n`` and ``direction`` Algorithm 1's
-    loop result, ``p``/``v``/``w`` its test values over the window.
+    loop result, ``p``/``v``/``w`` its test values over the window, ``M`` the yaw moment
+    besides the brakes' (N m) held over the plan.
     """
 
     trajectory: FlatTrajectory
@@ -204,13 +223,14 @@ class Plan:
     p: float
     v: float
     w: float
+    M: float = 0.0
 
     def sample(self, t: float, params: WalkerParams) -> FlatEval:
         """States, gains and passive index of the plan ``t`` seconds after it was made."""
         u, u1, u2, u3 = self.transform.evaluate(np.asarray(t, dtype=float))
         u = np.minimum(u, self.trajectory.tf)
         d = scale_derivatives(self.trajectory.derivatives(u), u1, u2, u3)
-        return evaluate(*d, self.F, params)
+        return evaluate(*d, self.F, params, self.M)
 
 
 @dataclass(frozen=True)
@@ -243,17 +263,39 @@ def fit_to_target(state: State, target: Pose, pl: Planner) -> FlatTrajectory | N
     return FlatTrajectory.fit(bc, tf)
 
 
-def algorithm1(state: State, F: float, target: Pose, pl: Planner) -> Decision:
+def algorithm1(
+    state: State,
+    F: float,
+    target: Pose,
+    pl: Planner,
+    offset: float = 0.0,
+    M: float = 0.0,
+) -> Decision:
     """Algorithm 1: gains for the next period from the state, the measured force and target.
+
+    ``offset`` (N) and ``M`` (N m) are the force along the heading and the yaw moment besides
+    the push and the brakes (a slope, an off-centre push, a brake off its calibration: the
+    disturbance observer's estimate, :mod:`walkerd.control.observer`), taken into eq. (13)
+    as ``F + offset`` and ``M``; 0 in the paper. The push ``F`` itself must reach ``F_min``,
+    and so must ``F + offset`` (the force the brakes plan against).
 
     Never raises on numeric input and never returns a negative or non-finite gain: every
     singular case gives ``Kc`` with its :class:`Reason`.
     """
-    if not (state.is_finite() and math.isfinite(F) and all(map(math.isfinite, target))):
+    if not (
+        state.is_finite()
+        and math.isfinite(F)
+        and math.isfinite(offset)
+        and math.isfinite(M)
+        and all(map(math.isfinite, target))
+    ):
         return constant(pl, Reason.NON_FINITE_INPUT)
     if pl.F_min > F:
         return constant(pl, Reason.LOW_FORCE)
-    if state.v < pl.v_min:
+    F = F + offset
+    if pl.F_min > F:
+        return constant(pl, Reason.LOW_FORCE)
+    if state.v < pl.start_speed(F):
         return constant(pl, Reason.LOW_SPEED)
     b = pl.params.b
     if state.v - b * abs(state.w) <= 0.0:
@@ -262,13 +304,13 @@ def algorithm1(state: State, F: float, target: Pose, pl: Planner) -> Decision:
         traj = fit_to_target(state, target, pl)
         if traj is None:
             return constant(pl, Reason.DEGENERATE_PATH)
-        st0 = candidate_stats(traj, np.ones(1), F, pl)
+        st0 = candidate_stats(traj, np.ones(1), F, pl, M)
         p0, v0, w0 = float(st0.p[0]), float(st0.v[0]), float(st0.w[0])
         dec = inc = None
         if decrease_needed(p0, v0, w0, pl):
-            dec = candidate_stats(traj, pl.s_decrease, F, pl)
+            dec = candidate_stats(traj, pl.s_decrease, F, pl, M)
         elif increase_wanted(p0, v0, w0, pl):
-            inc = candidate_stats(traj, pl.s_increase, F, pl)
+            inc = candidate_stats(traj, pl.s_increase, F, pl, M)
         direction, n = select(st0, dec, inc, pl)
     chosen = {Direction.KEEP: st0, Direction.DECREASE: dec, Direction.INCREASE: inc}[direction]
     i = 0 if direction is Direction.KEEP else n - 1
@@ -277,7 +319,7 @@ def algorithm1(state: State, F: float, target: Pose, pl: Planner) -> Decision:
         if direction is Direction.KEEP
         else float((pl.s_decrease if direction is Direction.DECREASE else pl.s_increase)[i])
     )
-    return _decide(chosen, i, traj, s, direction, n, F, pl)  # type: ignore[arg-type]  # select() picks only a branch with stats
+    return _decide(chosen, i, traj, s, direction, n, F, M, pl)  # type: ignore[arg-type]  # select() picks only a branch with stats
 
 
 def _decide(
@@ -288,6 +330,7 @@ def _decide(
     direction: Direction,
     n: int,
     F: float,
+    M: float,
     pl: Planner,
 ) -> Decision:
     plan = Plan(
@@ -299,6 +342,7 @@ def _decide(
         float(st.p[i]),
         float(st.v[i]),
         float(st.w[i]),
+        M,
     )
     return checked(float(st.K_r[i]), float(st.K_l[i]), float(st.p_now[i]), plan, pl, Reason.GUIDING)
 

@@ -69,14 +69,20 @@ def flat_to_state(
 
 
 def contact_forces(
-    v_dot: np.ndarray, w_dot: np.ndarray, F: float | np.ndarray, p: WalkerParams
+    v_dot: np.ndarray,
+    w_dot: np.ndarray,
+    F: float | np.ndarray,
+    p: WalkerParams,
+    M: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eq. (9) solved for the braking forces: ``T_r, T_l`` (N) that give ``v_dot, w_dot``.
 
-    ``m v' = F - T_r - T_l`` and ``I w' = b (T_l - T_r)`` (docs/paper-notes.md item 3).
+    ``m v' = F - T_r - T_l`` and ``I w' = b (T_l - T_r) + M`` (docs/paper-notes.md item 3),
+    with ``M`` (N m) a yaw moment besides the brakes' (the disturbance observer's estimate,
+    :mod:`walkerd.control.observer`; 0 in the paper).
     """
     common = F - p.m * v_dot
-    diff = p.I * w_dot / p.b
+    diff = (p.I * w_dot - M) / p.b if M else p.I * w_dot / p.b
     return 0.5 * (common - diff), 0.5 * (common + diff)
 
 
@@ -106,10 +112,12 @@ def evaluate(
     ddd2: np.ndarray,
     F: float | np.ndarray,
     p: WalkerParams,
+    M: float = 0.0,
 ) -> FlatEval:
-    """Eqs. (11)-(13) and (21) in one pass over arrays of flat-output derivatives."""
+    """Eqs. (11)-(13) and (21) in one pass over arrays of flat-output derivatives (``M``: a
+    yaw moment besides the brakes', N m: :func:`contact_forces`)."""
     theta, v, w, v_dot, w_dot = flat_to_state(d1, dd1, ddd1, d2, dd2, ddd2)
-    T_r, T_l = contact_forces(v_dot, w_dot, F, p)
+    T_r, T_l = contact_forces(v_dot, w_dot, F, p, M)
     K_r, K_l = gains(v, w, T_r, T_l, p)
     return FlatEval(theta, v, w, v_dot, w_dot, T_r, T_l, K_r, K_l, passive_index(T_r, T_l, F))
 

@@ -6,13 +6,27 @@ A pure step ``(GuidanceState, time, state, force) -> (GuidanceState, Command)`` 
 - **Waypoint switching.** The walker advances to the next waypoint once it is within
   ``switch_distance_m`` of the current one or has crossed the line through it perpendicular
   to its heading.
-- **Stop criterion.** The goal (last waypoint) is reached when the walker crosses the goal
-  line (through the goal, perpendicular to its heading; Table I reports the pose when
-  ``y = 6`` for the S-shape, which is that line) or comes within ``goal_tolerance_m``. Then
-  the gains are ``Kc`` for good (mode ``REACHED``) until a new route is given.
+- **Stop criterion (honest arrival).** The goal (last waypoint) is reached when the walker
+  crosses the goal line (through the goal, perpendicular to its heading; Table I reports the
+  pose when ``y = 6`` for the S-shape, which is that line) within ``goal_gate_m`` of the goal
+  along that line, or comes within ``goal_tolerance_m``. Then the gains are ``Kc`` for good
+  (mode ``REACHED``) until a new route is given. A crossing outside the gate is not an
+  arrival: the goal is then behind the walker and the route is replanned to it.
+- **Recovery.** On a replan, the walker is off its route when the target waypoint is behind
+  it, or it is farther than ``max_cross_track_m`` from the leg it steers along, or its
+  heading is more than ``max_heading_error_rad`` off the leg's tangent
+  (:class:`~walkerd.control.route.RouteLine`). Then (with ``reroute``, at most once per
+  ``reroute_interval_s``) the route is replanned from the pose
+  (:func:`~walkerd.control.route.replanned`) and counted; without, Algorithm 1 gives Kc
+  (``DEGENERATE_PATH``) while the target is behind, as the paper's walker does.
 - **Replanning.** A plan is made on every call with ``replan=True`` (the caller's replan
   period), and sampled in between. Within ``hold_distance_m`` of the goal the last plan is
   sampled instead of replanned: the quintic to a target a few centimetres ahead is too stiff.
+- **Shaping** (:mod:`walkerd.control.shaping`): Algorithm 1 sees the measured force through a
+  low-pass (``Planner.force_tau``), and a guiding gain moves at most ``Planner.K_rate`` per
+  second from the last gain commanded.
+- **Disturbances** (:mod:`walkerd.control.observer`): the force offset and yaw moment the
+  observer estimates from the speeds, the push and the gains enter eq. (13).
 - **Kc** whenever Algorithm 1 says so (low force or speed, singular or infeasible cases).
 """
 
@@ -20,9 +34,10 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Protocol, cast
 
+from walkerd.control import dubins
 from walkerd.control.algorithm1 import (
     Decision,
     Plan,
@@ -33,13 +48,17 @@ from walkerd.control.algorithm1 import (
     constant,
 )
 from walkerd.control.model import State
+from walkerd.control.observer import Disturbance
+from walkerd.control.route import RouteLine, ahead, replanned
+from walkerd.control.shaping import Filtered, low_pass, rate_limited
 
 Pose = tuple[float, float, float]
 
 
 class RouteLimits(Protocol):
-    """The distances of waypoint switching and the stop criterion, m (the config's ``path``
-    section is one)."""
+    """The distances of waypoint switching, the stop criterion and the recovery (m, rad, s),
+    and the Dubins radius and leg length of a replanned route (the config's ``path`` section
+    is one)."""
 
     @property
     def switch_distance_m(self) -> float: ...
@@ -47,6 +66,20 @@ class RouteLimits(Protocol):
     def hold_distance_m(self) -> float: ...
     @property
     def goal_tolerance_m(self) -> float: ...
+    @property
+    def goal_gate_m(self) -> float: ...
+    @property
+    def reroute(self) -> bool: ...
+    @property
+    def max_cross_track_m(self) -> float: ...
+    @property
+    def max_heading_error_rad(self) -> float: ...
+    @property
+    def reroute_interval_s(self) -> float: ...
+    @property
+    def turning_radius(self) -> float: ...
+    @property
+    def max_leg_m(self) -> float: ...
 
 
 class Mode(enum.Enum):
@@ -59,7 +92,9 @@ class Mode(enum.Enum):
 
 @dataclass(frozen=True)
 class GuidanceState:
-    """The route, the waypoint being steered to, and the plan held between replans."""
+    """The route (and its line, when known), the waypoint being steered to, the plan held
+    between replans, the force filter, the disturbance estimate, the last gains commanded and
+    when (for the rate limit), and the count of replans and reroutes."""
 
     route: tuple[Pose, ...] = ()
     index: int = 0
@@ -67,11 +102,43 @@ class GuidanceState:
     plan_time: float = 0.0
     reached: bool = False
     replans: int = 0
+    line: RouteLine | None = field(default=None, compare=False)
+    force: Filtered = field(default_factory=Filtered)
+    disturbance: Disturbance = field(default_factory=Disturbance)
+    last_K: tuple[float, float] | None = None
+    last_t: float | None = None
+    reroutes: int = 0
+    last_reroute: float = -math.inf
 
     @classmethod
-    def with_route(cls, route: tuple[Pose, ...]) -> GuidanceState:
+    def with_route(
+        cls, route: tuple[Pose, ...], start: Pose | None = None, radius: float | None = None
+    ) -> GuidanceState:
+        """A new route; with the ``start`` pose and the turning ``radius`` (m) also its line
+        (the recovery's cross-track and heading tests need it)."""
         # Waypoints are poses (three numbers); the cast tells mypy so and checks nothing.
-        return cls(route=cast(tuple[Pose, ...], tuple(tuple(map(float, p)) for p in route)))
+        poses = cast(tuple[Pose, ...], tuple(tuple(map(float, p)) for p in route))
+        line = None
+        if start is not None and radius is not None and poses:
+            line = RouteLine.through(cast(Pose, tuple(map(float, start[:3]))), poses, radius)
+        return cls(route=poses, line=line)
+
+    def rerouted(
+        self, route: tuple[Pose, ...], start: Pose, radius: float, t: float
+    ) -> GuidanceState:
+        """Steering along a replanned ``route`` from ``start`` since ``t`` (s); what the
+        guidance learnt (filter, disturbance, last gains) is kept."""
+        new = GuidanceState.with_route(route, start, radius)
+        return replace(
+            self,
+            route=new.route,
+            line=new.line,
+            index=0,
+            plan=None,
+            reached=False,
+            reroutes=self.reroutes + 1,
+            last_reroute=t,
+        )
 
     @property
     def target(self) -> Pose | None:
@@ -90,6 +157,7 @@ class Command:
     p: float
     plan: Plan | None
     replanned: bool
+    rerouted: bool = False
 
 
 def _ahead(pos: tuple[float, float], wp: Pose) -> float:
@@ -97,9 +165,18 @@ def _ahead(pos: tuple[float, float], wp: Pose) -> float:
     return (pos[0] - wp[0]) * math.cos(wp[2]) + (pos[1] - wp[1]) * math.sin(wp[2])
 
 
-def goal_reached(x: float, y: float, goal: Pose, tolerance: float) -> bool:
-    """The stop criterion: past the goal line, or within ``tolerance`` (m) of the goal."""
-    return _ahead((x, y), goal) >= 0.0 or math.dist((x, y), goal[:2]) <= tolerance
+def lateral(x: float, y: float, goal: Pose) -> float:
+    """Signed distance (m) of ``(x, y)`` from the goal along the goal line (+ to the left of
+    the goal heading)."""
+    return -(x - goal[0]) * math.sin(goal[2]) + (y - goal[1]) * math.cos(goal[2])
+
+
+def goal_reached(x: float, y: float, goal: Pose, tolerance: float, gate: float = math.inf) -> bool:
+    """The stop criterion: past the goal line within ``gate`` (m) of the goal along it, or
+    within ``tolerance`` (m) of the goal."""
+    if math.dist((x, y), goal[:2]) <= tolerance:
+        return True
+    return _ahead((x, y), goal) >= 0.0 and abs(lateral(x, y, goal)) <= gate
 
 
 def advance(gs: GuidanceState, state: State, path: RouteLimits) -> GuidanceState:
@@ -114,10 +191,50 @@ def advance(gs: GuidanceState, state: State, path: RouteLimits) -> GuidanceState
             break
     reached = gs.reached
     if not reached and idx == last:
-        reached = goal_reached(state.x, state.y, gs.route[last], path.goal_tolerance_m)
+        reached = goal_reached(
+            state.x, state.y, gs.route[last], path.goal_tolerance_m, path.goal_gate_m
+        )
     if idx != gs.index or reached != gs.reached:
         return replace(gs, index=idx, reached=reached, plan=None if idx != gs.index else gs.plan)
     return gs
+
+
+def off_route(gs: GuidanceState, state: State, path: RouteLimits) -> str | None:
+    """Why the walker is off its route (``"behind"``, ``"cross_track"``, ``"heading"``), or
+    ``None`` (module docstring: recovery)."""
+    target = gs.target
+    assert target is not None
+    x, y, th = state.x, state.y, state.theta
+    if ahead(x, y, th, target) <= 0.0:
+        return "behind"
+    if gs.line is None:
+        return None
+    dist, dh = gs.line.errors(gs.index, x, y, th)
+    if dist > path.max_cross_track_m:
+        return "cross_track"
+    if dh > path.max_heading_error_rad:
+        return "heading"
+    return None
+
+
+def recover(gs: GuidanceState, t: float, state: State, path: RouteLimits) -> GuidanceState:
+    """The route replanned from the pose when the walker is off it (module docstring), at
+    most once per ``reroute_interval_s``; else ``gs``."""
+    if not path.reroute or t - gs.last_reroute < path.reroute_interval_s:
+        return gs
+    target = gs.target
+    assert target is not None
+    last = len(gs.route) - 1
+    if gs.index == last and math.dist((state.x, state.y), target[:2]) <= path.hold_distance_m:
+        return gs
+    if off_route(gs, state, path) is None:
+        return gs
+    pose = (state.x, state.y, state.theta)
+    try:
+        route = replanned(pose, gs.route[gs.index :], path.turning_radius, path.max_leg_m)
+    except dubins.DubinsError:
+        return gs
+    return advance(gs.rerouted(route, pose, path.turning_radius, t), state, path)
 
 
 def step(
@@ -134,9 +251,22 @@ def step(
         return gs, _command(constant(pl, Reason.NO_GOAL), Mode.DAMP, gs, False)
     if not state.is_finite():
         return gs, _command(constant(pl, Reason.NON_FINITE_INPUT), Mode.DAMP, gs, False)
+    flt, F_used = low_pass(gs.force, F, t, pl.force_tau)
+    dist = gs.disturbance
+    if pl.observer is not None and gs.last_K is not None:
+        moving = math.isfinite(F) and pl.F_min <= F and state.v >= pl.start_speed(F_used)
+        dist = dist.update(t, state.v, state.w, F, moving, gs.last_K, pl.params, pl.observer)
+    gs = replace(gs, force=flt, disturbance=dist)
     gs = advance(gs, state, path)
     if gs.reached:
-        return gs, _command(constant(pl, Reason.GOAL_REACHED), Mode.REACHED, gs, False)
+        return _out(gs, t, constant(pl, Reason.GOAL_REACHED), Mode.REACHED, False, pl)
+    rerouted = False
+    if replan:
+        before = gs.reroutes
+        gs = recover(gs, t, state, path)
+        rerouted = gs.reroutes != before
+        if gs.reached:
+            return _out(gs, t, constant(pl, Reason.GOAL_REACHED), Mode.REACHED, False, pl)
     target = gs.target
     assert target is not None
     near_goal = (
@@ -144,22 +274,23 @@ def step(
         and math.dist((state.x, state.y), target[:2]) <= path.hold_distance_m
     )
     if gs.plan is not None and (not replan or near_goal):
-        held = _sample(gs, t, state, F, pl)
+        held = _sample(gs, t, state, F_used, pl)
         if held is not None:
-            return gs, _command(held, _mode(held), gs, False)
-    d = algorithm1(state, F, target, pl)
+            return _out(gs, t, held, _mode(held), False, pl, rerouted)
+    offset, M = (dist.force, dist.moment) if pl.observer is not None else (0.0, 0.0)
+    d = algorithm1(state, F_used, target, pl, offset, M)
     if d.plan is not None and d.reason is Reason.GUIDING:
         gs = replace(gs, plan=d.plan, plan_time=t, replans=gs.replans + 1)
     else:  # Kc now (a stop, a pull, an infeasible plan): no plan to hold
         gs = replace(gs, plan=None)
-    return gs, _command(d, _mode(d), gs, d.plan is not None)
+    return _out(gs, t, d, _mode(d), d.plan is not None, pl, rerouted)
 
 
 def _sample(gs: GuidanceState, t: float, state: State, F: float, pl: Planner) -> Decision | None:
     """Gains of the held plan at ``t``, or ``None`` when Algorithm 1 must run instead."""
     plan = gs.plan
     assert plan is not None
-    if not math.isfinite(F) or pl.F_min > F or state.v < pl.v_min:
+    if not math.isfinite(F) or pl.F_min > F or state.v < pl.start_speed(plan.F):
         return None  # Algorithm 1's own tests decide (Kc)
     ev = plan.sample(t - gs.plan_time, pl.params)
     return checked(float(ev.K_r), float(ev.K_l), float(ev.p), plan, pl, Reason.HOLDING)
@@ -167,6 +298,25 @@ def _sample(gs: GuidanceState, t: float, state: State, F: float, pl: Planner) ->
 
 def _mode(d: Decision) -> Mode:
     return Mode.GUIDE if d.reason in (Reason.GUIDING, Reason.HOLDING) else Mode.DAMP
+
+
+def _out(
+    gs: GuidanceState,
+    t: float,
+    d: Decision,
+    mode: Mode,
+    replanned_: bool,
+    pl: Planner,
+    rerouted: bool = False,
+) -> tuple[GuidanceState, Command]:
+    """The command of decision ``d``: a guiding gain rate-limited from the last gains
+    (:func:`~walkerd.control.shaping.rate_limited`); remembered for the next step."""
+    K = (d.K_r, d.K_l)
+    if mode is Mode.GUIDE and gs.last_K is not None and gs.last_t is not None:
+        K = rate_limited(K, gs.last_K, t - gs.last_t, pl.K_rate)
+    gs = replace(gs, last_K=K, last_t=t)
+    cmd = Command(K[0], K[1], mode, d.reason, gs.index, d.p, d.plan, replanned_, rerouted)
+    return gs, cmd
 
 
 def _command(d: Decision, mode: Mode, gs: GuidanceState, replanned: bool) -> Command:

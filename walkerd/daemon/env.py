@@ -20,6 +20,7 @@ from walkerd.control.guidance import Command as GuidanceCommand
 from walkerd.control.guidance import GuidanceState
 from walkerd.control.guidance import step as guidance_step
 from walkerd.control.model import WalkerParams
+from walkerd.control.observer import ObserverParams
 from walkerd.control.trajectory import TfRule
 
 # Inputs watched for freshness, and the reason each gives when stale.
@@ -113,6 +114,17 @@ def planner_for(cfg: WalkerConfig) -> Planner:
         rule=TfRule.gauss_legendre(c.quadrature_nodes),
         s_decrease=c.rho_d**n,
         s_increase=c.rho_i**n,
+        v_min_kc_ratio=c.v_min_kc_ratio,
+        force_tau=c.force_filter_s,
+        K_rate=c.K_rate_max,
+        observer=None
+        if c.observer_s is None
+        else ObserverParams(
+            tau=c.observer_s,
+            max_force=c.observer_max_N,
+            max_moment=c.observer_max_Nm,
+            torque_max=cfg.brake.torque_max_Nm,
+        ),
     )
 
 

@@ -46,6 +46,8 @@ Schema (every key optional unless said; units SI, angles in radians)::
       delay_s: 0.0                      # transport delay of every sensor frame, s
     controller:
       period_s: null                    # controller sample period, s (default: replan period)
+      calibrate: false                  # calibrate the config on this walker first (walker-
+                                        # identify on calibration walks in the rig)
     duration_s: 150                     # simulated time limit, s
     faults:                             # walker-plant only (walker-sim ignores them): faults
       - kind: corrupt_crc               # injected into the emulated nodes' frames; kinds
@@ -165,9 +167,13 @@ class SensorSpec:
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """The controller's sample period (s); ``None`` takes the config's replan period."""
+    """The controller's sample period (s); ``None`` takes the config's replan period.
+    ``calibrate``: the run's config first gets the ``calibration`` section that walker-identify
+    measures on this walker (:mod:`walkerd.tuning.calibration`: calibration walks in the rig,
+    with this scenario's plant and sensors), as a real walker would be calibrated once."""
 
     period_s: float | None = bounded(None, 0.001, 5.0)
+    calibrate: bool = bounded(False)
 
 
 @dataclass(frozen=True)

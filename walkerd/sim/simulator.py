@@ -10,6 +10,7 @@ the walker then comes to rest, or at the time limit.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -17,9 +18,11 @@ import numpy as np
 
 from walkerd.config import WalkerConfig
 from walkerd.control import dubins
-from walkerd.control.guidance import Command, GuidanceState, Mode, step
-from walkerd.control.model import State, WalkerParams
-from walkerd.control.odometry import Odometry
+from walkerd.control.fusion import FusionParams
+from walkerd.control.guidance import Command, GuidanceState, Mode, lateral, step
+from walkerd.control.localiser import Localiser, Wheels
+from walkerd.control.model import WalkerParams
+from walkerd.control.route import RouteLine
 from walkerd.daemon.env import planner_for
 from walkerd.sim.plant import Plant, PlantState
 from walkerd.sim.scenario import Scenario
@@ -27,7 +30,7 @@ from walkerd.sim.scenario import Scenario
 PLANT_COLUMNS = ("t", "x", "y", "theta", "v", "w", "F", "K_r", "K_l", "tau_r", "tau_l")
 """The physical trace columns: time (s), pose (m, rad), speeds (m/s, rad/s), push (N), applied
 gains (N m s/rad) and brake torques (N m); walker-sim's and the emulator's traces start so."""
-TRACE_COLUMNS = (*PLANT_COLUMNS, "p", "mode", "reason", "waypoint")
+TRACE_COLUMNS = (*PLANT_COLUMNS, "p", "mode", "reason", "waypoint", "x_est", "y_est", "theta_est")
 TRACE_PERIOD_S = 0.01
 REST_SPEED = 0.005  # m/s: the walker is at rest
 
@@ -55,18 +58,11 @@ def make_route(
 
 
 def plant_for(sc: Scenario, cfg: WalkerConfig) -> Plant:
-    """The simulated walker: the model's parameters with the scenario's overrides (mass,
-    inertia, wheel slip, the ground's slope)."""
-    rb, sp = cfg.robot, sc.plant
-    params = WalkerParams(m=sp.m or rb.m, I=sp.I or rb.I, r=rb.r, b=rb.b)
-    return Plant(
-        params,
-        cfg.brake.torque_max_Nm,
-        slip_r=sp.slip_r,
-        slip_l=sp.slip_l,
-        slope_rad=sp.slope_rad,
-        slope_heading_rad=sp.slope_heading_rad,
-    )
+    """The simulated walker: the model's parameters with the scenario's ``plant`` keys (mass,
+    inertia, wheel slip, the ground's slope, the walker's imperfections: Plant.from_spec)."""
+    rb = cfg.robot
+    params = WalkerParams(m=rb.m, I=rb.I, r=rb.r, b=rb.b)
+    return Plant.from_spec(params, cfg.brake.torque_max_Nm, sc.plant)
 
 
 class _User:
@@ -79,47 +75,166 @@ class _User:
         return 0.0 if self.stopped else self.profile(t)
 
 
+def wheels_for(cfg: WalkerConfig) -> Wheels:
+    """The odometry's geometry: the ``calibration`` section's radii and half track, the
+    model's (``robot``) where it has none."""
+    cal, rb = cfg.calibration, cfg.robot
+    return Wheels(cal.r_r or rb.r, cal.r_l or rb.r, cal.b or rb.b)
+
+
+def fusion_params(cfg: WalkerConfig) -> FusionParams:
+    """The pose estimate's noise models from the ``estimator`` section."""
+    e = cfg.estimator
+    return FusionParams(
+        gyro_noise=e.gyro_noise_radps,
+        bias_sigma=e.gyro_bias_sigma_radps,
+        bias_walk=e.gyro_bias_walk_radps2,
+        still_s=e.still_s,
+        odo_scale_sigma=e.odometry_scale_sigma,
+        odo_yaw_sigma=e.odometry_yaw_sigma_radpm,
+        fix_gate=e.fix_gate,
+    )
+
+
+SENSOR_PERIOD_S = 0.01
+"""The encoder and force nodes' period (walker.dbc's EncoderData, HandleForce), s."""
+STANDING_S = 30.0
+"""The walker stands this long before a run (:meth:`_Sensors.stand`), s."""
+GYRO_TIMEOUT_S = 0.05
+"""A gyro sample older than this is not fresh (walker.dbc's ImuData timeout), s."""
+
+
+class _Sensors:
+    """The walker's sensors as the controller sees them: samples of the plant taken every
+    :data:`SENSOR_PERIOD_S` (the gyro at its own period, pose fixes at theirs), with the
+    scenario's noise, quantisation and bias, each delivered ``delay_s`` after it was taken.
+
+    The force the controller reads at a tick is the mean of the force samples delivered since
+    the last tick (the sensor's samples between two controller samples; the daemon filters
+    every frame, at 100 Hz)."""
+
+    def __init__(self, sc: Scenario, rng: np.random.Generator, ps: PlantState) -> None:
+        self.sc, self.rng = sc, rng
+        s = sc.sensors
+        self.delay = s.delay_s
+        self.q = 2.0 * math.pi / s.encoder_cpr if s.encoder_cpr else 0.0
+        self.queue: deque[tuple[float, str, tuple[float, ...]]] = deque()
+        self.next_gyro = s.gyro.period_s if s.gyro else math.inf
+        self.next_fix = 0.0 if s.pose_fix else math.inf
+        self.gyro_theta, self.gyro_t = ps.theta, 0.0
+        self.forces: list[float] = []
+        self.force = math.nan
+        self.gyro_at = -math.inf  # arrival of the last gyro sample, s
+
+    def stand(self, loc: Localiser, seconds: float) -> Localiser:
+        """``seconds`` (s) of the walker standing before the run (the daemon is up before the
+        user starts to walk): wheel and gyro samples of a standing walker, up to ``t = 0``;
+        the pose estimate learns the gyro's bias from them."""
+        g = self.sc.sensors.gyro
+        n = round(seconds / SENSOR_PERIOD_S)
+        for k in range(-n, 0):
+            t = k * SENSOR_PERIOD_S
+            loc = loc.wheels(t, 0.0, 0.0, g is not None)
+            if g is not None:
+                rate = g.bias_radps + (
+                    float(self.rng.normal(0.0, g.noise_radps)) if g.noise_radps > 0 else 0.0
+                )
+                loc = loc.gyro(t, rate, SENSOR_PERIOD_S)
+                self.gyro_at = t
+        return loc
+
+    def sample(self, t: float, ps: PlantState, F: float) -> None:
+        """Take the samples due at ``t`` (s) of the plant ``ps`` pushed by ``F`` (N)."""
+        s, at = self.sc.sensors, t + self.delay
+        wr, wl = ps.wheel_r, ps.wheel_l
+        if self.q:
+            wr, wl = math.floor(wr / self.q) * self.q, math.floor(wl / self.q) * self.q
+        self.queue.append((at, "wheels", (t, wr, wl)))
+        f = F + s.force_bias_N
+        if s.force_noise_N > 0:
+            f += float(self.rng.normal(0.0, s.force_noise_N))
+        self.queue.append((at, "force", (f,)))
+        if s.gyro is not None and t >= self.next_gyro - 1e-9:
+            g, dt = s.gyro, t - self.gyro_t
+            rate = (ps.theta - self.gyro_theta) / dt + g.bias_radps  # mean rate over dt
+            if g.noise_radps > 0:
+                rate += float(self.rng.normal(0.0, g.noise_radps))
+            self.queue.append((at, "gyro", (t, rate, dt)))
+            self.gyro_theta, self.gyro_t = ps.theta, t
+            self.next_gyro += g.period_s
+        if s.pose_fix is not None and t >= self.next_fix - 1e-9:
+            pf = s.pose_fix
+            x, y, th = ps.x, ps.y, ps.theta
+            if pf.noise_m > 0:
+                x += float(self.rng.normal(0.0, pf.noise_m))
+                y += float(self.rng.normal(0.0, pf.noise_m))
+            if pf.noise_rad > 0:
+                th += float(self.rng.normal(0.0, pf.noise_rad))
+            self.queue.append((at, "fix", (x, y, th, pf.noise_m, pf.noise_rad)))
+            self.next_fix += pf.period_s
+
+    def deliver(self, t: float, loc: Localiser, fixes: list[bool]) -> Localiser:
+        """Every sample arrived by ``t`` (s) into the localiser; each fix's acceptance into
+        ``fixes``."""
+        q = self.queue
+        while q and q[0][0] <= t + 1e-9:
+            at, kind, v = q.popleft()
+            if kind == "wheels":
+                loc = loc.wheels(v[0], v[1], v[2], self.fresh(at))
+            elif kind == "force":
+                self.forces.append(v[0])
+            elif kind == "gyro":
+                loc = loc.gyro(v[0], v[1], v[2])
+                self.gyro_at = at
+            else:
+                loc, out = loc.fix(*v)
+                fixes.append(out.accepted)
+        if self.forces:
+            self.force = sum(self.forces) / len(self.forces)
+            self.forces.clear()
+        return loc
+
+    def fresh(self, t: float) -> bool:
+        """Whether the gyro's last sample is fresh at ``t`` (s)."""
+        return t - self.gyro_at <= GYRO_TIMEOUT_S + 1e-9
+
+
 def simulate(sc: Scenario, cfg: WalkerConfig) -> SimResult:
     """Run scenario ``sc`` with controller configuration ``cfg``; deterministic."""
     route, dpath = make_route(sc, cfg)
     pl = planner_for(cfg)
     plant = plant_for(sc, cfg)
-    model = pl.params
     period = sc.controller.period_s or cfg.controller.replan_period_s
     replan_period = cfg.controller.replan_period_s
     steps_per_tick = max(1, round(period / plant.h))
-    trace_steps = max(1, min(steps_per_tick, round(TRACE_PERIOD_S / plant.h)))
+    sensor_steps = max(1, min(steps_per_tick, round(SENSOR_PERIOD_S / plant.h)))
     rng = np.random.default_rng(sc.sensors.seed)
     user = _User(sc.force_profile())
-    cpr = sc.sensors.encoder_cpr
+    cal = cfg.calibration
 
     ps = PlantState(*sc.start, 0.0, 0.0)
-    odo = Odometry.start(sc.start, 0.0, 0.0)
-    gs = GuidanceState.with_route(route)
+    sensors = _Sensors(sc, rng, ps)
+    loc = Localiser.start(
+        sc.start, wheels_for(cfg), fusion_params(cfg), cfg.daemon.speed_window_frames
+    )
+    loc = sensors.stand(loc, STANDING_S)
+    sensors.sample(0.0, ps, user(0.0))
+    gs = GuidanceState.with_route(route, sc.start, cfg.path.turning_radius)
+    line = gs.line
     rows: list[tuple] = []
+    fixes: list[bool] = []
     t, last_replan = 0.0, -math.inf
     reached_at: tuple[float, PlantState] | None = None
+    believed: tuple[float, float, float] | None = None
     ticks = fallback = 0
     cmd: Command | None = None
     while t < sc.duration_s - 1e-12:
-        # Sensors.
-        F_meas = user(t) + sc.sensors.force_bias_N
-        if sc.sensors.force_noise_N > 0:
-            F_meas += float(rng.normal(0.0, sc.sensors.force_noise_N))
-        if cpr:
-            q = 2.0 * math.pi / cpr
-            odo = odo.update(
-                math.floor(ps.wheel_r / q) * q,
-                math.floor(ps.wheel_l / q) * q,
-                period if ticks else 0.0,
-                model,
-            )
-            meas = odo.state()
-        else:
-            meas = State(ps.x, ps.y, ps.theta, ps.v, ps.w)
+        # Sensors: what has arrived by now.
+        loc = sensors.deliver(t, loc, fixes)
+        meas = loc.state(sensors.fresh(t))
         # Controller.
         replan = t - last_replan >= replan_period - 1e-9
-        gs, cmd = step(gs, t, meas, F_meas, replan, pl, cfg.path)
+        gs, cmd = step(gs, t, meas, sensors.force, replan, pl, cfg.path)
         if cmd.replanned:
             last_replan = t
         ticks += 1
@@ -127,27 +242,59 @@ def simulate(sc: Scenario, cfg: WalkerConfig) -> SimResult:
             fallback += 1
         if cmd.mode is Mode.REACHED and reached_at is None:
             reached_at = (t, replace(ps))
+            believed = (meas.x, meas.y, meas.theta)
             user.stopped = True
-        # Plant, with the gains held over the period; a trace row every TRACE_PERIOD_S.
+        # The brakes get the gains divided by their calibrated torque per gain.
+        K = (cmd.K_r / cal.brake_gain_r, cmd.K_l / cal.brake_gain_l)
+        # Plant, with the gains held over the period; sensor samples and a trace row every
+        # SENSOR_PERIOD_S.
         done = 0
         while done < steps_per_tick:
-            rows.append(_row(t, ps, user(t), cmd, plant))
-            n = min(trace_steps, steps_per_tick - done)
-            t = plant.advance(ps, cmd.K_r, cmd.K_l, user, t, n)
+            rows.append(_row(t, ps, user(t), K, cmd, plant, loc))
+            n = min(sensor_steps, steps_per_tick - done)
+            t = plant.advance(ps, K[0], K[1], user, t, n)
             done += n
+            sensors.sample(t, ps, user(t))
         if reached_at is not None and abs(ps.v) < REST_SPEED and abs(ps.w) < 0.01:
             break
     if cmd is not None:
-        rows.append(_row(t, ps, user(t), cmd, plant))
+        rows.append(_row(t, ps, user(t), K, cmd, plant, loc))
     trace = {c: np.array([r[i] for r in rows]) for i, c in enumerate(TRACE_COLUMNS)}
+    if believed is None:
+        p = loc.pose
+        believed = (p.x, p.y, p.theta)
     summary = summarize(
-        trace, ps, reached_at, route, gs.replans, fallback, ticks, t, F_min=cfg.controller.F_min
+        trace,
+        ps,
+        reached_at,
+        route,
+        gs.replans,
+        fallback,
+        ticks,
+        t,
+        F_min=cfg.controller.F_min,
+        believed=believed,
+        reroutes=gs.reroutes,
+        line=line,
     )
+    summary["pose_fixes_accepted"] = sum(fixes)
+    summary["pose_fixes_rejected"] = len(fixes) - sum(fixes)
+    summary["disturbance_force_N"] = gs.disturbance.force
+    summary["disturbance_moment_Nm"] = gs.disturbance.moment
     return SimResult(trace, summary, route, dpath)
 
 
-def _row(t: float, ps: PlantState, F: float, cmd: Command, plant: Plant) -> tuple:
-    tr, tl = plant.torques(cmd.K_r, cmd.K_l, ps.v, ps.w)
+def _row(
+    t: float,
+    ps: PlantState,
+    F: float,
+    K: tuple[float, float],
+    cmd: Command,
+    plant: Plant,
+    loc: Localiser,
+) -> tuple:
+    tr, tl = plant.applied_torques(ps)
+    est = loc.pose
     return (
         t,
         ps.x,
@@ -156,14 +303,17 @@ def _row(t: float, ps: PlantState, F: float, cmd: Command, plant: Plant) -> tupl
         ps.v,
         ps.w,
         F,
-        cmd.K_r,
-        cmd.K_l,
+        K[0],
+        K[1],
         tr,
         tl,
         cmd.p,
         cmd.mode.value,
         cmd.reason.value,
         cmd.index,
+        est.x,
+        est.y,
+        est.theta,
     )
 
 
@@ -182,20 +332,36 @@ def summarize(
     t_end: float,
     *,
     F_min: float,
+    believed: tuple[float, float, float] | None = None,
+    reroutes: int = 0,
+    line: RouteLine | None = None,
 ) -> dict[str, object]:
     """The run's summary (see ``walker-sim --help`` for every key); ``F_min`` (N) is the
-    smallest force that is a push (``max_speed_after_release_mps``)."""
+    smallest force that is a push (``max_speed_after_release_mps``); ``believed`` the pose
+    the controller believed it had at the stop (m, m, rad); ``line`` the route planned at the
+    start (``path_deviation_max_m``). Goal errors are of the true (plant) pose."""
     goal = route[-1]
     t_stop, at = reached_at if reached_at else (t_end, end)
     upto = trace["t"] <= t_stop + 1e-9
     guided = upto & (trace["mode"] == Mode.GUIDE.value)
     p = trace["p"][guided]
     p = p[np.isfinite(p)]
+    bel = believed if believed is not None else (at.x, at.y, at.theta)
+    deviation = (
+        float(line.deviation(trace["x"][upto], trace["y"][upto]).max())
+        if line is not None and upto.any()
+        else None
+    )
     return {
         "reached": reached_at is not None,
         "final_pose": [at.x, at.y, at.theta],
         "goal_error_m": math.hypot(at.x - goal[0], at.y - goal[1]),
         "heading_error_rad": abs(_wrap(at.theta - goal[2])),
+        "believed_final_pose": list(bel),
+        "believed_goal_error_m": math.hypot(bel[0] - goal[0], bel[1] - goal[1]),
+        "lateral_error_m": lateral(at.x, at.y, goal),
+        "path_deviation_max_m": deviation,
+        "reroutes": reroutes,
         "time_s": t_stop,
         "rest_pose": [end.x, end.y, end.theta],
         "rest_time_s": t_end,

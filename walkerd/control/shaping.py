@@ -1,0 +1,57 @@
+"""Shaping the guidance's input and output: a low-pass on the measured push, a rate limit on
+the gains.
+
+A user's push is not the paper's smooth ``F(t)``: each step of a gait makes it swing by
+tens of percent, and the sensor adds noise. Fed raw to Algorithm 1, a swing changes the
+gains of every replan (eq. (13) is linear in ``F``) and a noisy push near ``F_min`` flips
+between guidance and Kc. Both are smoothed here, in the pure core, by time: the same in the
+daemon (100 Hz) and the simulator (4 Hz).
+
+- :func:`low_pass`: first order, time constant ``tau`` (s); the first sample passes as is,
+  a non-finite sample passes through without entering the filter (Algorithm 1 then gives
+  Kc for it: NON_FINITE_INPUT).
+- :func:`rate_limited`: each guiding gain moves at most ``rate`` (N m s/rad per s) from the
+  last one applied. Only between guiding gains: a fall back to Kc is never delayed (Kc is
+  the safe state), and guidance starts from the Kc in force.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Filtered:
+    """A low-passed signal: its value and when it was last updated (s); ``None``: no sample."""
+
+    value: float = math.nan
+    t: float | None = None
+
+
+def low_pass(f: Filtered, x: float, t: float, tau: float) -> tuple[Filtered, float]:
+    """Update ``f`` with sample ``x`` at time ``t`` (s), time constant ``tau`` (s; 0: off).
+
+    Returns the new filter and the value to use: the filtered one, or ``x`` itself when it is
+    not finite (the filter keeps its state) or ``tau`` is 0."""
+    if not math.isfinite(x) or not math.isfinite(t):
+        return f, x
+    if tau <= 0.0 or f.t is None or not math.isfinite(f.value) or t < f.t:
+        return Filtered(x, t), x
+    a = 1.0 - math.exp(-(t - f.t) / tau)
+    value = f.value + a * (x - f.value)
+    return Filtered(value, t), value
+
+
+def rate_limited(
+    K: tuple[float, float], last: tuple[float, float], dt: float, rate: float | None
+) -> tuple[float, float]:
+    """``K`` (N m s/rad) moved at most ``rate * dt`` from ``last``; as is when ``rate`` is
+    ``None`` or ``dt`` not positive and finite."""
+    if rate is None or not (math.isfinite(dt) and dt > 0.0):
+        return K
+    step = rate * dt
+    return (
+        min(max(K[0], last[0] - step), last[0] + step),
+        min(max(K[1], last[1] - step), last[1] + step),
+    )
