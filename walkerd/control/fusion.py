@@ -142,6 +142,7 @@ class PoseEstimate:
         return math.sqrt(max(self.cov[ITH][ITH], 0.0))
 
     def pose(self) -> Pose:
+        """``(x, y, theta)``, m, m, rad."""
         return (self.x, self.y, self.theta)
 
     # -- steps ---------------------------------------------------------------------------------
