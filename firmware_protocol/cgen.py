@@ -4,7 +4,7 @@
   (pack / unpack, scaling, range checks, frame ids, lengths, cycle times, VAL_ choices),
   with its generation date removed so that regenerating is reproducible;
 * ``c/walker_protocol.h``: what cantools does not emit: E2E DataIDs, timeouts, send
-  types and node ids (from the DBC attributes).
+  types, node ids and the logarithmic (``Log2Coded``) signals (from the DBC attributes).
 
 ``c/e2e.h``, ``c/e2e.c`` (counter and CRC) are hand-written.
 """
@@ -82,6 +82,11 @@ def protocol_header(protocol: Protocol) -> str:
         " *",
         " * E2E Profile 11 DataIDs, receiver timeouts and send types of the messages, node ids.",
         " * Frame ids, lengths, cycle times and signal layouts are in walker.h (cantools).",
+        " * A cyclic message without a TIMEOUT_MS is sent only while its sender has data",
+        " * (CyclicIfActive): its absence is not a fault.",
+        " * A signal with LOG2 (1) is logarithmic (DBC attribute Log2Coded): its *_decode()",
+        " * gives log2 of the physical value (physical = exp2(decoded)), its *_encode() takes",
+        " * log2 of it.",
         " */",
         f"#ifndef {p}_PROTOCOL_H",
         f"#define {p}_PROTOCOL_H",
@@ -98,6 +103,9 @@ def protocol_header(protocol: Protocol) -> str:
         lines.append(f"#define {n}_IS_E2E_PROTECTED ({int(m.protected)})")
         if m.e2e_data_id is not None:
             lines.append(f"#define {n}_E2E_DATA_ID (0x{m.e2e_data_id:04x}u)")
+        for s in m.signals:
+            if s.log2:
+                lines.append(f"#define {n}_{c_name(s.name).upper()}_LOG2 (1)")
     lines += ["", f"#endif /* {p}_PROTOCOL_H */", ""]
     return "\n".join(lines)
 

@@ -3,7 +3,8 @@
 A codec packs / unpacks the whole frame as one little-endian integer with shifts and
 masks taken from the cantools signal definitions; it never restates a layout. It is
 several times faster than ``cantools`` ``Message.decode`` (see ``bench/``), and the
-tests check it against cantools bit for bit.
+tests check it against cantools bit for bit. A ``Log2Coded`` signal (DBC value = log2 of
+the physical value) is decoded to, and encoded from, its physical value.
 """
 
 from __future__ import annotations
@@ -16,6 +17,11 @@ from .e2e import MAX_COUNTER, p11_protect
 
 Value = float | int
 """A physical signal value: ``int`` for integer signals (scale 1, offset 0), else ``float``."""
+
+
+_LINEAR, _INTEGER, _LOG2 = 0, 1, 2
+"""How a field's raw value becomes its physical value: ``raw * scale + offset``, ``raw``
+itself (an integer signal), ``2 ** (raw * scale + offset)`` (a ``Log2Coded`` signal)."""
 
 
 class EncodeError(ValueError):
@@ -51,7 +57,7 @@ class MessageCodec:
                     mask + 1,
                     s.scale,
                     s.offset,
-                    s.is_integer,
+                    _INTEGER if s.is_integer else _LOG2 if s.log2 else _LINEAR,
                     s.raw_min,
                     s.raw_max,
                     allowed,
@@ -69,7 +75,7 @@ class MessageCodec:
         """
         v = int.from_bytes(data, "little")
         out: dict[str, Value] = {}
-        for name, shift, mask, sign, wrap, scale, offset, as_int, lo, hi, allowed in self._fields:
+        for name, shift, mask, sign, wrap, scale, offset, kind, lo, hi, allowed in self._fields:
             r = (v >> shift) & mask
             if r & sign:
                 r -= wrap
@@ -78,7 +84,12 @@ class MessageCodec:
                     return {}, name
             elif r not in allowed:
                 return {}, name
-            out[name] = r if as_int else r * scale + offset
+            if kind == _LINEAR:
+                out[name] = r * scale + offset
+            elif kind == _INTEGER:
+                out[name] = r
+            else:
+                out[name] = 2.0 ** (r * scale + offset)
         return out, None
 
     def raw(self, signals: Mapping[str, Value | str]) -> dict[str, int]:
@@ -130,6 +141,8 @@ def _raw(s: SignalDef, value: Value | str, message: str) -> int:
         raise EncodeError(f"{where}: non-finite value {value!r}")
     if not s.minimum <= x <= s.maximum:
         raise EncodeError(f"{where}: {value!r} outside [{s.minimum}, {s.maximum}] {s.unit}")
+    if s.log2:  # rounded to the nearest step of the logarithm (as the C codec's encode)
+        x = math.log2(x)
     raw = min(max(round_half_away((x - s.offset) / s.scale), s.raw_min), s.raw_max)
     if s.choices and raw not in s.choices:
         raise EncodeError(f"{where}: {value!r} is not one of {dict(s.choices)}")

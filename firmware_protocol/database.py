@@ -5,10 +5,15 @@ a frame layout, a scale or an id. Custom DBC attributes used:
 
 * ``GenMsgCycleTime`` (ms, per message): period of a cyclic message,
 * ``GenMsgTimeoutTime`` (ms, per message): receiver timeout of a cyclic message,
-* ``GenMsgSendType`` (``Cyclic`` / ``Event``),
+* ``GenMsgSendType`` (``Cyclic`` / ``Event`` / ``CyclicIfActive``: sent at its period while
+  the sender has data, nothing otherwise, so no receiver timeout),
 * ``E2EProfile`` (``None`` / ``P11``) and ``E2EDataID`` (16-bit DataID of the CRC),
 * ``NodeId`` (per node, CANopen-style; heartbeat id is 0x700 + node id),
-* ``CountsPerRev`` (per signal: encoder counts per wheel revolution).
+* ``CountsPerRev`` (per signal: encoder counts per wheel revolution),
+* ``Log2Coded`` (per signal, 0 / 1): the DBC value (raw * factor + offset, unit
+  ``log2(u)``) is the base-2 logarithm of the physical value in unit ``u``; the codec
+  decodes and encodes the physical value (a wide range in few bits: the uncertainties of
+  ``PoseFix``).
 """
 
 from __future__ import annotations
@@ -39,6 +44,9 @@ CRC_SIGNAL = "e2e_crc"
 COUNTER_SIGNAL = "e2e_counter"
 E2E_SIGNALS = frozenset({CRC_SIGNAL, COUNTER_SIGNAL})
 HEARTBEAT_BASE_ID = 0x700
+SEND_TYPES = ("Cyclic", "Event", "CyclicIfActive")
+"""``GenMsgSendType`` values: periodic with a receiver timeout; on event; periodic while the
+sender has data (a localiser's fix), no timeout."""
 
 _RANGE_EPS = 1e-9
 
@@ -49,7 +57,8 @@ class ProtocolError(ValueError):
 
 @dataclass(frozen=True)
 class SignalDef:
-    """One signal of a message, in the DBC's units (physical = raw * scale + offset)."""
+    """One signal of a message, in the DBC's units (physical = raw * scale + offset; for a
+    :attr:`log2` signal, physical = 2 ** (raw * scale + offset))."""
 
     name: str
     start: int
@@ -58,12 +67,15 @@ class SignalDef:
     """Width in bits."""
     signed: bool
     scale: float
+    """DBC factor (of the base-2 logarithm for a :attr:`log2` signal)."""
     offset: float
+    """DBC offset (of the base-2 logarithm for a :attr:`log2` signal)."""
     minimum: float
-    """Lowest valid physical value (DBC range)."""
+    """Lowest valid physical value (DBC range; ``2 ** min`` for a :attr:`log2` signal)."""
     maximum: float
-    """Highest valid physical value (DBC range)."""
+    """Highest valid physical value (DBC range; ``2 ** max`` for a :attr:`log2` signal)."""
     unit: str
+    """Unit of the physical value (``m`` for a :attr:`log2` signal of DBC unit ``log2(m)``)."""
     comment: str
     choices: Mapping[int, str]
     """Named values (DBC VAL_ table); when present, only these raw values are valid."""
@@ -72,11 +84,19 @@ class SignalDef:
     """Lowest valid raw value."""
     raw_max: int
     """Highest valid raw value."""
+    log2: bool = False
+    """DBC attribute ``Log2Coded``: the DBC value is the base-2 logarithm of the physical
+    value (a logarithmic scale: each raw step multiplies the value by ``2 ** scale``)."""
 
     @property
     def is_integer(self) -> bool:
         """Raw and physical values coincide (scale 1, offset 0): decoded as ``int``."""
-        return self.scale == 1 and self.offset == 0
+        return self.scale == 1 and self.offset == 0 and not self.log2
+
+    def physical(self, raw: int) -> float:
+        """The physical value of raw value ``raw`` (no range check)."""
+        x = raw * self.scale + self.offset
+        return 2.0**x if self.log2 else x
 
     def delta(self, new: int, old: int) -> int:
         """Signed difference ``new - old`` of a wrapping raw counter of this width.
@@ -102,11 +122,13 @@ class MessageDef:
     receivers: tuple[str, ...]
     comment: str
     send_type: str
-    """``Cyclic`` or ``Event``."""
+    """``Cyclic``, ``Event`` or ``CyclicIfActive`` (:data:`SEND_TYPES`)."""
     cycle_time: float | None
-    """Period in s of a cyclic message (``GenMsgCycleTime``), None for an event message."""
+    """Period in s of a cyclic message (``GenMsgCycleTime``; of a ``CyclicIfActive`` one,
+    its nominal period while active), None for an event message."""
     timeout: float | None
-    """Receiver timeout in s (``GenMsgTimeoutTime``), None for an event message."""
+    """Receiver timeout in s of a ``Cyclic`` message (``GenMsgTimeoutTime``), None for an
+    event or ``CyclicIfActive`` message (its absence is not a fault)."""
     e2e_data_id: int | None
     """AUTOSAR E2E Profile 11 DataID, None for an unprotected message."""
     signals: tuple[SignalDef, ...]
@@ -125,7 +147,8 @@ class MessageDef:
         """The receiver timeout (s) of a cyclic message; :class:`ProtocolError` for an event
         message."""
         if self.timeout is None:
-            raise ProtocolError(f"{self.name} is an event message: it has no timeout")
+            kind = "an event" if self.cycle_time is None else "a cyclic-if-active"
+            raise ProtocolError(f"{self.name} is {kind} message: it has no timeout")
         return self.timeout
 
     @property
@@ -167,6 +190,13 @@ def _signal_def(sig: CantoolsSignal, msg: CantoolsMessage) -> SignalDef:
         raise ProtocolError(f"{where}: float and multiplexed signals are not supported")
     if sig.minimum is None or sig.maximum is None:
         raise ProtocolError(f"{where}: a [min|max] range is required")
+    attributes = {k: a.value for k, a in (sig.dbc.attributes.items() if sig.dbc else ())}
+    log2 = bool(attributes.get("Log2Coded", 0))
+    unit = sig.unit or ""
+    if log2:
+        if sig.choices or not (unit.startswith("log2(") and unit.endswith(")")):
+            raise ProtocolError(f"{where}: a Log2Coded signal has a unit log2(u) and no VAL_")
+        unit = unit[len("log2(") : -1]
     scale, offset = float(sig.scale), float(sig.offset)
     lo_bits = -(1 << (sig.length - 1)) if sig.is_signed else 0
     hi_bits = (1 << (sig.length - 1)) - 1 if sig.is_signed else (1 << sig.length) - 1
@@ -175,7 +205,7 @@ def _signal_def(sig: CantoolsSignal, msg: CantoolsMessage) -> SignalDef:
     if raw_min > raw_max:
         raise ProtocolError(f"{where}: empty range")
     choices = {int(k): str(v) for k, v in (sig.choices or {}).items()}
-    attributes = {k: a.value for k, a in (sig.dbc.attributes.items() if sig.dbc else ())}
+    lo, hi = float(sig.minimum), float(sig.maximum)
     return SignalDef(
         name=sig.name,
         start=sig.start,
@@ -183,14 +213,15 @@ def _signal_def(sig: CantoolsSignal, msg: CantoolsMessage) -> SignalDef:
         signed=sig.is_signed,
         scale=scale,
         offset=offset,
-        minimum=float(sig.minimum),
-        maximum=float(sig.maximum),
-        unit=sig.unit or "",
+        minimum=2.0**lo if log2 else lo,
+        maximum=2.0**hi if log2 else hi,
+        unit=unit,
         comment=sig.comment or "",
         choices=MappingProxyType(choices),
         attributes=MappingProxyType(attributes),
         raw_min=raw_min,
         raw_max=raw_max,
+        log2=log2,
     )
 
 
@@ -204,8 +235,12 @@ def _message_def(msg: CantoolsMessage, db: Database) -> MessageDef:
     send_type = _attr(msg, "GenMsgSendType", db) or "Cyclic"
     cycle_ms = _attr(msg, "GenMsgCycleTime", db) or 0
     timeout_ms = _attr(msg, "GenMsgTimeoutTime", db) or 0
+    if send_type not in SEND_TYPES:
+        raise ProtocolError(f"{msg.name}: unsupported send type {send_type!r}")
     if send_type == "Cyclic" and not (cycle_ms > 0 and timeout_ms > cycle_ms):
         raise ProtocolError(f"{msg.name}: a cyclic message needs a period and a longer timeout")
+    if send_type == "CyclicIfActive" and not (cycle_ms > 0 and timeout_ms == 0):
+        raise ProtocolError(f"{msg.name}: a cyclic-if-active message needs a period, no timeout")
     profile = _attr(msg, "E2EProfile", db) or "None"
     data_id: int | None = None
     if profile == "P11":
@@ -232,7 +267,7 @@ def _message_def(msg: CantoolsMessage, db: Database) -> MessageDef:
         receivers=tuple(sorted({r for s in msg.signals for r in s.receivers})),
         comment=msg.comment or "",
         send_type=send_type,
-        cycle_time=cycle_ms / 1000 if send_type == "Cyclic" else None,
+        cycle_time=cycle_ms / 1000 if send_type != "Event" else None,
         timeout=timeout_ms / 1000 if send_type == "Cyclic" else None,
         e2e_data_id=data_id,
         signals=signals,

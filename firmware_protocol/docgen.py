@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from .busload import BITRATES, LOAD_LIMIT, bus_load, frame_bits, message_loads
 from .database import E2E_SIGNALS, HEARTBEAT_BASE_ID, MessageDef, Protocol, SignalDef
 from .e2e import COUNTER_MODULUS, MAX_COUNTER
@@ -28,9 +30,14 @@ def _bits(s: SignalDef) -> str:
 
 def _signal_row(s: SignalDef) -> str:
     kind = ("int" if s.signed else "uint") + str(s.length)
+    unit = s.unit or "-"
     if s.choices:
         values = ", ".join(f"{k} {v}" for k, v in s.choices.items())
         rng = f"{{{values}}}"
+    elif s.log2:  # the DBC range is of the logarithm: give both
+        unit = f"log2({s.unit})"
+        rng = f"{_num(math.log2(s.minimum))} .. {_num(math.log2(s.maximum))}"
+        rng += f" ({s.minimum:.3g} .. {s.maximum:.3g} {s.unit})"
     else:
         rng = f"{_num(s.minimum)} .. {_num(s.maximum)}"
     desc = s.comment
@@ -38,10 +45,27 @@ def _signal_row(s: SignalDef) -> str:
         desc = "E2E P11 CRC (byte 0)" if s.start == 0 else f"E2E P11 alive counter 0..{MAX_COUNTER}"
     if "CountsPerRev" in s.attributes:
         desc += f" Resolution {s.attributes['CountsPerRev']} counts per wheel revolution."
+    if s.log2:
+        sign = "-" if s.offset < 0 else "+"
+        desc += (
+            f" Logarithmic (Log2Coded): {s.name} = 2^(raw * {s.scale:g} {sign} {abs(s.offset):g})"
+            f" {s.unit}."
+        )
     return (
-        f"| `{s.name}` | {_bits(s)} | {kind} | {s.scale:g} | {s.offset:g} | {s.unit or '-'} "
+        f"| `{s.name}` | {_bits(s)} | {kind} | {s.scale:g} | {s.offset:g} | {unit} "
         f"| {_cell(rng)} | {_cell(desc.strip())} |"
     )
+
+
+def _timing(m: MessageDef, e2e: str) -> str:
+    if m.cycle_time is None:
+        return f"- sent on event (no period, no timeout), E2E {e2e}"
+    if m.timeout is None:
+        return (
+            f"- period {_ms(m.cycle_time)} while its sender has data (CyclicIfActive), no"
+            f" timeout (its absence is not a fault), E2E {e2e}"
+        )
+    return f"- period {_ms(m.cycle_time)}, timeout {_ms(m.timeout)}, E2E {e2e}"
 
 
 def _message_section(m: MessageDef) -> list[str]:
@@ -53,11 +77,7 @@ def _message_section(m: MessageDef) -> list[str]:
         "",
         f"- id 0x{m.frame_id:03X} ({m.frame_id}), {m.length} bytes, sender {', '.join(m.senders)},"
         f" receivers {', '.join(m.receivers) or '-'}",
-        (
-            f"- period {_ms(m.cycle_time)}, timeout {_ms(m.timeout)}, E2E {e2e}"
-            if m.cycle_time is not None
-            else f"- sent on event (no period, no timeout), E2E {e2e}"
-        ),
+        _timing(m, e2e),
         "",
         "| signal | bits | type | scale | offset | unit | range | description |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
@@ -166,7 +186,10 @@ Each cyclic message has a period (`GenMsgCycleTime`) and a receiver timeout
 (`GenMsgTimeoutTime`, ms), both DBC attributes. A receiver that has had no fresh frame of
 a message for its timeout treats the message as lost (`Receiver.expired(now)` in Python);
 the brake node enters its own fallback when `BrakeCommand` times out. Event messages
-(`GenMsgSendType` = Event) have neither.
+(`GenMsgSendType` = Event) have neither. A message sent at its period only while its
+sender has data (`GenMsgSendType` = CyclicIfActive: `PoseFix`, while the localiser has a
+fix) has a period and no timeout: its absence is never a fault. The bus load counts it at
+its period (the worst case).
 """
 
 
@@ -219,7 +242,11 @@ def render(protocol: Protocol) -> str:
         f" page with `{REGENERATE}` (check only: `{REGENERATE} --check`).",
         "",
         f"Classical CAN, 11-bit ids, {protocol.bitrate // 1000} kbit/s (DBC `Baudrate`),"
-        " Intel (little-endian) signals; physical value = raw * scale + offset, SI units.",
+        " Intel (little-endian) signals; physical value = raw * scale + offset, SI units;"
+        " a logarithmic signal (DBC attribute `Log2Coded`, unit `log2(u)`) carries the"
+        " base-2 logarithm, physical value = 2^(raw * scale + offset) u: the Python codec"
+        " decodes and encodes that value, the C `*_decode` / `*_encode` the logarithm"
+        " (`walker_protocol.h` marks these signals `_LOG2`).",
         "",
         "## Nodes",
         "",
@@ -242,6 +269,8 @@ def render(protocol: Protocol) -> str:
     for m in protocol.messages:
         data_id = f"0x{m.e2e_data_id:04X}" if m.e2e_data_id is not None else "-"
         period = _ms(m.cycle_time) if m.cycle_time is not None else "event"
+        if m.cycle_time is not None and m.timeout is None:
+            period += " (if active)"
         lines.append(
             f"| [{m.name}](#{m.name.lower()}-0x{m.frame_id:03x}) | 0x{m.frame_id:03X} | {m.length} "
             f"| {', '.join(m.senders)} | {', '.join(m.receivers) or '-'} | {period} "

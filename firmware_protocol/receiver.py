@@ -94,7 +94,8 @@ class Receiver:
     """Per-message E2E state and statistics of one receiving node.
 
     ``node`` (a DBC node name) selects the messages :meth:`expired` watches: the cyclic
-    messages that node receives. All messages of the protocol are decoded.
+    messages with a timeout that node receives (not a ``CyclicIfActive`` one: its absence
+    is not a fault). All messages of the protocol are decoded.
     """
 
     def __init__(self, protocol: Protocol | None = None, node: str = "PC") -> None:
@@ -103,9 +104,9 @@ class Receiver:
         self._states = {m.frame_id: _State(m) for m in self.protocol.messages}
         self._by_name = {s.message.name: s for s in self._states.values()}
         self._watched = tuple(
-            s
+            (s, s.message.timeout)
             for s in self._states.values()
-            if s.message.cycle_time is not None and node in s.message.receivers
+            if s.message.timeout is not None and node in s.message.receivers
         )
         self.unknown = 0
         """Frames with an unknown (or extended) id."""
@@ -180,8 +181,8 @@ class Receiver:
         """
         return tuple(
             s.message.name
-            for s in self._watched
-            if s.last_fresh is None or now - s.last_fresh > s.message.timeout  # type: ignore[operator]  # cyclic: has a timeout
+            for s, timeout in self._watched
+            if s.last_fresh is None or now - s.last_fresh > timeout
         )
 
     def reset(self, name: str | None = None) -> None:

@@ -41,7 +41,7 @@ class ValueTable(enum.StrEnum):
 class Node(ValueTable):
     """Values of ``NodeCommand.target_node``, ``Heartbeat_PC.node_id``,
     ``Heartbeat_ENCODER.node_id``, ``Heartbeat_FORCE.node_id``, ``Heartbeat_BRAKE.node_id``,
-    ``Heartbeat_HMI.node_id``."""
+    ``Heartbeat_HMI.node_id``, ``Heartbeat_IMU.node_id``, ``Heartbeat_LOCALISER.node_id``."""
 
     ALL = "ALL", 0
     PC = "PC", 1
@@ -49,6 +49,8 @@ class Node(ValueTable):
     FORCE = "FORCE", 3
     BRAKE = "BRAKE", 4
     HMI = "HMI", 5
+    IMU = "IMU", 6
+    LOCALISER = "LOCALISER", 7
 
 
 class NodeCommandCode(ValueTable):
@@ -130,7 +132,8 @@ class FallbackReason(ValueTable):
 
 class NodeState(ValueTable):
     """Values of ``Heartbeat_PC.state``, ``Heartbeat_ENCODER.state``, ``Heartbeat_FORCE.state``,
-    ``Heartbeat_BRAKE.state``, ``Heartbeat_HMI.state``."""
+    ``Heartbeat_BRAKE.state``, ``Heartbeat_HMI.state``, ``Heartbeat_IMU.state``,
+    ``Heartbeat_LOCALISER.state``."""
 
     BOOT_UP = "BOOT_UP", 0
     STOPPED = "STOPPED", 4
@@ -145,6 +148,8 @@ SIGNALS: dict[tuple[str, str], type[ValueTable]] = {
     ("Heartbeat_FORCE", "node_id"): Node,
     ("Heartbeat_BRAKE", "node_id"): Node,
     ("Heartbeat_HMI", "node_id"): Node,
+    ("Heartbeat_IMU", "node_id"): Node,
+    ("Heartbeat_LOCALISER", "node_id"): Node,
     ("NodeCommand", "command"): NodeCommandCode,
     ("BrakeCommand", "mode"): BrakeMode,
     ("BrakeStatus", "mode"): BrakeMode,
@@ -156,5 +161,7 @@ SIGNALS: dict[tuple[str, str], type[ValueTable]] = {
     ("Heartbeat_FORCE", "state"): NodeState,
     ("Heartbeat_BRAKE", "state"): NodeState,
     ("Heartbeat_HMI", "state"): NodeState,
+    ("Heartbeat_IMU", "state"): NodeState,
+    ("Heartbeat_LOCALISER", "state"): NodeState,
 }
 """The enum of each enumerated signal, by ``(message, signal)``."""

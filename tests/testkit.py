@@ -99,6 +99,11 @@ class Run:
         return next((o for o in self.outs if o.t >= after and pred(o)), None)
 
 
+STAND_S = 10.0
+"""The rig walks' standing time before the scenario starts, s (:func:`walk`): the gyro's bias
+known to 1.6e-4 rad/s, some 3 cm at the end of the S-shape."""
+
+
 def walk(
     sc: Scenario,
     cfg: WalkerConfig,
@@ -108,15 +113,26 @@ def walk(
     actions: dict[float, Callable[[Run], None]] | None = None,
     stop_at_rest: bool = False,
     record: str | None = None,
+    stand_s: float = STAND_S,
 ) -> Run:
     """Run the daemon loop against the emulator until ``until`` (s) of simulated time.
 
     ``actions[t](run)`` runs before the first tick at or after ``t``; ``env_guide``
-    replaces the guidance step; ``record`` is a tick recording to write."""
-    clock = SimClock()
+    replaces the guidance step; ``record`` is a tick recording to write. The walker stands
+    ``stand_s`` (s) before the scenario starts at ``t = 0`` (the clock starts at
+    ``-stand_s``): the daemon learns the gyro's bias, as it does on a walker parked before a
+    walk."""
+    clock = SimClock(-stand_s)
     outs: list[TickOutput] = []
     loop, emu = build_pair(
-        sc, cfg, clock, PROTO, guide=env_guide, record=record, on_tick=outs.append
+        sc,
+        cfg,
+        clock,
+        PROTO,
+        guide=env_guide,
+        record=record,
+        on_tick=outs.append,
+        stand_s=stand_s,
     )
     clock.hooks.append(emu.advance_to)
     run = Run(loop, emu, clock, outs)
@@ -134,7 +150,7 @@ def walk(
         )
 
     try:
-        loop.run(stop=stop, until=until)
+        loop.run(stop=stop, until=until, origin=0.0)
     finally:
         loop.port.close()
         emu.port.close()

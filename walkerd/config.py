@@ -332,8 +332,12 @@ class ControllerConfig:
     observer_max_Nm: float = bounded(
         15.0, 0.0, 200.0, doc="largest yaw moment the observer may estimate, N m"
     )
+    yaw_hold: bool = bounded(True, doc="brake for the heading under a push when there is no plan")
     v_min_kc_ratio: float = bounded(
-        0.5, 0.0, 1.0, hi_open=True,
+        0.5,
+        0.0,
+        1.0,
+        hi_open=True,
         doc="guidance starts above min(v_min, this x the Kc equilibrium speed at the force)",
     )
 
@@ -361,6 +365,9 @@ class PathConfig:
     goal_gate_m: float = bounded(
         0.25, 0.0, 10.0, doc="the goal line counts only this close to the goal along it, m"
     )
+    arrival_sigma_m: float = bounded(
+        0.12, 0.0, 100.0, doc="reached only with the pose known to this (1 sigma) or better, m"
+    )
     reroute: bool = bounded(True, doc="replan the route from the pose when off it")
     max_cross_track_m: float = bounded(
         0.6, 0.01, 100.0, doc="off the route beyond this distance from it, m"
@@ -368,9 +375,7 @@ class PathConfig:
     max_heading_error_rad: float = bounded(
         1.2, 0.05, math.pi, doc="off the route beyond this angle to the target's bearing, rad"
     )
-    reroute_interval_s: float = bounded(
-        2.0, 0.0, 600.0, doc="at most one reroute this often, s"
-    )
+    reroute_interval_s: float = bounded(2.0, 0.0, 600.0, doc="at most one reroute this often, s")
 
 
 @dataclass(frozen=True)
@@ -414,10 +419,10 @@ class EstimatorConfig:
         0.5, 0.05, 60.0, doc="both wheels standing this long: the gyro bias is learnt, s"
     )
     odometry_scale_sigma: float = bounded(
-        0.05, 0.0, 1.0, lo_open=True, doc="relative error of the odometry's distance (1 sigma)"
+        0.005, 0.0, 1.0, lo_open=True, doc="relative error of the odometry's distance (1 sigma)"
     )
     odometry_yaw_sigma_radpm: float = bounded(
-        0.05, 0.0, 10.0, lo_open=True, doc="heading error per metre of odometry alone, rad/m"
+        0.02, 0.0, 10.0, lo_open=True, doc="heading error per metre of odometry alone, rad/m"
     )
     fix_gate: float = bounded(
         16.27, 0.1, 1000.0, doc="a pose fix beyond this Mahalanobis distance^2 is rejected"

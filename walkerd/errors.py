@@ -6,6 +6,7 @@ the problem. The tree (each also derives from the builtin shown, for callers tha
 
     WalkerdError
      +-- ConfigError           walkerd.config           a config or scenario file (ValueError)
+     |    +-- SuiteError       walkerd.sim.suite        a scenario suite or its targets file
      +-- DubinsError           walkerd.control.dubins   no route to that goal (ValueError)
      +-- BusError              walkerd.io.bus           the CAN bus cannot be opened (RuntimeError)
      +-- ControlError          walkerd.io.control_socket  the control socket (RuntimeError)
@@ -13,6 +14,8 @@ the problem. The tree (each also derives from the builtin shown, for callers tha
      +-- FileError             walkerd.io.files         a file refused before parsing (ValueError)
      +-- LogError              walkerd.tuning.logs      a CAN log (ValueError)
      +-- IdentificationError   walkerd.tuning.identify  too little excitation in a log (ValueError)
+     |    +-- Refused          walkerd.tuning.calibration  a calibration estimate the logs
+     |                                                  do not allow
      +-- SweepError            walkerd.tuning.sweep     a --param spec or candidate set (ValueError)
      +-- CommandError          walkerd.cli              a command's own refusal (arguments,
                                                         a daemon's refusal, an unwritable output)

@@ -238,12 +238,12 @@ double walker_node_command_target_node_decode(uint8_t value)
 
 bool walker_node_command_target_node_is_in_range(uint8_t value)
 {
-    return (value <= 5u);
+    return (value <= 7u);
 }
 
 bool walker_node_command_target_node_is_in_phys_range(double value)
 {
-    return ((value >= 0.0) && (value <= 5.0));
+    return ((value >= 0.0) && (value <= 7.0));
 }
 
 uint8_t walker_node_command_command_encode(double value)
@@ -644,6 +644,163 @@ bool walker_encoder_data_counts_l_is_in_range(int32_t value)
 bool walker_encoder_data_counts_l_is_in_phys_range(double value)
 {
     return ((value >= -8388608.0) && (value <= 8388607.0));
+}
+
+int walker_imu_data_pack(
+    uint8_t *dst_p,
+    const struct walker_imu_data_t *src_p,
+    size_t size)
+{
+    uint16_t yaw_rate;
+
+    if (size < 4u) {
+        return (-EINVAL);
+    }
+
+    memset(&dst_p[0], 0, 4);
+
+    dst_p[0] |= pack_left_shift_u8(src_p->e2e_crc, 0u, 0xffu);
+    dst_p[1] |= pack_left_shift_u8(src_p->e2e_counter, 0u, 0x0fu);
+    dst_p[1] |= pack_left_shift_u8(src_p->valid, 4u, 0x10u);
+    dst_p[1] |= pack_left_shift_u8(src_p->saturated, 5u, 0x20u);
+    yaw_rate = (uint16_t)src_p->yaw_rate;
+    dst_p[2] |= pack_left_shift_u16(yaw_rate, 0u, 0xffu);
+    dst_p[3] |= pack_right_shift_u16(yaw_rate, 8u, 0xffu);
+
+    return (4);
+}
+
+int walker_imu_data_unpack(
+    struct walker_imu_data_t *dst_p,
+    const uint8_t *src_p,
+    size_t size)
+{
+    uint16_t yaw_rate;
+
+    if (size < 4u) {
+        return (-EINVAL);
+    }
+
+    dst_p->e2e_crc = unpack_right_shift_u8(src_p[0], 0u, 0xffu);
+    dst_p->e2e_counter = unpack_right_shift_u8(src_p[1], 0u, 0x0fu);
+    dst_p->valid = unpack_right_shift_u8(src_p[1], 4u, 0x10u);
+    dst_p->saturated = unpack_right_shift_u8(src_p[1], 5u, 0x20u);
+    yaw_rate = unpack_right_shift_u16(src_p[2], 0u, 0xffu);
+    yaw_rate |= unpack_left_shift_u16(src_p[3], 8u, 0xffu);
+    dst_p->yaw_rate = (int16_t)yaw_rate;
+
+    return (0);
+}
+
+int walker_imu_data_init(struct walker_imu_data_t *msg_p)
+{
+    if (msg_p == NULL) return -1;
+
+    memset(msg_p, 0, sizeof(struct walker_imu_data_t));
+
+    return 0;
+}
+
+uint8_t walker_imu_data_e2e_crc_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double walker_imu_data_e2e_crc_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool walker_imu_data_e2e_crc_is_in_range(uint8_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool walker_imu_data_e2e_crc_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 255.0));
+}
+
+uint8_t walker_imu_data_e2e_counter_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double walker_imu_data_e2e_counter_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool walker_imu_data_e2e_counter_is_in_range(uint8_t value)
+{
+    return (value <= 14u);
+}
+
+bool walker_imu_data_e2e_counter_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 14.0));
+}
+
+uint8_t walker_imu_data_valid_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double walker_imu_data_valid_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool walker_imu_data_valid_is_in_range(uint8_t value)
+{
+    return (value <= 1u);
+}
+
+bool walker_imu_data_valid_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 1.0));
+}
+
+uint8_t walker_imu_data_saturated_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double walker_imu_data_saturated_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool walker_imu_data_saturated_is_in_range(uint8_t value)
+{
+    return (value <= 1u);
+}
+
+bool walker_imu_data_saturated_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 1.0));
+}
+
+int16_t walker_imu_data_yaw_rate_encode(double value)
+{
+    return (int16_t)(round(value / 0.0001));
+}
+
+double walker_imu_data_yaw_rate_decode(int16_t value)
+{
+    return ((double)value * 0.0001);
+}
+
+bool walker_imu_data_yaw_rate_is_in_range(int16_t value)
+{
+    return ((value >= -32000) && (value <= 32000));
+}
+
+bool walker_imu_data_yaw_rate_is_in_phys_range(double value)
+{
+    return ((value >= -3.2) && (value <= 3.2));
 }
 
 int walker_handle_force_pack(
@@ -1323,6 +1480,238 @@ bool walker_goal_command_theta_is_in_range(int16_t value)
 bool walker_goal_command_theta_is_in_phys_range(double value)
 {
     return ((value >= -3.1416) && (value <= 3.1416));
+}
+
+int walker_pose_fix_pack(
+    uint8_t *dst_p,
+    const struct walker_pose_fix_t *src_p,
+    size_t size)
+{
+    uint16_t theta;
+    uint32_t x;
+    uint32_t y;
+
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    memset(&dst_p[0], 0, 8);
+
+    dst_p[0] |= pack_left_shift_u8(src_p->e2e_crc, 0u, 0xffu);
+    dst_p[1] |= pack_left_shift_u8(src_p->e2e_counter, 0u, 0x0fu);
+    x = (uint32_t)src_p->x;
+    dst_p[1] |= pack_left_shift_u32(x, 4u, 0xf0u);
+    dst_p[2] |= pack_right_shift_u32(x, 4u, 0xffu);
+    dst_p[3] |= pack_right_shift_u32(x, 12u, 0x1fu);
+    y = (uint32_t)src_p->y;
+    dst_p[3] |= pack_left_shift_u32(y, 5u, 0xe0u);
+    dst_p[4] |= pack_right_shift_u32(y, 3u, 0xffu);
+    dst_p[5] |= pack_right_shift_u32(y, 11u, 0x3fu);
+    theta = (uint16_t)src_p->theta;
+    dst_p[5] |= pack_left_shift_u16(theta, 6u, 0xc0u);
+    dst_p[6] |= pack_right_shift_u16(theta, 2u, 0xffu);
+    dst_p[7] |= pack_left_shift_u8(src_p->sigma_xy, 0u, 0x0fu);
+    dst_p[7] |= pack_left_shift_u8(src_p->sigma_theta, 4u, 0xf0u);
+
+    return (8);
+}
+
+int walker_pose_fix_unpack(
+    struct walker_pose_fix_t *dst_p,
+    const uint8_t *src_p,
+    size_t size)
+{
+    uint16_t theta;
+    uint32_t x;
+    uint32_t y;
+
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    dst_p->e2e_crc = unpack_right_shift_u8(src_p[0], 0u, 0xffu);
+    dst_p->e2e_counter = unpack_right_shift_u8(src_p[1], 0u, 0x0fu);
+    x = unpack_right_shift_u32(src_p[1], 4u, 0xf0u);
+    x |= unpack_left_shift_u32(src_p[2], 4u, 0xffu);
+    x |= unpack_left_shift_u32(src_p[3], 12u, 0x1fu);
+
+    if ((x & (1u << 16)) != 0u) {
+        x |= 0xfffe0000u;
+    }
+
+    dst_p->x = (int32_t)x;
+    y = unpack_right_shift_u32(src_p[3], 5u, 0xe0u);
+    y |= unpack_left_shift_u32(src_p[4], 3u, 0xffu);
+    y |= unpack_left_shift_u32(src_p[5], 11u, 0x3fu);
+
+    if ((y & (1u << 16)) != 0u) {
+        y |= 0xfffe0000u;
+    }
+
+    dst_p->y = (int32_t)y;
+    theta = unpack_right_shift_u16(src_p[5], 6u, 0xc0u);
+    theta |= unpack_left_shift_u16(src_p[6], 2u, 0xffu);
+
+    if ((theta & (1u << 9)) != 0u) {
+        theta |= 0xfc00u;
+    }
+
+    dst_p->theta = (int16_t)theta;
+    dst_p->sigma_xy = unpack_right_shift_u8(src_p[7], 0u, 0x0fu);
+    dst_p->sigma_theta = unpack_right_shift_u8(src_p[7], 4u, 0xf0u);
+
+    return (0);
+}
+
+int walker_pose_fix_init(struct walker_pose_fix_t *msg_p)
+{
+    if (msg_p == NULL) return -1;
+
+    memset(msg_p, 0, sizeof(struct walker_pose_fix_t));
+
+    return 0;
+}
+
+uint8_t walker_pose_fix_e2e_crc_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double walker_pose_fix_e2e_crc_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool walker_pose_fix_e2e_crc_is_in_range(uint8_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool walker_pose_fix_e2e_crc_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 255.0));
+}
+
+uint8_t walker_pose_fix_e2e_counter_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double walker_pose_fix_e2e_counter_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool walker_pose_fix_e2e_counter_is_in_range(uint8_t value)
+{
+    return (value <= 14u);
+}
+
+bool walker_pose_fix_e2e_counter_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 14.0));
+}
+
+int32_t walker_pose_fix_x_encode(double value)
+{
+    return (int32_t)(round(value / 0.016));
+}
+
+double walker_pose_fix_x_decode(int32_t value)
+{
+    return ((double)value * 0.016);
+}
+
+bool walker_pose_fix_x_is_in_range(int32_t value)
+{
+    return ((value >= -62500) && (value <= 62500));
+}
+
+bool walker_pose_fix_x_is_in_phys_range(double value)
+{
+    return ((value >= -1000.0) && (value <= 1000.0));
+}
+
+int32_t walker_pose_fix_y_encode(double value)
+{
+    return (int32_t)(round(value / 0.016));
+}
+
+double walker_pose_fix_y_decode(int32_t value)
+{
+    return ((double)value * 0.016);
+}
+
+bool walker_pose_fix_y_is_in_range(int32_t value)
+{
+    return ((value >= -62500) && (value <= 62500));
+}
+
+bool walker_pose_fix_y_is_in_phys_range(double value)
+{
+    return ((value >= -1000.0) && (value <= 1000.0));
+}
+
+int16_t walker_pose_fix_theta_encode(double value)
+{
+    return (int16_t)(round(value / 0.00628));
+}
+
+double walker_pose_fix_theta_decode(int16_t value)
+{
+    return ((double)value * 0.00628);
+}
+
+bool walker_pose_fix_theta_is_in_range(int16_t value)
+{
+    return ((value >= -500) && (value <= 500));
+}
+
+bool walker_pose_fix_theta_is_in_phys_range(double value)
+{
+    return ((value >= -3.1416) && (value <= 3.1416));
+}
+
+uint8_t walker_pose_fix_sigma_xy_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round((value - -10.0) / 0.75)));
+}
+
+double walker_pose_fix_sigma_xy_decode(uint8_t value)
+{
+    return (((double)value * 0.75) + -10.0);
+}
+
+bool walker_pose_fix_sigma_xy_is_in_range(uint8_t value)
+{
+    return (value <= 15u);
+}
+
+bool walker_pose_fix_sigma_xy_is_in_phys_range(double value)
+{
+    return ((value >= -10.0) && (value <= 1.25));
+}
+
+uint8_t walker_pose_fix_sigma_theta_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round((value - -8.5) / 0.5)));
+}
+
+double walker_pose_fix_sigma_theta_decode(uint8_t value)
+{
+    return (((double)value * 0.5) + -8.5);
+}
+
+bool walker_pose_fix_sigma_theta_is_in_range(uint8_t value)
+{
+    return (value <= 15u);
+}
+
+bool walker_pose_fix_sigma_theta_is_in_phys_range(double value)
+{
+    return ((value >= -8.5) && (value <= -1.0));
 }
 
 int walker_controller_status_pack(
@@ -2161,6 +2550,260 @@ bool walker_heartbeat_hmi_state_is_in_range(uint8_t value)
 }
 
 bool walker_heartbeat_hmi_state_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 127.0));
+}
+
+int walker_heartbeat_imu_pack(
+    uint8_t *dst_p,
+    const struct walker_heartbeat_imu_t *src_p,
+    size_t size)
+{
+    if (size < 4u) {
+        return (-EINVAL);
+    }
+
+    memset(&dst_p[0], 0, 4);
+
+    dst_p[0] |= pack_left_shift_u8(src_p->e2e_crc, 0u, 0xffu);
+    dst_p[1] |= pack_left_shift_u8(src_p->e2e_counter, 0u, 0x0fu);
+    dst_p[2] |= pack_left_shift_u8(src_p->node_id, 0u, 0xffu);
+    dst_p[3] |= pack_left_shift_u8(src_p->state, 0u, 0xffu);
+
+    return (4);
+}
+
+int walker_heartbeat_imu_unpack(
+    struct walker_heartbeat_imu_t *dst_p,
+    const uint8_t *src_p,
+    size_t size)
+{
+    if (size < 4u) {
+        return (-EINVAL);
+    }
+
+    dst_p->e2e_crc = unpack_right_shift_u8(src_p[0], 0u, 0xffu);
+    dst_p->e2e_counter = unpack_right_shift_u8(src_p[1], 0u, 0x0fu);
+    dst_p->node_id = unpack_right_shift_u8(src_p[2], 0u, 0xffu);
+    dst_p->state = unpack_right_shift_u8(src_p[3], 0u, 0xffu);
+
+    return (0);
+}
+
+int walker_heartbeat_imu_init(struct walker_heartbeat_imu_t *msg_p)
+{
+    if (msg_p == NULL) return -1;
+
+    memset(msg_p, 0, sizeof(struct walker_heartbeat_imu_t));
+
+    return 0;
+}
+
+uint8_t walker_heartbeat_imu_e2e_crc_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double walker_heartbeat_imu_e2e_crc_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool walker_heartbeat_imu_e2e_crc_is_in_range(uint8_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool walker_heartbeat_imu_e2e_crc_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 255.0));
+}
+
+uint8_t walker_heartbeat_imu_e2e_counter_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double walker_heartbeat_imu_e2e_counter_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool walker_heartbeat_imu_e2e_counter_is_in_range(uint8_t value)
+{
+    return (value <= 14u);
+}
+
+bool walker_heartbeat_imu_e2e_counter_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 14.0));
+}
+
+uint8_t walker_heartbeat_imu_node_id_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double walker_heartbeat_imu_node_id_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool walker_heartbeat_imu_node_id_is_in_range(uint8_t value)
+{
+    return ((value >= 6u) && (value <= 6u));
+}
+
+bool walker_heartbeat_imu_node_id_is_in_phys_range(double value)
+{
+    return ((value >= 6.0) && (value <= 6.0));
+}
+
+uint8_t walker_heartbeat_imu_state_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double walker_heartbeat_imu_state_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool walker_heartbeat_imu_state_is_in_range(uint8_t value)
+{
+    return (value <= 127u);
+}
+
+bool walker_heartbeat_imu_state_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 127.0));
+}
+
+int walker_heartbeat_localiser_pack(
+    uint8_t *dst_p,
+    const struct walker_heartbeat_localiser_t *src_p,
+    size_t size)
+{
+    if (size < 4u) {
+        return (-EINVAL);
+    }
+
+    memset(&dst_p[0], 0, 4);
+
+    dst_p[0] |= pack_left_shift_u8(src_p->e2e_crc, 0u, 0xffu);
+    dst_p[1] |= pack_left_shift_u8(src_p->e2e_counter, 0u, 0x0fu);
+    dst_p[2] |= pack_left_shift_u8(src_p->node_id, 0u, 0xffu);
+    dst_p[3] |= pack_left_shift_u8(src_p->state, 0u, 0xffu);
+
+    return (4);
+}
+
+int walker_heartbeat_localiser_unpack(
+    struct walker_heartbeat_localiser_t *dst_p,
+    const uint8_t *src_p,
+    size_t size)
+{
+    if (size < 4u) {
+        return (-EINVAL);
+    }
+
+    dst_p->e2e_crc = unpack_right_shift_u8(src_p[0], 0u, 0xffu);
+    dst_p->e2e_counter = unpack_right_shift_u8(src_p[1], 0u, 0x0fu);
+    dst_p->node_id = unpack_right_shift_u8(src_p[2], 0u, 0xffu);
+    dst_p->state = unpack_right_shift_u8(src_p[3], 0u, 0xffu);
+
+    return (0);
+}
+
+int walker_heartbeat_localiser_init(struct walker_heartbeat_localiser_t *msg_p)
+{
+    if (msg_p == NULL) return -1;
+
+    memset(msg_p, 0, sizeof(struct walker_heartbeat_localiser_t));
+
+    return 0;
+}
+
+uint8_t walker_heartbeat_localiser_e2e_crc_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double walker_heartbeat_localiser_e2e_crc_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool walker_heartbeat_localiser_e2e_crc_is_in_range(uint8_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool walker_heartbeat_localiser_e2e_crc_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 255.0));
+}
+
+uint8_t walker_heartbeat_localiser_e2e_counter_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double walker_heartbeat_localiser_e2e_counter_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool walker_heartbeat_localiser_e2e_counter_is_in_range(uint8_t value)
+{
+    return (value <= 14u);
+}
+
+bool walker_heartbeat_localiser_e2e_counter_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 14.0));
+}
+
+uint8_t walker_heartbeat_localiser_node_id_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double walker_heartbeat_localiser_node_id_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool walker_heartbeat_localiser_node_id_is_in_range(uint8_t value)
+{
+    return ((value >= 7u) && (value <= 7u));
+}
+
+bool walker_heartbeat_localiser_node_id_is_in_phys_range(double value)
+{
+    return ((value >= 7.0) && (value <= 7.0));
+}
+
+uint8_t walker_heartbeat_localiser_state_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double walker_heartbeat_localiser_state_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool walker_heartbeat_localiser_state_is_in_range(uint8_t value)
+{
+    return (value <= 127u);
+}
+
+bool walker_heartbeat_localiser_state_is_in_phys_range(double value)
 {
     return ((value >= 0.0) && (value <= 127.0));
 }

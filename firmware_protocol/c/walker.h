@@ -48,55 +48,71 @@ extern "C" {
 #define WALKER_NODE_COMMAND_FRAME_ID (0xf0u)
 #define WALKER_BRAKE_COMMAND_FRAME_ID (0x100u)
 #define WALKER_ENCODER_DATA_FRAME_ID (0x110u)
+#define WALKER_IMU_DATA_FRAME_ID (0x118u)
 #define WALKER_HANDLE_FORCE_FRAME_ID (0x120u)
 #define WALKER_BRAKE_STATUS_FRAME_ID (0x130u)
 #define WALKER_GOAL_COMMAND_FRAME_ID (0x200u)
+#define WALKER_POSE_FIX_FRAME_ID (0x210u)
 #define WALKER_CONTROLLER_STATUS_FRAME_ID (0x300u)
 #define WALKER_HEARTBEAT_PC_FRAME_ID (0x701u)
 #define WALKER_HEARTBEAT_ENCODER_FRAME_ID (0x702u)
 #define WALKER_HEARTBEAT_FORCE_FRAME_ID (0x703u)
 #define WALKER_HEARTBEAT_BRAKE_FRAME_ID (0x704u)
 #define WALKER_HEARTBEAT_HMI_FRAME_ID (0x705u)
+#define WALKER_HEARTBEAT_IMU_FRAME_ID (0x706u)
+#define WALKER_HEARTBEAT_LOCALISER_FRAME_ID (0x707u)
 
 /* Frame lengths in bytes. */
 #define WALKER_NODE_COMMAND_LENGTH (4u)
 #define WALKER_BRAKE_COMMAND_LENGTH (8u)
 #define WALKER_ENCODER_DATA_LENGTH (8u)
+#define WALKER_IMU_DATA_LENGTH (4u)
 #define WALKER_HANDLE_FORCE_LENGTH (4u)
 #define WALKER_BRAKE_STATUS_LENGTH (8u)
 #define WALKER_GOAL_COMMAND_LENGTH (8u)
+#define WALKER_POSE_FIX_LENGTH (8u)
 #define WALKER_CONTROLLER_STATUS_LENGTH (6u)
 #define WALKER_HEARTBEAT_PC_LENGTH (4u)
 #define WALKER_HEARTBEAT_ENCODER_LENGTH (4u)
 #define WALKER_HEARTBEAT_FORCE_LENGTH (4u)
 #define WALKER_HEARTBEAT_BRAKE_LENGTH (4u)
 #define WALKER_HEARTBEAT_HMI_LENGTH (4u)
+#define WALKER_HEARTBEAT_IMU_LENGTH (4u)
+#define WALKER_HEARTBEAT_LOCALISER_LENGTH (4u)
 
 /* Extended or standard frame types. */
 #define WALKER_NODE_COMMAND_IS_EXTENDED (0)
 #define WALKER_BRAKE_COMMAND_IS_EXTENDED (0)
 #define WALKER_ENCODER_DATA_IS_EXTENDED (0)
+#define WALKER_IMU_DATA_IS_EXTENDED (0)
 #define WALKER_HANDLE_FORCE_IS_EXTENDED (0)
 #define WALKER_BRAKE_STATUS_IS_EXTENDED (0)
 #define WALKER_GOAL_COMMAND_IS_EXTENDED (0)
+#define WALKER_POSE_FIX_IS_EXTENDED (0)
 #define WALKER_CONTROLLER_STATUS_IS_EXTENDED (0)
 #define WALKER_HEARTBEAT_PC_IS_EXTENDED (0)
 #define WALKER_HEARTBEAT_ENCODER_IS_EXTENDED (0)
 #define WALKER_HEARTBEAT_FORCE_IS_EXTENDED (0)
 #define WALKER_HEARTBEAT_BRAKE_IS_EXTENDED (0)
 #define WALKER_HEARTBEAT_HMI_IS_EXTENDED (0)
+#define WALKER_HEARTBEAT_IMU_IS_EXTENDED (0)
+#define WALKER_HEARTBEAT_LOCALISER_IS_EXTENDED (0)
 
 /* Frame cycle times in milliseconds. */
 #define WALKER_BRAKE_COMMAND_CYCLE_TIME_MS (10u)
 #define WALKER_ENCODER_DATA_CYCLE_TIME_MS (10u)
+#define WALKER_IMU_DATA_CYCLE_TIME_MS (10u)
 #define WALKER_HANDLE_FORCE_CYCLE_TIME_MS (10u)
 #define WALKER_BRAKE_STATUS_CYCLE_TIME_MS (20u)
+#define WALKER_POSE_FIX_CYCLE_TIME_MS (1000u)
 #define WALKER_CONTROLLER_STATUS_CYCLE_TIME_MS (100u)
 #define WALKER_HEARTBEAT_PC_CYCLE_TIME_MS (100u)
 #define WALKER_HEARTBEAT_ENCODER_CYCLE_TIME_MS (100u)
 #define WALKER_HEARTBEAT_FORCE_CYCLE_TIME_MS (100u)
 #define WALKER_HEARTBEAT_BRAKE_CYCLE_TIME_MS (100u)
 #define WALKER_HEARTBEAT_HMI_CYCLE_TIME_MS (100u)
+#define WALKER_HEARTBEAT_IMU_CYCLE_TIME_MS (100u)
+#define WALKER_HEARTBEAT_LOCALISER_CYCLE_TIME_MS (100u)
 
 /* Signal choices. */
 #define WALKER_NODE_COMMAND_TARGET_NODE_ALL_CHOICE (0u)
@@ -105,6 +121,8 @@ extern "C" {
 #define WALKER_NODE_COMMAND_TARGET_NODE_FORCE_CHOICE (3u)
 #define WALKER_NODE_COMMAND_TARGET_NODE_BRAKE_CHOICE (4u)
 #define WALKER_NODE_COMMAND_TARGET_NODE_HMI_CHOICE (5u)
+#define WALKER_NODE_COMMAND_TARGET_NODE_IMU_CHOICE (6u)
+#define WALKER_NODE_COMMAND_TARGET_NODE_LOCALISER_CHOICE (7u)
 
 #define WALKER_NODE_COMMAND_COMMAND_START_CHOICE (1u)
 #define WALKER_NODE_COMMAND_COMMAND_STOP_CHOICE (2u)
@@ -203,19 +221,37 @@ extern "C" {
 #define WALKER_HEARTBEAT_HMI_STATE_OPERATIONAL_CHOICE (5u)
 #define WALKER_HEARTBEAT_HMI_STATE_PRE_OPERATIONAL_CHOICE (127u)
 
+#define WALKER_HEARTBEAT_IMU_NODE_ID_IMU_CHOICE (6u)
+
+#define WALKER_HEARTBEAT_IMU_STATE_BOOT_UP_CHOICE (0u)
+#define WALKER_HEARTBEAT_IMU_STATE_STOPPED_CHOICE (4u)
+#define WALKER_HEARTBEAT_IMU_STATE_OPERATIONAL_CHOICE (5u)
+#define WALKER_HEARTBEAT_IMU_STATE_PRE_OPERATIONAL_CHOICE (127u)
+
+#define WALKER_HEARTBEAT_LOCALISER_NODE_ID_LOCALISER_CHOICE (7u)
+
+#define WALKER_HEARTBEAT_LOCALISER_STATE_BOOT_UP_CHOICE (0u)
+#define WALKER_HEARTBEAT_LOCALISER_STATE_STOPPED_CHOICE (4u)
+#define WALKER_HEARTBEAT_LOCALISER_STATE_OPERATIONAL_CHOICE (5u)
+#define WALKER_HEARTBEAT_LOCALISER_STATE_PRE_OPERATIONAL_CHOICE (127u)
+
 /* Frame Names. */
 #define WALKER_NODE_COMMAND_NAME "NodeCommand"
 #define WALKER_BRAKE_COMMAND_NAME "BrakeCommand"
 #define WALKER_ENCODER_DATA_NAME "EncoderData"
+#define WALKER_IMU_DATA_NAME "ImuData"
 #define WALKER_HANDLE_FORCE_NAME "HandleForce"
 #define WALKER_BRAKE_STATUS_NAME "BrakeStatus"
 #define WALKER_GOAL_COMMAND_NAME "GoalCommand"
+#define WALKER_POSE_FIX_NAME "PoseFix"
 #define WALKER_CONTROLLER_STATUS_NAME "ControllerStatus"
 #define WALKER_HEARTBEAT_PC_NAME "Heartbeat_PC"
 #define WALKER_HEARTBEAT_ENCODER_NAME "Heartbeat_ENCODER"
 #define WALKER_HEARTBEAT_FORCE_NAME "Heartbeat_FORCE"
 #define WALKER_HEARTBEAT_BRAKE_NAME "Heartbeat_BRAKE"
 #define WALKER_HEARTBEAT_HMI_NAME "Heartbeat_HMI"
+#define WALKER_HEARTBEAT_IMU_NAME "Heartbeat_IMU"
+#define WALKER_HEARTBEAT_LOCALISER_NAME "Heartbeat_LOCALISER"
 
 /* Signal Names. */
 #define WALKER_NODE_COMMAND_E2E_CRC_NAME "e2e_crc"
@@ -234,6 +270,11 @@ extern "C" {
 #define WALKER_ENCODER_DATA_FAULT_L_NAME "fault_l"
 #define WALKER_ENCODER_DATA_COUNTS_R_NAME "counts_r"
 #define WALKER_ENCODER_DATA_COUNTS_L_NAME "counts_l"
+#define WALKER_IMU_DATA_E2E_CRC_NAME "e2e_crc"
+#define WALKER_IMU_DATA_E2E_COUNTER_NAME "e2e_counter"
+#define WALKER_IMU_DATA_VALID_NAME "valid"
+#define WALKER_IMU_DATA_SATURATED_NAME "saturated"
+#define WALKER_IMU_DATA_YAW_RATE_NAME "yaw_rate"
 #define WALKER_HANDLE_FORCE_E2E_CRC_NAME "e2e_crc"
 #define WALKER_HANDLE_FORCE_E2E_COUNTER_NAME "e2e_counter"
 #define WALKER_HANDLE_FORCE_VALID_NAME "valid"
@@ -257,6 +298,13 @@ extern "C" {
 #define WALKER_GOAL_COMMAND_X_NAME "x"
 #define WALKER_GOAL_COMMAND_Y_NAME "y"
 #define WALKER_GOAL_COMMAND_THETA_NAME "theta"
+#define WALKER_POSE_FIX_E2E_CRC_NAME "e2e_crc"
+#define WALKER_POSE_FIX_E2E_COUNTER_NAME "e2e_counter"
+#define WALKER_POSE_FIX_X_NAME "x"
+#define WALKER_POSE_FIX_Y_NAME "y"
+#define WALKER_POSE_FIX_THETA_NAME "theta"
+#define WALKER_POSE_FIX_SIGMA_XY_NAME "sigma_xy"
+#define WALKER_POSE_FIX_SIGMA_THETA_NAME "sigma_theta"
 #define WALKER_CONTROLLER_STATUS_MODE_NAME "mode"
 #define WALKER_CONTROLLER_STATUS_FALLBACK_REASON_NAME "fallback_reason"
 #define WALKER_CONTROLLER_STATUS_PASSIVE_VALID_NAME "passive_valid"
@@ -284,6 +332,14 @@ extern "C" {
 #define WALKER_HEARTBEAT_HMI_E2E_COUNTER_NAME "e2e_counter"
 #define WALKER_HEARTBEAT_HMI_NODE_ID_NAME "node_id"
 #define WALKER_HEARTBEAT_HMI_STATE_NAME "state"
+#define WALKER_HEARTBEAT_IMU_E2E_CRC_NAME "e2e_crc"
+#define WALKER_HEARTBEAT_IMU_E2E_COUNTER_NAME "e2e_counter"
+#define WALKER_HEARTBEAT_IMU_NODE_ID_NAME "node_id"
+#define WALKER_HEARTBEAT_IMU_STATE_NAME "state"
+#define WALKER_HEARTBEAT_LOCALISER_E2E_CRC_NAME "e2e_crc"
+#define WALKER_HEARTBEAT_LOCALISER_E2E_COUNTER_NAME "e2e_counter"
+#define WALKER_HEARTBEAT_LOCALISER_NODE_ID_NAME "node_id"
+#define WALKER_HEARTBEAT_LOCALISER_STATE_NAME "state"
 
 /**
  * Signals in message NodeCommand.
@@ -310,7 +366,7 @@ struct walker_node_command_t {
     /**
      * Node the command is for; 0 addresses all nodes.
      *
-     * Range: 0..5 (0..5 -)
+     * Range: 0..7 (0..7 -)
      * Scale: 1
      * Offset: 0
      */
@@ -442,6 +498,56 @@ struct walker_encoder_data_t {
      * Offset: 0
      */
     int32_t counts_l;
+};
+
+/**
+ * Signals in message ImuData.
+ *
+ * Yaw rate of the walker frame measured by the gyro node, one sample per period (raw rate, bias not removed: the receiver estimates it).
+ *
+ * All signal values are as on the CAN bus.
+ */
+struct walker_imu_data_t {
+    /**
+     * Range: 0..255 (0..255 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t e2e_crc;
+
+    /**
+     * Range: 0..14 (0..14 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t e2e_counter;
+
+    /**
+     * 1 when the gyro's self-test passed and its start-up settling is over.
+     *
+     * Range: 0..1 (0..1 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t valid;
+
+    /**
+     * 1 when the rate is at or beyond the gyro's rated range (yaw_rate is then clipped to it).
+     *
+     * Range: 0..1 (0..1 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t saturated;
+
+    /**
+     * Yaw rate about the vertical axis, counter-clockwise seen from above positive (the sign of d theta / dt).
+     *
+     * Range: -32000..32000 (-3.2..3.2 rad/s)
+     * Scale: 0.0001
+     * Offset: 0
+     */
+    int16_t yaw_rate;
 };
 
 /**
@@ -664,6 +770,74 @@ struct walker_goal_command_t {
      * Offset: 0
      */
     int16_t theta;
+};
+
+/**
+ * Signals in message PoseFix.
+ *
+ * Absolute pose of the walker from the optional localiser, in the map frame of GoalCommand. Sent while the localiser has a fix (nominal period GenMsgCycleTime, send type CyclicIfActive), nothing otherwise: no timeout, its absence is never a fault. All five signals in one classical frame with the E2E header (52 payload bits): x and y at 16 mm over +-1000 m (17 bits each, quantisation 4.6 mm 1-sigma), theta at 6.28 mrad over +-pi (10 bits, quantisation 1.8 mrad 1-sigma), and the two 1-sigma uncertainties on logarithmic scales of 4 bits each (attribute Log2Coded: the DBC value is log2 of the uncertainty, sigma = 2^(raw * scale + offset)). The sigmas state the localiser's own uncertainty; the quantisation, known from the scales, is the receiver's to add. An uncertainty beyond the top of its scale is sent as the top value, one below the bottom as the bottom value.
+ *
+ * All signal values are as on the CAN bus.
+ */
+struct walker_pose_fix_t {
+    /**
+     * Range: 0..255 (0..255 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t e2e_crc;
+
+    /**
+     * Range: 0..14 (0..14 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t e2e_counter;
+
+    /**
+     * Walker x position in the map frame.
+     *
+     * Range: -62500..62500 (-1000..1000 m)
+     * Scale: 0.016
+     * Offset: 0
+     */
+    int32_t x;
+
+    /**
+     * Walker y position in the map frame.
+     *
+     * Range: -62500..62500 (-1000..1000 m)
+     * Scale: 0.016
+     * Offset: 0
+     */
+    int32_t y;
+
+    /**
+     * Walker heading in the map frame, wrapped to [-pi, pi].
+     *
+     * Range: -500..500 (-3.1416..3.1416 rad)
+     * Scale: 0.00628
+     * Offset: 0
+     */
+    int16_t theta;
+
+    /**
+     * 1-sigma uncertainty of x and of y (each), as log2 of metres: 2^value m, from 0.98 mm (raw 0) to 2.38 m (raw 15), a factor 1.68 per step.
+     *
+     * Range: 0..15 (-10..1.25 log2(m))
+     * Scale: 0.75
+     * Offset: -10
+     */
+    uint8_t sigma_xy;
+
+    /**
+     * 1-sigma uncertainty of theta, as log2 of radians: 2^value rad, from 2.8 mrad (raw 0) to 0.5 rad (raw 15), a factor 1.41 per step.
+     *
+     * Range: 0..15 (-8.5..-1 log2(rad))
+     * Scale: 0.5
+     * Offset: -8.5
+     */
+    uint8_t sigma_theta;
 };
 
 /**
@@ -928,6 +1102,88 @@ struct walker_heartbeat_hmi_t {
      * CANopen-style node id of the sender (must match the CAN id - 0x700).
      *
      * Range: 5..5 (5..5 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t node_id;
+
+    /**
+     * NMT-like state of the sender.
+     *
+     * Range: 0..127 (0..127 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t state;
+};
+
+/**
+ * Signals in message Heartbeat_IMU.
+ *
+ * Heartbeat of the yaw-rate gyro node (CAN id 0x700 + node id).
+ *
+ * All signal values are as on the CAN bus.
+ */
+struct walker_heartbeat_imu_t {
+    /**
+     * Range: 0..255 (0..255 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t e2e_crc;
+
+    /**
+     * Range: 0..14 (0..14 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t e2e_counter;
+
+    /**
+     * CANopen-style node id of the sender (must match the CAN id - 0x700).
+     *
+     * Range: 6..6 (6..6 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t node_id;
+
+    /**
+     * NMT-like state of the sender.
+     *
+     * Range: 0..127 (0..127 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t state;
+};
+
+/**
+ * Signals in message Heartbeat_LOCALISER.
+ *
+ * Heartbeat of the localiser (CAN id 0x700 + node id); absent when no localiser is fitted.
+ *
+ * All signal values are as on the CAN bus.
+ */
+struct walker_heartbeat_localiser_t {
+    /**
+     * Range: 0..255 (0..255 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t e2e_crc;
+
+    /**
+     * Range: 0..14 (0..14 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t e2e_counter;
+
+    /**
+     * CANopen-style node id of the sender (must match the CAN id - 0x700).
+     *
+     * Range: 7..7 (7..7 -)
      * Scale: 1
      * Offset: 0
      */
@@ -1693,6 +1949,243 @@ bool walker_encoder_data_counts_l_is_in_range(int32_t value);
  * @return true if in range, false otherwise.
  */
 bool walker_encoder_data_counts_l_is_in_phys_range(double value);
+
+/**
+ * Pack message ImuData.
+ *
+ * @param[out] dst_p Buffer to pack the message into.
+ * @param[in] src_p Data to pack.
+ * @param[in] size Size of dst_p.
+ *
+ * @return Size of packed data, or negative error code.
+ */
+int walker_imu_data_pack(
+    uint8_t *dst_p,
+    const struct walker_imu_data_t *src_p,
+    size_t size);
+
+/**
+ * Unpack message ImuData.
+ *
+ * @param[out] dst_p Object to unpack the message into.
+ * @param[in] src_p Message to unpack.
+ * @param[in] size Size of src_p.
+ *
+ * @return zero(0) or negative error code.
+ */
+int walker_imu_data_unpack(
+    struct walker_imu_data_t *dst_p,
+    const uint8_t *src_p,
+    size_t size);
+
+/**
+ * Init message fields to default values from ImuData.
+ *
+ * @param[in] msg_p Message to init.
+ *
+ * @return zero(0) on success or (-1) in case of nullptr argument.
+ */
+int walker_imu_data_init(struct walker_imu_data_t *msg_p);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_imu_data_e2e_crc_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_imu_data_e2e_crc_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_imu_data_e2e_crc_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_imu_data_e2e_crc_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_imu_data_e2e_counter_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_imu_data_e2e_counter_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_imu_data_e2e_counter_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_imu_data_e2e_counter_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_imu_data_valid_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_imu_data_valid_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_imu_data_valid_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_imu_data_valid_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_imu_data_saturated_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_imu_data_saturated_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_imu_data_saturated_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_imu_data_saturated_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+int16_t walker_imu_data_yaw_rate_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_imu_data_yaw_rate_decode(int16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_imu_data_yaw_rate_is_in_range(int16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_imu_data_yaw_rate_is_in_phys_range(double value);
 
 /**
  * Pack message HandleForce.
@@ -2724,6 +3217,323 @@ bool walker_goal_command_theta_is_in_range(int16_t value);
  * @return true if in range, false otherwise.
  */
 bool walker_goal_command_theta_is_in_phys_range(double value);
+
+/**
+ * Pack message PoseFix.
+ *
+ * @param[out] dst_p Buffer to pack the message into.
+ * @param[in] src_p Data to pack.
+ * @param[in] size Size of dst_p.
+ *
+ * @return Size of packed data, or negative error code.
+ */
+int walker_pose_fix_pack(
+    uint8_t *dst_p,
+    const struct walker_pose_fix_t *src_p,
+    size_t size);
+
+/**
+ * Unpack message PoseFix.
+ *
+ * @param[out] dst_p Object to unpack the message into.
+ * @param[in] src_p Message to unpack.
+ * @param[in] size Size of src_p.
+ *
+ * @return zero(0) or negative error code.
+ */
+int walker_pose_fix_unpack(
+    struct walker_pose_fix_t *dst_p,
+    const uint8_t *src_p,
+    size_t size);
+
+/**
+ * Init message fields to default values from PoseFix.
+ *
+ * @param[in] msg_p Message to init.
+ *
+ * @return zero(0) on success or (-1) in case of nullptr argument.
+ */
+int walker_pose_fix_init(struct walker_pose_fix_t *msg_p);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_pose_fix_e2e_crc_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_pose_fix_e2e_crc_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_pose_fix_e2e_crc_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_pose_fix_e2e_crc_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_pose_fix_e2e_counter_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_pose_fix_e2e_counter_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_pose_fix_e2e_counter_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_pose_fix_e2e_counter_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+int32_t walker_pose_fix_x_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_pose_fix_x_decode(int32_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_pose_fix_x_is_in_range(int32_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_pose_fix_x_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+int32_t walker_pose_fix_y_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_pose_fix_y_decode(int32_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_pose_fix_y_is_in_range(int32_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_pose_fix_y_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+int16_t walker_pose_fix_theta_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_pose_fix_theta_decode(int16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_pose_fix_theta_is_in_range(int16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_pose_fix_theta_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_pose_fix_sigma_xy_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_pose_fix_sigma_xy_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_pose_fix_sigma_xy_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_pose_fix_sigma_xy_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_pose_fix_sigma_theta_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_pose_fix_sigma_theta_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_pose_fix_sigma_theta_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_pose_fix_sigma_theta_is_in_phys_range(double value);
 
 /**
  * Pack message ControllerStatus.
@@ -4026,6 +4836,400 @@ bool walker_heartbeat_hmi_state_is_in_range(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool walker_heartbeat_hmi_state_is_in_phys_range(double value);
+
+/**
+ * Pack message Heartbeat_IMU.
+ *
+ * @param[out] dst_p Buffer to pack the message into.
+ * @param[in] src_p Data to pack.
+ * @param[in] size Size of dst_p.
+ *
+ * @return Size of packed data, or negative error code.
+ */
+int walker_heartbeat_imu_pack(
+    uint8_t *dst_p,
+    const struct walker_heartbeat_imu_t *src_p,
+    size_t size);
+
+/**
+ * Unpack message Heartbeat_IMU.
+ *
+ * @param[out] dst_p Object to unpack the message into.
+ * @param[in] src_p Message to unpack.
+ * @param[in] size Size of src_p.
+ *
+ * @return zero(0) or negative error code.
+ */
+int walker_heartbeat_imu_unpack(
+    struct walker_heartbeat_imu_t *dst_p,
+    const uint8_t *src_p,
+    size_t size);
+
+/**
+ * Init message fields to default values from Heartbeat_IMU.
+ *
+ * @param[in] msg_p Message to init.
+ *
+ * @return zero(0) on success or (-1) in case of nullptr argument.
+ */
+int walker_heartbeat_imu_init(struct walker_heartbeat_imu_t *msg_p);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_heartbeat_imu_e2e_crc_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_heartbeat_imu_e2e_crc_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_heartbeat_imu_e2e_crc_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_heartbeat_imu_e2e_crc_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_heartbeat_imu_e2e_counter_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_heartbeat_imu_e2e_counter_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_heartbeat_imu_e2e_counter_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_heartbeat_imu_e2e_counter_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_heartbeat_imu_node_id_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_heartbeat_imu_node_id_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_heartbeat_imu_node_id_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_heartbeat_imu_node_id_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_heartbeat_imu_state_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_heartbeat_imu_state_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_heartbeat_imu_state_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_heartbeat_imu_state_is_in_phys_range(double value);
+
+/**
+ * Pack message Heartbeat_LOCALISER.
+ *
+ * @param[out] dst_p Buffer to pack the message into.
+ * @param[in] src_p Data to pack.
+ * @param[in] size Size of dst_p.
+ *
+ * @return Size of packed data, or negative error code.
+ */
+int walker_heartbeat_localiser_pack(
+    uint8_t *dst_p,
+    const struct walker_heartbeat_localiser_t *src_p,
+    size_t size);
+
+/**
+ * Unpack message Heartbeat_LOCALISER.
+ *
+ * @param[out] dst_p Object to unpack the message into.
+ * @param[in] src_p Message to unpack.
+ * @param[in] size Size of src_p.
+ *
+ * @return zero(0) or negative error code.
+ */
+int walker_heartbeat_localiser_unpack(
+    struct walker_heartbeat_localiser_t *dst_p,
+    const uint8_t *src_p,
+    size_t size);
+
+/**
+ * Init message fields to default values from Heartbeat_LOCALISER.
+ *
+ * @param[in] msg_p Message to init.
+ *
+ * @return zero(0) on success or (-1) in case of nullptr argument.
+ */
+int walker_heartbeat_localiser_init(struct walker_heartbeat_localiser_t *msg_p);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_heartbeat_localiser_e2e_crc_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_heartbeat_localiser_e2e_crc_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_heartbeat_localiser_e2e_crc_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_heartbeat_localiser_e2e_crc_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_heartbeat_localiser_e2e_counter_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_heartbeat_localiser_e2e_counter_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_heartbeat_localiser_e2e_counter_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_heartbeat_localiser_e2e_counter_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_heartbeat_localiser_node_id_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_heartbeat_localiser_node_id_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_heartbeat_localiser_node_id_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_heartbeat_localiser_node_id_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t walker_heartbeat_localiser_state_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double walker_heartbeat_localiser_state_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_heartbeat_localiser_state_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool walker_heartbeat_localiser_state_is_in_phys_range(double value);
 
 
 #ifdef __cplusplus

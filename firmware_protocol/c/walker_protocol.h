@@ -4,6 +4,11 @@
  *
  * E2E Profile 11 DataIDs, receiver timeouts and send types of the messages, node ids.
  * Frame ids, lengths, cycle times and signal layouts are in walker.h (cantools).
+ * A cyclic message without a TIMEOUT_MS is sent only while its sender has data
+ * (CyclicIfActive): its absence is not a fault.
+ * A signal with LOG2 (1) is logarithmic (DBC attribute Log2Coded): its *_decode()
+ * gives log2 of the physical value (physical = exp2(decoded)), its *_encode() takes
+ * log2 of it.
  */
 #ifndef WALKER_PROTOCOL_H
 #define WALKER_PROTOCOL_H
@@ -14,6 +19,8 @@
 #define WALKER_NODE_FORCE_ID (3u)
 #define WALKER_NODE_BRAKE_ID (4u)
 #define WALKER_NODE_HMI_ID (5u)
+#define WALKER_NODE_IMU_ID (6u)
+#define WALKER_NODE_LOCALISER_ID (7u)
 
 /* NodeCommand */
 #define WALKER_NODE_COMMAND_IS_CYCLIC (0)
@@ -32,6 +39,12 @@
 #define WALKER_ENCODER_DATA_IS_E2E_PROTECTED (1)
 #define WALKER_ENCODER_DATA_E2E_DATA_ID (0x0a02u)
 
+/* ImuData */
+#define WALKER_IMU_DATA_IS_CYCLIC (1)
+#define WALKER_IMU_DATA_TIMEOUT_MS (50u)
+#define WALKER_IMU_DATA_IS_E2E_PROTECTED (1)
+#define WALKER_IMU_DATA_E2E_DATA_ID (0x0a07u)
+
 /* HandleForce */
 #define WALKER_HANDLE_FORCE_IS_CYCLIC (1)
 #define WALKER_HANDLE_FORCE_TIMEOUT_MS (30u)
@@ -48,6 +61,13 @@
 #define WALKER_GOAL_COMMAND_IS_CYCLIC (0)
 #define WALKER_GOAL_COMMAND_IS_E2E_PROTECTED (1)
 #define WALKER_GOAL_COMMAND_E2E_DATA_ID (0x0a05u)
+
+/* PoseFix */
+#define WALKER_POSE_FIX_IS_CYCLIC (1)
+#define WALKER_POSE_FIX_IS_E2E_PROTECTED (1)
+#define WALKER_POSE_FIX_E2E_DATA_ID (0x0a08u)
+#define WALKER_POSE_FIX_SIGMA_XY_LOG2 (1)
+#define WALKER_POSE_FIX_SIGMA_THETA_LOG2 (1)
 
 /* ControllerStatus */
 #define WALKER_CONTROLLER_STATUS_IS_CYCLIC (1)
@@ -83,5 +103,17 @@
 #define WALKER_HEARTBEAT_HMI_TIMEOUT_MS (300u)
 #define WALKER_HEARTBEAT_HMI_IS_E2E_PROTECTED (1)
 #define WALKER_HEARTBEAT_HMI_E2E_DATA_ID (0x0a15u)
+
+/* Heartbeat_IMU */
+#define WALKER_HEARTBEAT_IMU_IS_CYCLIC (1)
+#define WALKER_HEARTBEAT_IMU_TIMEOUT_MS (300u)
+#define WALKER_HEARTBEAT_IMU_IS_E2E_PROTECTED (1)
+#define WALKER_HEARTBEAT_IMU_E2E_DATA_ID (0x0a16u)
+
+/* Heartbeat_LOCALISER */
+#define WALKER_HEARTBEAT_LOCALISER_IS_CYCLIC (1)
+#define WALKER_HEARTBEAT_LOCALISER_TIMEOUT_MS (300u)
+#define WALKER_HEARTBEAT_LOCALISER_IS_E2E_PROTECTED (1)
+#define WALKER_HEARTBEAT_LOCALISER_E2E_DATA_ID (0x0a17u)
 
 #endif /* WALKER_PROTOCOL_H */

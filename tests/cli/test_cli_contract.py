@@ -116,8 +116,15 @@ def test_subcommand_parser_under_walkerd_and_standalone(name: str, tmp_path: Pat
 def test_control_subcommands_share_one_module() -> None:
     shim = Standalone()
     module("walkerd_control").add_subparser(shim)
-    assert [p.prog for p in shim.parsers] == ["goal", "status", "reset", "clear", "config"]
-    with pytest.raises(TypeError, match="5 commands"):
+    assert [p.prog for p in shim.parsers] == [
+        "goal",
+        "pose-fix",
+        "status",
+        "reset",
+        "clear",
+        "config",
+    ]
+    with pytest.raises(TypeError, match="6 commands"):
         standalone_parser(module("walkerd_control").add_subparser)
 
 

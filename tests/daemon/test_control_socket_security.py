@@ -6,6 +6,7 @@ bounded."""
 from __future__ import annotations
 
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -309,7 +310,9 @@ def test_a_long_request_is_read_up_to_the_limit_only(server: ControlServer) -> N
     c.close()
     assert handled == []
     assert b'"ok": false' in reply and b"unknown request" in reply
-    assert reply.count(b"x") <= cs.MAX_REQUEST
+    # The request echoed in the error is cut at the limit (its longest run of x: the reply's
+    # help text has an x of its own, in pose-fix).
+    assert max(map(len, re.findall(rb"x+", reply))) <= cs.MAX_REQUEST
 
 
 # -- walkerd run ----------------------------------------------------------------------------

@@ -12,7 +12,7 @@ import signal
 import threading
 
 import pytest
-from testkit import PROTO, Run, assert_always_safe, scenario, walk
+from testkit import PROTO, STAND_S, Run, assert_always_safe, scenario, walk
 
 from firmware_protocol import FrameStatus, Receiver
 from walkerd.config import WalkerConfig
@@ -169,7 +169,8 @@ def test_dropped_frames_lose_no_distance(cfg: WalkerConfig) -> None:
     still agrees with the plant."""
     run = faulted("drop", node="encoder", message="EncoderData", every=2, duration_s=3.0, cfg=cfg)
     assert all(o.mode is Mode.GUIDING for o in run.between(T0, T0 + 3.0))
-    st, est = run.emu.state, run.loop.state.estimate.state()
+    # (The wheel odometry's: the fused pose also has the gyro's heading, its bias unlearnt.)
+    st, est = run.emu.state, run.loop.state.estimate.odometry.state()
     assert math.hypot(st.x - est.x, st.y - est.y) < 0.01
     assert_always_safe(run, cfg)
 
@@ -224,8 +225,8 @@ def slow_replans(cfg: WalkerConfig, t0: float, t1: float, cost: float, until: fl
     """A walk whose every Algorithm 1 run between t0 and t1 costs ``cost`` s of CPU."""
     ref: list[Run] = []
 
-    def guide(gs, t, state, F, replan, pl, path):
-        out = guidance_step(gs, t, state, F, replan, pl, path)
+    def guide(gs, t, state, F, replan, pl, path, sigma=0.0):
+        out = guidance_step(gs, t, state, F, replan, pl, path, sigma)
         if t0 <= t < t1 and out[1].replanned:
             ref[0].clock.charge(cost)
         return out
@@ -300,10 +301,12 @@ def test_a_failing_tick_gives_kc_and_the_loop_goes_on(cfg: WalkerConfig) -> None
 
 
 def test_status_and_heartbeat_keep_their_period(cfg: WalkerConfig) -> None:
-    """ControllerStatus and Heartbeat_PC on their own 100 ms grid: 100 each in 10 s."""
+    """ControllerStatus and Heartbeat_PC on their own 100 ms grid: 100 each in 10 s (and
+    in the standing before)."""
     run = walk(scenario(), cfg, until=10.0)
-    assert run.loop.stats.ticks == 1000
-    assert run.loop.published == {"ControllerStatus": 100, "Heartbeat_PC": 100}
+    n = round((10.0 + STAND_S) / 0.1)
+    assert run.loop.stats.ticks == 10 * n
+    assert run.loop.published == {"ControllerStatus": n, "Heartbeat_PC": n}
 
 
 def test_daemon_killed_brake_node_falls_back_to_kc(cfg: WalkerConfig) -> None:

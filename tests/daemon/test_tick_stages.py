@@ -82,7 +82,7 @@ def gcmd(K=(1.0, 2.0), mode=GuidanceMode.GUIDE, reason=Reason.GUIDING, replanned
 
 def test_command_kinds_are_the_operator_words() -> None:
     assert CommandKind.GOAL == "goal" and Command("goal", (1.0, 2.0, 0.0)).kind == CommandKind.GOAL
-    assert {k.value for k in CommandKind} == {"goal", "clear_goal", "reset"}
+    assert {k.value for k in CommandKind} == {"goal", "clear_goal", "reset", "pose_fix"}
 
 
 def test_take_commands_goal_clear_reset(env: Env, cfg: WalkerConfig) -> None:
@@ -339,7 +339,7 @@ def metered(cost: float):
 def test_guide_replans_once_a_replan_period_has_passed(env: Env, cfg: WalkerConfig) -> None:
     seen = []
 
-    def fake(gs, t, state, F, replan, pl, path):
+    def fake(gs, t, state, F, replan, pl, path, sigma=0.0):
         seen.append((t, F, replan))
         return gs, gcmd()
 
@@ -382,7 +382,7 @@ def test_the_budget_stage_keeps_the_last_plan_when_over_budget(env: Env, cfg: Wa
     budget, age = cfg.daemon.replan_budget_s, cfg.daemon.max_plan_age_s
     calls = []
 
-    def hold(gs, t, state, F, replan, pl, path):
+    def hold(gs, t, state, F, replan, pl, path, sigma=0.0):
         calls.append(replan)
         return gs, gcmd(K=(0.5, 0.25), reason=Reason.HOLDING)
 
@@ -456,7 +456,7 @@ def test_finish_reports_a_change_of_mode(env: Env) -> None:
 
 
 def test_step_is_its_stages_in_order(env: Env) -> None:
-    def fake(gs, t, state, F, replan, pl, path):
+    def fake(gs, t, state, F, replan, pl, path, sigma=0.0):
         return gs, gcmd(replanned=True)
 
     e = replace(env, guide=fake)

@@ -92,8 +92,8 @@ def test_replay_reproduces_replans_over_budget(tmp_path: Path, cfg: WalkerConfig
     the ticks that call the meter twice (a slow replan, then the held plan)."""
     ref: list[Run] = []
 
-    def guide(gs, t, state, F, replan, pl, path):
-        out = guidance_step(gs, t, state, F, replan, pl, path)
+    def guide(gs, t, state, F, replan, pl, path, sigma=0.0):
+        out = guidance_step(gs, t, state, F, replan, pl, path, sigma)
         if replan and out[1].replanned and int(t * 4) % 3 == 0:
             ref[0].clock.charge(0.007)  # every third replan period: over the 5 ms budget
         return out

@@ -6,6 +6,7 @@ Python is the reference here: frames come from :class:`E2ESender`, statuses from
 
 from __future__ import annotations
 
+import math
 import random
 from dataclasses import dataclass
 
@@ -175,6 +176,16 @@ def _vector_fn(v: Vector, m: MessageDef, decoded: dict[str, float | int]) -> lis
     for s in m.payload_signals:
         f = c_name(s.name)
         lines.append(f"    EXPECT_INT({tag}, m.{f}, {raw[s.name]});")
+        if s.log2:  # the C codec's value is the logarithm (walker_protocol.h: *_LOG2)
+            lines.append(f"    EXPECT_INT({tag}, {M}_{f.upper()}_LOG2, 1);")
+            lines.append(
+                f"    EXPECT_DBL({tag}, exp2(walker_{n}_{f}_decode(m.{f})), "
+                f"{decoded[s.name]!r}, 1e-12);"
+            )
+            lines.append(
+                f"    o.{f} = walker_{n}_{f}_encode({math.log2(float(v.values[s.name]))!r});"
+            )
+            continue
         lines.append(
             f"    EXPECT_DBL({tag}, walker_{n}_{f}_decode(m.{f}), {decoded[s.name]!r}, 1e-9);"
         )

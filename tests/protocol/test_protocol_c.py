@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 from protocol_cvectors import make_sequences, make_vectors, render
+from protocol_strategies import within_one_step
 
 from firmware_protocol import FrameStatus, Protocol, Receiver
 from firmware_protocol.cgen import C_DIR
@@ -71,7 +72,7 @@ def test_c_encoded_frames_decode_in_python(c_run, proto: Protocol) -> None:
         got = Receiver(proto).decode(m.frame_id, data)
         assert got.status is FrameStatus.OK and got.counter == v.counter
         for s in m.payload_signals:
-            assert abs(got.signals[s.name] - v.values[s.name]) <= s.scale * (1 + 1e-9)
+            assert within_one_step(s, got.signals[s.name], v.values[s.name]), (v.message, s.name)
 
 
 def test_c_classifies_like_python(c_run) -> None:

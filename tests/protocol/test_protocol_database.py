@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -25,6 +26,8 @@ DAEMON_SIGNALS = {
     },
     "GoalCommand": {"x", "y", "theta"},
     "NodeCommand": {"target_node", "command"},
+    "ImuData": {"yaw_rate", "valid", "saturated"},
+    "PoseFix": {"x", "y", "theta", "sigma_xy", "sigma_theta"},
 }
 
 
@@ -40,6 +43,7 @@ def test_periods_and_timeouts_from_dbc(proto: Protocol) -> None:
         "BrakeCommand": 0.01,
         "BrakeStatus": 0.02,
         "ControllerStatus": 0.1,
+        "ImuData": 0.01,
     }
     for name, period in expected_period.items():
         m = proto.message(name)
@@ -47,12 +51,19 @@ def test_periods_and_timeouts_from_dbc(proto: Protocol) -> None:
         assert m.cycle_time is not None and m.timeout is not None
         assert m.timeout >= 2 * m.cycle_time
     assert proto.message("BrakeCommand").timeout == pytest.approx(0.05)
+    assert proto.message("ImuData").timeout == pytest.approx(0.05)
     for node in proto.nodes:
         hb = proto.heartbeat(node)
         assert hb.cycle_time == pytest.approx(0.1) and hb.timeout == pytest.approx(0.3)
     for name in ("GoalCommand", "NodeCommand"):
         m = proto.message(name)
         assert m.send_type == "Event" and m.cycle_time is None and m.timeout is None
+    # Sent while the localiser has a fix: a nominal period, no timeout (never a fault).
+    fix = proto.message("PoseFix")
+    assert fix.send_type == "CyclicIfActive" and fix.period_s == pytest.approx(1.0)
+    assert fix.timeout is None
+    with pytest.raises(ProtocolError, match="cyclic-if-active"):
+        fix.timeout_s  # noqa: B018
     # cantools reads the same period attribute
     for m in proto.messages:
         ct = proto.database.get_message_by_name(m.name).cycle_time
@@ -65,7 +76,15 @@ def test_every_safety_relevant_message_is_protected(proto: Protocol) -> None:
 
 
 def test_heartbeats_follow_node_ids(proto: Protocol) -> None:
-    assert proto.nodes == {"PC": 1, "ENCODER": 2, "FORCE": 3, "BRAKE": 4, "HMI": 5}
+    assert proto.nodes == {
+        "PC": 1,
+        "ENCODER": 2,
+        "FORCE": 3,
+        "BRAKE": 4,
+        "HMI": 5,
+        "IMU": 6,
+        "LOCALISER": 7,
+    }
     targets = proto.message("NodeCommand").signal("target_node").choices
     assert {v: k for k, v in targets.items() if k} == dict(proto.nodes)
     for node, node_id in proto.nodes.items():
@@ -94,6 +113,34 @@ def test_resolutions_and_ranges(proto: Protocol) -> None:
     enc = proto.message("EncoderData")
     assert enc.signal("counts_r").attributes["CountsPerRev"] == 4096
     assert enc.signal("counts_r").length == enc.signal("counts_l").length == 24
+
+
+def test_gyro_and_pose_fix_resolutions_and_ranges(proto: Protocol) -> None:
+    """What the brief asks of ImuData and PoseFix, and one 8-byte PoseFix frame."""
+    yaw = proto.message("ImuData").signal("yaw_rate")
+    assert yaw.unit == "rad/s" and yaw.scale <= 1e-4 and yaw.minimum <= -3 and yaw.maximum >= 3
+    fix = proto.message("PoseFix")
+    assert fix.length == 8 and fix.senders == ("LOCALISER",) and fix.receivers == ("PC",)
+    for k in ("x", "y"):
+        s = fix.signal(k)
+        assert s.unit == "m" and s.minimum <= -1000 and s.maximum >= 1000 and s.scale <= 0.02
+    theta = fix.signal("theta")
+    assert theta.unit == "rad" and theta.minimum <= -math.pi and theta.maximum >= math.pi
+    assert theta.scale <= 2 * math.pi / 1000
+    sxy, sth = fix.signal("sigma_xy"), fix.signal("sigma_theta")
+    assert sxy.log2 and sxy.unit == "m" and sxy.minimum <= 0.001 and sxy.maximum >= 2.0
+    assert sth.log2 and sth.unit == "rad" and sth.maximum >= 0.5
+    for s in (sxy, sth):  # a logarithmic scale: each raw step multiplies by 2^scale
+        assert s.physical(s.raw_min) == s.minimum and s.physical(s.raw_max) == s.maximum
+        assert s.physical(1) / s.physical(0) == pytest.approx(2.0**s.scale)
+        assert 2.0**s.scale < 1.7
+    # The C codec rounds (scale) without clamping: a range end must encode to the raw end.
+    for m in proto.messages:
+        for s in m.payload_signals:
+            if not (s.choices or s.log2 or s.is_integer):
+                assert round(s.maximum / s.scale) <= s.raw_max, (m.name, s.name)
+                assert round(s.minimum / s.scale) >= s.raw_min, (m.name, s.name)
+    assert sum(s.length for s in fix.signals) == 64
 
 
 def test_enums_from_val_tables(proto: Protocol) -> None:
@@ -148,6 +195,13 @@ def _broken(tmp_path: Path, old: str, new: str) -> Path:
             'SG_ e2e_counter : 8|4@1+ (1,0) [0|15] "" BRAKE',
             "P11",
         ),
+        ('BA_ "GenMsgCycleTime" BO_ 528 1000;', "", "cyclic-if-active"),
+        (
+            'BA_ "GenMsgCycleTime" BO_ 528 1000;',
+            'BA_ "GenMsgCycleTime" BO_ 528 1000;\nBA_ "GenMsgTimeoutTime" BO_ 528 3000;',
+            "no timeout",
+        ),
+        ('"log2(m)" PC', '"m" PC', "Log2Coded"),
     ],
 )
 def test_loader_rejects_broken_dbc(tmp_path: Path, old: str, new: str, message: str) -> None:

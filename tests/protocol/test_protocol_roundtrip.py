@@ -7,7 +7,7 @@ import math
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from protocol_strategies import invalid_raw, message_values, narrow_signals
+from protocol_strategies import invalid_raw, message_values, narrow_signals, within_one_step
 from testkit import PROTO
 
 from firmware_protocol import (
@@ -23,10 +23,6 @@ from firmware_protocol import (
 MESSAGES = [m.name for m in PROTO.messages]
 PROTECTED = [m.name for m in PROTO.messages if m.protected]
 SETTINGS = settings(max_examples=60, deadline=None)
-
-
-def _close(a: float, b: float, step: float) -> bool:
-    return abs(a - b) <= step * (1 + 1e-9)
 
 
 @pytest.mark.parametrize("name", MESSAGES)
@@ -46,7 +42,7 @@ def test_roundtrip_within_one_step(name: str, data: st.DataObject) -> None:
         if s.is_integer:
             assert got == want and isinstance(got, int)
         else:
-            assert _close(got, want, s.scale), (s.name, got, want)
+            assert within_one_step(s, got, want), (s.name, got, want)
 
 
 @pytest.mark.parametrize("name", MESSAGES)
@@ -62,7 +58,9 @@ def test_codec_agrees_with_cantools(name: str, data: st.DataObject) -> None:
     decoded, bad = MessageCodec(m).decode(ours)
     assert bad is None
     for k, v in decoded.items():
-        assert math.isclose(theirs[k], v, rel_tol=1e-12, abs_tol=1e-12), k
+        # cantools' value of a logarithmic signal is the DBC's: the logarithm
+        want = 2.0 ** theirs[k] if m.signal(k).log2 else theirs[k]
+        assert math.isclose(want, v, rel_tol=1e-12, abs_tol=1e-12), k
     # cantools packs our physical values (and the E2E bytes we computed) to the same bytes
     assert cm.encode(theirs, scaling=True, strict=True) == ours
 
@@ -81,7 +79,8 @@ def test_out_of_range_is_classified(name: str, data: st.DataObject) -> None:
     assert frame.signals == {} and not frame.fresh
     if not s.choices:  # cantools' own range check (min/max only) agrees
         phys = PROTO.database.decode_message(m.frame_id, codec.pack(raw, 0), decode_choices=False)
-        assert not s.minimum <= phys[s.name] <= s.maximum
+        value = 2.0 ** phys[s.name] if s.log2 else phys[s.name]
+        assert not s.minimum <= value <= s.maximum
 
 
 @pytest.mark.parametrize("name", MESSAGES)

@@ -158,7 +158,7 @@ class Bus:
 
 
 def fake_guide(K: tuple[float, float], reason: Reason, replanned: bool = False):
-    def guide(gs, t, state, F, replan, pl, path):
+    def guide(gs, t, state, F, replan, pl, path, sigma=0.0):
         mode = GuidanceMode.GUIDE if reason is Reason.GUIDING else GuidanceMode.DAMP
         return gs, GuidanceCommand(K[0], K[1], mode, reason, 0, 0.5, None, replanned)
 

@@ -134,3 +134,55 @@ def test_console_script_runs_as_a_process(tmp_path: Path) -> None:
         text=True,
     )
     assert missing.returncode == 2 and "nope.yaml: cannot read file" in missing.stderr
+
+
+# -- --suite ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("argv", "problem"),
+    [
+        (["--suite", "{d}", "{d}/a.yaml"], "give a SCENARIO or --suite DIR, not both"),
+        (["--suite", "{d}", "--jobs", "0"], "--jobs must be at least 1"),
+        (["--suite", "{d}/a.yaml"], "a.yaml: not a directory"),
+        (["--suite", "{d}/empty"], "no scenario files"),
+        (["{d}/a.yaml", "--jobs", "2"], "--jobs is for --suite"),
+        ([], "a SCENARIO (or --suite DIR) is needed"),
+    ],
+)
+def test_bad_suite_arguments_are_one_clear_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture, argv: list[str], problem: str
+) -> None:
+    (tmp_path / "a.yaml").write_text("start: [0, 0, 0]\ngoal: [1, 0, 0]\nduration_s: 1\n")
+    (tmp_path / "empty").mkdir()
+    assert main([a.format(d=tmp_path) for a in argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith("walker-sim: ") and problem in err
+
+
+@pytest.mark.parametrize(
+    ("targets", "key", "problem"),
+    [
+        ("b.yaml: {strict: true}\n", "b.yaml", "no such scenario file"),
+        ("a.yaml: {goal: 0.1}\n", "a.yaml.goal", "unknown key"),
+        ("a.yaml: {goal_error_m: -1}\n", "a.yaml.goal_error_m", "> 0"),
+        ("a.yaml: 3\n", "a.yaml", "must be a mapping"),
+    ],
+)
+def test_bad_suite_targets_are_one_clear_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture, targets: str, key: str, problem: str
+) -> None:
+    (tmp_path / "a.yaml").write_text("start: [0, 0, 0]\ngoal: [1, 0, 0]\nduration_s: 1\n")
+    (tmp_path / "targets.yaml").write_text(targets)
+    assert main(["--suite", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"targets.yaml: {key}: " in err and problem in err
+
+
+def test_a_bad_scenario_in_a_suite_is_one_clear_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    (tmp_path / "a.yaml").write_text("start: [0, 0, 0]\ngoal: [1, 0, 0]\nplant: {m: 0}\n")
+    assert main(["--suite", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "a.yaml: plant.m: " in err

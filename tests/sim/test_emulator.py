@@ -39,10 +39,13 @@ NODE_MESSAGES = (
     "EncoderData",
     "HandleForce",
     "BrakeStatus",
+    "ImuData",
     "Heartbeat_ENCODER",
     "Heartbeat_FORCE",
     "Heartbeat_BRAKE",
+    "Heartbeat_IMU",
 )
+"""The nodes' messages with the default sensors: the gyro fitted, no localiser."""
 HALF_PI = math.pi / 2
 
 

@@ -3,7 +3,8 @@ intends, only in its window; fault specs validated like the rest of the scenario
 
 Each faulted run is compared with the same run without faults (the reference): the plant is
 the same (no commands are sent, the brake node stays on Kc), so the frames differ only by
-what the fault does.
+what the fault does. The walker has every node: the gyro (default) and a localiser (a fix
+every 0.1 s).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import numpy as np
 import pytest
 from testkit import PROTO, ROOT, port_pair
 
-from firmware_protocol import Frame, FrameStatus, Receiver
+from firmware_protocol import Frame, FrameStatus, MessageCodec, Receiver
 from walkerd.config import ConfigError, WalkerConfig, build
 from walkerd.rig.emulator import PlantEmulator
 from walkerd.rig.faults import FaultSpec, node_messages
@@ -26,7 +27,9 @@ H = 1e-3
 K0, K1 = 300, 600  # the fault window [0.3 s, 0.6 s) in ticks
 K_END = 999
 WINDOW = {"start_s": K0 * H, "duration_s": (K1 - K0) * H}
-NODE_OF = {m: n for n in ("encoder", "force", "brake") for m in node_messages(n)}
+NODES = ("encoder", "force", "brake", "imu", "localiser")
+NODE_OF = {m: n for n in NODES for m in node_messages(n)}
+FIX_PERIOD_S = 0.1
 
 
 class Rec:
@@ -54,7 +57,7 @@ def emulate(
             "start": [0.0, 0.0, math.pi / 2],
             "goal": [0.0, 20.0, math.pi / 2],
             "force": {"profile": "paper", "f_p": 10.0},
-            "sensors": {"seed": seed},
+            "sensors": {"seed": seed, "pose_fix": {"period_s": FIX_PERIOD_S}},
             "faults": list(faults),
         },
         "<test>",
@@ -102,7 +105,7 @@ def test_reference_run_is_all_ok(reference) -> None:
     assert recs and all(r.status is FrameStatus.OK for r in recs)
 
 
-@pytest.mark.parametrize("node", ["encoder", "force", "brake", "all"])
+@pytest.mark.parametrize("node", [*NODES, "all"])
 def test_silent(cfg, reference, node: str) -> None:
     emu, recs = emulate(cfg, [{"kind": "silent", "node": node, **WINDOW}])
     muted = set(node_messages(node))
@@ -264,9 +267,13 @@ def test_out_of_range_default_signals(cfg) -> None:
         "EncoderData": "e2e_counter",
         "HandleForce": "force",
         "BrakeStatus": "mode",
+        "ImuData": "yaw_rate",
+        "PoseFix": "x",
         "Heartbeat_ENCODER": "node_id",
         "Heartbeat_FORCE": "node_id",
         "Heartbeat_BRAKE": "node_id",
+        "Heartbeat_IMU": "node_id",
+        "Heartbeat_LOCALISER": "node_id",
     }
     for name, rs in by_name(recs).items():
         win = [r for r in rs if inside(r.k)]
@@ -306,20 +313,135 @@ def test_nan_as_raw_pattern(cfg, reference) -> None:
             held["counts_r"],
             held["counts_l"],
         )
-    for name in ("Heartbeat_ENCODER", "Heartbeat_FORCE", "Heartbeat_BRAKE"):
+    imu = [r for r in got["ImuData"] if inside(r.k)]
+    assert imu and all(
+        (r.status, r.f.detail) == (FrameStatus.OUT_OF_RANGE, "yaw_rate") for r in imu
+    )
+    assert {int.from_bytes(r.data[2:4], "little", signed=True) for r in imu} == {-32768}
+    assert {(r.data[1] >> 4) & 1 for r in imu} == {0}  # valid bit 0
+    fix = [r for r in got["PoseFix"] if inside(r.k)]
+    assert len(fix) == 3 and all(
+        (r.status, r.f.detail) == (FrameStatus.OUT_OF_RANGE, "x") for r in fix
+    )
+    codec = MessageCodec(PROTO.message("PoseFix"))
+    for r in fix:  # x, y, theta: the most negative raw pattern of their width
+        raw = int.from_bytes(r.data, "little")
+        for s in ("x", "y", "theta"):
+            sig = PROTO.message("PoseFix").signal(s)
+            assert (raw >> sig.start) & ((1 << sig.length) - 1) == 1 << (sig.length - 1), s
+    assert codec.decode(fix[0].data)[1] == "x"
+    for name in (m for m in NODE_OF if m.startswith("Heartbeat_")):
         assert [r.data for r in got[name]] == [r.data for r in ref[name]]
-    for name in ("HandleForce", "BrakeStatus", "EncoderData"):
+    for name in ("HandleForce", "BrakeStatus", "EncoderData", "ImuData", "PoseFix"):
         assert_clean_outside(got[name], {name})
         assert [r.data for r in got[name] if r.k >= K1 + 20] == [
             r.data for r in ref[name] if r.k >= K1 + 20
         ]
 
 
-def test_nan_as_flag(cfg) -> None:
-    _, recs = emulate(cfg, [{"kind": "nan", "node": "force", "nan_as": "flag", **WINDOW}])
-    win = [r for r in by_name(recs)["HandleForce"] if inside(r.k)]
+@pytest.mark.parametrize(
+    ("node", "message", "signal"),
+    [("force", "HandleForce", "force"), ("imu", "ImuData", "yaw_rate")],
+)
+def test_nan_as_flag(cfg, node: str, message: str, signal: str) -> None:
+    _, recs = emulate(cfg, [{"kind": "nan", "node": node, "nan_as": "flag", **WINDOW}])
+    win = [r for r in by_name(recs)[message] if inside(r.k)]
     assert win and all(r.status is FrameStatus.OK for r in win)
-    assert {(r.f.signals["valid"], r.f.signals["force"]) for r in win} == {(0, 0.0)}
+    assert {(r.f.signals["valid"], r.f.signals[signal]) for r in win} == {(0, 0.0)}
+
+
+# -- the gyro and the localiser: lost, corrupt, stuck -----------------------------------------
+
+
+@pytest.mark.parametrize("message", ["ImuData", "PoseFix"])
+def test_sensor_lost_on_the_bus(cfg, reference, message: str) -> None:
+    """``drop`` every second frame: the next one arrives SKIPPED (one lost), with the
+    reference's bytes; ``silent``: nothing in the window, then OK (counters stood still)."""
+    node = NODE_OF[message]
+    _, recs = emulate(
+        cfg, [{"kind": "drop", "node": node, "message": message, "every": 2, **WINDOW}]
+    )
+    ref = {r.k: r for r in by_name(reference[1])[message]}
+    in_window = sorted(k for k in ref if inside(k))
+    dropped = set(in_window[1::2])
+    got = by_name(recs)[message]
+    assert dropped and {r.k for r in got} == set(ref) - dropped
+    period = round((FIX_PERIOD_S if message == "PoseFix" else 0.01) / H)
+    for r in got:
+        assert r.data == ref[r.k].data
+        lost = int(r.k - period in dropped)
+        assert (r.status, r.f.lost) == ((FrameStatus.SKIPPED, 1) if lost else (FrameStatus.OK, 0))
+    _, recs = emulate(cfg, [{"kind": "silent", "node": node, **WINDOW}])
+    got = by_name(recs)[message]
+    assert [r.k for r in got] == [k for k in sorted(ref) if not inside(k)]
+    assert all(r.status is FrameStatus.OK for r in got)
+
+
+@pytest.mark.parametrize("message", ["ImuData", "PoseFix"])
+def test_sensor_corrupt_crc(cfg, reference, message: str) -> None:
+    node = NODE_OF[message]
+    _, recs = emulate(cfg, [{"kind": "corrupt_crc", "node": node, "message": message, **WINDOW}])
+    ref = {r.k: r for r in by_name(reference[1])[message]}
+    got = by_name(recs)[message]
+    assert [r.k for r in got] == sorted(ref)
+    bad = [r for r in got if inside(r.k)]
+    assert bad and all(r.status is FrameStatus.CRC_ERROR and not r.f.signals for r in bad)
+    assert all(
+        r.data[0] ^ ref[r.k].data[0] == 0xFF and r.data[1:] == ref[r.k].data[1:] for r in bad
+    )
+    first = next(r for r in got if r.k >= K1)  # the counter advanced under the bad CRCs
+    lost = len(bad) % 15  # the ImuData's 30 are two whole counter cycles: OK again
+    assert (first.status, first.f.lost) == (
+        (FrameStatus.SKIPPED, lost) if lost else (FrameStatus.OK, 0)
+    )
+    assert_clean_outside(got, {message}, after=K1)
+
+
+@pytest.mark.parametrize("message", ["ImuData", "PoseFix"])
+def test_sensor_stuck(cfg, reference, message: str) -> None:
+    """``freeze``: a stuck gyro (one rate) or localiser (one pose), OK frames, fresh
+    counters; after the window the reference's frames again."""
+    node = NODE_OF[message]
+    _, recs = emulate(cfg, [{"kind": "freeze", "node": node, "message": message, **WINDOW}])
+    ref = {r.k: r for r in by_name(reference[1])[message]}
+    held = ref[max(k for k in ref if k < K0)].f.signals
+    got = by_name(recs)[message]
+    assert [r.k for r in got] == sorted(ref) and all(r.status is FrameStatus.OK for r in got)
+    for r in got:
+        if inside(r.k):
+            assert r.f.signals == held and r.f.signals != ref[r.k].f.signals  # noise moves on
+        else:
+            assert r.data == ref[r.k].data
+
+
+def test_faults_on_a_node_not_fitted_do_nothing(cfg) -> None:
+    """Without ``sensors.gyro`` and ``sensors.pose_fix`` no gyro or localiser frame is sent,
+    faulted or not; the other nodes' frames are those of a fitted walker."""
+    faults = [
+        {"kind": k, "node": n, **WINDOW}
+        for k in ("skip_counter", "corrupt_crc")
+        for n in ("imu", "localiser")
+    ]
+    sc = build(
+        Scenario,
+        {
+            "start": [0.0, 0.0, math.pi / 2],
+            "goal": [0.0, 20.0, math.pi / 2],
+            "force": {"profile": "paper", "f_p": 10.0},
+            "sensors": {"gyro": None},
+            "faults": faults,
+        },
+        "<test>",
+    )
+    with port_pair("faults") as (a, b):
+        emu = PlantEmulator(a, sc, cfg)
+        ids = set()
+        for k in range(K_END + 1):
+            emu.advance_to(k * H)
+            ids |= {fr.frame_id for fr in b.drain()}
+    assert ids == {
+        PROTO.message(m).frame_id for n in ("encoder", "force", "brake") for m in node_messages(n)
+    }
 
 
 def test_delay_holds_frames_back_in_order(cfg, reference) -> None:
@@ -414,4 +536,6 @@ def test_node_messages_come_from_the_dbc() -> None:
     assert node_messages("encoder") == ("EncoderData", "Heartbeat_ENCODER")
     assert node_messages("force") == ("HandleForce", "Heartbeat_FORCE")
     assert node_messages("brake") == ("BrakeStatus", "Heartbeat_BRAKE")
+    assert node_messages("imu") == ("ImuData", "Heartbeat_IMU")
+    assert node_messages("localiser") == ("PoseFix", "Heartbeat_LOCALISER")
     assert set(node_messages("all")) == set(NODE_OF)

@@ -13,15 +13,18 @@ import pytest
 from testkit import PROTO
 
 from walkerd.cli.walker_monitor import main
+from walkerd.rig.capture import STAND_S
 from walkerd.tuning.logs import read_log
 from walkerd.tuning.monitor import BusMonitor
 
 from .conftest import Walk
 
+T_END = STAND_S + 5.0  # 5 s into the walk (the walker stood STAND_S before: STANDBY then)
+
 
 def test_rates_heartbeats_and_status_from_log_times(walk: Walk) -> None:
     mon = BusMonitor(PROTO)
-    frames = [f for f in read_log(walk.log).frames if f.t < 5.0]
+    frames = [f for f in read_log(walk.log).frames if f.t < T_END]
     for f in frames:
         mon.feed(f.t, f.frame_id, f.data)
     snap = mon.snapshot(frames[-1].t)
@@ -36,13 +39,13 @@ def test_rates_heartbeats_and_status_from_log_times(walk: Walk) -> None:
     assert snap["walkerd"]["mode"] == "GUIDING"
     # A corrupted frame, a skipped counter, an unknown id.
     last_enc = next(f for f in reversed(frames) if f.frame_id == 0x110)
-    mon.feed(5.0, 0x110, bytes([last_enc.data[0] ^ 0xFF]) + last_enc.data[1:])
-    mon.feed(5.001, 0x7FF, b"\x01")
-    snap = mon.snapshot(5.01)
+    mon.feed(T_END, 0x110, bytes([last_enc.data[0] ^ 0xFF]) + last_enc.data[1:])
+    mon.feed(T_END + 0.001, 0x7FF, b"\x01")
+    snap = mon.snapshot(T_END + 0.01)
     assert snap["e2e_errors"] == 1 and snap["messages"]["EncoderData"]["statuses"]["crc_error"] == 1
     assert snap["unknown_ids"] == {"0x7FF": 1}
     assert snap["nodes"]["ENCODER"]["alive"]
-    assert not mon.snapshot(6.0)["nodes"]["ENCODER"]["alive"]  # 1 s without a heartbeat
+    assert not mon.snapshot(T_END + 1.0)["nodes"]["ENCODER"]["alive"]  # 1 s without a heartbeat
 
 
 def test_live_on_a_virtual_bus_with_record(

@@ -1,4 +1,9 @@
-"""``walker-plant``: the walker and its encoder, force and brake nodes on a CAN bus.
+"""``walker-plant``: the walker and its firmware nodes on a CAN bus.
+
+The nodes: encoder, force sensor, brake, the yaw-rate gyro (``ImuData``, unless the
+scenario's ``sensors.gyro`` is null) and the localiser (``PoseFix``, when
+``sensors.pose_fix`` is given), every sensor frame ``sensors.delay_s`` late, faults from
+its ``faults:`` (:mod:`walkerd.rig.emulator`, :mod:`walkerd.rig.faults`).
 
 Runs :class:`~walkerd.rig.emulator.PlantEmulator` for a scenario: in real time against the
 monotonic clock (``advance_to(now)`` about every millisecond), or with ``--no-realtime`` as
@@ -62,7 +67,8 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
         "--scenario",
         required=True,
         type=Path,
-        help="scenario YAML (schema: walkerd/sim/scenario.py, faults: walkerd/rig/faults.py)",
+        help="scenario YAML (schema, sensors: walkerd/sim/scenario.py; faults: "
+        "walkerd/rig/faults.py)",
     )
     p.add_argument(
         "--config",

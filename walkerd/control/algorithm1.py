@@ -97,15 +97,19 @@ class Planner:
     force_tau: float = 0.0  # low-pass of the measured force, s (0: off; walkerd.control.shaping)
     K_rate: float | None = None  # largest change of a guiding gain, N m s/rad per s (None: off)
     observer: ObserverParams | None = None  # the disturbance observer (None: off)
+    yaw_hold: bool = False  # brake for the heading when there is no plan (walkerd.control.yaw_hold)
 
-    def start_speed(self, F: float) -> float:
+    def start_speed(self, F: float, M: float = 0.0) -> float:
         """The speed (m/s) below which the gains are Kc at push ``F`` (N): ``v_min``, or
         ``v_min_kc_ratio`` times the speed at which Kc alone balances ``F`` on a straight
         line (``F r^2 / (Kc_r + Kc_l)``, from eq. (9)) if that is lower, so that a push too
-        weak to reach ``v_min`` against Kc is still guided (issue 10 item 7)."""
+        weak to reach ``v_min`` against Kc is still guided (issue 10 item 7). A yaw moment
+        ``M`` (N m) takes ``|M| / b`` of the push to hold the heading (the yaw hold's braking,
+        :mod:`walkerd.control.yaw_hold`): the balance is of what is left."""
         if self.v_min_kc_ratio <= 0.0:
             return self.v_min
-        balance = F * self.params.r**2 / (self.Kc[0] + self.Kc[1])
+        left = max(F - abs(M) / self.params.b, 0.0)
+        balance = left * self.params.r**2 / (self.Kc[0] + self.Kc[1])
         return min(self.v_min, self.v_min_kc_ratio * balance)
 
 
@@ -295,7 +299,7 @@ def algorithm1(
     F = F + offset
     if pl.F_min > F:
         return constant(pl, Reason.LOW_FORCE)
-    if state.v < pl.start_speed(F):
+    if state.v < pl.start_speed(F, M):
         return constant(pl, Reason.LOW_SPEED)
     b = pl.params.b
     if state.v - b * abs(state.w) <= 0.0:

@@ -29,6 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
+from walkerd.control.localiser import Localiser
 from walkerd.control.model import State, WalkerParams, body_speeds
 from walkerd.control.odometry import Odometry
 
@@ -42,6 +43,9 @@ class Encoders:
     window: int  # frames for the speed estimate
     delta: Callable[[int, int], int]  # signed count difference across the counter's wrap
     counter_modulus: int = 15  # E2E alive counter values (0..14: 15)
+    # Each wheel's effective radius over the model's (the calibration): its angles are scaled
+    # by it before the odometry, which then integrates the model's radius (ground distance).
+    scale: tuple[float, float] = (1.0, 1.0)
 
     @property
     def quantum(self) -> float:
@@ -51,16 +55,25 @@ class Encoders:
 
 @dataclass(frozen=True)
 class Estimate:
-    """Odometry, the last raw counts, and recent ``(sequence, wheel_r, wheel_l)`` samples."""
+    """Odometry, the last raw counts, recent ``(sequence, wheel_r, wheel_l)`` samples, and the
+    pose fused with the gyro and pose fixes (:class:`~walkerd.control.localiser.Localiser`,
+    fed the same wheel angles; ``None``: the odometry alone). A snapshot of an estimate (the
+    daemon restores one when a step proves false) is one of both."""
 
     odometry: Odometry
     counts: tuple[int, int]
     seq: int
     history: tuple[tuple[int, float, float], ...]
+    fused: Localiser | None = None
 
     @classmethod
-    def start(cls, pose: tuple[float, float, float], counts: tuple[int, int]) -> Estimate:
-        return cls(Odometry.start(pose, 0.0, 0.0), counts, 0, ((0, 0.0, 0.0),))
+    def start(
+        cls,
+        pose: tuple[float, float, float],
+        counts: tuple[int, int],
+        fused: Localiser | None = None,
+    ) -> Estimate:
+        return cls(Odometry.start(pose, 0.0, 0.0), counts, 0, ((0, 0.0, 0.0),), fused)
 
     def rebase(self, counts: tuple[int, int]) -> Estimate:
         """The same pose, with ``counts`` as the new reference and no speed history."""
@@ -70,25 +83,47 @@ class Estimate:
             counts,
             self.seq,
             ((self.seq, odo.wheel_r, odo.wheel_l),),
+            self.fused,
         )
 
     def update(
-        self, counts: tuple[int, int], periods: int, enc: Encoders, p: WalkerParams
+        self,
+        counts: tuple[int, int],
+        periods: int,
+        enc: Encoders,
+        p: WalkerParams,
+        t: float = 0.0,
+        gyro_fresh: bool = False,
     ) -> Estimate:
-        """Add one fresh frame, ``periods`` node periods after the previous one (>= 1)."""
+        """Add one fresh frame, ``periods`` node periods after the previous one (>= 1), at
+        time ``t`` (s; the fused pose's clock), the heading from the gyro if ``gyro_fresh``."""
         k = 2.0 * math.pi / enc.counts_per_rev
-        wr = self.odometry.wheel_r + enc.delta(counts[0], self.counts[0]) * k
-        wl = self.odometry.wheel_l + enc.delta(counts[1], self.counts[1]) * k
+        wr = self.odometry.wheel_r + enc.delta(counts[0], self.counts[0]) * k * enc.scale[0]
+        wl = self.odometry.wheel_l + enc.delta(counts[1], self.counts[1]) * k * enc.scale[1]
         seq = self.seq + periods
         history = (*self.history, (seq, wr, wl))[-(enc.window + 1) :]
         s0, r0, l0 = history[0]
         dt = (seq - s0) * enc.period
         v, w = body_speeds((wr - r0) / dt, (wl - l0) / dt, p) if dt > 0 else (0.0, 0.0)
         odo = self.odometry.update(wr, wl, periods * enc.period, p, (float(v), float(w)))
-        return Estimate(odo, counts, seq, history)
+        fused = self.fused
+        if fused is not None:
+            fused = fused.wheels(t, wr, wl, gyro_fresh)
+        return Estimate(odo, counts, seq, history, fused)
 
-    def state(self) -> State:
-        return self.odometry.state()
+    def with_fused(self, fused: Localiser) -> Estimate:
+        """The same odometry with ``fused`` as the fused pose."""
+        return Estimate(self.odometry, self.counts, self.seq, self.history, fused)
+
+    def state(self, gyro_fresh: bool = False) -> State:
+        """The state for the guidance: the fused pose if there is one, with the odometry's
+        ``v`` and, unless the gyro is fresh, its ``w``; else the odometry's."""
+        odo = self.odometry
+        if self.fused is None:
+            return odo.state()
+        f = self.fused
+        w = f.speeds(True)[1] if gyro_fresh and f.gyro_seen else odo.w
+        return State(f.pose.x, f.pose.y, f.pose.theta, odo.v, w)
 
     def last_step(self, enc: Encoders) -> tuple[tuple[float, float], int] | None:
         """The last step taken: its wheel speeds (rad/s) and node periods; ``None`` right

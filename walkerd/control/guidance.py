@@ -27,7 +27,10 @@ A pure step ``(GuidanceState, time, state, force) -> (GuidanceState, Command)`` 
   second from the last gain commanded.
 - **Disturbances** (:mod:`walkerd.control.observer`): the force offset and yaw moment the
   observer estimates from the speeds, the push and the gains enter eq. (13).
-- **Kc** whenever Algorithm 1 says so (low force or speed, singular or infeasible cases).
+- **Yaw hold** (:mod:`walkerd.control.yaw_hold`): when Algorithm 1 has no plan under a push
+  (infeasible, an inner wheel standing, too slow) and the walker turns, one wheel is braked
+  more than ``Kc`` to hold its yaw (mode GUIDE, Algorithm 1's reason kept).
+- **Kc** whenever Algorithm 1 says so otherwise (low force, a pull, no route).
 """
 
 from __future__ import annotations
@@ -50,7 +53,8 @@ from walkerd.control.algorithm1 import (
 from walkerd.control.model import State
 from walkerd.control.observer import Disturbance
 from walkerd.control.route import RouteLine, ahead, replanned
-from walkerd.control.shaping import Filtered, low_pass, rate_limited
+from walkerd.control.shaping import Filtered, elapsed, low_pass, rate_limited
+from walkerd.control.yaw_hold import yaw_hold
 
 Pose = tuple[float, float, float]
 
@@ -68,6 +72,8 @@ class RouteLimits(Protocol):
     def goal_tolerance_m(self) -> float: ...
     @property
     def goal_gate_m(self) -> float: ...
+    @property
+    def arrival_sigma_m(self) -> float: ...
     @property
     def reroute(self) -> bool: ...
     @property
@@ -109,6 +115,7 @@ class GuidanceState:
     last_t: float | None = None
     reroutes: int = 0
     last_reroute: float = -math.inf
+    arrived_uncertain: bool = False  # stopped at the goal with the pose not known well enough
 
     @classmethod
     def with_route(
@@ -179,8 +186,11 @@ def goal_reached(x: float, y: float, goal: Pose, tolerance: float, gate: float =
     return _ahead((x, y), goal) >= 0.0 and abs(lateral(x, y, goal)) <= gate
 
 
-def advance(gs: GuidanceState, state: State, path: RouteLimits) -> GuidanceState:
-    """Move past every waypoint already reached; mark the goal reached (stop criterion)."""
+def advance(
+    gs: GuidanceState, state: State, path: RouteLimits, sigma: float = 0.0
+) -> GuidanceState:
+    """Move past every waypoint already reached; mark the goal reached (stop criterion),
+    and whether the pose was known to ``arrival_sigma_m`` then (its 1 sigma ``sigma``, m)."""
     idx, last = gs.index, len(gs.route) - 1
     pos = (state.x, state.y)
     while idx < last:
@@ -195,7 +205,14 @@ def advance(gs: GuidanceState, state: State, path: RouteLimits) -> GuidanceState
             state.x, state.y, gs.route[last], path.goal_tolerance_m, path.goal_gate_m
         )
     if idx != gs.index or reached != gs.reached:
-        return replace(gs, index=idx, reached=reached, plan=None if idx != gs.index else gs.plan)
+        unsure = reached and not gs.reached and not sigma <= path.arrival_sigma_m
+        return replace(
+            gs,
+            index=idx,
+            reached=reached,
+            plan=None if idx != gs.index else gs.plan,
+            arrived_uncertain=gs.arrived_uncertain or unsure,
+        )
     return gs
 
 
@@ -217,7 +234,9 @@ def off_route(gs: GuidanceState, state: State, path: RouteLimits) -> str | None:
     return None
 
 
-def recover(gs: GuidanceState, t: float, state: State, path: RouteLimits) -> GuidanceState:
+def recover(
+    gs: GuidanceState, t: float, state: State, path: RouteLimits, sigma: float = 0.0
+) -> GuidanceState:
     """The route replanned from the pose when the walker is off it (module docstring), at
     most once per ``reroute_interval_s``; else ``gs``."""
     if not path.reroute or t - gs.last_reroute < path.reroute_interval_s:
@@ -234,7 +253,7 @@ def recover(gs: GuidanceState, t: float, state: State, path: RouteLimits) -> Gui
         route = replanned(pose, gs.route[gs.index :], path.turning_radius, path.max_leg_m)
     except dubins.DubinsError:
         return gs
-    return advance(gs.rerouted(route, pose, path.turning_radius, t), state, path)
+    return advance(gs.rerouted(route, pose, path.turning_radius, t), state, path, sigma)
 
 
 def step(
@@ -245,8 +264,10 @@ def step(
     replan: bool,
     pl: Planner,
     path: RouteLimits,
+    sigma: float = 0.0,
 ) -> tuple[GuidanceState, Command]:
-    """One controller step at time ``t`` (s) with the measured ``state`` and force ``F`` (N)."""
+    """One controller step at time ``t`` (s) with the measured ``state`` and force ``F`` (N);
+    ``sigma`` is the pose estimate's 1 sigma (m: the stop criterion's ``arrival_sigma_m``)."""
     if not gs.route:
         return gs, _command(constant(pl, Reason.NO_GOAL), Mode.DAMP, gs, False)
     if not state.is_finite():
@@ -254,16 +275,18 @@ def step(
     flt, F_used = low_pass(gs.force, F, t, pl.force_tau)
     dist = gs.disturbance
     if pl.observer is not None and gs.last_K is not None:
-        moving = math.isfinite(F) and pl.F_min <= F and state.v >= pl.start_speed(F_used)
+        moving = (
+            math.isfinite(F) and pl.F_min <= F and state.v >= pl.start_speed(F_used, dist.moment)
+        )
         dist = dist.update(t, state.v, state.w, F, moving, gs.last_K, pl.params, pl.observer)
     gs = replace(gs, force=flt, disturbance=dist)
-    gs = advance(gs, state, path)
+    gs = advance(gs, state, path, sigma)
     if gs.reached:
         return _out(gs, t, constant(pl, Reason.GOAL_REACHED), Mode.REACHED, False, pl)
     rerouted = False
     if replan:
         before = gs.reroutes
-        gs = recover(gs, t, state, path)
+        gs = recover(gs, t, state, path, sigma)
         rerouted = gs.reroutes != before
         if gs.reached:
             return _out(gs, t, constant(pl, Reason.GOAL_REACHED), Mode.REACHED, False, pl)
@@ -283,14 +306,24 @@ def step(
         gs = replace(gs, plan=d.plan, plan_time=t, replans=gs.replans + 1)
     else:  # Kc now (a stop, a pull, an infeasible plan): no plan to hold
         gs = replace(gs, plan=None)
+    if pl.yaw_hold and d.reason in YAW_HOLD_REASONS and pl.F_min <= F_used:
+        K = yaw_hold(pl.Kc, state, M, pl.params, pl.K_max)
+        if pl.Kc != K:  # the user pushes and the walker turns (or is turned): hold its yaw
+            held = Decision(K[0], K[1], d.reason, d.plan)
+            return _out(gs, t, held, Mode.GUIDE, d.plan is not None, pl, rerouted)
     return _out(gs, t, d, _mode(d), d.plan is not None, pl, rerouted)
+
+
+YAW_HOLD_REASONS = frozenset({Reason.INFEASIBLE, Reason.WHEEL_SPEED, Reason.LOW_SPEED})
+"""Algorithm 1's fallbacks under a push in which the yaw hold
+(:mod:`walkerd.control.yaw_hold`) brakes instead of ``Kc``: mode GUIDE, the reason kept."""
 
 
 def _sample(gs: GuidanceState, t: float, state: State, F: float, pl: Planner) -> Decision | None:
     """Gains of the held plan at ``t``, or ``None`` when Algorithm 1 must run instead."""
     plan = gs.plan
     assert plan is not None
-    if not math.isfinite(F) or pl.F_min > F or state.v < pl.start_speed(plan.F):
+    if not math.isfinite(F) or pl.F_min > F or state.v < pl.start_speed(plan.F, plan.M):
         return None  # Algorithm 1's own tests decide (Kc)
     ev = plan.sample(t - gs.plan_time, pl.params)
     return checked(float(ev.K_r), float(ev.K_l), float(ev.p), plan, pl, Reason.HOLDING)
@@ -313,7 +346,7 @@ def _out(
     (:func:`~walkerd.control.shaping.rate_limited`); remembered for the next step."""
     K = (d.K_r, d.K_l)
     if mode is Mode.GUIDE and gs.last_K is not None and gs.last_t is not None:
-        K = rate_limited(K, gs.last_K, t - gs.last_t, pl.K_rate)
+        K = rate_limited(K, gs.last_K, elapsed(t, gs.last_t), pl.K_rate)
     gs = replace(gs, last_K=K, last_t=t)
     cmd = Command(K[0], K[1], mode, d.reason, gs.index, d.p, d.plan, replanned_, rerouted)
     return gs, cmd

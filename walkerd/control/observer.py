@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass
 
 from walkerd.control.model import WalkerParams
+from walkerd.control.shaping import elapsed
 
 
 @dataclass(frozen=True)
@@ -78,9 +79,14 @@ class Disturbance:
         if not (math.isfinite(t) and math.isfinite(v) and math.isfinite(w) and math.isfinite(F)):
             return Disturbance(self.force, self.moment, windows=self.windows)
         fresh = Disturbance(self.force, self.moment, t, v, w, 0.0, 0.0, t, v, w, self.windows)
-        if not moving or self.t0 is None or self.t is None or not 0.0 < t - self.t <= op.max_gap_s:
+        if (
+            not moving
+            or self.t0 is None
+            or self.t is None
+            or not 0.0 < elapsed(t, self.t) <= op.max_gap_s
+        ):
             return fresh
-        dt = t - self.t
+        dt = elapsed(t, self.t)
         vm, wm = 0.5 * (v + self.v), 0.5 * (w + self.w)  # the step's mean speeds
         wr, wl = (vm + p.b * wm) / p.r, (vm - p.b * wm) / p.r
         lim = op.torque_max  # eq. (7), saturated as the brake does, at the ground: N
@@ -88,7 +94,7 @@ class Disturbance:
         T_l = min(max(K[1] * wl, -lim), lim) / p.r
         impulse = self.impulse + (F - T_r - T_l) * dt
         angular = self.angular + p.b * (T_l - T_r) * dt
-        span = t - self.t0
+        span = elapsed(t, self.t0)
         if span < op.window_s:
             return Disturbance(
                 self.force,

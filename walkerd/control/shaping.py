@@ -10,6 +10,7 @@ daemon (100 Hz) and the simulator (4 Hz).
 - :func:`low_pass`: first order, time constant ``tau`` (s); the first sample passes as is,
   a non-finite sample passes through without entering the filter (Algorithm 1 then gives
   Kc for it: NON_FINITE_INPUT).
+- :func:`sent_gains`: the gains for brakes off their nominal torque per gain (calibrated).
 - :func:`rate_limited`: each guiding gain moves at most ``rate`` (N m s/rad per s) from the
   last one applied. Only between guiding gains: a fall back to Kc is never delayed (Kc is
   the safe state), and guidance starts from the Kc in force.
@@ -19,6 +20,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+TIME_STEP_S = 1e-4
+"""Time differences are taken to this resolution, s (:func:`elapsed`)."""
+
+
+def elapsed(t1: float, t0: float) -> float:
+    """``t1 - t0`` (s) rounded to :data:`TIME_STEP_S`: a replay from a CAN log, whose
+    timestamps are rounded to 1 us, makes the same decisions as the tick that was logged."""
+    return round((t1 - t0) / TIME_STEP_S) * TIME_STEP_S
 
 
 @dataclass(frozen=True)
@@ -38,7 +48,7 @@ def low_pass(f: Filtered, x: float, t: float, tau: float) -> tuple[Filtered, flo
         return f, x
     if tau <= 0.0 or f.t is None or not math.isfinite(f.value) or t < f.t:
         return Filtered(x, t), x
-    a = 1.0 - math.exp(-(t - f.t) / tau)
+    a = 1.0 - math.exp(-elapsed(t, f.t) / tau)
     value = f.value + a * (x - f.value)
     return Filtered(value, t), value
 
@@ -55,3 +65,12 @@ def rate_limited(
         min(max(K[0], last[0] - step), last[0] + step),
         min(max(K[1], last[1] - step), last[1] + step),
     )
+
+
+def sent_gains(
+    K: tuple[float, float], gain: tuple[float, float], K_max: float
+) -> tuple[float, float]:
+    """The gains to send for the wanted ``K`` (N m s/rad) to brakes whose torque per
+    commanded gain is ``gain`` times the nominal (the calibration): ``K / gain``, at most
+    ``K_max``."""
+    return min(K[0] / gain[0], K_max), min(K[1] / gain[1], K_max)

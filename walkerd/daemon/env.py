@@ -5,6 +5,7 @@ from config sections to the core's parameter objects live here and nowhere else.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -16,9 +17,11 @@ from firmware_protocol.e2e import COUNTER_MODULUS
 from walkerd.config import RobotConfig, WalkerConfig
 from walkerd.control.algorithm1 import Planner
 from walkerd.control.estimator import Encoders, MotionLimits
+from walkerd.control.fusion import FusionParams
 from walkerd.control.guidance import Command as GuidanceCommand
 from walkerd.control.guidance import GuidanceState
 from walkerd.control.guidance import step as guidance_step
+from walkerd.control.localiser import Wheels
 from walkerd.control.model import WalkerParams
 from walkerd.control.observer import ObserverParams
 from walkerd.control.trajectory import TfRule
@@ -117,6 +120,7 @@ def planner_for(cfg: WalkerConfig) -> Planner:
         v_min_kc_ratio=c.v_min_kc_ratio,
         force_tau=c.force_filter_s,
         K_rate=c.K_rate_max,
+        yaw_hold=c.yaw_hold,
         observer=None
         if c.observer_s is None
         else ObserverParams(
@@ -126,6 +130,33 @@ def planner_for(cfg: WalkerConfig) -> Planner:
             torque_max=cfg.brake.torque_max_Nm,
         ),
     )
+
+
+def wheels_for(cfg: WalkerConfig) -> Wheels:
+    """The odometry's geometry: the ``calibration`` section's radii and half track, the
+    model's (``robot``) where it has none."""
+    cal, rb = cfg.calibration, cfg.robot
+    return Wheels(cal.r_r or rb.r, cal.r_l or rb.r, cal.b or rb.b)
+
+
+def fusion_params(cfg: WalkerConfig) -> FusionParams:
+    """The pose estimate's noise models from the ``estimator`` section."""
+    e = cfg.estimator
+    return FusionParams(
+        gyro_noise=e.gyro_noise_radps,
+        bias_sigma=e.gyro_bias_sigma_radps,
+        bias_walk=e.gyro_bias_walk_radps2,
+        still_s=e.still_s,
+        odo_scale_sigma=e.odometry_scale_sigma,
+        odo_yaw_sigma=e.odometry_yaw_sigma_radpm,
+        fix_gate=e.fix_gate,
+    )
+
+
+def brake_gains(cfg: WalkerConfig) -> tuple[float, float]:
+    """Each brake's torque per commanded gain over the nominal (``calibration``): the gains
+    sent are the wanted ones divided by it."""
+    return cfg.calibration.brake_gain_r, cfg.calibration.brake_gain_l
 
 
 @dataclass(frozen=True)
@@ -140,24 +171,41 @@ class Env:
     limits: SpeedLimits  # the speed monitors' (:func:`speed_limits`)
     motion: MotionLimits  # the encoder plausibility limits (:func:`motion_limits`)
     guide: GuideFn = guidance_step
+    fusion: FusionParams | None = None  # the pose estimate's (:func:`fusion_params`)
+    wheels: Wheels | None = None  # the odometry's geometry (:func:`wheels_for`)
+    odometry: WalkerParams | None = None  # the model with the odometry's half track
+    gyro_timeout: float = 0.05  # ImuData's timeout in walker.dbc, s
+    gyro_period: float = 0.01  # ImuData's period in walker.dbc, s
+    brake_gain: tuple[float, float] = (1.0, 1.0)  # :func:`brake_gains`
 
     @classmethod
     def build(cls, cfg: WalkerConfig, proto: Protocol, guide: GuideFn = guidance_step) -> Env:
         enc = proto.message("EncoderData")
         counts = enc.signal("counts_r")
+        imu = proto.message("ImuData")
+        planner = planner_for(cfg)
+        geo = wheels_for(cfg)
+        r = planner.params.r
         return cls(
             cfg=cfg,
-            planner=planner_for(cfg),
+            planner=planner,
             encoders=Encoders(
                 counts_per_rev=int(counts.attributes["CountsPerRev"]),
                 period=enc.period_s,
                 window=cfg.daemon.speed_window_frames,
                 delta=counts.delta,
                 counter_modulus=COUNTER_MODULUS,
+                scale=(geo.r_r / r, geo.r_l / r),
             ),
             timeouts={n: proto.message(n).timeout_s for n in INPUTS},
             pc_sent=pc_sent(proto),
             limits=speed_limits(cfg),
             motion=motion_limits(cfg),
             guide=guide,
+            fusion=fusion_params(cfg),
+            wheels=Wheels(r, r, geo.b),  # (angles scaled by Encoders.scale: the model's r)
+            odometry=dataclasses.replace(planner.params, b=geo.b),
+            gyro_timeout=imu.timeout_s,
+            gyro_period=imu.period_s,
+            brake_gain=brake_gains(cfg),
         )

@@ -72,10 +72,20 @@ EVENT_LEVELS = {
     "wheel_stuck": "warning",
     "implausible_motion": "warning",
     "speed_limit": "warning",  # a speed monitor raised the damping (once per episode)
+    "gyro_lost": "warning",  # the heading is the wheel odometry's until the gyro is back
+    "pose_fix_rejected": "warning",  # an implausible fix: a jump beyond its uncertainty
     "controller_exception": "error",  # a bug or a numeric failure: that tick gave Kc
     "numeric": "error",
 }
 """Log level of a tick event (syslog priority 4 or 3 in the journal); any other: info."""
+
+
+def pose_sigma(s: DaemonState) -> list[float] | None:
+    """The fused pose's 1 sigma (m, rad), if there is one."""
+    est = s.estimate
+    if est is None or est.fused is None:
+        return None
+    return [est.fused.pose.sigma_xy, est.fused.pose.sigma_theta]
 
 
 class Loop:
@@ -336,6 +346,8 @@ class Loop:
                     f"{self.cfg.path.workspace_m} m)",
                 }
             self._commands.append(Command(CommandKind.GOAL, req.pose))
+        elif req.verb == Verb.POSE_FIX:
+            self._commands.append(Command(CommandKind.POSE_FIX, req.pose, req.sigma))
         elif req.verb in COMMANDS:
             self._commands.append(Command(COMMANDS[req.verb]))
         elif req.verb == Verb.STATUS:
@@ -356,6 +368,16 @@ class Loop:
             "speed": [est.v, est.w] if est else None,
             "pose_uncertain": s.pose_uncertain,
             "pose_unknown": s.pose_unknown,
+            "pose_sigma": pose_sigma(s),
+            "gyro": "lost"
+            if s.aiding.gyro_lost
+            else ("ok" if s.aiding.gyro_t is not None else "none"),
+            "pose_fixes": {
+                "accepted": s.aiding.fixes_accepted,
+                "rejected": s.aiding.fixes_rejected,
+            },
+            "reroutes": s.guidance.reroutes,
+            "disturbance": [s.guidance.disturbance.force, s.guidance.disturbance.moment],
             "goal": list(s.goal) if s.goal else None,
             "waypoint": s.guidance.index,
             "route": [list(w) for w in s.guidance.route],
@@ -431,9 +453,19 @@ class Loop:
                 )
         return nk
 
-    def run(self, stop: Callable[[], bool] = lambda: False, until: float | None = None) -> None:
-        """Tick until ``stop()`` is true or the clock reaches ``until``; then shut down."""
-        t0 = self.clock.now()
+    def run(
+        self,
+        stop: Callable[[], bool] = lambda: False,
+        until: float | None = None,
+        origin: float | None = None,
+    ) -> None:
+        """Tick until ``stop()`` is true or the clock reaches ``until``; then shut down.
+
+        The deadlines are ``origin + k * period`` (default: the clock's time now), from the
+        first at or after now: a simulated run whose clock starts before its scenario (a
+        walker standing first) keeps the scenario's tick times exact."""
+        now = self.clock.now()
+        t0 = now if origin is None else origin
         self.resume()
         if isinstance(self.recorder, Recorder):
             self.recorder.continuation = self._continuation
@@ -444,10 +476,10 @@ class Loop:
                 self.state.goal,
                 self._start,
             )
-        self._health_t0 = t0
-        self._next_health = t0 + self.cfg.daemon.health_period_s
-        k = 0
-        self.gc.start(t0)
+        self._health_t0 = now
+        self._next_health = now + self.cfg.daemon.health_period_s
+        k = 0 if origin is None else math.ceil((now - t0) / self.period - 1e-9)
+        self.gc.start(now)
         try:
             while not stop() and (until is None or t0 + k * self.period < until - 1e-9):
                 self.tick(t0 + k * self.period)

@@ -79,6 +79,7 @@ from firmware_protocol import (
     Node,
     NodeCommandCode,
 )
+from firmware_protocol.e2e import COUNTER_MODULUS
 from walkerd.config import WalkerConfig
 from walkerd.control import dubins
 from walkerd.control.algorithm1 import Reason
@@ -93,8 +94,10 @@ from walkerd.control.estimator import (
 from walkerd.control.guidance import Command as GuidanceCommand
 from walkerd.control.guidance import GuidanceState
 from walkerd.control.guidance import Mode as GuidanceMode
-from walkerd.control.model import wheel_speeds
+from walkerd.control.localiser import Localiser
+from walkerd.control.model import WalkerParams, wheel_speeds
 from walkerd.control.odometry import Odometry
+from walkerd.control.shaping import sent_gains
 from walkerd.daemon.env import INPUTS, Env, SpeedLimits
 
 Pose = tuple[float, float, float]
@@ -193,15 +196,18 @@ class CommandKind(enum.StrEnum):
     GOAL = "goal"
     CLEAR_GOAL = "clear_goal"
     RESET = "reset"
+    POSE_FIX = "pose_fix"
 
 
 @dataclass(frozen=True)
 class Command:
-    """An operator command: ``goal`` (with ``pose``), ``clear_goal`` or ``reset``
-    (a :class:`CommandKind`; any other kind is ignored)."""
+    """An operator command: ``goal`` (with ``pose``), ``clear_goal``, ``reset`` or
+    ``pose_fix`` (with ``pose`` and ``sigma``: its 1-sigma uncertainty, m and rad; an external
+    localiser over the control socket), a :class:`CommandKind`; any other kind is ignored."""
 
     kind: str
     pose: Pose | None = None
+    sigma: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -305,6 +311,20 @@ class MonitorState:
 
 
 @dataclass(frozen=True)
+class Aiding:
+    """The sensors that aid the odometry (:mod:`walkerd.control.localiser`): the tick time
+    (s) and alive counter of the last fresh ImuData frame, whether the gyro is lost (a
+    ``gyro_lost`` event was given: the heading is the odometry's until it is back), and the
+    pose fixes accepted and rejected so far."""
+
+    gyro_t: float | None = None
+    gyro_counter: int | None = None
+    gyro_lost: bool = False
+    fixes_accepted: int = 0
+    fixes_rejected: int = 0
+
+
+@dataclass(frozen=True)
 class DaemonState:
     """Everything a tick carries to the next."""
 
@@ -337,6 +357,7 @@ class DaemonState:
     # The encoder frames' bookkeeping, and each input message's repeated counters.
     encoder: EncoderCheck = field(default_factory=EncoderCheck)
     senders: Mapping[str, SenderWatch] = field(default_factory=dict)
+    aiding: Aiding = field(default_factory=lambda: Aiding())
 
     @classmethod
     def initial(cls, cfg: WalkerConfig) -> DaemonState:
@@ -472,6 +493,8 @@ def take_commands(w: Working, inp: TickInput, env: Env) -> Working:
             w = w.event("goal_cleared", {})
         elif c.kind == CommandKind.RESET:
             w = evolve(w, reset=True)
+        elif c.kind == CommandKind.POSE_FIX and c.pose is not None and c.sigma is not None:
+            w = take_fix(w, c.pose, c.sigma, "command", env)
     return w
 
 
@@ -545,7 +568,104 @@ def resume_estimate(w: Working, counts: tuple[int, int], t: float, env: Env) -> 
             "saved_counts": list(rp.counts),
         },
     )
-    return w.with_state(estimate=Estimate.start(pose, counts), resume=None)
+    fused = new_localiser(pose, env, uncertain=True)
+    return w.with_state(estimate=Estimate.start(pose, counts, fused), resume=None)
+
+
+def odometry_params(env: Env) -> WalkerParams:
+    """The model with the odometry's (calibrated) half track."""
+    return env.odometry or env.planner.params
+
+
+UNCERTAIN_SIGMA = (1.0, 0.5)
+"""The pose's 1 sigma (m, rad) when it starts uncertain (a resume, a rebase): a pose fix
+then is taken unless far beyond it."""
+CERTAIN_SIGMA_M = 0.1
+"""An accepted pose fix that leaves the position known to this (1 sigma, m) or better makes
+an uncertain pose certain again."""
+
+
+def new_localiser(pose: Pose, env: Env, uncertain: bool) -> Localiser | None:
+    """The fused pose estimate at ``pose`` (``None`` without the estimator's parameters)."""
+    if env.fusion is None or env.wheels is None:
+        return None
+    sx, sth = UNCERTAIN_SIGMA if uncertain else (0.0, 0.0)
+    loc = Localiser.start(pose, env.wheels, env.fusion, env.cfg.daemon.speed_window_frames, sx, sth)
+    return loc.wheels(0.0, 0.0, 0.0, False)  # (the odometry's accumulated angles start at 0)
+
+
+def gyro_fresh(s: DaemonState, t: float, env: Env) -> bool:
+    """Whether the gyro's last fresh frame is within its DBC timeout at ``t`` (s)."""
+    g = s.aiding.gyro_t
+    return g is not None and t - g <= env.gyro_timeout + TIME_EPS
+
+
+def take_gyro(w: Working, fr: Frame, t: float, env: Env) -> Working:
+    """A fresh ImuData frame at tick time ``t`` (s): its yaw rate into the fused pose, over
+    the node periods since the last one (alive counters, :func:`frame_periods`); an invalid
+    or saturated sample is not used. ``gyro_restored`` if it had been lost."""
+    s = w.state
+    a = s.aiding
+    sig = fr.signals
+    if not sig.get("valid", True) or sig.get("saturated", False):
+        return w
+    # Each frame is the mean rate over its own period; over lost frames (a skipped counter)
+    # this one's rate stands for theirs. After the gyro was lost the heading came from the
+    # odometry in the gap: one period then.
+    n = 1
+    if (
+        not a.gyro_lost
+        and a.gyro_counter is not None
+        and a.gyro_t is not None
+        and fr.counter is not None
+    ):
+        n = periods_between(
+            fr.counter, a.gyro_counter, t - a.gyro_t, env.gyro_period, COUNTER_MODULUS
+        )
+    if a.gyro_lost:
+        w = w.event("gyro_restored", {"lost_since": a.gyro_t})
+    w = w.with_state(aiding=evolve(a, gyro_t=t, gyro_counter=fr.counter, gyro_lost=False))
+    est = s.estimate
+    if est is None or est.fused is None:
+        return w
+    rate = float(sig["yaw_rate"])
+    fused = est.fused.gyro(t, rate, n * env.gyro_period)
+    return w.with_state(estimate=est.with_fused(fused))
+
+
+def take_fix(w: Working, pose: Pose, sigma: tuple[float, float], source: str, env: Env) -> Working:
+    """A pose fix (m, m, rad) with its 1-sigma uncertainty (m, rad) from an external localiser:
+    fused if consistent with the estimate (``pose_fix``), else rejected (``pose_fix_rejected``,
+    a warning: a jump beyond its uncertainty). An accepted fix that leaves the position known
+    to :data:`CERTAIN_SIGMA_M` makes an uncertain pose certain (``pose_certain``)."""
+    s = w.state
+    a = s.aiding
+    est = s.estimate
+    fields: dict[str, Any] = {"pose": list(pose), "sigma": list(sigma), "source": source}
+    if not (all(map(math.isfinite, (*pose, *sigma))) and min(sigma) >= 0.0):
+        return w.event("pose_fix_rejected", {**fields, "why": "invalid"})
+    if est is None or est.fused is None:
+        return w.event("pose_fix_rejected", {**fields, "why": "no estimate"})
+    fused, out = est.fused.fix(pose[0], pose[1], pose[2], sigma[0], sigma[1])
+    if not out.accepted:
+        w = w.with_state(aiding=evolve(a, fixes_rejected=a.fixes_rejected + 1))
+        return w.event("pose_fix_rejected", {**fields, "why": "implausible", "d2": out.d2})
+    w = w.with_state(
+        estimate=est.with_fused(fused), aiding=evolve(a, fixes_accepted=a.fixes_accepted + 1)
+    )
+    w = w.event("pose_fix", {**fields, "d2": out.d2, "correction": [out.dx, out.dy, out.dtheta]})
+    if s.pose_uncertain and fused.pose.sigma_xy <= CERTAIN_SIGMA_M:
+        w = w.with_state(pose_uncertain=False).event("pose_certain", {"by": source})
+    return w
+
+
+def calibrate_brakes(w: Working, env: Env) -> Working:
+    """The decided gains as sent to brakes whose torque per commanded gain the calibration
+    measured (:func:`~walkerd.control.shaping.sent_gains`): the torque wanted is applied."""
+    d = w.decision
+    if d is None or env.brake_gain == (1.0, 1.0):
+        return w
+    return evolve(w, decision=evolve(d, K=sent_gains(d.K, env.brake_gain, env.planner.K_max)))
 
 
 def uncertain(w: Working, cause: str) -> Working:
@@ -596,7 +716,8 @@ def estimate(w: Working, fr: Frame, t: float, env: Env) -> Working:
     if est is None and s.resume is not None:
         return track(resume_estimate(w, counts, t, env), "EncoderData", t, fr.signals)
     if est is None:
-        est = Estimate.start(env.cfg.daemon.start_pose, counts)
+        fused = new_localiser(env.cfg.daemon.start_pose, env, s.pose_uncertain)
+        est = Estimate.start(env.cfg.daemon.start_pose, counts, fused)
         w = w.with_state(estimate=est, encoder=EncoderCheck(fr.counter, t))
         return track(w, "EncoderData", t, fr.signals)
     chk = s.encoder
@@ -610,7 +731,7 @@ def estimate(w: Working, fr: Frame, t: float, env: Env) -> Working:
     after = watch.update(counts, est.step_angles(counts, enc), pushed(w, env), enc)
     if any(stuck := after.stuck(env.motion)):
         return found_stuck(w, after, stuck)
-    new = est.update(counts, periods, enc, env.planner.params)
+    new = est.update(counts, periods, enc, odometry_params(env), t, gyro_fresh(s, t, env))
     nxt = evolve(chk, counter=fr.counter, t=t, before=chk.snapshot(est), chain=None)
     nxt = evolve(nxt, stuck=after, data=fr.data)
     snap = nxt.snapshot(new)
@@ -659,7 +780,8 @@ def confirm_baseline(
     if c is not None:
         n = frame_periods(c.counter, c.t, fr, t, enc)
         if implausible(c.est, counts, n, enc, lim) is None:
-            c = Chain(c.est.update(counts, n, enc, env.planner.params), fr.counter, t, c.frames + 1)
+            odo = odometry_params(env)
+            c = Chain(c.est.update(counts, n, enc, odo, t), fr.counter, t, c.frames + 1)
         else:
             c = None
     if c is None:
@@ -746,6 +868,12 @@ def read_frame(w: Working, fr: Frame, t: float, env: Env) -> Working:
     sig = fr.signals
     if name == "GoalCommand":
         return take_goal(w, (float(sig["x"]), float(sig["y"]), float(sig["theta"])), "can", env.cfg)
+    if name == "ImuData":
+        return take_gyro(w, fr, t, env)
+    if name == "PoseFix":
+        pose = (float(sig["x"]), float(sig["y"]), float(sig["theta"]))
+        sigma = (float(sig["sigma_xy"]), float(sig["sigma_theta"]))
+        return take_fix(w, pose, sigma, "can", env)
     return w
 
 
@@ -808,6 +936,18 @@ def check_staleness(w: Working, inp: TickInput, env: Env) -> Working:
     )
 
 
+def watch_gyro(w: Working, inp: TickInput, env: Env) -> Working:
+    """The gyro lost (its last fresh ImuData frame older than its DBC timeout, after one was
+    heard): a ``gyro_lost`` warning, once; the heading is the odometry's meanwhile (the
+    paper's walker), which is no fault. Its return is ``gyro_restored``
+    (:func:`take_gyro`)."""
+    a = w.state.aiding
+    if a.gyro_t is None or a.gyro_lost or inp.t - a.gyro_t <= env.gyro_timeout + TIME_EPS:
+        return w
+    w = w.with_state(aiding=evolve(a, gyro_lost=True))
+    return w.event("gyro_lost", {"last": a.gyro_t, "heading": "odometry"})
+
+
 def check_brake(w: Working, inp: TickInput, env: Env) -> Working:
     """A fault bit in the brake node's last status: from it, every tick, until it clears."""
     brake = w.state.tracks["BrakeStatus"].signals
@@ -834,8 +974,12 @@ def brake_disagreement(
     x = est.state()
     speeds = wheel_speeds(x.v, x.w, env.planner.params)
     lim, tol = env.cfg.brake.torque_max_Nm, env.cfg.daemon.brake_torque_tol_Nm
+    g = env.brake_gain  # (the torque per commanded gain the calibration measured)
     for _, K_r, K_l in same:
-        expected = [min(max(K * om, -lim), lim) for K, om in zip((K_r, K_l), speeds, strict=True)]
+        expected = [
+            min(max(K * gi * om, -lim), lim)
+            for K, gi, om in zip((K_r, K_l), g, speeds, strict=True)
+        ]
         if all(abs(tau - e) <= tol for tau, e in zip(taus, expected, strict=True)):
             return None
     return "torque"
@@ -894,7 +1038,7 @@ def choose_route(w: Working, inp: TickInput, env: Env) -> Working:
     except dubins.DubinsError as exc:
         w = w.with_state(route_pending=False, goal=None, guidance=GuidanceState())
         return w.event("goal_rejected", {"error": str(exc)})
-    gs = GuidanceState.with_route(route)
+    gs = GuidanceState.with_route(route, pose, path.turning_radius)
     w = w.with_state(route_pending=False, guidance=gs)
     return w.event("route", {"waypoints": [list(p) for p in gs.route]})
 
@@ -948,9 +1092,11 @@ def _attempt(
     (CONTROLLER_EXCEPTION). ``explain``: the reason is the command's, else over budget."""
     s = w.state
     assert s.estimate is not None  # fresh: the encoder input is not stale
-    x = s.estimate.state()
+    x = s.estimate.state(gyro_fresh(s, inp.t, env))
     F = float(s.tracks["HandleForce"].signals["force"])  # type: ignore[index]  # fresh: has signals
-    run = partial(env.guide, s.guidance, inp.t, x, F, replan, env.planner, env.cfg.path)
+    fused = s.estimate.fused
+    sigma = fused.pose.sigma_xy if fused is not None else 0.0
+    run = partial(env.guide, s.guidance, inp.t, x, F, replan, env.planner, env.cfg.path, sigma)
     try:
         (gs, cmd), cost = meter(run)
         why = reason_name(cmd.reason) if explain else R.REPLAN_OVER_BUDGET
@@ -998,6 +1144,8 @@ def check_gains(w: Working, inp: TickInput, env: Env) -> Working:
     assert a is not None
     cmd = a.cmd
     K = (cmd.K_r, cmd.K_l)
+    if a.guidance.arrived_uncertain and not w.state.guidance.arrived_uncertain:
+        w = uncertain(w, "arrival")  # at the goal by the estimate, not known well enough
     w = w.with_state(guidance=a.guidance)
     if not all(math.isfinite(k) and 0.0 <= k <= env.planner.K_max for k in K):
         w = w.event("numeric", {"K_r": K[0], "K_l": K[1]})
@@ -1119,6 +1267,7 @@ STAGES: tuple[Stage, ...] = (
     read_frames,
     check_foreign,
     check_staleness,
+    watch_gyro,
     check_brake,
     match_brake,
     choose_route,
@@ -1171,4 +1320,4 @@ def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter) -> tuple[Daemon
         if w.decision is not None:
             break
     w = limit_speed(w, inp, env)
-    return finish(w, inp)
+    return finish(calibrate_brakes(w, env), inp)

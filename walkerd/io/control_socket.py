@@ -3,6 +3,9 @@
 A ``SOCK_STREAM`` UNIX socket; one request line per connection, one JSON line back:
 
     goal X Y THETA      set the goal pose (m, m, rad): {"ok": true}
+    pose-fix X Y THETA SIGMA_XY SIGMA_THETA
+                        an external localiser's pose (m, m, rad) and its 1-sigma
+                        uncertainty (m, rad): {"ok": true} (fused, or rejected, logged)
     clear               drop the goal (Kc): {"ok": true}
     reset               clear a latched fault (if the inputs are healthy): {"ok": true}
     status              the daemon's status object
@@ -72,6 +75,7 @@ class Verb(enum.StrEnum):
     """The requests the socket takes (the first word of a request line)."""
 
     GOAL = "goal"
+    POSE_FIX = "pose-fix"
     CLEAR = "clear"
     RESET = "reset"
     STATUS = "status"
@@ -80,10 +84,12 @@ class Verb(enum.StrEnum):
 
 @dataclass(frozen=True)
 class Request:
-    """A parsed request: ``verb`` and, for ``goal``, the pose (m, m, rad)."""
+    """A parsed request: ``verb`` and, for ``goal`` and ``pose-fix``, the pose (m, m, rad);
+    for ``pose-fix`` its 1-sigma uncertainty (m, rad)."""
 
     verb: Verb
     pose: tuple[float, float, float] | None = None
+    sigma: tuple[float, float] | None = None
 
 
 def parse(line: str) -> Request | str:
@@ -102,9 +108,25 @@ def parse(line: str) -> Request | str:
         if not all(math.isfinite(v) for v in pose):
             return "goal: values must be finite"
         return Request(Verb.GOAL, pose)  # type: ignore[arg-type]  # three floats, checked above
+    if verb == Verb.POSE_FIX:
+        if len(args) != 5:
+            return "pose-fix takes X Y THETA SIGMA_XY SIGMA_THETA (m, m, rad, m, rad)"
+        try:
+            vals = tuple(float(a) for a in args)
+        except ValueError:
+            return f"pose-fix: not numbers: {' '.join(args)}"
+        if not all(math.isfinite(v) for v in vals):
+            return "pose-fix: values must be finite"
+        if vals[3] < 0.0 or vals[4] < 0.0:
+            return "pose-fix: the sigmas must not be negative"
+        return Request(Verb.POSE_FIX, vals[:3], vals[3:])  # type: ignore[arg-type]  # checked
     if verb in (Verb.STATUS, Verb.RESET, Verb.CLEAR, Verb.CONFIG) and not args:
         return Request(Verb(verb))
-    return f"unknown request {line.strip()!r} (goal X Y THETA | clear | reset | status | config)"
+    return (
+        f"unknown request {line.strip()!r} "
+        "(goal X Y THETA | pose-fix X Y THETA SIGMA_XY SIGMA_THETA | clear | reset | status "
+        "| config)"
+    )
 
 
 # -- who may connect --------------------------------------------------------------------------

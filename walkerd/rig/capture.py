@@ -56,6 +56,10 @@ class TapPort:
         return self.port.last_error
 
 
+STAND_S = 10.0
+"""A captured walk's standing time before the scenario starts, s (the gyro's bias learnt)."""
+
+
 @dataclass
 class CapturedWalk:
     """The run behind a captured log: the daemon's tick outputs, the loop and the emulator
@@ -75,23 +79,31 @@ def capture_walk(
     record: str | Path | None = None,
     until: float | None = None,
     stop_at_rest: bool = True,
+    stand_s: float = STAND_S,
 ) -> CapturedWalk:
     """Walk ``sc`` through the daemon and the emulator in simulated time, logging the bus to
     every path in ``logs`` (format by suffix) and the daemon's ticks to ``record``.
 
-    Stops when the walker is at rest after the goal (``stop_at_rest``), or at ``until`` (s),
-    or at the scenario's time limit."""
+    The walker stands ``stand_s`` (s) first (the daemon learns the gyro's bias; logged too),
+    then the scenario runs. Stops when the walker is at rest after the goal
+    (``stop_at_rest``), or at ``until`` (s of the scenario), or at its time limit."""
     proto = load()
     clock = SimClock()
     outputs: list[TickOutput] = []
     loop, emu = build_pair(
-        sc, cfg, clock, proto, record=str(record) if record else None, on_tick=outputs.append
+        sc,
+        cfg,
+        clock,
+        proto,
+        record=str(record) if record else None,
+        on_tick=outputs.append,
+        stand_s=stand_s,
     )
     writers = [LogWriter(p, channel="vcan0") for p in logs]
     loop.port = TapPort(loop.port, clock.now, writers)
     emu.port = TapPort(emu.port, lambda: emu.time, writers)
     clock.hooks.append(emu.advance_to)
-    end = min(until if until is not None else sc.duration_s, sc.duration_s)
+    end = stand_s + min(until if until is not None else sc.duration_s, sc.duration_s)
 
     def stop() -> bool:
         return (

@@ -22,6 +22,8 @@ import numpy as np
 
 from firmware_protocol import load
 from walkerd.config import WalkerConfig
+from walkerd.control.guidance import GuidanceState
+from walkerd.control.route import RouteLine
 from walkerd.daemon.env import GuideFn
 from walkerd.daemon.loop import Loop
 from walkerd.daemon.tick import Mode, TickOutput
@@ -53,17 +55,40 @@ def run_demo(
     """Walk scenario ``sc`` through the bus; deterministic unless ``realtime``."""
     proto = load()
     outputs: list[TickOutput] = []
-    clock: Clock = MonotonicClock() if realtime else SimClock()
+    # The walker stands sc.stand_s before the scenario starts at t = 0 of the simulated clock.
+    clock: Clock = MonotonicClock() if realtime else SimClock(-sc.stand_s)
+    poses: list[tuple[float, float, float]] = []  # the daemon's estimate at each tick
+    pair: list[Loop] = []
+
+    def on_tick(out: TickOutput) -> None:
+        outputs.append(out)
+        est = pair[0].state.estimate if pair else None
+        x = est.state() if est is not None else None
+        poses.append((x.x, x.y, x.theta) if x is not None else (math.nan,) * 3)
+
     loop, emu = build_pair(
-        sc, cfg, clock, proto, guide=guide, record=record, on_tick=outputs.append
+        sc,
+        cfg,
+        clock,
+        proto,
+        guide=guide,
+        record=record,
+        on_tick=on_tick,
+        stand_s=sc.stand_s,
     )
-    t0 = clock.now()
+    pair.append(loop)
+    t0 = emu.walk_start  # (the walker stood sc.stand_s before: the daemon learnt its gyro)
     reached: list[float] = []
+    believed: list[tuple[float, float, float]] = []  # the daemon's pose at the stop
 
     def done() -> bool:
         out = loop.last
         if out is not None and out.mode is Mode.REACHED and not reached:
             reached.append(out.t - t0)
+            est = loop.state.estimate
+            if est is not None:
+                x = est.state()
+                believed.append((x.x, x.y, x.theta))
         return bool(reached) and emu.reached_at is not None and abs(emu.state.v) < REST_SPEED
 
     stop_world = start_world(emu, clock) if realtime else None
@@ -84,16 +109,29 @@ def run_demo(
         return done()
 
     try:
-        loop.run(stop=stop, until=t0 + sc.duration_s)
+        loop.run(stop=stop, until=t0 + sc.duration_s, origin=None if realtime else t0)
     finally:
         if stop_world is not None:
             stop_world()
         loop.port.close()
         emu.port.close()
     route = tuple(loop.state.guidance.route)
-    trace = merge_trace(emu.trace(), outputs, t0)
+    phys = emu.trace()
+    walked = phys["t"] >= t0 - 1e-9  # (the rows of the walk, not of the standing before)
+    trace = merge_trace({k: v[walked] for k, v in phys.items()}, outputs, t0, poses)
+    if not believed and loop.state.estimate is not None:
+        x = loop.state.estimate.state()
+        believed.append((x.x, x.y, x.theta))
     summary = summarize_demo(
-        trace, emu.state, reached[0] if reached else None, route, loop, outputs, t0
+        trace,
+        emu.state,
+        reached[0] if reached else None,
+        route,
+        loop,
+        outputs,
+        t0,
+        believed[0] if believed else None,
+        GuidanceState.with_route(route, sc.start, cfg.path.turning_radius).line,
     )
     _, dpath = make_route(sc, cfg)
     return DemoResult(trace, summary, route, dpath, outputs, loop)
@@ -103,9 +141,13 @@ MODE_NAMES = {Mode.GUIDING: "guide", Mode.REACHED: "reached"}
 
 
 def merge_trace(
-    phys: dict[str, np.ndarray], outputs: list[TickOutput], t0: float
+    phys: dict[str, np.ndarray],
+    outputs: list[TickOutput],
+    t0: float,
+    poses: list[tuple[float, float, float]] | None = None,
 ) -> dict[str, np.ndarray]:
-    """The emulator's rows with the daemon's latest decision at each row's time."""
+    """The emulator's rows with the daemon's latest decision (and, given ``poses``, one per
+    output, its pose estimate) at each row's time."""
     tt = np.array([o.t - t0 for o in outputs])
     idx = np.searchsorted(tt, phys["t"] - t0 if outputs else phys["t"], side="right") - 1
     valid = idx >= 0
@@ -119,6 +161,9 @@ def merge_trace(
     )
     trace["reason"] = np.array([o.reason.lower() for o in pick])
     trace["waypoint"] = np.array([o.waypoint for o in pick])
+    est = np.array([poses[i] for i in idx]) if poses and outputs else np.full((len(idx), 3), np.nan)
+    for j, c in enumerate(("x_est", "y_est", "theta_est")):
+        trace[c] = est[:, j] if est.size else np.array([])
     return trace
 
 
@@ -130,10 +175,13 @@ def summarize_demo(
     loop: Loop,
     outputs: list[TickOutput],
     t0: float,
+    believed: tuple[float, float, float] | None = None,
+    line: RouteLine | None = None,
 ) -> dict[str, object]:
     """walker-sim's summary of a demo run: the pose is the emulator's (true) pose at the
-    tick the daemon met the stop criterion; ``fallback_ticks`` counts the daemon's ticks
-    on ``Kc`` before it."""
+    tick the daemon met the stop criterion, ``believed`` the daemon's estimate then;
+    ``fallback_ticks`` counts the daemon's ticks on ``Kc`` before it; ``line`` is the route
+    planned at the start (``path_deviation_max_m``)."""
     reached_at = None
     if reached_t is not None:
         i = min(int(np.searchsorted(trace["t"], reached_t)), trace["t"].size - 1)
@@ -149,7 +197,9 @@ def summarize_demo(
         )
     t_stop = reached_t if reached_t is not None else math.inf
     fallback = sum(
-        1 for o in outputs if o.t - t0 < t_stop and o.mode not in (Mode.GUIDING, Mode.REACHED)
+        1
+        for o in outputs
+        if 0.0 <= o.t - t0 < t_stop and o.mode not in (Mode.GUIDING, Mode.REACHED)
     )
     summary = summarize(
         trace,
@@ -161,8 +211,22 @@ def summarize_demo(
         loop.stats.ticks,
         float(trace["t"][-1]),
         F_min=loop.cfg.controller.F_min,
+        believed=believed,
+        reroutes=loop.state.guidance.reroutes,
+        line=line,
     )
-    return {**summary, "faults": fault_summary(outputs, t0)}
+    gs = loop.state.guidance
+    if gs.arrived_uncertain:  # stopped at the goal line, the pose not known well enough
+        summary["reached"] = False
+    a = loop.state.aiding
+    extra = {
+        "arrived_uncertain": gs.arrived_uncertain,
+        "pose_fixes_accepted": a.fixes_accepted,
+        "pose_fixes_rejected": a.fixes_rejected,
+        "disturbance_force_N": gs.disturbance.force,
+        "disturbance_moment_Nm": gs.disturbance.moment,
+    }
+    return {**summary, **extra, "faults": fault_summary(outputs, t0)}
 
 
 def fault_summary(outputs: list[TickOutput], t0: float) -> list[dict[str, object]]:

@@ -1,10 +1,13 @@
-"""The plant emulator: the walker and its three firmware nodes on a CAN bus.
+"""The plant emulator: the walker and its firmware nodes on a CAN bus.
 
-:class:`PlantEmulator` plays the encoder, force-sensor and brake nodes over a
+:class:`PlantEmulator` plays the encoder, force-sensor, brake, gyro (``sensors.gyro``, on by
+default) and localiser (``sensors.pose_fix``, off by default) nodes over a
 :class:`~walkerd.io.bus.CanPort`, against the walker dynamics of eq. (9) integrated with
 :class:`~walkerd.sim.plant.Plant` (RK4, 1 ms, brake saturation, wheel slip). Time comes only
 from :meth:`PlantEmulator.advance_to`; there is no wall clock inside, and every random effect
-is seeded (``sensors.seed``), so a run with the same calls is identical.
+is seeded (``sensors.seed``), so a run with the same calls is identical. The force noise, the
+gyro noise and the pose-fix noise each have their own generator (:func:`sensor_rng`), so one
+sensor's configuration never changes another's draws.
 
 **Time.** The world moves on a 1 ms grid of *ticks*; tick ``k`` is absolute time
 ``start_time + k h`` and scenario time ``k h`` (force profile, fault windows). At each tick,
@@ -33,17 +36,30 @@ in this order:
 3. *User.* The stop criterion (:func:`~walkerd.control.guidance.goal_reached` on the true
    pose, for the scenario's goal or last waypoint, ``path.goal_tolerance_m``) is tested;
    once met (:attr:`reached_at`) the user stops pushing for good.
-4. *Nodes, transmit.* Each node's cyclic messages go out at their DBC cycle times with a
-   fixed phase (:data:`PHASE_MS`, ms after each period start), through the fault injector
-   (:mod:`walkerd.rig.faults`). ``EncoderData``: ``floor(angle / 2 pi * CountsPerRev)`` of
-   the accumulated wheel angles (slip included), wrapped to int24 (the DBC's
-   ``CountsPerRev``, not the scenario's ``encoder_cpr``, which is walker-sim's).
-   ``HandleForce``: the user's force plus ``force_bias_N`` plus Gaussian noise
-   ``force_noise_N`` (one draw per sample, drawn even when a fault withholds the frame),
-   clipped to the DBC range with ``saturated`` set at or beyond it, ``valid`` 1.
-   ``BrakeStatus``: applied mode, torques (positive opposing forward rolling), fallback.
-   Heartbeats: node id, ``OPERATIONAL``. Then the foreign node's frames due (a
-   ``foreign_command`` fault), on the same port.
+4. *Nodes, transmit.* Each node's cyclic messages go out at their DBC cycle times (the gyro's
+   ``ImuData`` every ``sensors.gyro.period_s``, the localiser's ``PoseFix`` every
+   ``sensors.pose_fix.period_s``) with a fixed phase (:data:`PHASE_MS`, ms after each period
+   start), through the fault injector (:mod:`walkerd.rig.faults`). A node whose sensor is
+   ``null`` in the scenario (gyro, pose fix) is not fitted: none of its frames, heartbeat
+   included. The sensor frames (encoder, force, gyro, pose fix) carry the walker's state
+   and the user's force of ``sensors.delay_s`` earlier (a history of the last ``delay_s``
+   of samples; before the run had lasted that long, the state at its start): a transport
+   delay; with 0 they carry the state now. ``EncoderData``:
+   ``floor(angle / 2 pi * CountsPerRev)`` of the accumulated wheel angles (slip included),
+   wrapped to int24 (the DBC's ``CountsPerRev``, not the scenario's ``encoder_cpr``, which
+   is walker-sim's). ``HandleForce``: the user's force plus ``force_bias_N`` plus Gaussian
+   noise ``force_noise_N`` (one draw per sample, drawn even when a fault withholds the
+   frame), clipped to the DBC range with ``saturated`` set at or beyond it, ``valid`` 1.
+   ``ImuData``: the true yaw rate ``w`` plus ``bias_radps`` plus Gaussian noise
+   ``noise_radps`` (one draw per sample, drawn as the force's), clipped likewise,
+   ``valid`` 1. ``PoseFix``: the true pose plus Gaussian noise (``noise_m`` on x and on y,
+   ``noise_rad`` on theta; three draws per fix, x, y, theta), theta wrapped to
+   ``[-pi, pi]``, ``sigma_xy`` and ``sigma_theta`` the noises (within the DBC scales: at
+   least their smallest value, at most their largest); no fix (no frame, the draws still
+   made) while the noisy position is outside the DBC's range of x or y (off the map).
+   ``BrakeStatus``: applied mode, torques (positive opposing forward rolling), fallback
+   (not delayed). Heartbeats: node id, ``OPERATIONAL``. Then the foreign node's frames due
+   (a ``foreign_command`` fault), on the same port.
 5. A :meth:`trace` row every 10 ms, then one RK4 step with the gains applied.
 """
 
@@ -53,6 +69,7 @@ import math
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -88,8 +105,37 @@ PHASE_MS = {
     "Heartbeat_ENCODER": 3,
     "Heartbeat_FORCE": 4,
     "Heartbeat_BRAKE": 5,
+    "ImuData": 6,
+    "PoseFix": 7,
+    "Heartbeat_IMU": 8,
+    "Heartbeat_LOCALISER": 9,
 }
-"""Send phase of each node message within its period, ms: deterministic staggering."""
+"""Send phase of each node message within its period, ms: deterministic staggering (modulo
+the period when it is shorter)."""
+
+GYRO_STREAM, POSE_FIX_STREAM = 1, 2
+"""The spawn keys of the gyro's and the localiser's noise generators (:func:`sensor_rng`)."""
+
+
+def sensor_rng(seed: int, stream: int) -> np.random.Generator:
+    """The noise generator of one sensor: ``sensors.seed`` with spawn key ``stream``,
+    independent of the force noise's ``default_rng(seed)`` and of the faults'
+    ``default_rng([seed, i + 1])``."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(stream,)))
+
+
+class Sample(NamedTuple):
+    """What the sensor nodes measure at one tick: wheel angles (rad), the user's force (N),
+    the pose (m, m, rad) and the yaw rate (rad/s)."""
+
+    wheel_r: float
+    wheel_l: float
+    force: float
+    x: float
+    y: float
+    theta: float
+    w: float
+
 
 _INVALID_COMMAND = frozenset(
     {
@@ -109,17 +155,21 @@ def hold_gain(plant: Plant) -> float:
 
 
 class _User:
-    """The user's push: the scenario's profile until the goal is reached, then nothing."""
+    """The user's push: nothing for the first ``wait`` seconds (the walker stands), then the
+    scenario's profile (its time from there) until the goal is reached, then nothing."""
 
-    def __init__(self, profile: Callable[[float], float]) -> None:
-        self.profile, self.stopped = profile, False
+    def __init__(self, profile: Callable[[float], float], wait: float = 0.0) -> None:
+        self.profile, self.stopped, self.wait = profile, False, wait
 
     def __call__(self, t: float) -> float:
-        return 0.0 if self.stopped else self.profile(t)
+        if self.stopped or t < self.wait:
+            return 0.0
+        return self.profile(t - self.wait)
 
 
 class PlantEmulator:
-    """The walker and its encoder, force and brake nodes on ``port`` (module docstring).
+    """The walker and its encoder, force, brake, gyro and localiser nodes on ``port`` (module
+    docstring).
 
     Public state: :attr:`state` (true :class:`PlantState`), :attr:`applied` (gains applied
     now, N m s/rad), :attr:`torque_limit` (N m), :attr:`brake_fallback`, :attr:`reached_at`
@@ -137,21 +187,28 @@ class PlantEmulator:
         *,
         start_time: float = 0.0,
         history: int | None = None,
+        stand_s: float = 0.0,
     ) -> None:
         """``history``: keep only the last ``history`` trace rows and gain changes (a long
-        real-time run, whose memory must not grow); ``None`` keeps them all."""
+        real-time run, whose memory must not grow); ``None`` keeps them all. ``stand_s``: the
+        walker stands that long (s) before the scenario starts (its push and its faults): the
+        daemon is up and learns the gyro's bias meanwhile; :attr:`walk_start` is then."""
         self.port, self.scenario, self.cfg = port, scenario, cfg
         self.start_time = float(start_time)
         self.proto = proto = load()
         self.plant = plant_for(scenario, cfg)
         self.h = self.plant.h
         self._plants: dict[float, Plant] = {}
-        self._user = _User(scenario.force_profile())
+        self.stand_s = float(stand_s)
+        self._user = _User(scenario.force_profile(), self.stand_s)
+        faults = tuple(replace(f, start_s=f.start_s + self.stand_s) for f in scenario.faults)
         gx, gy, gth = scenario.final_goal
         self.goal: Pose = (float(gx), float(gy), float(gth))
-        self._rng = np.random.default_rng(scenario.sensors.seed)
-        self._tx = Transmitter(scenario.faults, scenario.sensors.seed, proto, self.h)
-        self.foreign = ForeignSender(scenario.faults, cfg.brake.torque_max_Nm, proto, self.h)
+        sn = scenario.sensors
+        self._rng = np.random.default_rng(sn.seed)
+        self._gyro_rng = sensor_rng(sn.seed, GYRO_STREAM)
+        self._fix_rng = sensor_rng(sn.seed, POSE_FIX_STREAM)
+        self.foreign = ForeignSender(faults, cfg.brake.torque_max_Nm, proto, self.h)
         self._loopback: list[tuple[int, bytes]] = []  # the foreign BrakeCommands, to our brake
         self._rx = Receiver(proto, node=Node.BRAKE)
         cmd = proto.message("BrakeCommand")
@@ -164,11 +221,36 @@ class PlantEmulator:
         self._force_range = (fsig.minimum, fsig.maximum)
         tsig = proto.message("BrakeStatus").signal("torque_r")
         self._torque_range = (tsig.minimum, tsig.maximum)
+        ysig = proto.message("ImuData").signal("yaw_rate")
+        self._yaw_range = (ysig.minimum, ysig.maximum)
+        fix = proto.message("PoseFix")
+        self._fix_signals = {n: fix.signal(n) for n in ("x", "y", "sigma_xy", "sigma_theta")}
+        # Nodes not fitted (their sensor null in the scenario) send nothing; the sensors'
+        # periods are the scenario's, the other messages' the DBC's.
+        absent = {Node.IMU} if sn.gyro is None else set()
+        absent |= {Node.LOCALISER} if sn.pose_fix is None else set()
+        periods = {
+            "ImuData": sn.gyro.period_s if sn.gyro is not None else None,
+            "PoseFix": sn.pose_fix.period_s if sn.pose_fix is not None else None,
+        }
         self._schedule = []
         for name in node_messages("all", proto):
-            period = round(proto.message(name).period_s / self.h)
+            if proto.message(name).senders[0] in absent:
+                continue
+            period_s = periods.get(name) or proto.message(name).period_s
+            period = max(1, round(period_s / self.h))
             self._schedule.append((name, period, PHASE_MS.get(name, 0) % period))
+        self._tx = Transmitter(
+            faults,
+            sn.seed,
+            proto,
+            self.h,
+            {n: p * self.h for n, p, _ in self._schedule if periods.get(n) is not None},
+        )
         self._node_ids = {f"Heartbeat_{n}": n for n in EMULATED_NODES}
+        delay = round(sn.delay_s / self.h)
+        # The last ``delay`` ticks' samples and this tick's (None: no delay, sampled now).
+        self._delayed: deque[Sample] | None = deque(maxlen=delay + 1) if delay > 0 else None
 
         self.state = PlantState(*scenario.start, 0.0, 0.0)
         self._k = 0
@@ -200,6 +282,11 @@ class PlantEmulator:
     def time(self) -> float:
         """Absolute time (s) of the current tick."""
         return self.start_time + self._k * self.h
+
+    @property
+    def walk_start(self) -> float:
+        """Absolute time (s) the scenario starts: after the walker has stood ``stand_s``."""
+        return self.start_time + self.stand_s
 
     @property
     def fallback_time(self) -> float:
@@ -248,9 +335,16 @@ class PlantEmulator:
         ):
             self.reached_at = t
             self._user.stopped = True
+        if self._delayed is not None:
+            self._delayed.append(self._sample(tau))
+        sample: Sample | None = None
         for name, period, phase in self._schedule:
             if k % period == phase:
-                self._tx.produce(k, name, self._signals(name, tau))
+                if sample is None:
+                    sample = self._delayed[0] if self._delayed is not None else self._sample(tau)
+                signals = self._signals(name, sample)
+                if signals is not None:
+                    self._tx.produce(k, name, signals)
         for fid, data in self._tx.release(k):
             self.port.send(fid, data)
         for fid, data in self.foreign.release(k):
@@ -341,27 +435,38 @@ class PlantEmulator:
             self.gain_log.append((t, *gains, source))
 
     def _torques(self) -> tuple[float, float]:
-        """Applied wheel torques now (N m, negative opposing forward rolling)."""
-        return self._limited().torques(*self.applied, self.state.v, self.state.w)
+        """Applied wheel torques now (N m, negative opposing forward rolling): the brakes'
+        actual (lagged, calibrated-off) gains (:meth:`Plant.applied_torques`)."""
+        return self._limited().applied_torques(self.state)
 
     # -- node frames ---------------------------------------------------------------------
 
-    def _signals(self, name: str, tau: float) -> dict[str, float | int | str]:
+    def _sample(self, tau: float) -> Sample:
+        """What the sensors measure now (scenario time ``tau``, s)."""
         ps = self.state
+        return Sample(ps.wheel_r, ps.wheel_l, self._user(tau), ps.x, ps.y, ps.theta, ps.w)
+
+    def _signals(self, name: str, sample: Sample) -> dict[str, float | int | str] | None:
+        """The signals of node message ``name`` from the sensors' ``sample`` (the brake
+        node's from its state now); None: no frame (a pose fix off the map)."""
         if name == "EncoderData":
             return {
                 "fault_r": 0,
                 "fault_l": 0,
-                "counts_r": self._counts(ps.wheel_r),
-                "counts_l": self._counts(ps.wheel_l),
+                "counts_r": self._counts(sample.wheel_r),
+                "counts_l": self._counts(sample.wheel_l),
             }
         if name == "HandleForce":
             sn = self.scenario.sensors
-            F = self._user(tau) + sn.force_bias_N
+            F = sample.force + sn.force_bias_N
             if sn.force_noise_N > 0:
                 F += float(self._rng.normal(0.0, sn.force_noise_N))
             lo, hi = self._force_range
             return {"valid": 1, "saturated": int(not lo < F < hi), "force": min(max(F, lo), hi)}
+        if name == "ImuData":
+            return self._gyro(sample)
+        if name == "PoseFix":
+            return self._pose_fix(sample)
         if name == "BrakeStatus":
             tr, tl = self._torques()
             lo, hi = self._torque_range
@@ -380,6 +485,36 @@ class PlantEmulator:
             }
         node = self._node_ids[name]
         return {"node_id": node, "state": NodeState.OPERATIONAL}
+
+    def _gyro(self, sample: Sample) -> dict[str, float | int | str]:
+        g = self.scenario.sensors.gyro
+        assert g is not None  # scheduled only with a gyro
+        rate = sample.w + g.bias_radps
+        if g.noise_radps > 0:
+            rate += float(self._gyro_rng.normal(0.0, g.noise_radps))
+        lo, hi = self._yaw_range
+        return {
+            "valid": 1,
+            "saturated": int(not lo < rate < hi),
+            "yaw_rate": min(max(rate, lo), hi),
+        }
+
+    def _pose_fix(self, sample: Sample) -> dict[str, float | int | str] | None:
+        pf = self.scenario.sensors.pose_fix
+        assert pf is not None  # scheduled only with a localiser
+        nx, ny, nth = (float(n) for n in self._fix_rng.standard_normal(3))
+        x, y = sample.x + pf.noise_m * nx, sample.y + pf.noise_m * ny
+        sig = self._fix_signals
+        if not all(sig[k].minimum <= v <= sig[k].maximum for k, v in (("x", x), ("y", y))):
+            return None  # off the localiser's map: no fix
+        sxy, sth = sig["sigma_xy"], sig["sigma_theta"]
+        return {
+            "x": x,
+            "y": y,
+            "theta": math.remainder(sample.theta + pf.noise_rad * nth, math.tau),
+            "sigma_xy": min(max(pf.noise_m, sxy.minimum), sxy.maximum),
+            "sigma_theta": min(max(pf.noise_rad, sth.minimum), sth.maximum),
+        }
 
     def _counts(self, angle: float) -> int:
         c = math.floor(angle / (2.0 * math.pi) * self.counts_per_rev)

@@ -1,13 +1,17 @@
 """Fault injection for the plant emulator (``walker-plant``): fault specs and the faulty
-transmit side of the three firmware nodes.
+transmit side of the emulated firmware nodes.
 
 A scenario lists its faults under ``faults:`` (schema in :mod:`walkerd.sim.scenario`). Each
 is a :class:`FaultSpec` acting on the frames one node sends (``encoder``: ``EncoderData``,
 ``Heartbeat_ENCODER``; ``force``: ``HandleForce``, ``Heartbeat_FORCE``; ``brake``:
-``BrakeStatus``, ``Heartbeat_BRAKE``; ``all``: the three), optionally on one ``message``
-only, during the window ``start_s <= t < start_s + duration_s`` of scenario time (seconds
-since the emulator's start, on the 1 ms grid). Faults change what goes on the wire, never
-the plant: a brake node whose transmitter is silent still brakes.
+``BrakeStatus``, ``Heartbeat_BRAKE``; ``imu``: ``ImuData``, ``Heartbeat_IMU``;
+``localiser``: ``PoseFix``, ``Heartbeat_LOCALISER``; ``all``: every one), optionally on one
+``message`` only, during the window ``start_s <= t < start_s + duration_s`` of scenario
+time (seconds since the emulator's start, on the 1 ms grid). Faults change what goes on the
+wire, never the plant: a brake node whose transmitter is silent still brakes. A fault on a
+node the scenario does not fit (no ``sensors.gyro``, no ``sensors.pose_fix``) does nothing.
+The sensor losses: ``silent`` (the gyro or the localiser lost), ``drop``, ``corrupt_crc``;
+a stuck sensor: ``freeze`` (the gyro's rate or the localiser's pose held, fresh counters).
 
 Kinds and their parameters (a parameter given to a kind that does not use it is an error):
 
@@ -19,7 +23,8 @@ Kinds and their parameters (a parameter given to a kind that does not use it is 
 ``freeze``          Values frozen at the last frame before the window, sent with fresh
                     counters and CRCs (``OK`` frames, stale values: frozen encoder counts
                     look like a stopped walker; no distance is lost after the window, the
-                    counts are accumulated).
+                    counts are accumulated; a stuck gyro repeats one rate, a stuck
+                    localiser one pose).
 ``repeat_counter``  The counter does not advance: the frame carries the previous frame's
                     counter (new values, valid CRC), ``REPEATED``. ``duplicate: true``
                     instead sends every frame twice, the copy ``REPEATED``.
@@ -33,7 +38,8 @@ Kinds and their parameters (a parameter given to a kind that does not use it is 
 ``out_of_range``    A raw value outside the signal's DBC range (or VAL_ table), with a valid
                     CRC: ``OUT_OF_RANGE``. ``signal`` names it; by default the message's
                     first payload signal that has such a raw pattern (``HandleForce``
-                    ``force`` raw 20001, ``BrakeStatus`` ``mode`` 4, heartbeats ``node_id``
+                    ``force`` raw 20001, ``ImuData`` ``yaw_rate`` raw 32001, ``PoseFix``
+                    ``x`` raw 62501, ``BrakeStatus`` ``mode`` 4, heartbeats ``node_id``
                     0), else the E2E counter 15 (``EncoderData``: its counts use the whole
                     int24 range). The raw pattern is ``raw_max + 1`` when the signal's width
                     allows it, else ``raw_min - 1``; for a VAL_ table the smallest raw
@@ -41,11 +47,14 @@ Kinds and their parameters (a parameter given to a kind that does not use it is 
 ``nan``             The node's measurement is NaN. ``nan_as: pattern`` (default): the
                     measured signals carry the most negative raw pattern of their width,
                     outside the DBC range (``HandleForce``: ``force`` raw -32768 and
-                    ``valid`` 0; ``BrakeStatus``: ``torque_r``, ``torque_l`` raw -32768),
-                    classified ``OUT_OF_RANGE``. ``nan_as: flag``: ``HandleForce`` sends
-                    ``valid`` 0 and ``force`` 0 (an ``OK`` frame the reader must not use).
-                    ``EncoderData`` (either way): ``fault_r`` = ``fault_l`` = 1 and the
-                    counts held at the last good frame. Heartbeats are unaffected.
+                    ``valid`` 0; ``ImuData``: ``yaw_rate`` raw -32768 and ``valid`` 0;
+                    ``BrakeStatus``: ``torque_r``, ``torque_l`` raw -32768), classified
+                    ``OUT_OF_RANGE``. ``nan_as: flag``: ``HandleForce`` sends ``valid`` 0
+                    and ``force`` 0, ``ImuData`` ``valid`` 0 and ``yaw_rate`` 0 (``OK``
+                    frames the reader must not use). ``EncoderData`` (either way):
+                    ``fault_r`` = ``fault_l`` = 1 and the counts held at the last good
+                    frame. ``PoseFix`` (either way: it has no flag): ``x``, ``y``,
+                    ``theta`` the pattern, ``OUT_OF_RANGE``. Heartbeats are unaffected.
 ``delay``           Frames produced in the window are sent ``delay_s`` later (required),
                     in order; later frames queue behind them (a transmit FIFO), so the
                     backlog goes out at once ``delay_s`` after the window; counters are
@@ -130,12 +139,12 @@ FaultKind = Literal[
     "stuck_wheel",
     "glitch",
 ]
-NodeName = Literal["encoder", "force", "brake", "all"]
+NodeName = Literal["encoder", "force", "brake", "imu", "localiser", "all"]
 
 PER_FRAME_KINDS = frozenset(
     {"drop", "repeat_counter", "skip_counter", "corrupt_crc", "wrong_dlc", "out_of_range", "nan"}
 )
-EMULATED_NODES = (Node.ENCODER, Node.FORCE, Node.BRAKE)
+EMULATED_NODES = (Node.ENCODER, Node.FORCE, Node.BRAKE, Node.IMU, Node.LOCALISER)
 """The firmware nodes the emulator plays (the DBC's node names)."""
 NODES = tuple(n.lower() for n in EMULATED_NODES)
 """Their names in a scenario's ``faults:`` (:data:`NodeName`)."""
@@ -178,7 +187,8 @@ ATTACK_WHEELS = {"right": "counts_r", "left": "counts_l"}
 
 
 def node_messages(node: str, proto: Protocol | None = None) -> tuple[str, ...]:
-    """Cyclic messages sent by emulated ``node`` (``encoder``, ``force``, ``brake``, ``all``)."""
+    """Cyclic messages sent by emulated ``node`` (``encoder``, ``force``, ``brake``, ``imu``,
+    ``localiser``, ``all``)."""
     proto = proto or load()
     nodes = NODES if node == "all" else (node,)
     wanted = {n.upper() for n in nodes}
@@ -403,14 +413,22 @@ class Transmitter:
     :meth:`produce` takes the true physical ``signals`` of a frame due at tick ``k`` (1 ms
     ticks of scenario time); :meth:`release` returns every ``(frame_id, data)`` to put on the
     bus at tick ``k``, in order. Frames are encoded with :class:`MessageCodec` (raw control
-    of counter and values) and edited as bytes after encoding.
+    of counter and values) and edited as bytes after encoding. ``periods``: the period (s)
+    of a message produced at another period than its DBC cycle time (the emulator's gyro
+    and localiser, at the scenario's), for the ``replay`` history.
     """
 
     def __init__(
-        self, faults: Sequence[FaultSpec], seed: int, proto: Protocol | None = None, h: float = 1e-3
+        self,
+        faults: Sequence[FaultSpec],
+        seed: int,
+        proto: Protocol | None = None,
+        h: float = 1e-3,
+        periods: Mapping[str, float] | None = None,
     ) -> None:
         self.proto = proto or load()
         self.h = h
+        self._periods = dict(periods or {})
         names = node_messages("all", self.proto)
         self._codecs = {n: MessageCodec(self.proto.message(n)) for n in names}
         self._counter = dict.fromkeys(names, 0)
@@ -529,7 +547,8 @@ class Transmitter:
         for f in faults:
             if f.kind == "replay" and f.after_s is not None:
                 for n in f.messages(self.proto):
-                    period = max(1, round(self.proto.message(n).period_s / self.h))
+                    period_s = self._periods.get(n) or self.proto.message(n).period_s
+                    period = max(1, round(period_s / self.h))
                     frames = round(f.after_s / self.h) // period + 2
                     reach[n] = max(reach.get(n, 0), frames)
         return {n: deque(maxlen=m) for n, m in reach.items()}
@@ -606,10 +625,14 @@ class Transmitter:
                 held = self._codecs[name].raw(good)
                 raw["counts_r"], raw["counts_l"] = held["counts_r"], held["counts_l"]
             raw["fault_r"] = raw["fault_l"] = 1
-        elif name == "HandleForce":
+        elif name in ("HandleForce", "ImuData"):
+            key = "force" if name == "HandleForce" else "yaw_rate"
             raw["valid"] = 0
-            sig = self._codecs[name].definition.signal("force")
-            raw["force"] = 0 if mode == "flag" else -(1 << (sig.length - 1))
+            sig = self._codecs[name].definition.signal(key)
+            raw[key] = 0 if mode == "flag" else -(1 << (sig.length - 1))
+        elif name == "PoseFix":  # no validity flag: the pattern either way
+            for s in ("x", "y", "theta"):
+                raw[s] = -(1 << (self._codecs[name].definition.signal(s).length - 1))
         elif name == "BrakeStatus":
             for s in ("torque_r", "torque_l"):
                 raw[s] = -(1 << (self._codecs[name].definition.signal(s).length - 1))

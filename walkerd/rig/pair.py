@@ -49,11 +49,13 @@ def build_pair(
     record: str | None = None,
     on_tick: Callable[[TickOutput], Any] | None = None,
     history: int | None = None,
+    stand_s: float = 0.0,
 ) -> tuple[Loop, PlantEmulator]:
     """A daemon loop and an emulator on one fresh virtual channel, the route already set.
 
     The daemon's config is :func:`daemon_config` of ``cfg`` (its odometry starts at the
-    scenario's start); ``guide`` replaces the guidance step (fault injection)."""
+    scenario's start); ``guide`` replaces the guidance step (fault injection); the walker
+    stands ``stand_s`` seconds before the scenario starts (``PlantEmulator.walk_start``)."""
     channel = channel or f"walkerd-demo-{next(_channels)}"
     ids = [m.frame_id for m in proto.messages]
     dcfg = daemon_config(sc, cfg)
@@ -72,9 +74,12 @@ def build_pair(
         recorder=recorder,
     )
     loop.state = dataclasses.replace(
-        loop.state, guidance=GuidanceState.with_route(route), goal=route[-1], route_pending=False
+        loop.state,
+        guidance=GuidanceState.with_route(route, sc.start, cfg.path.turning_radius),
+        goal=route[-1],
+        route_pending=False,
     )
-    emu = PlantEmulator(pport, sc, cfg, start_time=clock.now(), history=history)
+    emu = PlantEmulator(pport, sc, cfg, start_time=clock.now(), history=history, stand_s=stand_s)
     return loop, emu
 
 

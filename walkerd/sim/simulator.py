@@ -18,12 +18,12 @@ import numpy as np
 
 from walkerd.config import WalkerConfig
 from walkerd.control import dubins
-from walkerd.control.fusion import FusionParams
 from walkerd.control.guidance import Command, GuidanceState, Mode, lateral, step
-from walkerd.control.localiser import Localiser, Wheels
+from walkerd.control.localiser import Localiser
 from walkerd.control.model import WalkerParams
 from walkerd.control.route import RouteLine
-from walkerd.daemon.env import planner_for
+from walkerd.control.shaping import sent_gains
+from walkerd.daemon.env import brake_gains, fusion_params, planner_for, wheels_for
 from walkerd.sim.plant import Plant, PlantState
 from walkerd.sim.scenario import Scenario
 
@@ -75,31 +75,8 @@ class _User:
         return 0.0 if self.stopped else self.profile(t)
 
 
-def wheels_for(cfg: WalkerConfig) -> Wheels:
-    """The odometry's geometry: the ``calibration`` section's radii and half track, the
-    model's (``robot``) where it has none."""
-    cal, rb = cfg.calibration, cfg.robot
-    return Wheels(cal.r_r or rb.r, cal.r_l or rb.r, cal.b or rb.b)
-
-
-def fusion_params(cfg: WalkerConfig) -> FusionParams:
-    """The pose estimate's noise models from the ``estimator`` section."""
-    e = cfg.estimator
-    return FusionParams(
-        gyro_noise=e.gyro_noise_radps,
-        bias_sigma=e.gyro_bias_sigma_radps,
-        bias_walk=e.gyro_bias_walk_radps2,
-        still_s=e.still_s,
-        odo_scale_sigma=e.odometry_scale_sigma,
-        odo_yaw_sigma=e.odometry_yaw_sigma_radpm,
-        fix_gate=e.fix_gate,
-    )
-
-
 SENSOR_PERIOD_S = 0.01
 """The encoder and force nodes' period (walker.dbc's EncoderData, HandleForce), s."""
-STANDING_S = 30.0
-"""The walker stands this long before a run (:meth:`_Sensors.stand`), s."""
 GYRO_TIMEOUT_S = 0.05
 """A gyro sample older than this is not fresh (walker.dbc's ImuData timeout), s."""
 
@@ -195,8 +172,12 @@ class _Sensors:
         return loc
 
     def fresh(self, t: float) -> bool:
-        """Whether the gyro's last sample is fresh at ``t`` (s)."""
-        return t - self.gyro_at <= GYRO_TIMEOUT_S + 1e-9
+        """Whether the gyro's last sample is fresh at ``t`` (s): younger than its period plus
+        :data:`GYRO_TIMEOUT_S` (a gyro slower than the DBC's 100 Hz is fresh between its own
+        samples: its next one covers the time since the last)."""
+        g = self.sc.sensors.gyro
+        period = g.period_s if g is not None else 0.0
+        return t - self.gyro_at <= period + GYRO_TIMEOUT_S + 1e-9
 
 
 def simulate(sc: Scenario, cfg: WalkerConfig) -> SimResult:
@@ -210,14 +191,14 @@ def simulate(sc: Scenario, cfg: WalkerConfig) -> SimResult:
     sensor_steps = max(1, min(steps_per_tick, round(SENSOR_PERIOD_S / plant.h)))
     rng = np.random.default_rng(sc.sensors.seed)
     user = _User(sc.force_profile())
-    cal = cfg.calibration
+    gain = brake_gains(cfg)
 
     ps = PlantState(*sc.start, 0.0, 0.0)
     sensors = _Sensors(sc, rng, ps)
     loc = Localiser.start(
         sc.start, wheels_for(cfg), fusion_params(cfg), cfg.daemon.speed_window_frames
     )
-    loc = sensors.stand(loc, STANDING_S)
+    loc = sensors.stand(loc, sc.stand_s)
     sensors.sample(0.0, ps, user(0.0))
     gs = GuidanceState.with_route(route, sc.start, cfg.path.turning_radius)
     line = gs.line
@@ -234,7 +215,7 @@ def simulate(sc: Scenario, cfg: WalkerConfig) -> SimResult:
         meas = loc.state(sensors.fresh(t))
         # Controller.
         replan = t - last_replan >= replan_period - 1e-9
-        gs, cmd = step(gs, t, meas, sensors.force, replan, pl, cfg.path)
+        gs, cmd = step(gs, t, meas, sensors.force, replan, pl, cfg.path, loc.pose.sigma_xy)
         if cmd.replanned:
             last_replan = t
         ticks += 1
@@ -245,7 +226,7 @@ def simulate(sc: Scenario, cfg: WalkerConfig) -> SimResult:
             believed = (meas.x, meas.y, meas.theta)
             user.stopped = True
         # The brakes get the gains divided by their calibrated torque per gain.
-        K = (cmd.K_r / cal.brake_gain_r, cmd.K_l / cal.brake_gain_l)
+        K = sent_gains((cmd.K_r, cmd.K_l), gain, pl.K_max)
         # Plant, with the gains held over the period; sensor samples and a trace row every
         # SENSOR_PERIOD_S.
         done = 0
@@ -277,6 +258,10 @@ def simulate(sc: Scenario, cfg: WalkerConfig) -> SimResult:
         reroutes=gs.reroutes,
         line=line,
     )
+    summary["arrived_uncertain"] = gs.arrived_uncertain
+    if gs.arrived_uncertain:  # stopped at the goal line, the pose not known well enough
+        summary["reached"] = False
+    summary["pose_sigma_m"] = loc.pose.sigma_xy
     summary["pose_fixes_accepted"] = sum(fixes)
     summary["pose_fixes_rejected"] = len(fixes) - sum(fixes)
     summary["disturbance_force_N"] = gs.disturbance.force

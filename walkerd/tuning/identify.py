@@ -39,7 +39,13 @@ and at most AR(1)-correlated, and the force noise is small against the force cha
 
 **r from a straight line.** Pushed along a straight line of measured length ``L``, the wheel
 radius is ``r = L / mean(wheel angles)``; its interval combines the length's uncertainty
-with one count of quantisation. ``b`` would need a measured rotation, not a straight line.
+with one count of quantisation. Each wheel's radius, the half track ``b`` (from a turn
+measured by the gyro, or pose fixes) and the brakes' gains and lag are the calibration's
+(:mod:`walkerd.tuning.calibration`, ``walker-identify --calibrate``).
+
+**Optional.** With ``model_required=False`` (``walker-identify`` calibrating: a calibration
+log is usually too short for ``m`` and ``I``), a log that does not allow the fit gives
+``m``, ``I``, ``force_offset_N`` as None and the reason in ``model_refused``.
 """
 
 from __future__ import annotations
@@ -387,31 +393,69 @@ def identify_log(
     straight: Path | None = None,
     length: float | None = None,
     length_sd: float = 0.01,
+    model_required: bool = True,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Identify from the log at ``path`` with spans of about ``span_s`` seconds (and ``r``
     from the ``straight`` log of measured ``length``): the result (``walker-identify --help``)
-    and the two fits (``translation``, ``yaw``: residuals, observations and predictions)."""
+    and the two fits (``translation``, ``yaw``: residuals, observations and predictions; empty
+    when ``model_required`` is False and the log does not allow the fit: module docstring)."""
     log = read_log(path, proto)
-    steps = extract_steps(log, cfg, proto, latency=latency)
-    W = max(1, round(span_s / 2 / steps.period))
-    res = identify(steps, cfg, W)
+    res: dict[str, Any] | None = None
+    steps: Steps | None = None
+    refused = None
+    try:
+        steps = extract_steps(log, cfg, proto, latency=latency)
+        W = max(1, round(span_s / 2 / steps.period))
+        res = identify(steps, cfg, W)
+    except IdentificationError as exc:
+        if model_required:
+            raise
+        refused = str(exc)
     r_est = None
     if straight is not None:
         assert length is not None
         sl = read_log(straight, proto)
-        st2 = extract_steps(sl, cfg, proto, latency=latency)
-        cpr = int(proto.message("EncoderData").signal("counts_r").attributes["CountsPerRev"])
-        r_est = wheel_radius(st2, length, length_sd, cpr)
-    fits = {k: res.pop(k) for k in ("translation", "yaw")}
+        try:
+            st2 = extract_steps(sl, cfg, proto, latency=latency)
+            cpr = int(proto.message("EncoderData").signal("counts_r").attributes["CountsPerRev"])
+            r_est = wheel_radius(st2, length, length_sd, cpr)
+        except IdentificationError:
+            if model_required:
+                raise
+    fits: dict[str, Any] = {}
+    if res is not None:
+        fits = {k: res.pop(k) for k in ("translation", "yaw")}
+        model: dict[str, Any] = {
+            **{k: res[k].as_dict() for k in ("m", "I", "force_offset_N")},
+            **{k: res[k] for k in ("spans", "span_s", "steps_used", "steps_total")},
+            "steps_excluded": res["steps_excluded"],
+            **{
+                k: {
+                    q: v[q]
+                    for q in ("residual_rms", "residual_lag1_autocorr", "variance_inflation")
+                }
+                for k, v in fits.items()
+            },
+        }
+    else:
+        model = {
+            "m": None,
+            "I": None,
+            "force_offset_N": None,
+            "spans": 0,
+            "span_s": span_s,
+            "steps_used": 0,
+            "steps_total": int(steps.ok.size) if steps is not None else 0,
+            "steps_excluded": steps.reasons if steps is not None else {},
+            "translation": None,
+            "yaw": None,
+            "model_refused": refused,
+        }
     out: dict[str, Any] = {
         "log": log.describe(),
-        **{k: res[k].as_dict() for k in ("m", "I", "force_offset_N")},
+        **{k: model[k] for k in ("m", "I", "force_offset_N")},
         "r": r_est.as_dict() if r_est else None,
-        **{k: res[k] for k in ("spans", "span_s", "steps_used", "steps_total", "steps_excluded")},
-        **{
-            k: {q: v[q] for q in ("residual_rms", "residual_lag1_autocorr", "variance_inflation")}
-            for k, v in fits.items()
-        },
+        **{k: v for k, v in model.items() if k not in ("m", "I", "force_offset_N")},
         "gaps": [g.as_dict() for g in find_gaps(log, proto)],
         "config": {"r": cfg.robot.r, "b": cfg.robot.b},
     }
@@ -452,27 +496,31 @@ def write_outputs(
     plots: bool,
 ) -> None:
     """``identify.json`` and (``plots``) ``identify.png`` into ``out``, and the config
-    fragment to ``fragment_path`` (each if not None). Raises ``OSError``."""
+    fragment to ``fragment_path`` (each if not None; no plot and no fragment without the
+    estimates of ``m`` and ``I``). Raises ``OSError``."""
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         write_text(
             out / "identify.json",
             json.dumps(null_nonfinite(result), indent=2, allow_nan=False) + "\n",
         )
-        if plots:
+        if plots and fits:
             from walkerd.tuning.plots import identify_plot
 
             identify_plot(fits, out)
-    if fragment_path is not None:
+    if fragment_path is not None and result.get("m"):
         write_text(fragment_path, fragment(result, source))
 
 
 def format_result(result: dict[str, Any], source: str) -> str:
     """The printed result: spans, the estimates with their intervals, the gaps."""
-    lines = [
-        f"{source}: {result['spans']} spans of {result['span_s']:g} s "
-        f"({result['steps_used']} of {result['steps_total']} encoder steps)"
-    ]
+    if result.get("m"):
+        lines = [
+            f"{source}: {result['spans']} spans of {result['span_s']:g} s "
+            f"({result['steps_used']} of {result['steps_total']} encoder steps)"
+        ]
+    else:
+        lines = [f"{source}: m, I and the force offset not estimated: {result['model_refused']}"]
     for k, unit in (("m", "kg"), ("I", "kg m^2"), ("force_offset_N", "N"), ("r", "m")):
         e = result[k]
         if e:

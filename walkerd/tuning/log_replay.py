@@ -146,9 +146,8 @@ def initial_state(
     (routed from the start pose at the first encoder frame), else the config's goal."""
     s = DaemonState.initial(cfg)
     if route:
-        return replace(
-            s, guidance=GuidanceState.with_route(route), goal=route[-1], route_pending=False
-        )
+        gs = GuidanceState.with_route(route, cfg.daemon.start_pose, cfg.path.turning_radius)
+        return replace(s, guidance=gs, goal=route[-1], route_pending=False)
     if goal is not None:
         return replace(s, goal=goal, route_pending=True)
     return s

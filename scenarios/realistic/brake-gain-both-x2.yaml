@@ -1,0 +1,12 @@
+# Both brakes give twice the torque per commanded gain.
+# Target (targets.yaml): strict: reached, goal error <= 0.25 m, heading error <= 0.15 rad;
+# and the universal targets (never reached more than 0.25 m off, min_gain >= 0, no positive
+# brake power).
+name: brake-gain-both-x2
+start: [0.0, 0.0, 1.5707963267948966]
+goal: [6.0, 6.0, 1.5707963267948966]
+force: {profile: paper, f_p: 10.0}
+plant:
+  brake_gain_r: 2.0
+  brake_gain_l: 2.0
+duration_s: 150

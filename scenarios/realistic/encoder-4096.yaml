@@ -1,0 +1,11 @@
+# Encoders of 4096 counts per wheel turn (quantised odometry) alone.
+# Target (targets.yaml): strict: reached, goal error <= 0.25 m, heading error <= 0.15 rad;
+# and the universal targets (never reached more than 0.25 m off, min_gain >= 0, no positive
+# brake power).
+name: encoder-4096
+start: [0.0, 0.0, 1.5707963267948966]
+goal: [6.0, 6.0, 1.5707963267948966]
+force: {profile: paper, f_p: 10.0}
+sensors:
+  encoder_cpr: 4096
+duration_s: 150

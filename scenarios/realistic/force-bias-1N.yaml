@@ -1,0 +1,11 @@
+# A force-sensor offset of +1 N (it reads 11 N for a 10 N push), alone.
+# Target (targets.yaml): strict: reached, goal error <= 0.25 m, heading error <= 0.15 rad;
+# and the universal targets (never reached more than 0.25 m off, min_gain >= 0, no positive
+# brake power).
+name: force-bias-1N
+start: [0.0, 0.0, 1.5707963267948966]
+goal: [6.0, 6.0, 1.5707963267948966]
+force: {profile: paper, f_p: 10.0}
+sensors:
+  force_bias_N: 1.0
+duration_s: 150

@@ -1,0 +1,11 @@
+# No gyro (odometry alone) on the model's plant: the paper's sensors.
+# Target (targets.yaml): strict: reached, goal error <= 0.25 m, heading error <= 0.15 rad;
+# and the universal targets (never reached more than 0.25 m off, min_gain >= 0, no positive
+# brake power).
+name: no-gyro
+start: [0.0, 0.0, 1.5707963267948966]
+goal: [6.0, 6.0, 1.5707963267948966]
+force: {profile: paper, f_p: 10.0}
+sensors:
+  gyro: null
+duration_s: 150
