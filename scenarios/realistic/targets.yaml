@@ -24,6 +24,7 @@ half-track-3pct-wide.yaml: {strict: true}
 no-gyro.yaml: {strict: true}
 nominal.yaml: {strict: true, goal_error_m: 0.1}
 push-1.5N.yaml: {reach_within_s: 300}
+push-0.05N-below-floor.yaml: {}
 push-1N.yaml: {reach_within_s: 300}
 push-2N-noise-5N.yaml: {reach_within_s: 300}
 push-offset-left-0.06m.yaml: {strict: true}

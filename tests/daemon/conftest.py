@@ -17,4 +17,5 @@ __all__ = ["Run", "s_shape_run", "scenario", "walk"]
 @pytest.fixture(scope="session")
 def s_shape_run(cfg: WalkerConfig) -> Run:
     """The whole S-shape through the daemon (shared by several tests: it takes seconds)."""
-    return walk(scenario(), cfg, until=80.0, stop_at_rest=True)
+    sc = scenario()  # standing as long as walker-sim's pre-roll (the gyro's bias as well known)
+    return walk(sc, cfg, until=80.0, stop_at_rest=True, stand_s=sc.stand_s)

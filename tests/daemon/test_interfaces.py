@@ -26,6 +26,11 @@ from walkerd.io.sdnotify import Notifier
 from walkerd.rig.faults import FaultSpec
 
 
+def walk_now(*args, **kw) -> Run:
+    """testkit.walk without the standing first (start-up (READY) and timing are the subject)."""
+    return walk(*args, stand_s=0.0, **kw)
+
+
 @pytest.fixture
 def notify_socket(tmp_path: Path):
     path = str(tmp_path / "notify.sock")
@@ -70,7 +75,7 @@ def test_sd_notify_ready_watchdog_status_stopping(cfg: WalkerConfig, notify_sock
 
     actions = {0.0: attach, **{round(0.05 * i, 2): sample for i in range(1, 240)}}
     f = FaultSpec(kind="silent", node="force", start_s=5.0, duration_s=2.0)
-    run = walk(scenario(faults=(f,)), cfg, until=12.0, actions=actions, env_guide=guide)
+    run = walk_now(scenario(faults=(f,)), cfg, until=12.0, actions=actions, env_guide=guide)
     tail = received(s)
     msgs = [(t, m) for t, ms in log for m in ms]
     ready = [t for t, m in msgs if "READY=1" in m]
@@ -123,7 +128,7 @@ def test_control_socket_goal_status_reset(tmp_path: Path, cfg: WalkerConfig) -> 
         3.7: ask("goal 5000 0 0", "far"),
     }
     sc = scenario(goal=(2.0, 8.0, math.pi / 2))
-    run = walk(sc, cfg, until=60.0, actions=actions, stop_at_rest=True)
+    run = walk_now(sc, cfg, until=60.0, actions=actions, stop_at_rest=True)
     run.loop.control.close()
     assert replies["before"]["mode"] == "STANDBY" and replies["before"]["reason"] == "NO_GOAL"
     assert replies["goal"] == {"ok": True}
@@ -154,7 +159,7 @@ def test_goal_over_can_and_no_reset_over_can(cfg: WalkerConfig) -> None:
         1.0: lambda run: send(run, "GoalCommand", {"x": 3.0, "y": 4.0, "theta": 1.0}),
         6.5: lambda run: send(run, "NodeCommand", {"target_node": "PC", "command": "CLEAR_FAULTS"}),
     }
-    run = walk(scenario(faults=(f,)), cfg, until=8.0, actions=actions)
+    run = walk_now(scenario(faults=(f,)), cfg, until=8.0, actions=actions)
     assert run.loop.state.goal == pytest.approx((3.0, 4.0, 1.0))
     assert run.first(lambda o: o.mode is Mode.GUIDING, after=1.0) is not None
     fault = run.first(lambda o: o.mode is Mode.FAULT)
@@ -272,7 +277,7 @@ def test_error_frames_are_counted_logged_and_in_the_status(cfg: WalkerConfig) ->
         bus.shutdown()
 
     with capture_logs() as logs:
-        run = walk(scenario(), cfg, until=3.0, actions={2.0: inject})
+        run = walk_now(scenario(), cfg, until=3.0, actions={2.0: inject})
     st = run.loop.status()
     assert st["error_frames"] == 3 and st["mode"] == "GUIDING"
     warn = [e for e in logs if e["event"] == "bus_error_frames"]

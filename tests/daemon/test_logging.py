@@ -13,6 +13,11 @@ from walkerd.control.guidance import step as guidance_step
 from walkerd.rig.faults import FaultSpec
 
 
+def walk_now(*args, **kw) -> Run:
+    """testkit.walk without the standing first (the log lines from start-up are counted)."""
+    return walk(*args, stand_s=0.0, **kw)
+
+
 def test_health_line_transitions_and_rate_limited_warnings(cfg: WalkerConfig) -> None:
     cfg = dataclasses.replace(cfg, daemon=dataclasses.replace(cfg.daemon, health_period_s=2.0))
     ref: list[Run] = []
@@ -27,7 +32,7 @@ def test_health_line_transitions_and_rate_limited_warnings(cfg: WalkerConfig) ->
         kind="corrupt_crc", node="force", message="HandleForce", start_s=7.0, duration_s=0.05
     )
     with capture_logs() as logs:
-        run = walk(
+        run = walk_now(
             scenario(faults=(f,)), cfg, until=10.0, env_guide=guide, actions={0.0: ref.append}
         )
     events = [e["event"] for e in logs]

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from structlog.testing import capture_logs
-from testkit import CFG, PROTO, assert_safe_tick, scenario
+from testkit import CFG, PROTO, STAND_S, assert_safe_tick, scenario
 
 from firmware_protocol import FallbackReason
 from walkerd.cli.walkerd import main
@@ -102,7 +102,7 @@ class Rig:
             )
 
         try:
-            loop.run(stop=stop, until=None if crash else until)
+            loop.run(stop=stop, until=None if crash else until, origin=0.0)
         finally:
             loop.port.close()
 
@@ -119,10 +119,12 @@ def make_rig(tmp_path: Path, cfg: WalkerConfig = CFG, first_record: Recorder | N
     """The S-shape's emulator and a first daemon on it (with the scenario's route), the
     state directory ``tmp_path``."""
     sc = scenario()
-    clock = SimClock()
+    clock = SimClock(-STAND_S)  # the walker stands first (the daemon learns the gyro's bias)
     channel = f"persistence-{uuid.uuid4().hex}"
     outs: list[TickOutput] = []
-    loop, emu = build_pair(sc, cfg, clock, PROTO, channel=channel, on_tick=outs.append)
+    loop, emu = build_pair(
+        sc, cfg, clock, PROTO, channel=channel, on_tick=outs.append, stand_s=STAND_S
+    )
     loop.state_file = DurableFile(tmp_path / persistence.FILE_NAME)
     loop.wall = wall_of(clock)
     loop.recorder = first_record
@@ -216,7 +218,10 @@ def test_snapshots_are_taken_every_state_period(tmp_path: Path) -> None:
     finally:
         rig.close()
     assert np.allclose(np.diff(writes), CFG.daemon.state_period_s)
-    assert len(writes) == 4 and writes[0] <= 0.02  # the first with the first encoder frame
+    # The first with the first encoder frame (the rig's clock starts at -STAND_S, the walker
+    # standing), then every 0.5 s to t = 2 s.
+    n = round((2.0 + STAND_S) / CFG.daemon.state_period_s)
+    assert len(writes) == n and writes[0] <= -STAND_S + 0.02
 
 
 # -- standing by ------------------------------------------------------------------------------

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 from structlog.testing import capture_logs
-from testkit import CFG, PROTO, scenario, walk
+from testkit import CFG, PROTO, Run, scenario, walk
 
 from walkerd.cli.walkerd import main
 from walkerd.daemon import persistence
@@ -28,6 +28,13 @@ from walkerd.io.bus import open_port
 from walkerd.io.clock import SimClock
 from walkerd.io.recorder import Recorder, RecordingError
 from walkerd.rig.pair import build_pair
+
+
+def walk_now(*args, **kw) -> Run:
+    """testkit.walk without the standing first (the ticks of the recordings are counted
+    from start-up)."""
+    return walk(*args, stand_s=0.0, **kw)
+
 
 CAP = 64 * 1024  # the smallest record_max_bytes
 IDS = [m.frame_id for m in PROTO.messages]
@@ -55,8 +62,8 @@ def test_a_full_disk_stops_the_recording_not_the_daemon() -> None:
     """``/dev/full``: every write fails (at the first buffer flush, a few ticks in). One
     error line, the recording stopped, and the ticks are those of an unrecorded walk."""
     with capture_logs() as logs:
-        run = walk(scenario(), CFG, until=11.0, record="/dev/full")
-    ref = walk(scenario(), CFG, until=11.0)
+        run = walk_now(scenario(), CFG, until=11.0, record="/dev/full")
+    ref = walk_now(scenario(), CFG, until=11.0)
     stopped = [e for e in logs if e["event"] == "recording_stopped"]
     assert len(stopped) == 1 and stopped[0]["log_level"] == "error"
     assert "No space left on device" in stopped[0]["error"]
@@ -203,7 +210,7 @@ def test_rotation_at_the_cap_keeps_the_newest_files(tmp_path: Path) -> None:
 def test_the_state_checkpoint_round_trips_exactly() -> None:
     """The whole DaemonState of a walk with a plan held, through JSON and back, writes the
     same again (a new kind of state field the checkpoint cannot write fails here)."""
-    run = walk(scenario(), CFG, until=5.0)
+    run = walk_now(scenario(), CFG, until=5.0)
     state = run.loop.state
     assert state.guidance.plan is not None and state.estimate is not None
     data = persistence.checkpoint(state)

@@ -38,6 +38,13 @@ from walkerd.daemon.tick import (
 from walkerd.sim.plant import G
 from walkerd.sim.scenario import Scenario, load_scenario
 
+
+def walk_now(*args, **kw) -> Run:
+    """testkit.walk without the standing first (a walker parked on a slope on Kc alone
+    rolls: the slope walks start at once)."""
+    return walk(*args, stand_s=0.0, **kw)
+
+
 R = FallbackReason
 ENV = environment()
 LIM: SpeedLimits = ENV.limits
@@ -294,7 +301,7 @@ def true_speed_after(run: Run, t0: float) -> float:
 
 def slope_walk(name: str, cfg: WalkerConfig, until: float, **kw) -> tuple[Scenario, Run]:
     sc = load_scenario(SLOPE / f"{name}.yaml")
-    return sc, walk(sc, cfg, until, **kw)
+    return sc, walk_now(sc, cfg, until, **kw)
 
 
 @pytest.mark.slow
@@ -371,7 +378,7 @@ def test_uphill_push_does_not_trigger_and_the_roll_back_is_held() -> None:
 def test_level_walks_never_trigger_the_monitors(name: str) -> None:
     """Section V's walks on level ground, to rest after the goal (coasting on Kc from
     0.26 m/s): the monitors never act."""
-    run = walk(scenario(name), CFG, 80.0, stop_at_rest=True)
+    run = walk_now(scenario(name), CFG, 80.0, stop_at_rest=True)
     assert run.emu.reached_at is not None
     assert not any(o.speed_limiting for o in run.outs)
     assert all(o.reason not in (R.OVERSPEED, R.MOVING_WITHOUT_PUSH) for o in run.outs)

@@ -68,7 +68,7 @@ def test_two_runs_give_identical_command_streams(cfg: WalkerConfig) -> None:
     b = walk(scenario(), cfg, until=6.0)
     ka = [(o.t, o.K_r, o.K_l, o.mode, o.reason) for o in a.outs]
     kb = [(o.t, o.K_r, o.K_l, o.mode, o.reason) for o in b.outs]
-    assert len(ka) == 600 and ka == kb
+    assert len([o for o in a.outs if o.t >= 0.0]) == 600 and ka == kb  # (and the standing)
 
 
 def test_recorded_run_replays_bit_identically(tmp_path: Path, cfg: WalkerConfig) -> None:
@@ -76,7 +76,7 @@ def test_recorded_run_replays_bit_identically(tmp_path: Path, cfg: WalkerConfig)
     sc = scenario("push-pull-push", duration_s=20.0)
     run_demo(sc, cfg, record=str(rec))
     n, div = first_divergence(rec)
-    assert n == 2000 and div is None
+    assert n == round((20.0 + sc.stand_s) / cfg.daemon.tick_period_s) and div is None
     # And a tampered recording is caught at the tampered tick.
     lines = rec.read_text().splitlines()
     d = json.loads(lines[501])

@@ -299,7 +299,7 @@ def test_the_operator_reset_over_the_control_socket_still_works(
 
 def expected_faults(outs: list[TickOutput]) -> list[dict]:
     """The faults list, computed here from the tick outputs: first time, count of ticks."""
-    t0 = outs[0].t
+    t0 = 0.0  # the scenario's start (the walker stood before it: the ticks from -stand_s)
     rows: dict[str, dict] = {}
     for o in outs:
         for r in sorted(set(o.faults), key=o.faults.index):

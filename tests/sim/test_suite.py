@@ -115,7 +115,8 @@ def test_targets_name_only_existing_files_and_every_file_has_one() -> None:
     assert set(data) <= names, f"targets for missing files: {sorted(set(data) - names)}"
     assert names <= set(data), f"files without a target: {sorted(names - set(data))}"
     targets = suite.load_targets(REALISTIC / suite.TARGETS_FILE, sorted(names))
-    assert all(t.needs_reach for t in targets.values())  # none is universal-only
+    # None is universal-only but the push below the floor of guidance (never reached).
+    assert all(t.needs_reach for n, t in targets.items() if "below-floor" not in n)
 
 
 def test_a_target_naming_a_missing_file_is_refused(tmp_path: Path) -> None:

@@ -141,6 +141,20 @@ class PoseEstimate:
         """The heading's 1 sigma, rad."""
         return math.sqrt(max(self.cov[ITH][ITH], 0.0))
 
+    def with_bias(self, bias: float, sigma: float) -> PoseEstimate:
+        """The same estimate with the gyro's bias ``bias`` (rad/s) known to ``sigma`` (1 sigma,
+        rad/s), uncorrelated with the rest (a non-finite input: unchanged)."""
+        if not (math.isfinite(bias) and math.isfinite(sigma)):
+            return self
+        m = _rows(self.cov)
+        for i in range(N):
+            m[i][IB] = m[IB][i] = 0.0
+        m[IB][IB] = sigma * sigma
+        cov = tuple(map(tuple, m))
+        return PoseEstimate(
+            self.x, self.y, self.theta, bias, self.scale, self.yaw, cov, self.still_since
+        )
+
     def pose(self) -> Pose:
         """``(x, y, theta)``, m, m, rad."""
         return (self.x, self.y, self.theta)

@@ -68,6 +68,11 @@ class Localiser:
         est = PoseEstimate.start(pose, params, sigma_xy, sigma_theta)
         return cls(est, (), (), geometry, params, max(1, window))
 
+    def with_bias(self, bias: float, sigma: float) -> Localiser:
+        """With the gyro's bias known to be ``bias`` (rad/s) to ``sigma`` (1 sigma, rad/s): a
+        resume after a restart keeps what was learnt standing."""
+        return replace(self, pose=self.pose.with_bias(bias, sigma))
+
     def wheels(self, t: float, angle_r: float, angle_l: float, gyro_fresh: bool) -> Localiser:
         """A wheel sample at ``t`` (s): accumulated angles (rad); the heading from the gyro
         (``gyro_fresh``) or from this step."""

@@ -100,6 +100,7 @@ class Snapshot:
     route: tuple[Pose, ...] | None
     index: int
     reached: bool
+    gyro_bias: tuple[float, float] | None = None  # the gyro's bias and its 1 sigma, rad/s
 
 
 @dataclass(frozen=True)
@@ -136,13 +137,16 @@ def take(s: DaemonState, config: str, mono_s: float, wall_s: float) -> Snapshot 
     est = s.estimate
     if est is None or s.resume is not None:
         return None
-    odo = est.odometry
+    x = est.state()  # (the fused pose when there is one)
     route = s.guidance.route
+    f = est.fused
+    bias = None if f is None else (f.pose.bias, math.sqrt(max(f.pose.bias_var, 0.0)))
     return Snapshot(
         config=config,
         wall_s=wall_s,
         mono_s=mono_s,
-        pose=(odo.x, odo.y, odo.theta),
+        pose=(x.x, x.y, x.theta),
+        gyro_bias=bias,
         counts=est.counts,
         pose_uncertain=s.pose_uncertain,
         pose_unknown=s.pose_unknown,
@@ -168,6 +172,7 @@ def as_record(snap: Snapshot) -> dict[str, Any]:
         "route": [list(p) for p in snap.route] if snap.route is not None else None,
         "index": snap.index,
         "reached": snap.reached,
+        "gyro_bias": list(snap.gyro_bias) if snap.gyro_bias is not None else None,
     }
 
 
@@ -250,7 +255,25 @@ def from_record(d: Any) -> Snapshot:
         route=route,
         index=index,
         reached=_flag(d, "reached"),
+        gyro_bias=_bias(d.get("gyro_bias")),
     )
+
+
+def _bias(v: Any) -> tuple[float, float] | None:
+    """A saved gyro bias ``[bias, sigma]`` (rad/s): finite, the sigma not negative; absent
+    (an older snapshot, or no gyro): ``None``."""
+    if v is None:
+        return None
+    ok = (
+        isinstance(v, list)
+        and len(v) == 2
+        and all(isinstance(c, int | float) and not isinstance(c, bool) for c in v)
+        and all(math.isfinite(c) for c in v)
+        and v[1] >= 0.0
+    )
+    if not ok:
+        raise SnapshotError("gyro_bias: not [bias, sigma] of finite numbers, sigma >= 0")
+    return float(v[0]), float(v[1])
 
 
 def decode(data: bytes) -> Snapshot:
@@ -296,7 +319,7 @@ def restore(snap: Snapshot, cfg: WalkerConfig, resume_t: float) -> DaemonState:
         goal=snap.goal,
         route_pending=snap.route is None and snap.goal is not None,
         guidance=gs,
-        resume=ResumePoint(snap.pose, snap.counts, resume_t),
+        resume=ResumePoint(snap.pose, snap.counts, resume_t, snap.gyro_bias),
         pose_uncertain=True,
         pose_unknown=snap.pose_unknown,
     )

@@ -293,6 +293,7 @@ class ResumePoint:
     pose: Pose
     counts: tuple[int, int]
     t: float
+    gyro_bias: tuple[float, float] | None = None  # the saved gyro bias and its 1 sigma, rad/s
 
 
 @dataclass(frozen=True)
@@ -568,7 +569,7 @@ def resume_estimate(w: Working, counts: tuple[int, int], t: float, env: Env) -> 
             "saved_counts": list(rp.counts),
         },
     )
-    fused = new_localiser(pose, env, uncertain=True)
+    fused = new_localiser(pose, env, uncertain=True, bias=rp.gyro_bias)
     return w.with_state(estimate=Estimate.start(pose, counts, fused), resume=None)
 
 
@@ -585,12 +586,17 @@ CERTAIN_SIGMA_M = 0.1
 an uncertain pose certain again."""
 
 
-def new_localiser(pose: Pose, env: Env, uncertain: bool) -> Localiser | None:
-    """The fused pose estimate at ``pose`` (``None`` without the estimator's parameters)."""
+def new_localiser(
+    pose: Pose, env: Env, uncertain: bool, bias: tuple[float, float] | None = None
+) -> Localiser | None:
+    """The fused pose estimate at ``pose`` (``None`` without the estimator's parameters),
+    with the gyro's ``bias`` and its 1 sigma (rad/s) if known (a resume)."""
     if env.fusion is None or env.wheels is None:
         return None
     sx, sth = UNCERTAIN_SIGMA if uncertain else (0.0, 0.0)
     loc = Localiser.start(pose, env.wheels, env.fusion, env.cfg.daemon.speed_window_frames, sx, sth)
+    if bias is not None:
+        loc = loc.with_bias(*bias)
     return loc.wheels(0.0, 0.0, 0.0, False)  # (the odometry's accumulated angles start at 0)
 
 

@@ -219,8 +219,10 @@ def summarize_demo(
     if gs.arrived_uncertain:  # stopped at the goal line, the pose not known well enough
         summary["reached"] = False
     a = loop.state.aiding
+    est = loop.state.estimate
     extra = {
         "arrived_uncertain": gs.arrived_uncertain,
+        "pose_sigma_m": est.fused.pose.sigma_xy if est is not None and est.fused else None,
         "pose_fixes_accepted": a.fixes_accepted,
         "pose_fixes_rejected": a.fixes_rejected,
         "disturbance_force_N": gs.disturbance.force,

@@ -198,6 +198,10 @@ class PlantEmulator:
         self.proto = proto = load()
         self.plant = plant_for(scenario, cfg)
         self.h = self.plant.h
+        # Times are (k0 + k) h on the plant's grid when the start is on it (a run whose clock
+        # starts before its scenario, at -stand_s, has the times of one started at 0).
+        k0 = round(self.start_time / self.h)
+        self._k0: int | None = k0 if abs(self.start_time - k0 * self.h) < 1e-9 else None
         self._plants: dict[float, Plant] = {}
         self.stand_s = float(stand_s)
         self._user = _User(scenario.force_profile(), self.stand_s)
@@ -281,6 +285,8 @@ class PlantEmulator:
     @property
     def time(self) -> float:
         """Absolute time (s) of the current tick."""
+        if self._k0 is not None:
+            return (self._k0 + self._k) * self.h
         return self.start_time + self._k * self.h
 
     @property
@@ -299,7 +305,10 @@ class PlantEmulator:
         Every tick up to and including the last one at or before ``t`` is processed; a
         ``t`` in the past does nothing.
         """
-        target = math.floor((t - self.start_time) / self.h + 1e-6)
+        if self._k0 is not None:
+            target = math.floor(t / self.h + 1e-6) - self._k0
+        else:
+            target = math.floor((t - self.start_time) / self.h + 1e-6)
         while self._k < target:
             if not self._done:
                 self._tick()

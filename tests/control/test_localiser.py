@@ -1,0 +1,191 @@
+"""The localiser (walkerd.control.localiser) against eq. (8) and plane kinematics: the wheel
+step inverts eq. (8) per wheel (each wheel its own radius), a straight walk's pose is the
+start plus the distance along the heading, the speeds are the mean over the wheel window,
+and ``w`` is the gyro's (bias-corrected) while the gyro is fresh."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from walkerd.config import WalkerConfig
+from walkerd.control.localiser import Localiser, Wheels
+from walkerd.daemon.env import fusion_params
+
+FP = fusion_params(WalkerConfig())
+GEO = Wheels(r_r=0.0616, r_l=0.0631, b=0.347)  # a calibrated walker: radii 2.4 % apart
+DT = 0.01  # the encoder and gyro period, s
+
+
+def turns(ds: float, dth: float, geo: Wheels = GEO) -> tuple[float, float]:
+    """Eq. (8) per wheel, integrated: the wheel turns (rad) of a step ``ds`` (m), ``dth``
+    (rad): each wheel's ground distance ``ds +- b dth`` over its own radius."""
+    return (ds + geo.b * dth) / geo.r_r, (ds - geo.b * dth) / geo.r_l
+
+
+@given(
+    st.floats(0.03, 0.1),
+    st.floats(0.03, 0.1),
+    st.floats(0.2, 0.5),
+    st.floats(-0.05, 0.05),
+    st.floats(-0.2, 0.2),
+)
+def test_wheel_step_inverts_eq_8_per_wheel(
+    r_r: float, r_l: float, b: float, ds: float, dth: float
+) -> None:
+    geo = Wheels(r_r, r_l, b)
+    got = geo.step(*turns(ds, dth, geo))
+    assert got == pytest.approx((ds, dth), abs=1e-12)
+
+
+def test_one_wheel_turning_pivots_about_the_other() -> None:
+    """The right wheel turns 1 rad, the left stands: the axle centre moves half the right
+    wheel's ground distance and the walker turns left by it over the track."""
+    ds, dth = GEO.step(1.0, 0.0)
+    assert ds == pytest.approx(GEO.r_r / 2, rel=1e-15)
+    assert dth == pytest.approx(GEO.r_r / (2 * GEO.b), rel=1e-15)
+    ds, dth = GEO.step(0.0, 1.0)
+    assert (ds, dth) == pytest.approx((GEO.r_l / 2, -GEO.r_l / (2 * GEO.b)), rel=1e-15)
+
+
+def feed_walk(
+    loc: Localiser,
+    s: object,
+    heading: object,
+    seconds: float,
+    gyro: object = None,
+    gyro_fresh: bool = False,
+) -> Localiser:
+    """Wheel samples every DT of a walk whose distance is ``s(t)`` and heading change
+    ``heading(t)`` (the wheel angles accumulated, eq. (8) per wheel); with ``gyro(t)`` also a
+    gyro sample (its rate over the DT before) ahead of each wheel sample."""
+    for k in range(round(seconds / DT) + 1):
+        t = k * DT
+        if gyro is not None and k > 0:
+            loc = loc.gyro(t, gyro(t), DT)  # type: ignore[operator]
+        loc = loc.wheels(t, *turns(s(t), heading(t)), gyro_fresh)  # type: ignore[operator]
+    return loc
+
+
+def test_straight_walk_pose() -> None:
+    """10 s at 0.25 m/s from (1, 2, 0.5) with unequal wheel radii (the wheels turn at
+    different rates and the walker still goes straight): 2.5 m along the heading."""
+    start = (1.0, 2.0, 0.5)
+    loc = Localiser.start(start, GEO, FP)
+    loc = feed_walk(loc, lambda t: 0.25 * t, lambda t: 0.0, 10.0)
+    p = loc.pose
+    assert (p.x, p.y, p.theta) == pytest.approx(
+        (1.0 + 2.5 * math.cos(0.5), 2.0 + 2.5 * math.sin(0.5), 0.5), abs=1e-9
+    )
+    # With the gyro fresh and reading no turn: the same pose.
+    loc = feed_walk(
+        Localiser.start(start, GEO, FP),
+        lambda t: 0.25 * t,
+        lambda t: 0.0,
+        10.0,
+        gyro=lambda t: 0.0,
+        gyro_fresh=True,
+    )
+    assert (loc.pose.x, loc.pose.y, loc.pose.theta) == pytest.approx((p.x, p.y, p.theta), abs=1e-9)
+
+
+def test_arc_walk_pose_is_on_the_circle() -> None:
+    """0.2 m/s turning at 0.1 rad/s for 15 s (1.5 rad): the pose on the circle of radius 2 m
+    (the midpoint rule on an arc of constant curvature is exact)."""
+    v, w, T = 0.2, 0.1, 15.0
+    loc = feed_walk(Localiser.start((0.0, 0.0, 0.0), GEO, FP), lambda t: v * t, lambda t: w * t, T)
+    Rc = v / w
+    expect = (Rc * math.sin(w * T), Rc * (1 - math.cos(w * T)), w * T)
+    assert (loc.pose.x, loc.pose.y, loc.pose.theta) == pytest.approx(expect, abs=1e-9)
+
+
+# -- speeds -----------------------------------------------------------------------------------
+
+
+def test_speeds_are_the_mean_over_the_wheel_window() -> None:
+    """Accelerating (s = 0.1 t + 0.05 t^2) while turning at a rate growing linearly
+    (heading 0.02 t^2): over the last ``window`` steps the mean speeds are those at the
+    window's middle, ``window / 2`` steps back (exact for quadratics)."""
+    s = lambda t: 0.1 * t + 0.05 * t * t  # noqa: E731
+    h = lambda t: 0.02 * t * t  # noqa: E731
+    for window in (1, 4, 8):
+        loc = Localiser.start((0.0, 0.0, 0.0), GEO, FP, window=window)
+        loc = feed_walk(loc, s, h, 2.0)
+        v, w = loc.speeds(gyro_fresh=False)
+        mid = 2.0 - window * DT / 2
+        assert v == pytest.approx(0.1 + 0.1 * mid, rel=1e-9)
+        assert w == pytest.approx(0.04 * mid, rel=1e-9)
+        assert loc.state(gyro_fresh=False)[3:] == (v, w)
+
+
+def test_speeds_before_a_full_window_and_without_samples() -> None:
+    loc = Localiser.start((0.0, 0.0, 0.0), GEO, FP, window=4)
+    assert loc.speeds(False) == (0.0, 0.0)
+    loc = loc.wheels(0.0, *turns(0.0, 0.0), False)
+    assert loc.speeds(False) == (0.0, 0.0)  # one sample: no speed yet
+    loc = loc.wheels(0.02, *turns(0.006, 0.0), False)
+    assert loc.speeds(False) == pytest.approx((0.3, 0.0), rel=1e-12)  # over what there is
+
+
+def test_gyro_rate_is_used_when_fresh() -> None:
+    """The wheels say 0.05 rad/s (slipping), the gyro 0.12: ``w`` is the gyro's while it is
+    fresh, the wheels' when not; the heading integrates the gyro."""
+    loc = feed_walk(
+        Localiser.start((0.0, 0.0, 0.0), GEO, FP),
+        lambda t: 0.25 * t,
+        lambda t: 0.05 * t,
+        5.0,
+        gyro=lambda t: 0.12,
+        gyro_fresh=True,
+    )
+    v, w = loc.speeds(gyro_fresh=True)
+    assert v == pytest.approx(0.25, rel=1e-9)
+    assert w == pytest.approx(0.12, rel=1e-12)
+    assert loc.speeds(gyro_fresh=False)[1] == pytest.approx(0.05, rel=1e-9)
+    assert loc.pose.theta == pytest.approx(0.12 * 5.0, rel=1e-9)
+
+
+def test_gyro_rate_is_the_mean_of_the_window() -> None:
+    loc = Localiser.start((0.0, 0.0, 0.0), GEO, FP, window=4)
+    for k, rate in enumerate([0.3, 0.3, 0.0, 0.0, 0.1, 0.1]):
+        loc = loc.gyro(0.01 * (k + 1), rate, DT)
+    assert loc.speeds(gyro_fresh=True)[1] == pytest.approx(0.05, rel=1e-12)  # (0 0 .1 .1) / 4
+
+
+def test_gyro_rate_is_bias_corrected() -> None:
+    """Standing 3 s with the gyro reading its bias 0.01 rad/s (the bias is learnt, to its
+    sigma), then turning at 0.1 rad/s: ``w`` is the rate read minus the bias estimate."""
+    bias, loc = 0.01, Localiser.start((0.0, 0.0, 0.0), GEO, FP)
+    for k in range(301):
+        t = k * DT
+        if k:
+            loc = loc.gyro(t, bias, DT)
+        loc = loc.wheels(t, 0.0, 0.0, True)
+    sigma = math.sqrt(loc.pose.bias_var)
+    assert loc.pose.bias == pytest.approx(bias, abs=3 * sigma + 1e-12)
+    for k in range(1, 5):
+        loc = loc.gyro(3.0 + k * DT, 0.1 + bias, DT)
+    w = loc.speeds(gyro_fresh=True)[1]
+    assert w == pytest.approx(0.1 + bias - loc.pose.bias, rel=1e-12)
+    assert w == pytest.approx(0.1, abs=3 * sigma + 1e-12)
+
+
+def test_restart_wheels_takes_the_next_sample_as_a_baseline() -> None:
+    """A new encoder baseline (a node restart: the angles restart at 0): no jump in pose."""
+    loc = feed_walk(Localiser.start((0.0, 0.0, 0.0), GEO, FP), lambda t: 0.25 * t, lambda t: 0.0, 1)
+    x = loc.pose.x
+    loc = loc.restart_wheels().wheels(1.01, 0.0, 0.0, False)
+    assert loc.pose.x == x
+    loc = loc.wheels(1.02, *turns(0.0025, 0.0), False)
+    assert loc.pose.x == pytest.approx(x + 0.0025, abs=1e-12)
+
+
+def test_a_fix_moves_the_pose() -> None:
+    loc = Localiser.start((0.0, 0.0, 0.0), GEO, FP, sigma_xy=0.5, sigma_theta=0.1)
+    loc2, out = loc.fix(0.3, -0.2, 0.05, 0.01, 0.01)
+    assert out.accepted
+    assert (loc2.pose.x, loc2.pose.y) == pytest.approx((0.3, -0.2), abs=1e-3)
+    assert loc2.wheels_seen == loc.wheels_seen and loc2.geometry == loc.geometry
