@@ -419,7 +419,7 @@ class EstimatorConfig:
         0.5, 0.05, 60.0, doc="both wheels standing this long: the gyro bias is learnt, s"
     )
     odometry_scale_sigma: float = bounded(
-        0.005, 0.0, 1.0, lo_open=True, doc="relative error of the odometry's distance (1 sigma)"
+        0.01, 0.0, 1.0, lo_open=True, doc="relative error of the odometry's distance (1 sigma)"
     )
     odometry_yaw_sigma_radpm: float = bounded(
         0.02, 0.0, 10.0, lo_open=True, doc="heading error per metre of odometry alone, rad/m"

@@ -6,6 +6,7 @@ and ``w`` is the gyro's (bias-corrected) while the gyro is fresh."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import pytest
 from hypothesis import given
@@ -53,10 +54,10 @@ def test_one_wheel_turning_pivots_about_the_other() -> None:
 
 def feed_walk(
     loc: Localiser,
-    s: object,
-    heading: object,
+    s: Callable[[float], float],
+    heading: Callable[[float], float],
     seconds: float,
-    gyro: object = None,
+    gyro: Callable[[float], float] | None = None,
     gyro_fresh: bool = False,
 ) -> Localiser:
     """Wheel samples every DT of a walk whose distance is ``s(t)`` and heading change
@@ -65,8 +66,8 @@ def feed_walk(
     for k in range(round(seconds / DT) + 1):
         t = k * DT
         if gyro is not None and k > 0:
-            loc = loc.gyro(t, gyro(t), DT)  # type: ignore[operator]
-        loc = loc.wheels(t, *turns(s(t), heading(t)), gyro_fresh)  # type: ignore[operator]
+            loc = loc.gyro(t, gyro(t), DT)
+        loc = loc.wheels(t, *turns(s(t), heading(t)), gyro_fresh)
     return loc
 
 
@@ -93,13 +94,18 @@ def test_straight_walk_pose() -> None:
 
 
 def test_arc_walk_pose_is_on_the_circle() -> None:
-    """0.2 m/s turning at 0.1 rad/s for 15 s (1.5 rad): the pose on the circle of radius 2 m
-    (the midpoint rule on an arc of constant curvature is exact)."""
+    """0.2 m/s turning at 0.1 rad/s for 15 s (1.5 rad): the pose on the circle of radius 2 m.
+    Each step goes its arc length ``ds`` along the chord's direction (the mid-step heading),
+    ``ds - 2 R sin(dth / 2) ~ ds dth^2 / 24`` too far: at most ``L dth^2 / 24`` over the walk
+    (half as much again allowed); the heading is exact."""
     v, w, T = 0.2, 0.1, 15.0
-    loc = feed_walk(Localiser.start((0.0, 0.0, 0.0), GEO, FP), lambda t: v * t, lambda t: w * t, T)
+    start = Localiser.start((0.0, 0.0, 0.0), GEO, FP)
+    loc = feed_walk(start, lambda t: v * t, lambda t: w * t, T)
     Rc = v / w
-    expect = (Rc * math.sin(w * T), Rc * (1 - math.cos(w * T)), w * T)
-    assert (loc.pose.x, loc.pose.y, loc.pose.theta) == pytest.approx(expect, abs=1e-9)
+    tol = 1.5 * v * T * (w * DT) ** 2 / 24
+    assert loc.pose.x == pytest.approx(Rc * math.sin(w * T), abs=tol)
+    assert loc.pose.y == pytest.approx(Rc * (1 - math.cos(w * T)), abs=tol)
+    assert loc.pose.theta == pytest.approx(w * T, abs=1e-12)
 
 
 # -- speeds -----------------------------------------------------------------------------------
@@ -189,3 +195,16 @@ def test_a_fix_moves_the_pose() -> None:
     assert out.accepted
     assert (loc2.pose.x, loc2.pose.y) == pytest.approx((0.3, -0.2), abs=1e-3)
     assert loc2.wheels_seen == loc.wheels_seen and loc2.geometry == loc.geometry
+
+
+def test_a_known_bias_corrects_the_gyro_rate_at_once() -> None:
+    """A resume keeps the bias learnt standing: ``w`` is the rate read minus it, the
+    heading integrates the corrected rate, the pose is unchanged by it."""
+    loc = Localiser.start((1.0, 2.0, 0.3), GEO, FP).with_bias(0.02, 0.001)
+    assert loc.pose.bias == 0.02 and loc.pose.bias_var == pytest.approx(1e-6)
+    assert loc.pose.pose() == (1.0, 2.0, 0.3)
+    for k in range(1, 101):
+        loc = loc.gyro(k * DT, 0.12, DT)
+    assert loc.speeds(gyro_fresh=True)[1] == pytest.approx(0.10, rel=1e-12)
+    assert loc.pose.theta == pytest.approx(0.3 + 0.10 * 1.0, rel=1e-12)
+    assert loc.with_bias(math.nan, 0.001).pose == loc.pose

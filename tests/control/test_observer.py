@@ -16,6 +16,7 @@ import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -202,7 +203,7 @@ def test_a_gap_starts_a_new_window_keeping_the_estimate() -> None:
     kept = d.force
     assert d.windows == 5
     assert kept == pytest.approx(5.0 * (1 - math.exp(-1.0 / OP.tau)), rel=1e-9)
-    assert 0.6 > OP.max_gap_s
+    assert OP.max_gap_s < 0.6
     after = walk(-2.0, 0.0, 1.0, steady(-2.0, K, 0.4), lambda t: K, v0=0.4, t0=1.6)
     first = next(after)
     d = d.update(first.t, first.v, first.w, first.F, True, first.K, WP, OP)
@@ -294,12 +295,6 @@ def test_finite_and_bounded_for_any_finite_plausible_input(steps: list, lim: flo
         assert math.isfinite(d.moment) and abs(d.moment) <= op.max_moment
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a finite speed near the float range overflows the wheel speed (v / r = inf); "
-    "0 * inf, or inf - inf with torque_max = inf, is NaN, which _clip does not catch: the "
-    "estimate becomes NaN and every later window keeps it NaN (force + a (d - force))",
-)
 @pytest.mark.parametrize(
     ("v", "w", "K", "lim"),
     [(1.7e308, 0.0, (0.0, 0.0), 12.0), (0.2, 1e308, (0.1, 0.1), math.inf)],
@@ -316,12 +311,6 @@ def test_extreme_finite_speed_does_not_poison_the_estimate(
     assert math.isfinite(d.force) and math.isfinite(d.moment)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=OverflowError,
-    reason="elapsed() rounds (t1 - t0) / 1e-4 with round(): a finite difference beyond "
-    "1.8e304 s is inf there, and round(inf) raises OverflowError",
-)
 def test_extreme_finite_time_does_not_raise() -> None:
     d = Disturbance().update(-1e304, 0.2, 0.0, 10.0, True, (0.07, 0.07), WP, OP)
     d = d.update(1e304, 0.2, 0.0, 10.0, True, (0.07, 0.07), WP, OP)
@@ -359,7 +348,7 @@ def test_timestamps_rounded_to_1us_give_the_same_estimate_bit_for_bit() -> None:
 def test_contact_forces_solve_eq_9_with_the_moment(
     v_dot: float, w_dot: float, F: float, M: float
 ) -> None:
-    T_r, T_l = contact_forces(v_dot, w_dot, F, WP, M)
+    T_r, T_l = map(float, contact_forces(np.asarray(v_dot), np.asarray(w_dot), F, WP, M))
     assert WP.m * v_dot == pytest.approx(F - T_r - T_l, abs=1e-9)
     assert WP.I * w_dot == pytest.approx(WP.b * (T_l - T_r) + M, abs=1e-9)
 
@@ -375,7 +364,7 @@ def test_algorithm1_gains_give_the_plan_under_the_disturbance(
     F, target = 10.0, (3.0 * math.cos(0.5), 3.0 * math.sin(0.5), 0.6)
     d = algorithm1(state, F, target, planner, offset, M)
     assert d.reason is Reason.GUIDING and d.plan is not None
-    assert (d.plan.F, d.plan.M) == (F + offset, M)
+    assert F + offset == d.plan.F and d.plan.M == M
     ev = d.plan.sample(0.0, planner.params)
     assert max(d.K_r, d.K_l) < planner.K_max  # not clipped
     v_dot, w_dot = accel(state.v, state.w, F, (d.K_r, d.K_l), offset, M)

@@ -6,6 +6,7 @@ waypoints behind, keeps the goal, and loops back to a goal behind the walker."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -136,14 +137,6 @@ def test_arc_samples_lie_on_the_circle() -> None:
     np.testing.assert_allclose(np.hypot(seg[:, 0] - CENTRE[0], seg[:, 1] - CENTRE[1]), R)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="RouteLine.through re-solves each leg with dubins.shortest_path between two "
-    "junctions of one arc; for such a pure arc the straight part is 0 and round-off makes "
-    "_word_params' p2 slightly negative (e.g. -8.9e-16 for LSL), so the word that IS the arc "
-    "is discarded and a full extra circle (RLR 14.58 m for the S-shape's 2.01 m first arc) "
-    "becomes the leg: the S-shape's line is 34.1 m long, not 8.93 m",
-)
 def test_line_length_is_the_route_length() -> None:
     """The S-shape's line (8.93 m: two arcs of 2.01 m and a 4.90 m straight)."""
     route = s_route()
@@ -154,12 +147,6 @@ def test_line_length_is_the_route_length() -> None:
     assert true - 0.01 <= polyline <= true + 1e-9  # chords of 5 cm on a 2 m radius
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the same round-off: the first leg's line runs round the whole circle, so a "
-    "walker on the far side of that circle (2 to 4 m from the leg) has a cross-track error "
-    "of about 0 and the recovery's cross-track test never fires for it",
-)
 @pytest.mark.parametrize("phi", [0.0, -0.8, -math.pi / 2, 0.8])
 def test_arc_leg_cross_track_off_the_arc_is_the_distance_to_it(phi: float) -> None:
     """Points on the same circle but outside the leg's sector (a walker spun round the
@@ -239,7 +226,7 @@ def test_replanned_drops_a_waypoint_whose_line_is_passed() -> None:
 
 def test_replanned_with_every_waypoint_behind_goes_to_the_goal() -> None:
     pose = (10.0, 0.5, 0.1)
-    new = replanned(pose, STRAIGHT[:2] + ((14.0, 0.0, 0.0),), R, 5.0)
+    new = replanned(pose, (*STRAIGHT[:2], (14.0, 0.0, 0.0)), R, 5.0)
     assert new[-1] == (14.0, 0.0, 0.0)
     assert not set(STRAIGHT[:2]) & set(new)
 
@@ -258,12 +245,12 @@ def test_a_goal_behind_is_looped_back_to(pose: tuple, goal: tuple) -> None:
     pose to a goal behind it with the same heading: the heading must turn past a right
     angle (to go back) and return, so it turns at least pi in all, over at least pi R of
     path; and the path is at least the chord."""
-    assert ahead(*pose, goal) < 0.0
+    assert ahead(pose[0], pose[1], pose[2], goal) < 0.0
     new = replanned(pose, (goal,), R, 5.0)
     assert new[-1] == goal
     pts = [pose, *new]
-    chords = sum(math.dist(a[:2], b[:2]) for a, b in zip(pts, pts[1:], strict=False))
-    turn = sum(wrapped(b[2] - a[2]) for a, b in zip(pts, pts[1:], strict=False))
+    chords = sum(math.dist(a[:2], b[:2]) for a, b in itertools.pairwise(pts))
+    turn = sum(wrapped(b[2] - a[2]) for a, b in itertools.pairwise(pts))
     # The waypoints' chords are shorter than the path through them, each leg turning at most
     # a quarter turn (so the wrapped heading changes add up to the turning).
     assert turn >= math.pi - 1e-9

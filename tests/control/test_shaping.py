@@ -37,7 +37,8 @@ def test_low_pass_step_response_is_first_order(tau: float, dt: float) -> None:
         assert y == f.value
         assert y == pytest.approx(1.0 - math.exp(-k * dt / tau), abs=1e-12)
     # And it settles at the input: 99.99 % after 9.2 tau.
-    f, y = low_pass(f, 1.0, f.t + 9.3 * tau, tau)
+    t_end = k * dt + 9.3 * tau  # from the last sample
+    f, y = low_pass(f, 1.0, t_end, tau)
     assert y == pytest.approx(1.0, abs=1e-4)
 
 

@@ -55,11 +55,11 @@ walking = st.builds(
 def test_extra_force_is_the_wanted_moment_over_b_at_one_wheel(
     s: State, M: float, tau: float
 ) -> None:
-    """The module's recipe: the extra braking force ``|M_b| / b`` at the left wheel for a left
-    moment, at the right one for a right moment, the other wheel at Kc."""
+    """The module's recipe: the extra braking force ``|M_b - Kc's moment| / b`` at the left
+    wheel for a left moment, at the right one for a right moment, the other wheel at Kc."""
     K = yaw_hold(KC, s, M, WP, K_MAX, tau)
-    want = -M - WP.I * s.w / tau
     wr, wl = wheel_speeds(s)
+    want = -M - WP.I * s.w / tau - WP.b * (KC[1] * wl - KC[0] * wr) / WP.r
     extra = (K[0] - KC[0]) * wr / WP.r, (K[1] - KC[1]) * wl / WP.r
     if want > 0.0 and wl > MIN_WHEEL_SPEED and K[1] < K_MAX:
         assert K[0] == KC[0]
@@ -79,13 +79,6 @@ def test_not_turning_the_brakes_cancel_the_moment(M: float) -> None:
     assert (WP.b * (forces(K, s)[1] - forces(K, s)[0]) + M) / WP.I == pytest.approx(0.0, abs=1e-12)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="yaw_hold adds |M_b| / b to Kc's braking but Kc's own forces have a moment too, "
-    "b Kc (th_l' - th_r') / r = -2 b^2 Kc w / r^2 (-4.9 N m s per rad/s with the Section V "
-    "walker, 42 % of I / tau = 11.56 at tau = 1 s): the brakes' total moment is M_b plus "
-    "that, and the turn decays with I / (I / tau + 2 b^2 Kc / r^2) = 0.70 s, not tau",
-)
 @pytest.mark.parametrize(("w", "M"), [(0.1, 0.0), (-0.15, 0.5), (0.2, -1.0)])
 def test_turning_the_brakes_moment_is_the_wanted_one(w: float, M: float) -> None:
     """While the needed wheel rolls forward, eq. (9)'s brake moment of the returned gains is
@@ -139,12 +132,6 @@ def test_non_finite_state_is_not_a_negative_gain(s: State, M: float) -> None:
     assert not any(k < kc for k, kc in zip(K, KC, strict=True))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="T = |M_b| / b and the wheel speed both overflow to inf for speeds near the "
-    "float range (or infinite ones); T r / th' is inf / inf = NaN, and min(NaN, K_max), "
-    "max(NaN, Kc) keep the NaN: a NaN gain (step() passes it on as a GUIDE command)",
-)
 @pytest.mark.parametrize(
     "s", [State(0.0, 0.0, 0.0, 5e307, 1.5e308), State(0.0, 0.0, 0.0, math.inf, math.inf)]
 )

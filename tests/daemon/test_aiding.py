@@ -9,8 +9,9 @@ timeouts, scales) and independent arithmetic (numpy for the Kalman correction); 
 own numbers are compared with them, not with numbers copied from a run. A twin run without
 the command is the reference for "the estimate unchanged" (every run is deterministic).
 
-Tests marked ``xfail(strict=True)`` are behaviour the docstrings promise and the code does
-not do (their reasons say where)."""
+(The rebase, the overconfident default and the uncounted rejections these tests found were
+fixed: a pose made uncertain widens the fused covariance, ``odometry_scale_sigma`` is 1 %,
+every rejected fix is counted.)"""
 
 from __future__ import annotations
 
@@ -307,17 +308,6 @@ def test_pose_fixes_bound_the_estimate_on_a_walker_with_wrong_radii(
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="the fused pose is overconfident on a walker whose radii are 7 % off: the default "
-    "estimator.odometry_scale_sigma (0.005) says the odometry's distance is known to 0.5 %, "
-    "so the filter learns the 7 % slowly and trusts the odometry over 5 cm fixes (mid-walk "
-    "0.21 m off at a stated 1 sigma of 0.024 m); 3 of 51 fixes of an honest localiser (noise "
-    "0.05 m, stated 0.0625 m) are rejected as implausible, mean d2 5.3 for 3 dof; at the end "
-    "0.09 m off at a stated 0.016 m. With odometry_scale_sigma 0.05 all 51 are taken (mean d2 "
-    "2.2) and the end error is 1 sigma. (fusion.py's odometry step also leaves dtheta "
-    "unscaled by the scale error, which a common radius error scales too.)",
-)
 def test_an_honest_localisers_fixes_are_all_taken_and_the_sigma_is_honest(
     radii_runs: dict[str, Run],
 ) -> None:
@@ -430,7 +420,7 @@ def test_an_implausible_fix_is_rejected_and_changes_nothing(
     assert spoofed.state.guidance.index == base.state.guidance.index
     same = [(o.t, o.mode, o.K_r, o.K_l) for o in fix_runs.base.outs if o.t < T_FIX]
     assert [(o.t, o.mode, o.K_r, o.K_l) for o in fix_runs.spoofed.outs if o.t < T_FIX] == same
-    assert spoofed.status["pose_fixes"] == {"accepted": 0, "rejected": 1}
+    assert spoofed.status["pose_fixes"] == {"accepted": 0, "rejected": 1 + len(INVALID_FIXES)}
     assert fix_runs.probe.snaps[T_SPOOF].status["pose_fixes"] == {"accepted": 0, "rejected": 0}
     assert not [o for o in fix_runs.spoofed.outs if o.mode is Mode.FAULT]
     assert_always_safe(fix_runs.spoofed, cfg)
@@ -489,7 +479,7 @@ def test_a_consistent_fix_moves_the_estimate_by_the_kalman_correction(
     assert moved == pytest.approx(c, abs=1e-5)
     assert after.sigma_xy < base.sigma_xy
     status = fix_runs.probe.snaps[T_FIX + 1.0].status
-    assert status["pose_fixes"] == {"accepted": 1, "rejected": 1}
+    assert status["pose_fixes"] == {"accepted": 1, "rejected": 1 + len(INVALID_FIXES)}
     assert_always_safe(fix_runs.spoofed, cfg)
 
 
@@ -546,14 +536,6 @@ def test_an_accepted_fix_makes_an_uncertain_pose_certain(cfg: WalkerConfig) -> N
     assert_always_safe(run, cfg)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a rebase (tick.confirm_baseline, Estimate.rebase) marks the pose uncertain but "
-    "leaves the fused pose's covariance as it was (a few mm), although UNCERTAIN_SIGMA's "
-    "docstring says the pose starts uncertain at (1 m, 0.5 rad) after 'a resume, a rebase' "
-    "(only resume_estimate applies it): so any fix taken, even one of 0.5 m, leaves "
-    "sigma_xy below CERTAIN_SIGMA_M and gives pose_certain",
-)
 def test_after_a_rebase_a_coarse_fix_does_not_make_the_pose_certain(cfg: WalkerConfig) -> None:
     """A fix of 0.5 m (1 sigma) cannot know the position to CERTAIN_SIGMA_M (0.1 m): after a
     rebase it is taken, but the pose stays uncertain."""
@@ -564,13 +546,6 @@ def test_after_a_rebase_a_coarse_fix_does_not_make_the_pose_certain(cfg: WalkerC
     assert probe.snaps[T_CERTAIN + 1.0].status["pose_uncertain"] is True
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="same cause: after an encoder node restart that lost motion (silent 2 s, then its "
-    "counts from elsewhere: a rebase) the pose is 0.46 m behind the truth and uncertain, but "
-    "its covariance still says a few mm, so every fix of the localiser (5 cm) is rejected as "
-    "implausible (d2 40..70 against a gate of 16.3): the pose never recovers",
-)
 def test_after_an_encoder_restart_that_lost_motion_the_fixes_bring_the_pose_back(
     cfg: WalkerConfig,
 ) -> None:

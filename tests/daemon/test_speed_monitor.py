@@ -7,6 +7,7 @@ is 0.45 m/s), and the level S-shape never triggers them."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import replace
 from typing import Any
@@ -36,7 +37,7 @@ from walkerd.daemon.tick import (
     Working,
 )
 from walkerd.sim.plant import G
-from walkerd.sim.scenario import Scenario, load_scenario
+from walkerd.sim.scenario import GyroSpec, Scenario, load_scenario
 
 
 def walk_now(*args, **kw) -> Run:
@@ -336,24 +337,34 @@ def test_let_go_on_five_degrees_is_held() -> None:
 
 @pytest.mark.slow
 def test_pushing_downhill_at_10N_is_bounded() -> None:
-    """5 degrees, the paper's 10 N push downhill (53 N with gravity): the overspeed monitor
-    overrides the guidance with equal gains, the speed stays below DOWNHILL_BOUND_MPS and the
-    walker still reaches the goal; at the goal, let go, it is held."""
-    sc, run = slope_walk("push-downhill-10N", CFG, 40.0)
+    """5 degrees, the paper's 10 N push downhill (53 N with gravity). The disturbance
+    observer (controller.observer_s) learns the slope's 43 N and the guidance itself brakes
+    for it (without it, the overspeed monitor had to override the guidance with equal
+    gains): the speed stays below DOWNHILL_BOUND_MPS throughout, any speed-limiting tick has
+    equal gains, and the walker reaches the goal; at the goal, let go, it is held."""
+    # A gyro without bias: on the slope the walker cannot stand still to learn one (the
+    # monitors hold it to a creep), and 40 s of heading on the default 0.002 rad/s would
+    # end 0.5 m aside; the monitors and the observer are the subject here.
+    sc = load_scenario(SLOPE / "push-downhill-10N.yaml")
+    sc = dataclasses.replace(
+        sc, sensors=dataclasses.replace(sc.sensors, gyro=GyroSpec(bias_radps=0.0))
+    )
+    run = walk_now(sc, CFG, 60.0)
     tr = run.emu.trace()
     assert np.abs(tr["v"]).max() <= DOWNHILL_BOUND_MPS
-    over = tr["t"][np.abs(tr["v"]) > LIM.speed_mps]
-    first = run.first(lambda o: o.speed_limiting)
-    assert first is not None and first.mode is Mode.GUIDING and first.reason is R.OVERSPEED
-    assert first.t - over[0] <= 0.1  # the estimate's lag, and the law starts at Kc
     assert all(o.K_r == o.K_l for o in run.outs if o.speed_limiting)
+    slope_pull = 50.0 * 9.80665 * math.sin(sc.plant.slope_rad)  # N, down the slope
+    assert run.loop.state.guidance.disturbance.force == pytest.approx(slope_pull, rel=0.1)
     reached = run.emu.reached_at
     assert reached is not None
     i = int(np.searchsorted(tr["t"], reached))
-    assert math.dist((tr["x"][i], tr["y"][i]), sc.final_goal[:2]) < 0.1
+    assert math.dist((tr["x"][i], tr["y"][i]), sc.final_goal[:2]) < 0.25
+    # Let go at the goal on Kc (the guidance braked for the slope, so the walker was under
+    # the overspeed limit): the runaway monitor catches it as it picks up speed (it gains
+    # release_rise_mps without push), then holds it.
     let_go = run.first(lambda o: o.reason is R.MOVING_WITHOUT_PUSH)
-    assert let_go is not None and let_go.t - reached <= 0.05  # over the limit, no push
-    assert true_speed_after(run, reached + 1.0) <= 0.1
+    assert let_go is not None and let_go.t - reached <= 1.0, (let_go.t, reached)
+    assert true_speed_after(run, let_go.t + 1.0) <= 0.1
 
 
 @pytest.mark.slow

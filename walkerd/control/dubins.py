@@ -101,46 +101,58 @@ def _advance(pose: Pose, kind: str, length: float, radius: float) -> Pose:
     )
 
 
+ROUND_OFF = 1e-9
+"""A word's squared straight length (or cosine) this far beyond its domain is rounding, not
+a missing word: a pure arc between two poses on one circle has a straight part of exactly 0,
+which rounding makes -1e-15 (the arc is then kept, not replaced by a loop)."""
+
+
 def _word_params(word: Word, a: float, b: float, d: float) -> tuple[float, float, float] | None:
     """Normalised segment lengths ``(t, p, q)`` of ``word``, or ``None`` where it has none."""
     sa, sb, ca, cb = math.sin(a), math.sin(b), math.cos(a), math.cos(b)
     cab = math.cos(a - b)
     if word == "LSL":
         p2 = 2.0 + d * d - 2.0 * cab + 2.0 * d * (sa - sb)
-        if p2 < 0:
+        if p2 < -ROUND_OFF:
             return None
+        p2 = max(p2, 0.0)
         t1 = math.atan2(cb - ca, d + sa - sb)
         return _mod2pi(-a + t1), math.sqrt(p2), _mod2pi(b - t1)
     if word == "RSR":
         p2 = 2.0 + d * d - 2.0 * cab + 2.0 * d * (sb - sa)
-        if p2 < 0:
+        if p2 < -ROUND_OFF:
             return None
+        p2 = max(p2, 0.0)
         t1 = math.atan2(ca - cb, d - sa + sb)
         return _mod2pi(a - t1), math.sqrt(p2), _mod2pi(-b + t1)
     if word == "LSR":
         p2 = -2.0 + d * d + 2.0 * cab + 2.0 * d * (sa + sb)
-        if p2 < 0:
+        if p2 < -ROUND_OFF:
             return None
+        p2 = max(p2, 0.0)
         p = math.sqrt(p2)
         t2 = math.atan2(-ca - cb, d + sa + sb) - math.atan2(-2.0, p)
         return _mod2pi(-a + t2), p, _mod2pi(-b + t2)
     if word == "RSL":
         p2 = d * d - 2.0 + 2.0 * cab - 2.0 * d * (sa + sb)
-        if p2 < 0:
+        if p2 < -ROUND_OFF:
             return None
+        p2 = max(p2, 0.0)
         p = math.sqrt(p2)
         t2 = math.atan2(ca + cb, d - sa - sb) - math.atan2(2.0, p)
         return _mod2pi(a - t2), p, _mod2pi(b - t2)
     if word == "RLR":
         c = (6.0 - d * d + 2.0 * cab + 2.0 * d * (sa - sb)) / 8.0
-        if abs(c) > 1.0:
+        if abs(c) > 1.0 + ROUND_OFF:
             return None
+        c = min(max(c, -1.0), 1.0)
         p = _mod2pi(TWO_PI - math.acos(c))
         t = _mod2pi(a - math.atan2(ca - cb, d - sa + sb) + p / 2.0)
         return t, p, _mod2pi(a - b - t + p)
     c = (6.0 - d * d + 2.0 * cab + 2.0 * d * (sb - sa)) / 8.0  # LRL
-    if abs(c) > 1.0:
+    if abs(c) > 1.0 + ROUND_OFF:
         return None
+    c = min(max(c, -1.0), 1.0)
     p = _mod2pi(TWO_PI - math.acos(c))
     t = _mod2pi(-a - math.atan2(ca - cb, d + sa - sb) + p / 2.0)
     return t, p, _mod2pi(b - a - t + p)

@@ -141,6 +141,21 @@ class PoseEstimate:
         """The heading's 1 sigma, rad."""
         return math.sqrt(max(self.cov[ITH][ITH], 0.0))
 
+    def widened(self, sigma_xy: float, sigma_theta: float) -> PoseEstimate:
+        """The same estimate, its position and heading variances grown by ``sigma_xy^2``
+        (m^2, each axis) and ``sigma_theta^2`` (rad^2): the pose is uncertain (a rebase, a
+        wheel found stuck, a forged frame undone). A non-finite input: unchanged."""
+        if not (math.isfinite(sigma_xy) and math.isfinite(sigma_theta)):
+            return self
+        m = _rows(self.cov)
+        m[IX][IX] += sigma_xy * sigma_xy
+        m[IY][IY] += sigma_xy * sigma_xy
+        m[ITH][ITH] += sigma_theta * sigma_theta
+        cov = tuple(map(tuple, m))
+        return PoseEstimate(
+            self.x, self.y, self.theta, self.bias, self.scale, self.yaw, cov, self.still_since
+        )
+
     def with_bias(self, bias: float, sigma: float) -> PoseEstimate:
         """The same estimate with the gyro's bias ``bias`` (rad/s) known to ``sigma`` (1 sigma,
         rad/s), uncorrelated with the rest (a non-finite input: unchanged)."""
@@ -162,19 +177,28 @@ class PoseEstimate:
     # -- steps ---------------------------------------------------------------------------------
 
     def odometry(
-        self, ds: float, dtheta: float, t: float, gyro_heading: bool, fp: FusionParams
+        self,
+        ds: float,
+        dtheta: float,
+        t: float,
+        gyro_heading: bool,
+        fp: FusionParams,
+        turned: float = 0.0,
     ) -> PoseEstimate:
         """One wheel-odometry step ending at ``t`` (s): ``ds`` (m, signed, axle centre) and
         ``dtheta`` (rad, odometry's heading change).
 
         ``gyro_heading``: the heading is the gyro's, integrated by :meth:`gyro`: ``dtheta``
-        is not added, and the position advances along ``theta`` (the gyro's heading now:
-        within half a step's turn of the mid-step heading whether this step's gyro samples
-        came before or after it). Else ``theta += dtheta`` (corrected by ``yaw``) along the
+        is not added, and the position advances along ``theta - turned / 2`` (``turned``: the
+        gyro's turn since the last step, rad; the mid-step heading, which matters for a long
+        step: an encoder frame that catches up seconds of motion). Else ``theta += dtheta``
+        (corrected by ``yaw``) along the
         mid-step heading ``theta + dtheta / 2``. Both wheels standing (``|ds|``,
         ``|dtheta|`` below :data:`STILL_EPS`) starts or keeps ``still_since``; a moving step
         ends it. Non-finite input: unchanged."""
-        if not (math.isfinite(ds) and math.isfinite(dtheta) and math.isfinite(t)):
+        if not (
+            math.isfinite(ds) and math.isfinite(dtheta) and math.isfinite(t)
+        ) or not math.isfinite(turned):
             return self
         if abs(ds) < STILL_EPS and abs(dtheta) < STILL_EPS:
             still = t if self.still_since is None else self.still_since
@@ -183,7 +207,7 @@ class PoseEstimate:
         dsc = ds * (1.0 + self.scale)
         if gyro_heading:
             dth = 0.0
-            mid = self.theta
+            mid = self.theta - 0.5 * turned
         else:
             dth = dtheta + self.yaw * ds
             mid = self.theta + 0.5 * dth

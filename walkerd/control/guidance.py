@@ -269,9 +269,9 @@ def step(
     """One controller step at time ``t`` (s) with the measured ``state`` and force ``F`` (N);
     ``sigma`` is the pose estimate's 1 sigma (m: the stop criterion's ``arrival_sigma_m``)."""
     if not gs.route:
-        return gs, _command(constant(pl, Reason.NO_GOAL), Mode.DAMP, gs, False)
+        return _out(gs, t, constant(pl, Reason.NO_GOAL), Mode.DAMP, False, pl)
     if not state.is_finite():
-        return gs, _command(constant(pl, Reason.NON_FINITE_INPUT), Mode.DAMP, gs, False)
+        return _out(gs, t, constant(pl, Reason.NON_FINITE_INPUT), Mode.DAMP, False, pl)
     flt, F_used = low_pass(gs.force, F, t, pl.force_tau)
     dist = gs.disturbance
     if pl.observer is not None and gs.last_K is not None:
@@ -350,7 +350,3 @@ def _out(
     gs = replace(gs, last_K=K, last_t=t)
     cmd = Command(K[0], K[1], mode, d.reason, gs.index, d.p, d.plan, replanned_, rerouted)
     return gs, cmd
-
-
-def _command(d: Decision, mode: Mode, gs: GuidanceState, replanned: bool) -> Command:
-    return Command(d.K_r, d.K_l, mode, d.reason, gs.index, d.p, d.plan, replanned)

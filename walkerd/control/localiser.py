@@ -53,6 +53,7 @@ class Localiser:
     geometry: Wheels
     params: FusionParams
     window: int = 4
+    theta_wheels: float = 0.0  # the heading at the last wheel sample, rad
 
     @classmethod
     def start(
@@ -66,7 +67,11 @@ class Localiser:
     ) -> Localiser:
         """At ``pose`` (m, m, rad), known to ``sigma_xy`` (m) and ``sigma_theta`` (rad)."""
         est = PoseEstimate.start(pose, params, sigma_xy, sigma_theta)
-        return cls(est, (), (), geometry, params, max(1, window))
+        return cls(est, (), (), geometry, params, max(1, window), est.theta)
+
+    def widened(self, sigma_xy: float, sigma_theta: float) -> Localiser:
+        """With the pose's uncertainty grown (:meth:`PoseEstimate.widened`)."""
+        return replace(self, pose=self.pose.widened(sigma_xy, sigma_theta))
 
     def with_bias(self, bias: float, sigma: float) -> Localiser:
         """With the gyro's bias known to be ``bias`` (rad/s) to ``sigma`` (1 sigma, rad/s): a
@@ -78,11 +83,20 @@ class Localiser:
         (``gyro_fresh``) or from this step."""
         seen = (*self.wheels_seen, (t, angle_r, angle_l))[-(self.window + 1) :]
         if not self.wheels_seen:
-            return replace(self, wheels_seen=seen)
+            return replace(self, wheels_seen=seen, theta_wheels=self.pose.theta)
         _, r0, l0 = self.wheels_seen[-1]
         ds, dth = self.geometry.step(angle_r - r0, angle_l - l0)
-        est = self.pose.odometry(ds, dth, t, gyro_fresh, self.params)
-        return replace(self, pose=est, wheels_seen=seen)
+        turned = self.pose.theta - self.theta_wheels  # the gyro's, since the last sample
+        est = self.pose.odometry(ds, dth, t, gyro_fresh, self.params, turned)
+        return replace(self, pose=est, wheels_seen=seen, theta_wheels=est.theta)
+
+    def rewound(self, to: Localiser) -> Localiser:
+        """Back to ``to`` (an earlier copy of this estimate: the wheel steps since are doubted)
+        for everything the wheels gave, keeping the heading and bias the gyro has measured
+        since: the next wheel step is integrated from ``to``'s wheel samples along the
+        heading between then and now."""
+        pose = replace(to.pose, theta=self.pose.theta, bias=self.pose.bias)
+        return replace(to, pose=pose, gyro_seen=self.gyro_seen)
 
     def restart_wheels(self) -> Localiser:
         """Forget the wheel samples (a new encoder baseline): the next sample is a start."""

@@ -114,6 +114,8 @@ class Disturbance:
         a = 1.0 - math.exp(-span / op.tau)
         force = _clip(self.force + a * (d_F - self.force), op.max_force)
         moment = _clip(self.moment + a * (d_M - self.moment), op.max_moment)
+        if not (math.isfinite(force) and math.isfinite(moment)):  # (overflowing speeds)
+            return fresh
         return Disturbance(force, moment, t, v, w, 0.0, 0.0, t, v, w, self.windows + 1)
 
 

@@ -28,7 +28,8 @@ TIME_STEP_S = 1e-4
 def elapsed(t1: float, t0: float) -> float:
     """``t1 - t0`` (s) rounded to :data:`TIME_STEP_S`: a replay from a CAN log, whose
     timestamps are rounded to 1 us, makes the same decisions as the tick that was logged."""
-    return round((t1 - t0) / TIME_STEP_S) * TIME_STEP_S
+    d = (t1 - t0) / TIME_STEP_S
+    return round(d) * TIME_STEP_S if abs(d) < 1e15 else t1 - t0  # (beyond: no rounding left)
 
 
 @dataclass(frozen=True)

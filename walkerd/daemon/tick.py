@@ -648,14 +648,14 @@ def take_fix(w: Working, pose: Pose, sigma: tuple[float, float], source: str, en
     a = s.aiding
     est = s.estimate
     fields: dict[str, Any] = {"pose": list(pose), "sigma": list(sigma), "source": source}
+    rejected = w.with_state(aiding=evolve(a, fixes_rejected=a.fixes_rejected + 1))
     if not (all(map(math.isfinite, (*pose, *sigma))) and min(sigma) >= 0.0):
-        return w.event("pose_fix_rejected", {**fields, "why": "invalid"})
+        return rejected.event("pose_fix_rejected", {**fields, "why": "invalid"})
     if est is None or est.fused is None:
-        return w.event("pose_fix_rejected", {**fields, "why": "no estimate"})
+        return rejected.event("pose_fix_rejected", {**fields, "why": "no estimate"})
     fused, out = est.fused.fix(pose[0], pose[1], pose[2], sigma[0], sigma[1])
     if not out.accepted:
-        w = w.with_state(aiding=evolve(a, fixes_rejected=a.fixes_rejected + 1))
-        return w.event("pose_fix_rejected", {**fields, "why": "implausible", "d2": out.d2})
+        return rejected.event("pose_fix_rejected", {**fields, "why": "implausible", "d2": out.d2})
     w = w.with_state(
         estimate=est.with_fused(fused), aiding=evolve(a, fixes_accepted=a.fixes_accepted + 1)
     )
@@ -676,7 +676,11 @@ def calibrate_brakes(w: Working, env: Env) -> Working:
 
 def uncertain(w: Working, cause: str) -> Working:
     """The pose uncertain from now on (module docstring), with a ``pose_uncertain`` event
-    the first time."""
+    the first time; the fused pose's uncertainty grown by :data:`UNCERTAIN_SIGMA` (a pose
+    fix is then taken unless far beyond it; not for an arrival, which changes nothing)."""
+    est = w.state.estimate
+    if cause != "arrival" and est is not None and est.fused is not None:
+        w = w.with_state(estimate=est.with_fused(est.fused.widened(*UNCERTAIN_SIGMA)))
     if w.state.pose_uncertain:
         return w
     return w.with_state(pose_uncertain=True).event("pose_uncertain", {"cause": cause})
@@ -761,6 +765,7 @@ def found_stuck(w: Working, watch: StuckWatch, stuck: tuple[bool, bool]) -> Work
     else:
         est, old = snap
         fields["since"] = old.t
+        est = rewind(w.state, est)
         w = w.with_state(estimate=est, encoder=evolve(old, stuck=watch, stood=(snap, snap)))
     return uncertain(w.fault(R.WHEEL_STUCK).event("wheel_stuck", fields), "wheel_stuck")
 
@@ -794,9 +799,10 @@ def confirm_baseline(
         c = Chain(est.rebase(counts), fr.counter, t)
     if c.frames < env.cfg.daemon.rebase_frames:
         return w.fault(R.IMPLAUSIBLE_MOTION).with_state(encoder=evolve(chk, chain=c))
-    w = uncertain(w.event("encoder_rebase", {"counts": list(counts), "frames": c.frames}), "rebase")
+    w = w.event("encoder_rebase", {"counts": list(counts), "frames": c.frames})
     fresh = EncoderCheck(fr.counter, t, data=fr.data, implausible_t=chk.implausible_t)
-    return track(w.with_state(estimate=c.est, encoder=fresh), "EncoderData", t, fr.signals)
+    w = uncertain(w.with_state(estimate=c.est, encoder=fresh), "rebase")
+    return track(w, "EncoderData", t, fr.signals)
 
 
 def undo_twin(w: Working, fr: Frame, twin: bytes) -> Working:
@@ -808,7 +814,19 @@ def undo_twin(w: Working, fr: Frame, twin: bytes) -> Working:
         return w
     est, prev = chk.before
     w = w.event("encoder_undo", {"counter": fr.counter})
-    return w.with_state(estimate=est, encoder=prev)
+    return w.with_state(estimate=rewind(w.state, est), encoder=prev)
+
+
+def rewind(s: DaemonState, to: Estimate) -> Estimate:
+    """The estimate back at ``to`` (a snapshot: the encoder steps since are doubted), its
+    fused pose keeping the heading the gyro has measured since (:meth:`Localiser.rewound`)
+    while the gyro is not lost."""
+    cur = s.estimate
+    if cur is None or cur.fused is None or to.fused is None or s.aiding.gyro_lost:
+        return to
+    if s.aiding.gyro_t is None:
+        return to
+    return to.with_fused(cur.fused.rewound(to.fused))
 
 
 def watch_sender(w: Working, fr: Frame, env: Env) -> tuple[Working, bool]:
