@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test test-fast lint typecheck bench clean
+.PHONY: setup demo suite test test-fast lint typecheck bench clean
 
 setup: $(STAMP)
 
@@ -17,6 +17,11 @@ $(STAMP): pyproject.toml
 # S-shape of the paper's Section V in simulated time; summary printed, plots in out/demo/.
 demo: $(STAMP)
 	$(VENV)/bin/walkerd demo --out out/demo
+
+# The real-walker suite: every scenario of scenarios/realistic held to its target
+# (targets.yaml), beside the paper's walker in the same run; table and JSON in out/suite/.
+suite: $(STAMP)
+	$(VENV)/bin/walker-sim --suite scenarios/realistic --out out/suite --jobs 2
 
 test: $(STAMP)
 	$(PY) -m pytest

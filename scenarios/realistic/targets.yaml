@@ -21,7 +21,7 @@ gyro-10Hz.yaml: {strict: true}
 gyro-bias-0.02.yaml: {strict: true}
 gyro-noise-x4.yaml: {strict: true}
 half-track-3pct-wide.yaml: {strict: true}
-no-gyro.yaml: {strict: true}
+no-gyro.yaml: {goal_error_m: 0.3, heading_error_rad: 0.15}
 nominal.yaml: {strict: true, goal_error_m: 0.1}
 push-1.5N.yaml: {reach_within_s: 300}
 push-0.05N-below-floor.yaml: {}

@@ -169,13 +169,14 @@ def stand(
 
 def test_a_standing_gyro_learns_the_bias_as_the_weighted_mean_of_its_samples() -> None:
     """Without a random walk the bias estimate is the inverse-variance weighted mean of the
-    prior (0, sigma_b) and the samples taken after ``still_s``: the closed form."""
+    prior (0, sigma_b) and the samples taken after ``still_s``: the closed form (a gyro
+    quieter than configured: the configured noise is the one used)."""
     fp = replace(FP, bias_walk=0.0)
     rng = np.random.default_rng(3)
     samples = []
     est = PoseEstimate.start((0.0, 0.0, 0.0), fp).odometry(0.0, 0.0, 0.0, True, fp)
     for k in range(1, 301):
-        z = 0.002 + rng.normal(0.0, fp.gyro_noise)
+        z = 0.002 + rng.normal(0.0, 0.5 * fp.gyro_noise)
         if k * DT >= fp.still_s - 1e-9:
             samples.append(z)
         est = est.gyro(z, DT, k * DT, fp).odometry(0.0, 0.0, k * DT, True, fp)
@@ -585,3 +586,23 @@ def test_each_update_costs_well_under_50_us_of_cpu() -> None:
                 e = call(e, i)
             best = min(best, (time.process_time() - t0) / 300)
         assert best < 50e-6, f"{name}: {best * 1e6:.1f} us"
+
+
+def test_a_gyro_noisier_than_configured_is_measured_standing_and_not_trusted_more() -> None:
+    """A gyro 4x noisier than ``gyro_noise`` says: the noise measured standing (``rate_var``)
+    is its own (within 10 %), the bias's sigma after N still samples is at least 0.7 of the
+    true sigma / sqrt(N) (the configured noise would claim 4x less: only the first samples,
+    before the noise is measured, weigh as the configured noise), and the bias error is
+    within 3 of the filter's own sigmas."""
+    rng = np.random.default_rng(11)
+    noise, bias, n = 4.0 * FP.gyro_noise, 0.002, 3000
+    est = PoseEstimate.start((0.0, 0.0, 0.0), FP).odometry(0.0, 0.0, 0.0, True, FP)
+    still = 0
+    for k in range(1, n + 1):
+        t = k * DT
+        est = est.gyro(bias + rng.normal(0.0, noise), DT, t, FP).odometry(0.0, 0.0, t, True, FP)
+        still += t >= FP.still_s
+    assert math.sqrt(est.rate_var) == pytest.approx(noise, rel=0.1)
+    sigma_b = math.sqrt(est.bias_var)
+    assert sigma_b >= 0.7 * noise / math.sqrt(still)
+    assert abs(est.bias - bias) <= 3.0 * sigma_b

@@ -103,9 +103,12 @@ def test_rate_limit_bounds_each_gain_and_moves_towards_the_wanted(
 
 
 def test_rate_limit_is_the_identity_without_a_rate_or_a_time_step() -> None:
+    """No rate, or no usable time step: ``K`` as is; the same instant again (``dt = 0``, a
+    tick replayed from a rotated recording's header): ``last``, the gains it gave then."""
     K, last = (3.0, 0.1), (0.1, 3.0)
     assert rate_limited(K, last, 0.01, None) == K
-    assert rate_limited(K, last, 0.0, 2.0) == K
+    assert rate_limited(K, last, 0.0, 2.0) == last
+    assert rate_limited(K, last, -0.01, 2.0) == K
     assert rate_limited(K, last, math.nan, 2.0) == K
     assert rate_limited(K, last, math.inf, 2.0) == K
 

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 Pose = tuple[float, float, float]
 Cov = tuple[tuple[float, ...], ...]
@@ -60,6 +60,12 @@ STILL_EPS = 1e-9
 SIGMA_FLOOR = 1e-4
 """The least 1 sigma of a pose fix, m and rad (a fix with sigma 0: S stays invertible)."""
 ZERO_RATE_GATE = 25.0
+RATE_WINDOW = 1000
+"""Still gyro samples over which its noise is measured (10 s at 100 Hz)."""
+TURN_RATE_MIN = 0.1
+"""A still walker's sample counts as a turn only beyond this too (rad/s, 6 degrees per
+second): a gyro noisier than the configured ``gyro_noise`` must not make a standing walker
+turn, sample by sample (its heading would random-walk while it stands)."""
 """A still walker's gyro sample beyond 5 sigma (squared: 25) of its bias estimate is no
 zero-rate measurement (the walker is turned after all: lifted, or sliding): it is
 integrated as when moving."""
@@ -105,6 +111,12 @@ class PoseEstimate:
     yaw: float
     cov: Cov
     still_since: float | None = None
+    # The gyro's noise measured while standing: the mean square of (rate - bias) over the
+    # last RATE_WINDOW still samples (rad^2/s^2), and how many; the filter takes the larger
+    # of it and the configured gyro_noise^2 (a noisier gyro than configured is not trusted
+    # more than it deserves).
+    rate_var: float = 0.0
+    rate_n: int = 0
 
     @classmethod
     def start(
@@ -245,7 +257,9 @@ class PoseEstimate:
         measurement of the bias, the heading not integrated (module docstring).
         ``standing``: ``None``, both wheels have stood for ``still_s`` at ``t`` (from
         ``still_since``); ``True`` / ``False``: the caller's own knowledge. A standing sample
-        beyond :data:`ZERO_RATE_GATE` is integrated as moving. Non-finite input, ``dt < 0``:
+        beyond :data:`ZERO_RATE_GATE` and :data:`TURN_RATE_MIN` is integrated as moving. The
+        noise is the larger of ``gyro_noise`` and the one measured standing (``rate_var``).
+        Non-finite input, ``dt < 0``:
         unchanged."""
         if not (math.isfinite(rate) and math.isfinite(dt) and math.isfinite(t)) or dt < 0.0:
             return self
@@ -253,11 +267,12 @@ class PoseEstimate:
             standing = self.still_since is not None and t - self.still_since >= fp.still_s
         m = _rows(self.cov)
         m[IB][IB] += fp.bias_walk * fp.bias_walk * dt
+        noise2 = max(fp.gyro_noise * fp.gyro_noise, self.rate_var)
         if standing:
-            r = fp.gyro_noise * fp.gyro_noise
+            r = noise2
             s = m[IB][IB] + r
             nu = rate - self.bias
-            if s > 0.0 and nu * nu <= ZERO_RATE_GATE * s:
+            if s > 0.0 and (nu * nu <= ZERO_RATE_GATE * s or abs(nu) <= TURN_RATE_MIN):
                 # Joseph form for H = e_bias: C - k cb' - cb k' + (cb_bias + r) k k'.
                 cb = [row[IB] for row in m]
                 k = [v / s for v in cb]
@@ -269,9 +284,14 @@ class PoseEstimate:
                     for ci, cbi, ki in zip(m, cb, k, strict=True)
                 ]
                 st = [v + ki * nu for v, ki in zip(self._state(), k, strict=True)]
-                return self._next(st, m, self.still_since)
+                n = min(self.rate_n + 1, RATE_WINDOW)
+                var = self.rate_var + (nu * nu - self.rate_var) / n
+                out = self._next(st, m, self.still_since)
+                if out is self:
+                    return self
+                return replace(out, rate_var=var, rate_n=n)
         m = _transform(m, ((ITH, ((IB, -dt),)),))
-        q = fp.gyro_noise * dt
+        q = math.sqrt(noise2) * dt
         m[ITH][ITH] += q * q
         st = list(self._state())
         st[ITH] += (rate - self.bias) * dt
@@ -363,7 +383,18 @@ class PoseEstimate:
         if not math.isfinite(sum(st) + sum(map(sum, m))):  # an inf, a nan, or an overflow
             return self
         x, y, theta, bias, scale, yaw = st
-        return PoseEstimate(x, y, theta, bias, scale, yaw, tuple(map(tuple, m)), still_since)
+        cov = tuple(map(tuple, m))
+        return replace(
+            self,
+            x=x,
+            y=y,
+            theta=theta,
+            bias=bias,
+            scale=scale,
+            yaw=yaw,
+            cov=cov,
+            still_since=still_since,
+        )
 
     def _state(self) -> tuple[float, float, float, float, float, float]:
         return (self.x, self.y, self.theta, self.bias, self.scale, self.yaw)

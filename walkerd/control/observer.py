@@ -78,6 +78,8 @@ class Disturbance:
         under a push. A non-finite input starts a new window."""
         if not (math.isfinite(t) and math.isfinite(v) and math.isfinite(w) and math.isfinite(F)):
             return Disturbance(self.force, self.moment, windows=self.windows)
+        if self.t is not None and elapsed(t, self.t) == 0.0:
+            return self  # the same instant again (a replay from a rotated recording's header)
         fresh = Disturbance(self.force, self.moment, t, v, w, 0.0, 0.0, t, v, w, self.windows)
         if (
             not moving

@@ -57,9 +57,9 @@ def low_pass(f: Filtered, x: float, t: float, tau: float) -> tuple[Filtered, flo
 def rate_limited(
     K: tuple[float, float], last: tuple[float, float], dt: float, rate: float | None
 ) -> tuple[float, float]:
-    """``K`` (N m s/rad) moved at most ``rate * dt`` from ``last``; as is when ``rate`` is
-    ``None`` or ``dt`` not positive and finite."""
-    if rate is None or not (math.isfinite(dt) and dt > 0.0):
+    """``K`` (N m s/rad) moved at most ``rate * dt`` from ``last`` (``dt = 0``: the same tick
+    again, ``last``); as is when ``rate`` is ``None`` or ``dt`` negative or not finite."""
+    if rate is None or not (math.isfinite(dt) and dt >= 0.0):
         return K
     step = rate * dt
     return (

@@ -78,9 +78,12 @@ BASELINE_CONFIG: dict[str, Any] = {
     "controller.K_rate_max": None,
     "controller.force_filter_s": 0.0,
     "controller.v_min_kc_ratio": 0.0,
+    "controller.yaw_hold": False,
+    "path.arrival_sigma_m": 100.0,
 }
 """The config keys :func:`baseline` sets (besides a default ``calibration`` section): the
-machinery the paper's walker does not have. ``path.goal_gate_m`` is kept."""
+machinery the paper's walker does not have; it claims the goal whatever its pose's
+uncertainty (``arrival_sigma_m`` off). ``path.goal_gate_m`` is kept."""
 
 S_SHAPE_ROUTE = ((0.0, 0.0, math.pi / 2), (6.0, 6.0, math.pi / 2))
 """Section V's start and goal: a scenario on another route says so in its ``varies``."""
