@@ -1,7 +1,6 @@
 # A gyro 4 times noisier than the default (0.02 rad/s per sample). Its bias is learnt to
-# noise / sqrt(samples) while the walker stands: 16 times the standing for the same bias, so
-# the walker stood 2 minutes here (after 30 s, 3.7e-4 rad/s: some 0.1 m aside at the goal,
-# 1 sigma, and walkerd's estimate says so). The filter measures the noise while standing.
+# noise / sqrt(samples) while the walker stands (the default 2 minutes: 1.8e-4 rad/s); the
+# filter measures the noise while standing, so its estimate knows it.
 # Target (targets.yaml): strict: reached, goal error <= 0.25 m, heading error <= 0.15 rad;
 # and the universal targets (never reached more than 0.25 m off, min_gain >= 0, no positive
 # brake power).
@@ -12,4 +11,3 @@ force: {profile: paper, f_p: 10.0}
 sensors:
   gyro: {noise_radps: 0.02, bias_radps: 0.002, period_s: 0.01}
 duration_s: 150
-stand_s: 120

@@ -111,9 +111,9 @@ def test_other_poses_reach_their_goals(cfg: WalkerConfig, start: tuple, goal: tu
         assert_reached(res)
     else:
         # 100 s of walking on the gyro's heading (the default sensors: 0.005 rad/s noise,
-        # 0.002 rad/s bias): the bias learnt in the 30 s the walker stood before the run is
-        # known to 1e-4 rad/s (1 sigma), a heading drift of 0.01 rad and some 0.2 m at the
-        # end of the 28 m route (and walkerd's estimate knows it: it stops at the goal line
+        # 0.002 rad/s bias): the bias learnt in the 2 minutes the walker stood before the run
+        # is known to 5e-5 rad/s (1 sigma), a heading drift of 0.005 rad and some 0.1 m at
+        # the end of the 28 m route (and walkerd's estimate knows it: it stops at the goal line
         # with the pose uncertain, not claiming it); the ideal gyro reaches it exactly.
         stopped = s["reached"] or s["arrived_uncertain"]
         assert stopped and s["goal_error_m"] <= 0.5 and s["heading_error_rad"] <= 0.05

@@ -49,9 +49,10 @@ Schema (every key optional unless said; units SI, angles in radians)::
       calibrate: false                  # calibrate the config on this walker first (walker-
                                         # identify on calibration walks in the rig)
     duration_s: 150                     # simulated time limit, s (from the first push)
-    stand_s: 30                         # the walker stands this long first, the controller up
-                                        # (it learns the gyro's bias): walker-sim's pre-roll,
-                                        # walkerd demo's first seconds, s
+    stand_s: 120                        # the walker stands this long first, the controller up
+                                        # (it learns the gyro's bias, to 4.6e-5 rad/s in 2 min
+                                        # at the default gyro's noise): walker-sim's pre-roll,
+                                        # walkerd demo's first minutes, s
     faults:                             # walker-plant only (walker-sim ignores them): faults
       - kind: corrupt_crc               # injected into the emulated nodes' frames; kinds
         node: force                     # and parameters in walkerd/rig/faults.py
@@ -192,7 +193,7 @@ class Scenario:
     sensors: SensorSpec = field(default_factory=SensorSpec)
     controller: ControllerSpec = field(default_factory=ControllerSpec)
     duration_s: float = bounded(150.0, 0.0, 1e5, lo_open=True)
-    stand_s: float = bounded(30.0, 0.0, 3600.0)  # the walker stands first (the gyro's bias)
+    stand_s: float = bounded(120.0, 0.0, 3600.0)  # the walker stands first (the gyro's bias)
     faults: tuple[FaultSpec, ...] = ()  # walker-plant's fault injection
     base_dir: str = "."  # where relative files (force CSV) are found; set by the loader
 
