@@ -318,7 +318,7 @@ class ControllerConfig:
     tf_grid: int = bounded(24, 4, 1000, doc="candidates per pass of the t_f search (16)")
     quadrature_nodes: int = bounded(16, 4, 64, doc="Gauss-Legendre nodes for the integral (16)")
     force_filter_s: float = bounded(
-        0.5, 0.0, 10.0, doc="time constant of the low-pass on the measured force, s (0: off)"
+        0.35, 0.0, 10.0, doc="time constant of the low-pass on the measured force, s (0: off)"
     )
     K_rate_max: float | None = bounded(
         2.0, 0.0, 1000.0, lo_open=True, doc="largest change of a guiding gain, N m s/rad per s"
