@@ -159,11 +159,13 @@ def test_the_baseline_is_the_paper_s_walker() -> None:
         "controller.K_rate_max": None,
         "controller.force_filter_s": 0.0,
         "controller.v_min_kc_ratio": 0.0,
+        "controller.yaw_hold": False,
+        "path.arrival_sigma_m": 100.0,  # the paper's walker claims the goal whatever it knows
         "calibration.r_r": None,
         "calibration.brake_gain_r": 1.0,
     }
     assert bcfg.path.goal_gate_m == cfg.path.goal_gate_m  # the gate stays: reached is honest
-    # With the default config, only the five keys.
+    # With the default config, only the keys of BASELINE_CONFIG.
     _, plain = suite.baseline(sc, CFG)
     assert {k for k, _, _ in diff(CFG, plain)} == set(suite.BASELINE_CONFIG)
 

@@ -118,6 +118,7 @@ class Loop:
         self.control = control
         self.recorder = recorder
         self.on_tick = on_tick
+        self._before: tuple[DaemonState, dict[int, bytes]] | None = None
         self.state = DaemonState.initial(cfg)
         self.period = cfg.daemon.tick_period_s
         self.stats = LoopStats()
@@ -189,6 +190,8 @@ class Loop:
                     ids=sorted({f.frame_id for f in raw if f.is_error_frame}),
                     suppressed=n,
                 )
+        if self.recorder is not None:  # a rotated file's header: the state before this tick
+            self._before = (self.state, dict(self._counted))
         frames = decode_raw(self.rx, raw, now)
         if self.recorder is not None:  # the alive counters, for a rotated file's header
             for fr in frames:
@@ -540,13 +543,15 @@ class Loop:
         emit(r.event, t=now, path=str(self.state_file.path), **r.fields)
 
     def _continuation(self) -> dict[str, Any]:
-        """A rotated recording file's header: the whole state after this tick, and the
-        last frame of each message that set the receiver's alive counter (a replay decodes
-        them first): the file replays on its own, bit for bit. A state the checkpoint cannot
-        write: the pose snapshot (it replays as a resume would, not bit for bit), logged."""
+        """A rotated recording file's header: the whole state before the tick whose record
+        begins the file, and the last frame of each message that had set the receiver's
+        alive counter then (a replay decodes them first): the file replays on its own, bit
+        for bit. A state the checkpoint cannot write: the pose snapshot (it replays as a
+        resume would, not bit for bit), logged."""
+        state, seen = self._before if self._before is not None else (self.state, self._counted)
         try:
-            counted = [[i, d.hex()] for i, d in self._counted.items()]
-            return {"state": persistence.checkpoint(self.state), "receiver": counted}
+            counted = [[i, d.hex()] for i, d in seen.items()]
+            return {"state": persistence.checkpoint(state), "receiver": counted}
         except TypeError as exc:
             log.warning("recording_checkpoint_failed", error=str(exc))
         t = self.clock.now()
