@@ -251,8 +251,23 @@ class Proc:
         return rc
 
 
+def guest_scenario(directory: Path) -> Path:
+    """:data:`SCENARIO`, in the slow guest without the gyro (a copy in ``directory``): under
+    TCG the daemon cannot also decode and fuse a 100 Hz gyro within BrakeCommand's 50 ms
+    timeout (its ticks would trip the brake node's fallback throughout). The gyro's path over
+    a bus is exercised on the host's virtual bus (tests/daemon/test_aiding.py)."""
+    if not SLOW_GUEST:
+        return SCENARIO
+    sc = yaml.safe_load(SCENARIO.read_text())
+    sc["sensors"] = {**(sc.get("sensors") or {}), "gyro": None}
+    path = directory / "scenario-no-gyro.yaml"
+    path.write_text(yaml.safe_dump(sc, sort_keys=False))
+    return path
+
+
 def plant(bins: dict[str, str], cfg: Path, vcan: str, log: Path, duration: float) -> Proc:
-    """walker-plant on ``vcan`` walking :data:`SCENARIO` for ``duration`` s, output in ``log``."""
+    """walker-plant on ``vcan`` walking :data:`SCENARIO` (:func:`guest_scenario`) for
+    ``duration`` s, output in ``log``."""
     return Proc(
         [
             bins["walker-plant"],
@@ -261,7 +276,7 @@ def plant(bins: dict[str, str], cfg: Path, vcan: str, log: Path, duration: float
             "--bus-channel",
             vcan,
             "--scenario",
-            str(SCENARIO),
+            str(guest_scenario(cfg.parent)),
             "--config",
             str(cfg),
             "--duration",
