@@ -52,7 +52,7 @@ from walkerd.control.algorithm1 import (
 )
 from walkerd.control.model import State
 from walkerd.control.observer import Disturbance
-from walkerd.control.route import RouteLine, ahead, replanned
+from walkerd.control.route import RouteLine, ahead, past_line, replanned
 from walkerd.control.shaping import Filtered, elapsed, low_pass, rate_limited
 from walkerd.control.yaw_hold import yaw_hold
 
@@ -167,11 +167,6 @@ class Command:
     rerouted: bool = False
 
 
-def _ahead(pos: tuple[float, float], wp: Pose) -> float:
-    """Signed distance (m) of ``pos`` past the line through ``wp`` normal to its heading."""
-    return (pos[0] - wp[0]) * math.cos(wp[2]) + (pos[1] - wp[1]) * math.sin(wp[2])
-
-
 def lateral(x: float, y: float, goal: Pose) -> float:
     """Signed distance (m) of ``(x, y)`` from the goal along the goal line (+ to the left of
     the goal heading)."""
@@ -183,7 +178,7 @@ def goal_reached(x: float, y: float, goal: Pose, tolerance: float, gate: float =
     within ``tolerance`` (m) of the goal."""
     if math.dist((x, y), goal[:2]) <= tolerance:
         return True
-    return _ahead((x, y), goal) >= 0.0 and abs(lateral(x, y, goal)) <= gate
+    return past_line((x, y), goal) >= 0.0 and abs(lateral(x, y, goal)) <= gate
 
 
 def advance(
@@ -195,7 +190,7 @@ def advance(
     pos = (state.x, state.y)
     while idx < last:
         wp = gs.route[idx]
-        if math.dist(pos, wp[:2]) <= path.switch_distance_m or _ahead(pos, wp) >= 0.0:
+        if math.dist(pos, wp[:2]) <= path.switch_distance_m or past_line(pos, wp) >= 0.0:
             idx += 1
         else:
             break

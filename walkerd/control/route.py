@@ -76,6 +76,11 @@ class RouteLine:
         return out
 
 
+def past_line(pos: tuple[float, float], wp: Pose) -> float:
+    """Signed distance (m) of ``pos`` past the line through ``wp`` normal to its heading."""
+    return (pos[0] - wp[0]) * math.cos(wp[2]) + (pos[1] - wp[1]) * math.sin(wp[2])
+
+
 def ahead(x: float, y: float, theta: float, wp: Pose) -> float:
     """How far (m) the waypoint ``wp`` lies ahead of the pose ``(x, y, theta)`` along its heading
     (negative: behind)."""
@@ -92,8 +97,7 @@ def replanned(
     x, y, th = pose
     keep = len(remaining) - 1
     for i, wp in enumerate(remaining[:-1]):
-        past = (x - wp[0]) * math.cos(wp[2]) + (y - wp[1]) * math.sin(wp[2]) >= 0.0
-        if ahead(x, y, th, wp) > 0.0 and not past:
+        if ahead(x, y, th, wp) > 0.0 and past_line((x, y), wp) < 0.0:
             keep = i
             break
     head = dubins.waypoints(pose, remaining[keep], radius, max_leg)
