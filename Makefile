@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo suite test test-fast lint typecheck bench clean
+.PHONY: setup demo suite test test-fast lint typecheck bench wheel deb clean
 
 setup: $(STAMP)
 
@@ -44,5 +44,14 @@ bench: $(STAMP)
 	$(PY) bench/bench_protocol.py
 	$(PY) bench/bench_daemon.py
 
+# Packaging (docs/deployment.md): the sdist and the self-contained wheel in dist/, and the
+# Debian package for the walker's PC (a venv under /opt/walkerd from the wheel and
+# constraints.txt; needs dpkg-deb and python3.11-venv from apt).
+wheel: $(STAMP)
+	deploy/build-wheel.sh --out dist --python $(PY)
+
+deb: $(STAMP)
+	PYTHON=$(PY) deploy/build-deb.sh --out dist
+
 clean:
-	rm -rf $(VENV) out build *.egg-info
+	rm -rf $(VENV) out build dist *.egg-info

@@ -1,7 +1,7 @@
-"""Benchmark of the daemon's real-time loop (issue 4), in real time on the virtual bus.
+"""Benchmark of the daemon's real-time loop (issues 4 and 13), on the virtual bus.
 
-Three phases in one run, each ``--seconds`` long (default 60), all with the plant emulator
-advancing in its own thread (the same background load):
+Phases 1-3 each ``--seconds`` long (default 60), phase 4 ``--profile-seconds``, all with the
+plant emulator advancing in its own thread (the same background load):
 
 1. the floor: a bare loop on absolute 10 ms deadlines of the monotonic clock, doing nothing;
 2. walkerd's :class:`~walkerd.daemon.loop.Loop` at the default 10 ms tick with a replan every tick
@@ -10,7 +10,17 @@ advancing in its own thread (the same background load):
    ``gc.freeze()`` at start, a young collection between ticks every
    ``daemon.gc_young_every_ticks``, a full one every ``daemon.gc_full_period_s``);
 3. the same with Python's automatic collector (``gc_young_every_ticks: 0``), which collects
-   wherever an allocation trips its threshold, inside ticks too.
+   wherever an allocation trips its threshold, inside ticks too;
+4. the profile (issue 13, ``--profile-seconds``, default 20): phase 2 again with each stage of
+   the tick metered (:class:`StageProfile`: exclusive CPU time per stage and tick; the
+   meter's own ``thread_time_ns`` calls, two per stage entered, land in the stages: the
+   metered total is above the unmetered tick).
+
+Then the same walk twice on the simulated clock (:func:`simulated_loop`, ``--profile-seconds``
+each): the emulator advanced between ticks in this thread, every run the same ticks with the
+same inputs (no overrun, no stale input on a busy machine): the tick's CPU time (metered
+alone) and its profile, to compare code with code; ``simulated``, ``simulated_profiled``,
+``tick_sim_median_ms``, ``tick_sim_p99_ms`` in the JSON.
 
 The emulator thread shares the interpreter with the loop; the GIL switch interval is set
 to 0.5 ms (``sys.setswitchinterval``) so that the loop waits less for it behind the
@@ -24,9 +34,11 @@ the end, and the garbage collections (from ``gc.callbacks``, any thread: how man
 generation, the CPU time of each and in all) with the tick CPU p99 with the collector at its
 points and automatic. Prints a table and writes JSON (default ``bench/results/daemon.json``;
 ``walkerd`` is phase 2, ``walkerd_gc_automatic`` phase 3, ``gc_comparison`` the two side by
-side).
+side, ``walkerd_profiled`` phase 4). At the top level: ``tick_median_ms``, ``tick_p99_ms``
+(phase 2, unmetered), ``target_p99_ms`` (issue 13: 0.5 ms with a replan every tick),
+``meets_target`` and ``profile`` ``{stage: {median_ms, p99_ms, share}}``.
 
-Run: ``.venv/bin/python bench/bench_daemon.py [--seconds 60]``.
+Run: ``.venv/bin/python bench/bench_daemon.py [--seconds 60] [--profile-seconds 20]``.
 """
 
 from __future__ import annotations
@@ -51,13 +63,15 @@ from firmware_protocol import load
 from walkerd.config import load_config
 from walkerd.daemon.stats import LoopStats, Window
 from walkerd.daemon.tick import Mode
-from walkerd.io.clock import MonotonicClock
+from walkerd.io.clock import MonotonicClock, SimClock
 from walkerd.io.logsetup import silence
 from walkerd.rig.demo import build_pair, start_world
 from walkerd.sim.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 PERIOD = 0.01
+TARGET_P99_S = 0.0005
+"""Issue 13's target: tick CPU p99 at most 0.5 ms with a replan every tick."""
 
 
 def rss_kib() -> int:
@@ -135,7 +149,195 @@ class GcMeter:
         }
 
 
-def walkerd_loop(seconds: float, cfg, sc) -> dict[str, object]:
+STAGES = {
+    "decode": "drain the bus's frames (python-can), decode and E2E-check them (firmware_protocol)",
+    "integrity": "classify each input (E2E, range, a second sender), its track and freshness, "
+    "the brake node's checks, commands, modes",
+    "estimate": "odometry and the pose EKF: encoder steps, gyro samples, pose fixes",
+    "plan": "the guidance step: Algorithm 1 (t_f search, candidates) and its shaping",
+    "monitors": "the speed monitors, the brake calibration, the tick's output",
+    "encode": "encode the brake command (and status, heartbeat) frames, E2E-protect, send",
+    "status": "publish ControllerStatus and the heartbeat (besides their encoding)",
+    "other": "the rest of the loop's tick: recorder, sd_notify, events, the stats",
+}
+"""The stages of the profile and what each holds."""
+
+
+class StageProfile:
+    """Exclusive CPU time (``time.thread_time_ns``) of the stages of each tick.
+
+    :meth:`wrap` makes a callable that charges the time spent in it, less that of the
+    stages it calls, to its stage; :meth:`tick` wraps ``Loop.tick``: what no stage holds is
+    ``other``, and each tick's stage times are kept (preallocated arrays, ns)."""
+
+    def __init__(self, n_ticks: int) -> None:
+        self.names = list(STAGES)
+        self.index = {n: i for i, n in enumerate(self.names)}
+        self.per_tick = np.zeros((n_ticks, len(self.names)), dtype=np.int64)
+        self.total = np.zeros(n_ticks, dtype=np.int64)
+        self.acc = [0] * len(self.names)
+        self.stack: list[int] = []
+        self.mark = 0
+        self.n = 0
+
+    def _switch(self) -> None:
+        """Charge the time since the last switch to the stage running (the stack's top)."""
+        now = time.thread_time_ns()
+        if self.stack:
+            self.acc[self.stack[-1]] += now - self.mark
+        self.mark = now
+
+    def wrap(self, stage: str, fn):
+        i = self.index[stage]
+
+        def metered(*args, **kw):
+            self._switch()
+            self.stack.append(i)
+            try:
+                return fn(*args, **kw)
+            finally:
+                self._switch()
+                self.stack.pop()
+
+        metered.__name__ = getattr(fn, "__name__", "metered")
+        return metered
+
+    def tick(self, fn):
+        other = self.index["other"]
+
+        def metered(deadline: float):
+            self.acc = [0] * len(self.names)
+            t0 = time.thread_time_ns()
+            self.stack.append(other)
+            self.mark = t0
+            try:
+                return fn(deadline)
+            finally:
+                self._switch()
+                self.stack.pop()
+                if self.n < len(self.total):
+                    self.per_tick[self.n] = self.acc
+                    self.total[self.n] = self.mark - t0
+                self.n += 1
+
+        return metered
+
+    def summary(self) -> dict[str, object]:
+        """Per stage: median and p99 of its CPU time per tick (ms) and its share of the
+        metered total; the metered total per tick (ms)."""
+        per, total = self.per_tick[: self.n] / 1e6, self.total[: self.n] / 1e6
+        out: dict[str, object] = {}
+        whole = float(per.sum())
+        for i, name in enumerate(self.names):
+            col = per[:, i]
+            out[name] = {
+                "median_ms": float(np.median(col)),
+                "p99_ms": float(np.percentile(col, 99)),
+                "share": float(col.sum() / whole) if whole > 0 else math.nan,
+                "what": STAGES[name],
+            }
+        return {
+            "stages": out,
+            "ticks": int(min(self.n, len(self.total))),
+            "total_median_ms": float(np.median(total)),
+            "total_p99_ms": float(np.percentile(total, 99)),
+        }
+
+
+def instrument(loop, prof: StageProfile) -> None:
+    """Meter ``loop``'s tick by stages (:data:`STAGES`); bench only: the tick's modules are
+    patched (its stages are looked up by name at each step) and restored by the caller's
+    :func:`restore`."""
+    import walkerd.daemon.loop as loop_mod
+    import walkerd.daemon.tick as tick_mod
+
+    saved = {"loop": {}, "tick": {}}
+    patches_tick = {
+        "STAGES": tuple(prof.wrap("integrity", f) for f in tick_mod.STAGES),
+        "estimate": prof.wrap("estimate", tick_mod.estimate),
+        "take_gyro": prof.wrap("estimate", tick_mod.take_gyro),
+        "take_fix": prof.wrap("estimate", tick_mod.take_fix),
+        "keep_within_budget": prof.wrap("integrity", tick_mod.keep_within_budget),
+        "check_gains": prof.wrap("integrity", tick_mod.check_gains),
+        "limit_speed": prof.wrap("monitors", tick_mod.limit_speed),
+        "calibrate_brakes": prof.wrap("monitors", tick_mod.calibrate_brakes),
+        "finish": prof.wrap("monitors", tick_mod.finish),
+    }
+    for k, v in patches_tick.items():
+        saved["tick"][k] = getattr(tick_mod, k)
+        setattr(tick_mod, k, v)
+    saved["loop"]["decode_raw"] = loop_mod.decode_raw
+    loop_mod.decode_raw = prof.wrap("decode", loop_mod.decode_raw)
+    loop.env = dataclasses.replace(loop.env, guide=prof.wrap("plan", loop.env.guide))
+    loop.port.drain = prof.wrap("decode", loop.port.drain)
+    loop.port.send = prof.wrap("encode", loop.port.send)
+    loop.tx.encode = prof.wrap("encode", loop.tx.encode)
+    loop._send_brake = prof.wrap("encode", loop._send_brake)
+    loop._publish = prof.wrap("status", loop._publish)
+    loop.tick = prof.tick(loop.tick)
+    instrument.saved = saved  # type: ignore[attr-defined]
+
+
+def restore() -> None:
+    """Undo :func:`instrument`'s patches of the modules."""
+    import walkerd.daemon.loop as loop_mod
+    import walkerd.daemon.tick as tick_mod
+
+    saved = instrument.saved  # type: ignore[attr-defined]
+    for k, v in saved["tick"].items():
+        setattr(tick_mod, k, v)
+    for k, v in saved["loop"].items():
+        setattr(loop_mod, k, v)
+
+
+def simulated_loop(seconds: float, cfg, sc, profile: bool) -> dict[str, object]:
+    """The same walk on the simulated clock (the emulator advanced between ticks, in this
+    thread): every run ticks the same inputs, so its CPU time per tick compares code with
+    code whatever else the machine runs (no overruns, no stale inputs). Metered per tick
+    (``time.thread_time_ns``, the tick alone) or, with ``profile``, per stage."""
+    proto = load()
+    clock = SimClock(0.0)
+    n_ticks = int(seconds / PERIOD) + 100
+    modes: Counter[str] = Counter()
+    loop, emu = build_pair(sc, cfg, clock, proto, history=1000)
+    loop.on_tick = lambda out: modes.update((out.mode.value,))
+    clock.hooks.append(emu.advance_to)
+    cpu = np.zeros(n_ticks, dtype=np.int64)
+    prof = StageProfile(n_ticks) if profile else None
+    if prof is not None:
+        instrument(loop, prof)
+    else:
+        bare, count = loop.tick, [0]
+
+        def metered(deadline: float):
+            c0 = time.thread_time_ns()
+            out = bare(deadline)
+            if count[0] < n_ticks:
+                cpu[count[0]] = time.thread_time_ns() - c0
+            count[0] += 1
+            return out
+
+        loop.tick = metered
+    t0 = emu.walk_start
+    try:
+        loop.run(until=t0 + seconds, origin=t0)
+    finally:
+        if prof is not None:
+            restore()
+        loop.port.close()
+        emu.port.close()
+    out: dict[str, object] = {"ticks": loop.stats.ticks, "modes": dict(modes)}
+    out["replans"] = loop.state.replans
+    if prof is not None:
+        out["profile"] = prof.summary()
+    else:
+        c = cpu[: min(count[0], n_ticks)] / 1e9
+        out["cpu_s"] = pct(c)
+        out["cpu_median_s"] = float(np.median(c))
+    return out
+
+
+def walkerd_loop(seconds: float, cfg, sc, profile: bool = False) -> dict[str, object]:
     proto = load()
     clock = MonotonicClock()
     n_ticks = int(seconds / PERIOD) + 100
@@ -188,6 +390,9 @@ def walkerd_loop(seconds: float, cfg, sc) -> dict[str, object]:
         return ok
 
     emu.port.send, loop.port.drain, loop.port.send = emu_send_t, drain_t, send_t
+    prof = StageProfile(n_ticks) if profile else None
+    if prof is not None:
+        instrument(loop, prof)
     rss: list[tuple[float, int]] = []
     stop_world = start_world(emu, clock)
     time.sleep(0.2)
@@ -206,6 +411,8 @@ def walkerd_loop(seconds: float, cfg, sc) -> dict[str, object]:
             loop.run(stop=stop, until=t_start + seconds)
         finally:
             stop_world()
+            if prof is not None:
+                restore()
     rss.append((clock.now() - t_start, rss_kib()))
     # The loop's own collections between ticks (not the one before gc.freeze() at start).
     points = {**loop.gc.report(), "cpu_total_s": loop.gc.cpu_total_s}
@@ -236,16 +443,20 @@ def walkerd_loop(seconds: float, cfg, sc) -> dict[str, object]:
         "fault_ticks": counts["faults"],
         "fault_reasons": sorted(fault_reasons),
         "rss_kib": rss,
-        "rss_growth_after_10s_kib": rss[-1][1] - next(r for t, r in rss if t >= 9.9),
+        "rss_growth_after_10s_kib": rss[-1][1] - next((r for t, r in rss if t >= 9.9), rss[-1][1]),
         "gc_mode": "points" if cfg.daemon.gc_young_every_ticks else "automatic",
         "gc": meter.summary(seconds),
         "gc_points": points,
+        **({"profile": prof.summary()} if prof is not None else {}),
     }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="length of each phase, s")
+    ap.add_argument(
+        "--profile-seconds", type=float, default=20.0, help="length of the profile phase, s"
+    )
     ap.add_argument("--out", type=Path, default=ROOT / "bench/results/daemon.json")
     args = ap.parse_args()
     prov = provenance()  # before the timed phases
@@ -270,6 +481,11 @@ def main() -> None:
         cfg, daemon=dataclasses.replace(cfg.daemon, gc_young_every_ticks=0)
     )
     wd_auto = walkerd_loop(args.seconds, auto_cfg, sc)
+    wd_prof = walkerd_loop(args.profile_seconds, cfg, sc, profile=True)
+    prof = wd_prof["profile"]
+    sim = simulated_loop(args.profile_seconds, cfg, sc, profile=False)
+    sim_prof = simulated_loop(args.profile_seconds, cfg, sc, profile=True)
+    tick_p99, tick_median = wd["cpu_s"]["p99"], wd["cpu_s"]["p50"]
     gc_cmp = {
         "cpu_p99_points_s": wd["cpu_s"]["p99"],
         "cpu_p99_automatic_s": wd_auto["cpu_s"]["p99"],
@@ -288,6 +504,20 @@ def main() -> None:
         "walkerd": wd,
         "walkerd_gc_automatic": wd_auto,
         "gc_comparison": gc_cmp,
+        "walkerd_profiled": wd_prof,
+        "simulated": sim,
+        "simulated_profiled": sim_prof,
+        "tick_sim_median_ms": sim["cpu_s"]["p50"] * 1e3,
+        "tick_sim_p99_ms": sim["cpu_s"]["p99"] * 1e3,
+        "tick_median_ms": tick_median * 1e3,
+        "tick_p99_ms": tick_p99 * 1e3,
+        "tick_max_ms": wd["cpu_s"]["max"] * 1e3,
+        "target_p99_ms": TARGET_P99_S * 1e3,
+        "meets_target": bool(tick_p99 <= TARGET_P99_S),
+        "profile": {
+            k: {m: v[m] for m in ("median_ms", "p99_ms", "share")}
+            for k, v in prof["stages"].items()
+        },
     }
 
     def ms(d: dict[str, float]) -> str:
@@ -342,6 +572,34 @@ def main() -> None:
         f"(by generation {ga['by_generation']}), {ga['cpu_total_s'] * 1e3:.1f} ms in all, "
         "inside ticks and the emulator's thread"
     )
+    print(
+        f"tick CPU with a replan every tick: median {tick_median * 1e3:.3f} ms, p99 "
+        f"{tick_p99 * 1e3:.3f} ms, max {wd['cpu_s']['max'] * 1e3:.3f} ms; target p99 <= "
+        f"{TARGET_P99_S * 1e3:g} ms: {'met' if result['meets_target'] else 'NOT met'}"
+    )
+    sc_ = sim["cpu_s"]
+    print(
+        f"tick CPU on the simulated clock (the same {sim['ticks']} ticks every run, "
+        f"{sim['replans']} replans, modes {sim['modes']}): median {sc_['p50'] * 1e3:.3f} ms, "
+        f"p99 {sc_['p99'] * 1e3:.3f} ms, max {sc_['max'] * 1e3:.3f} ms"
+    )
+    for title, p in (
+        (f"profile, real time ({args.profile_seconds:g} s, {prof['ticks']} ticks", prof),
+        (
+            "profile, simulated clock (" + f"{sim_prof['profile']['ticks']} ticks",
+            sim_prof["profile"],
+        ),
+    ):
+        print(
+            f"{title}, metered total median {p['total_median_ms']:.3f} ms, p99 "
+            f"{p['total_p99_ms']:.3f} ms):"
+        )
+        print(f"  {'stage':<10} {'median ms':>10} {'p99 ms':>10} {'share':>7}  what")
+        for name, st in p["stages"].items():
+            print(
+                f"  {name:<10} {st['median_ms']:10.3f} {st['p99_ms']:10.3f} "
+                f"{st['share']:7.1%}  {st['what']}"
+            )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")

@@ -9,6 +9,10 @@ robot:                 # the walker model of eqs. (4)-(10)
   b: 0.34              # half the distance between the rear wheels, m
 
 controller:            # Algorithm 1 and the planner (Section IV)
+  # kind: the controller walker-sim runs (a scenario's controller.kind overrides it):
+  # flatness, Algorithm 1 (the daemon's; walkerd run and demo refuse anything else), or
+  # path_follower, the hybrid bang-bang path follower (section path_follower below).
+  kind: flatness
   v_bar: 0.3           # walking speed limit, m/s
   w_bar: 0.2           # turning speed limit, rad/s
   F_min: 0.1           # below this push force the gains are Kc, N
@@ -34,6 +38,22 @@ controller:            # Algorithm 1 and the planner (Section IV)
   window_samples: 41   # samples in that window (50 ms apart)
   tf_grid: 24          # candidates per pass of the t_f search of (16) (three passes)
   quadrature_nodes: 16 # Gauss-Legendre nodes for the integral of (16)
+
+path_follower:         # the hybrid bang-bang path follower (controller.kind: path_follower;
+                       # walker-sim only; docs/path-follower.md). Each wheel's gain is Kc (brake
+                       # off) or K_brake (on); one brake on turns the walker on a circle
+  turn_radius_m: 0.6   # of this radius, m: K_brake = Kc (R + b) / (R - b) (0.289 here);
+                       # 1.2 (0.143) is smoother but cannot hold the path against a 1 N m
+                       # yaw moment or a push 6 cm off centre (docs/path-follower.md)
+  approach_distance_m: 0.5   # farther than this from the path: approach phase, m
+  follow_distance_m: 0.3     # within this: follow phase (below approach_distance_m), m
+  approach_angle_rad: 0.6    # approach phase: head towards the path at this angle, rad
+  follow_gain_per_m: 2.0     # follow phase: the heading error wanted is atan(-k l), 1/m
+  approach_band_rad: 0.15    # hysteresis of the heading error's switching law, approach, rad
+  follow_band_rad: 0.08      # and follow phase, rad
+  lead_s: 1.5          # the heading error is predicted this far ahead (the yaw's lag), s
+  speed_band_mps: 0.1  # speed brake (both gains x speed_gain_factor) on above v_bar, off
+  speed_gain_factor: 2.0     # below v_bar - speed_band_mps
 
 path:                  # Dubins waypoints and the stop criterion
   # turning_radius: the Dubins radius, m. The paper gives none. Bounds (docs/paper-notes.md):

@@ -4,7 +4,7 @@
 #   sudo deploy/uninstall.sh [--purge]
 #
 # Stops and disables walkerd.service, removes the units, the sysusers.d file and
-# /opt/walkerd. /etc/walkerd (the configuration) and the walkerd user stay, unless --purge.
+# /opt/walkerd (every venv install.sh kept). /etc/walkerd (the configuration) and the walkerd user stay, unless --purge.
 # systemd-networkd stays enabled (other links may need it).
 set -euo pipefail
 
@@ -21,6 +21,9 @@ while [ $# -gt 0 ]; do
   esac
 done
 [ "$(id -u)" -eq 0 ] || die "run as root"
+if dpkg-query -W -f='${Status}' walkerd 2>/dev/null | grep -q 'install ok installed'; then
+  die "walkerd is installed as a Debian package: apt remove walkerd (purge: apt purge walkerd)"
+fi
 
 if [ -d /run/systemd/system ]; then
   systemctl disable --now --quiet walkerd.service 2>/dev/null || true

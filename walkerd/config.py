@@ -296,8 +296,14 @@ class RobotConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Algorithm 1 and the trajectory planner (Section IV), Section V values."""
+    """Algorithm 1 and the trajectory planner (Section IV), Section V values; ``kind`` is the
+    controller walker-sim runs (the daemon runs ``flatness`` only)."""
 
+    kind: Literal["flatness", "path_follower"] = bounded(
+        "flatness",
+        doc="flatness: Algorithm 1 (the daemon's); path_follower: the hybrid bang-bang path "
+        "follower (walker-sim only, section path_follower)",
+    )
     v_bar: float = bounded(0.3, 0.0, 2.0, lo_open=True, doc="walking speed limit, m/s")
     w_bar: float = bounded(0.2, 0.0, 2.0, lo_open=True, doc="turning speed limit, rad/s")
     F_min: float = bounded(0.1, 0.0, 100.0, doc="minimum push force for guidance, N")
@@ -339,6 +345,43 @@ class ControllerConfig:
         1.0,
         hi_open=True,
         doc="guidance starts above min(v_min, this x the Kc equilibrium speed at the force)",
+    )
+
+
+@dataclass(frozen=True)
+class PathFollowerConfig:
+    """The hybrid bang-bang path follower (:mod:`walkerd.control.path_follower`; docs/
+    path-follower.md): on/off brakes steering by the error from the Dubins path."""
+
+    turn_radius_m: float = bounded(
+        0.6, 0.0, 100.0, lo_open=True, doc="turning radius with one brake on (sets K_brake), m"
+    )
+    approach_distance_m: float = bounded(
+        0.5, 0.0, 100.0, lo_open=True, doc="beyond this from the path: the approach phase, m"
+    )
+    follow_distance_m: float = bounded(
+        0.3, 0.0, 100.0, lo_open=True, doc="within this from the path: the follow phase, m"
+    )
+    approach_angle_rad: float = bounded(
+        0.6, 0.0, 1.5, lo_open=True, doc="heading towards the path in the approach phase, rad"
+    )
+    follow_gain_per_m: float = bounded(
+        2.0, 0.0, 100.0, lo_open=True, doc="follow phase: wanted heading error atan(-k l), 1/m"
+    )
+    approach_band_rad: float = bounded(
+        0.15, 0.0, 1.5, lo_open=True, doc="hysteresis of the heading error, approach phase, rad"
+    )
+    follow_band_rad: float = bounded(
+        0.08, 0.0, 1.5, lo_open=True, doc="hysteresis of the heading error, follow phase, rad"
+    )
+    lead_s: float = bounded(
+        1.5, 0.0, 10.0, doc="the heading error is predicted this far ahead (yaw inertia), s"
+    )
+    speed_band_mps: float = bounded(
+        0.1, 0.0, 1.0, lo_open=True, doc="speed brake: on above v_bar, off below v_bar - this"
+    )
+    speed_gain_factor: float = bounded(
+        2.0, 1.0, 100.0, doc="both gains times this while the speed brake is on"
     )
 
 
@@ -573,6 +616,7 @@ class WalkerConfig:
 
     robot: RobotConfig = field(default_factory=RobotConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    path_follower: PathFollowerConfig = field(default_factory=PathFollowerConfig)
     path: PathConfig = field(default_factory=PathConfig)
     brake: BrakeConfig = field(default_factory=BrakeConfig)
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
@@ -631,7 +675,36 @@ def validate(cfg: WalkerConfig, source: str) -> WalkerConfig:
         "udp_multicast is not allowed: its traffic leaves the machine",
     )
     _validate_monitor(cfg, source)
+    _validate_path_follower(cfg, source)
     return cfg
+
+
+def _validate_path_follower(cfg: WalkerConfig, source: str) -> None:
+    """The path follower's phases nest (``follow_distance_m < approach_distance_m``: the phase
+    switch has hysteresis), and one brake on turns the walker at ``turn_radius_m`` with a gain
+    within ``brake.K_max``: ``K_brake = Kc (R + b) / (R - b)`` needs ``R > b``."""
+    pf, b = cfg.path_follower, cfg.robot.b
+    _cross(
+        source,
+        "path_follower.follow_distance_m",
+        pf.follow_distance_m < pf.approach_distance_m,
+        f"must be below approach_distance_m ({pf.approach_distance_m}), got {pf.follow_distance_m}",
+    )
+    _cross(
+        source,
+        "path_follower.turn_radius_m",
+        pf.turn_radius_m > b,
+        f"must exceed the half track robot.b ({b} m), got {pf.turn_radius_m}",
+    )
+    if pf.turn_radius_m > b:
+        k = max(cfg.controller.Kc) * (pf.turn_radius_m + b) / (pf.turn_radius_m - b)
+        _cross(
+            source,
+            "path_follower.turn_radius_m",
+            k <= cfg.brake.K_max,
+            f"needs K_brake = Kc (R + b) / (R - b) = {k:.3g}, above brake.K_max "
+            f"({cfg.brake.K_max}), got {pf.turn_radius_m}",
+        )
 
 
 def _validate_model(cfg: WalkerConfig, source: str) -> None:

@@ -8,11 +8,14 @@ the problem. The tree (each also derives from the builtin shown, for callers tha
      +-- ConfigError           walkerd.config           a config or scenario file (ValueError)
      |    +-- SuiteError       walkerd.sim.suite        a scenario suite or its targets file
      +-- DubinsError           walkerd.control.dubins   no route to that goal (ValueError)
+     +-- ExecutorError         walkerd.sim.parallel     worker processes or a Dask cluster failed
+     |                                                  (RuntimeError)
      +-- BusError              walkerd.io.bus           the CAN bus cannot be opened (RuntimeError)
      +-- ControlError          walkerd.io.control_socket  the control socket (RuntimeError)
      +-- RecordingError        walkerd.io.recorder      a tick recording (ValueError)
      +-- FileError             walkerd.io.files         a file refused before parsing (ValueError)
      +-- LogError              walkerd.tuning.logs      a CAN log (ValueError)
+     |    +-- StepBackError    walkerd.tuning.logs      a time step back beyond the reorder window
      +-- IdentificationError   walkerd.tuning.identify  too little excitation in a log (ValueError)
      |    +-- Refused          walkerd.tuning.calibration  a calibration estimate the logs
      |                                                  do not allow

@@ -32,7 +32,10 @@ from walkerd.config import ConfigError
 from walkerd.errors import WalkerdError
 
 ROOT = Path(__file__).resolve().parents[2]
-MODULES = sorted(m.name for m in pkgutil.iter_modules(walkerd.cli.__path__))
+BUILD_TOOLS = {"manuals"}  # python -m walkerd.cli.NAME at build time, not a command
+MODULES = sorted(
+    m.name for m in pkgutil.iter_modules(walkerd.cli.__path__) if m.name not in BUILD_TOOLS
+)
 SCRIPTS = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
 
 # A console script's module: argv that parses (MISSING: a file that does not exist).

@@ -4,39 +4,22 @@ The chroot is an overlay of the host's root (the host's files below, a tmpfs abo
 private mount namespace (unshare), so the scripts run against the real Debian system and
 every change vanishes with the namespace. (The same run in the tools/vcan_vm guest with
 --overlay works but takes over ten minutes under TCG: pip unpacks and byte-compiles numpy.)
-The install is offline, from a wheelhouse made here (walkerd's wheel plus its dependencies'
-wheels, downloaded once and cached). Opt-in: WALKERD_SLOW_DEPLOY_TESTS=1 (.ci/socketcan).
+The install is offline, from a wheelhouse made here (walkerd's wheel, deploy/build-wheel.sh,
+plus its dependencies' wheels at constraints.txt's versions, downloaded once and cached):
+install, a reinstall over an edited configuration (the old venv kept for rollback), a third
+install (the oldest venv removed), --rollback, uninstall and --purge.
+Opt-in: WALKERD_SLOW_DEPLOY_TESTS=1 (.ci/socketcan).
 """
 
 from __future__ import annotations
 
-import os
 import shutil
-import subprocess
-import sys
 import time
-import tomllib
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
-
-CHROOT = r"""
-set -eu
-T=$1; shift
-mount -t tmpfs -o mode=0755 chroot-rw "$T"
-mkdir -p "$T/upper" "$T/work" "$T/root"
-mount -t overlay overlay -o "lowerdir=/,upperdir=$T/upper,workdir=$T/work" "$T/root"
-R=$T/root
-mount -t proc proc "$R/proc"
-mount --rbind /dev "$R/dev"
-mount --rbind /sys "$R/sys"
-for d in /tmp /run /var/tmp; do mount -t tmpfs -o mode=1777 tmp "$R$d"; done
-for b in "$@"; do mkdir -p "$R$b"; mount --bind "$b" "$R$b"; done
-exec chroot "$R" /usr/bin/env -i PATH=/usr/sbin:/usr/bin:/sbin:/bin HOME=/root LANG=C.UTF-8 \
-    REPO="$REPO" WH="$WH" LOGS="$LOGS" /bin/bash -c "$SCRIPT"
-"""
+from .artifacts import REPO, built_wheel, chroot_possible, overlay_chroot, wheelhouse
 
 SCRIPT = r"""
 set -eu
@@ -45,7 +28,8 @@ cd "$REPO"
 deploy/install.sh --wheelhouse "$WH" >"$LOGS/install1.log" 2>&1 || {
     cat "$LOGS/install1.log"; exit 1; }
 step installed
-test -x /opt/walkerd/venv/bin/walkerd && step venv
+test -x /opt/walkerd/venv/bin/walkerd && test -L /opt/walkerd/venv && step venv-linked
+first=$(readlink /opt/walkerd/venv)
 getent passwd walkerd | cut -d: -f1,6,7
 /opt/walkerd/venv/bin/walkerd check-config /etc/walkerd/walkerd.yaml >/dev/null && step config
 cmp -s config/walkerd.yaml /etc/walkerd/walkerd.yaml && step config-shipped
@@ -63,6 +47,18 @@ deploy/install.sh --wheelhouse "$WH" >"$LOGS/install2.log" 2>&1 || {
     cat "$LOGS/install2.log"; exit 1; }
 grep -q "edited on this walker" /etc/walkerd/walkerd.yaml && step reinstall-kept-config
 test -f /etc/walkerd/walkerd.yaml.new && step reinstall-new-config
+second=$(readlink /opt/walkerd/venv)
+[ "$second" != "$first" ] && [ "$(readlink /opt/walkerd/venv.previous)" = "$first" ] \
+    && step previous-kept
+deploy/install.sh --wheelhouse "$WH" >"$LOGS/install3.log" 2>&1 || {
+    cat "$LOGS/install3.log"; exit 1; }
+[ ! -e "/opt/walkerd/$first" ] && [ "$(ls /opt/walkerd/venvs | wc -l)" = 2 ] && step older-removed
+third=$(readlink /opt/walkerd/venv)
+deploy/install.sh --rollback >"$LOGS/rollback.log" 2>&1 || { cat "$LOGS/rollback.log"; exit 1; }
+[ "$(readlink /opt/walkerd/venv)" = "$second" ] \
+    && [ "$(readlink /opt/walkerd/venv.previous)" = "$third" ] \
+    && /opt/walkerd/venv/bin/walkerd check-config /etc/walkerd/walkerd.yaml >/dev/null \
+    && step rolled-back
 
 deploy/uninstall.sh >/dev/null
 test ! -e /opt/walkerd && test ! -e /etc/systemd/system/walkerd.service && step removed
@@ -74,7 +70,7 @@ test ! -e /etc/walkerd && ! getent passwd walkerd >/dev/null && step purged
 
 EXPECTED = [
     "step: installed",
-    "step: venv",
+    "step: venv-linked",
     "walkerd:/nonexistent:/usr/sbin/nologin",
     "step: config",
     "step: config-shipped",
@@ -86,6 +82,9 @@ EXPECTED = [
     "step: package True",
     "step: reinstall-kept-config",
     "step: reinstall-new-config",
+    "step: previous-kept",
+    "step: older-removed",
+    "step: rolled-back",
     "step: removed",
     "step: disabled",
     "step: kept",
@@ -93,73 +92,12 @@ EXPECTED = [
 ]
 
 
-def dependency_wheels(cache: Path) -> Path:
-    """Wheels of walkerd's runtime dependencies (pip download once, then from the cache)."""
-    deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
-    stamp = cache / "wheels.deps"
-    wanted = "\n".join(sorted(deps)) + "\n"
-    if not (stamp.is_file() and stamp.read_text() == wanted and any(cache.glob("*.whl"))):
-        shutil.rmtree(cache, ignore_errors=True)
-        cache.mkdir(parents=True)
-        subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "pip",
-                "download",
-                "-q",
-                "--only-binary=:all:",
-                "-d",
-                str(cache),
-                *deps,
-            ],
-            check=True,
-        )
-        stamp.write_text(wanted)
-    return cache
-
-
-def overlay_chroot(
-    script: str, binds: list[Path], env: dict[str, str], tmp: Path
-) -> subprocess.CompletedProcess[str]:
-    """Run ``script`` (bash) as root in a throwaway overlay chroot of the host's root."""
-    mnt = tmp / "chroot"
-    mnt.mkdir()
-    return subprocess.run(
-        [
-            "unshare",
-            "--mount",
-            "--propagation",
-            "private",
-            "sh",
-            "-c",
-            CHROOT,
-            "chroot",
-            str(mnt),
-            *map(str, binds),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env={**env, "SCRIPT": script, "PATH": "/usr/sbin:/usr/bin:/sbin:/bin"},
-    )
-
-
 def test_install_and_uninstall_in_a_chroot(slow_deploy: None, tmp_path: Path) -> None:
-    if shutil.which("unshare") is None or not Path("/usr/bin/python3").exists():
-        pytest.fail("needs unshare (util-linux) and Debian's /usr/bin/python3")
-    cache_root = Path(
-        os.environ.get("WALKERD_VCAN_VM_CACHE") or Path.home() / ".cache" / "walkerd-vcan-vm"
-    )
+    if (why := chroot_possible()) is not None:
+        pytest.fail(why)
     wh = tmp_path / "wheelhouse"
-    shutil.copytree(
-        dependency_wheels(cache_root / "wheels"), wh, ignore=shutil.ignore_patterns("wheels.deps")
-    )
-    subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wh), str(REPO)],
-        check=True,
-        cwd=tmp_path,
-    )
+    shutil.copytree(wheelhouse(), wh, ignore=shutil.ignore_patterns("complete"))
+    shutil.copy(built_wheel(tmp_path / "dist"), wh)
     logs = tmp_path / "logs"
     logs.mkdir()
     t0 = time.monotonic()

@@ -500,9 +500,9 @@ def test_cli_bad_input_is_one_line_and_status_2(
     assert "\n" not in err and needle in err and err.startswith("walker-plant: ")
 
 
-def test_cli_missing_argument_is_one_line(capsys: pytest.CaptureFixture) -> None:
+def test_cli_missing_argument_is_argparses_usage_error(capsys: pytest.CaptureFixture) -> None:
     with pytest.raises(SystemExit) as exc:
         main(["--bus-interface", "virtual"])
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "--bus-channel" in err
+    assert err.startswith("usage: walker-plant ") and "--bus-channel" in err.splitlines()[-1]

@@ -132,6 +132,31 @@ class Candump:
         ]
 
 
+class CanLogger:
+    """python-can's ``python -m can.logger`` of one link, as its own process, writing
+    ``path`` (format by suffix: ``.asc``, ``.log``, ...); recording once it has said so (its
+    socket is bound before). :meth:`stop` ends it with SIGINT (it closes the file then)."""
+
+    def __init__(self, channel: str, path: Path, keep: Path | None = None) -> None:
+        self.path, self.keep = path, keep
+        argv = [sys.executable, "-u", "-m", "can.logger", "-i", "socketcan", "-c", channel]
+        self.proc = Proc([*argv, "-f", str(path)], path.with_name(path.name + ".out"))
+        end = time.monotonic() + 180.0  # (imports over 9p under TCG are slow)
+        while not any("Can Logger (Started" in line for line in self.proc.lines):
+            if self.proc.proc.poll() is not None:
+                pytest.fail("can.logger exited: " + "\n".join(self.proc.lines[-5:]))
+            if time.monotonic() > end:
+                pytest.fail("can.logger did not start within 180 s")
+            time.sleep(0.1)
+
+    def stop(self) -> int:
+        time.sleep(0.3)  # let the last frames reach it
+        rc = self.proc.stop(signal.SIGINT)
+        if self.keep is not None and self.keep != self.path and self.path.exists():
+            shutil.copyfile(self.path, self.keep)
+        return rc
+
+
 # --- walkerd, walker-plant and the bus, as separate processes ---------------------------
 
 BIN = Path(sys.executable).parent

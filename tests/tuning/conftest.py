@@ -87,12 +87,15 @@ def straight(tmp_path_factory: pytest.TempPathFactory, cfg: WalkerConfig) -> tup
 
 
 def drop_window(src: Path, dst: Path, t0: float, t1: float) -> int:
-    """Copy a candump log without the frames in [t0, t1): a logger that lost them."""
+    """Copy a candump log without the frames in [t0, t1) (s from its first frame; its
+    timestamps are epoch times): a logger that lost them."""
     n = 0
+    origin = None
     with src.open() as fi, dst.open("w") as fo:
         for line in fi:
             t = float(line.split(")")[0].lstrip("("))
-            if t0 <= t < t1:
+            origin = t if origin is None else origin
+            if t0 <= t - origin < t1:
                 n += 1
                 continue
             fo.write(line)

@@ -111,7 +111,7 @@ def test_bad_record_suffix_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture
             "--duration",
             "0.1",
             "--record",
-            str(tmp_path / "x.csv"),
+            str(tmp_path / "x.pcap"),
         ]
     )
     assert code == 2 and "unknown CAN log suffix" in capsys.readouterr().err

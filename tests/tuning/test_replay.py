@@ -44,7 +44,10 @@ def test_can_log_reconstruction_agrees_with_every_command(
 def test_reconstructed_ticks_are_the_daemons_ticks(walk: Walk) -> None:
     ticks = rc.reconstruct_ticks(read_log(walk.log), PROTO)
     outs = walk.run.outputs
-    assert [t.t for t in ticks[:-1]] == pytest.approx([o.t for o in outs], abs=1e-6)
+    # (a log's times are from its first frame, sent at walk.run.origin of the daemon's clock)
+    assert [t.t for t in ticks[:-1]] == pytest.approx(
+        [o.t - walk.run.origin for o in outs], abs=1e-6
+    )
     # Inputs: the frames the daemon drained in each tick (its recording is the truth).
     recorded = [[(f.frame_id, f.data) for f in r.frames] for r in read_log(walk.rec).ticks]
     assert [[(f.frame_id, f.data) for f in t.frames] for t in ticks[:-1]] == recorded

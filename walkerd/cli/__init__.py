@@ -46,18 +46,31 @@ Command modules parse, wire and print; the work is in the library named in the t
 walkerd error derives from it, :class:`CommandError` included) or firmware_protocol's
 ``ProtocolError`` / ``EncodeError`` gives the one line and 2. Commands raise; they do not
 print their errors. ``PROG`` is the top-level program (``walkerd``, not ``walkerd demo``).
+A Ctrl-C before the command runs (while it parses) is the same line and 130.
+
+**Conventions** that :func:`standalone_parser` gives every console script's parser:
+``--version`` prints ``PROG VERSION (commit HASH)`` (:mod:`walkerd.version`: the commit from
+the build-time file ``walkerd/_commit.txt``, else from git in a checkout, else none); help
+texts are plain text, ``walkerd``'s subcommands' included (:func:`plain`: a description taken
+from a module docstring loses its reST markup). ``python -m walkerd.cli.manuals --out
+DIR`` writes every command's man page and its bash and zsh completions from these same
+parsers (:mod:`walkerd.cli.manuals`). A command that writes plots asks :func:`plots_wanted`:
+without matplotlib it says so in one line and goes on as with ``--no-plots`` (exit 0).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import re
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any, TypeAlias
+from typing import Any, NoReturn, TypeAlias
 
 from firmware_protocol import EncodeError, ProtocolError
 from walkerd.errors import WalkerdError
+from walkerd.version import version_line
 
 EXIT_OK = 0
 EXIT_NOT_CLEAN = 1
@@ -87,27 +100,104 @@ class Standalone:
     def __init__(self, parser_class: type[argparse.ArgumentParser] = argparse.ArgumentParser):
         self.parser_class = parser_class
         self.parsers: list[argparse.ArgumentParser] = []
+        self.helps: dict[str, str] = {}
+        """Each parser's one-line ``help`` as a subcommand (a man page's NAME line)."""
 
     def add_parser(self, name: str, **kwargs: Any) -> argparse.ArgumentParser:
-        """``parser_class(prog=name, **kwargs)``, less the subcommand-only ``help`` and
-        ``aliases``."""
-        kwargs.pop("help", None)
+        """``parser_class(prog=name, **kwargs)``, less the subcommand-only ``help`` (kept in
+        :attr:`helps`) and ``aliases``."""
+        summary = kwargs.pop("help", None)
+        if isinstance(summary, str):
+            self.helps[name] = plain(summary)
         kwargs.pop("aliases", None)
         parser = self.parser_class(prog=name, **kwargs)
         self.parsers.append(parser)
         return parser
 
 
+_ROLE = re.compile(r":[a-z]+(?::[a-z]+)?:`([^`]+)`")
+_LITERAL = re.compile(r"``(.+?)``", re.DOTALL)
+_STRONG = re.compile(r"\*\*(\S(?:.*?\S)?)\*\*", re.DOTALL)
+_LITERAL_BLOCK = re.compile(r"(\S)::$", re.MULTILINE)
+
+
+def _role_text(m: re.Match[str]) -> str:
+    """What a reST role shows: ``:mod:`.x``` is ``x``, ``:class:`~a.B``` is ``B``,
+    ``:ref:`title <target>``` is ``title``."""
+    inner = m.group(1)
+    if inner.endswith(">") and " <" in inner:
+        return inner[: inner.rindex(" <")]
+    if inner.startswith("~"):
+        return inner[1:].rsplit(".", 1)[-1]
+    return inner.lstrip(".")
+
+
+def plain(text: str) -> str:
+    """``text`` less its reST inline markup: roles (``:mod:`x```), inline literals
+    (double backquotes), strong emphasis (``**x**``) and a literal block's ``::``."""
+    text = _ROLE.sub(_role_text, text)
+    text = _LITERAL.sub(r"\1", text)
+    text = _STRONG.sub(r"\1", text)
+    return _LITERAL_BLOCK.sub(r"\1:", text)
+
+
+def plain_help(parser: argparse.ArgumentParser) -> None:
+    """Make ``parser``'s texts plain (:func:`plain`), its subcommands' too: description,
+    epilog, every argument's and subcommand's help."""
+    if parser.description:
+        parser.description = plain(parser.description)
+    if parser.epilog:
+        parser.epilog = plain(parser.epilog)
+    for action in parser._actions:
+        if isinstance(action.help, str):
+            action.help = plain(action.help)
+        if isinstance(action, argparse._SubParsersAction):
+            for choice in action._choices_actions:
+                if isinstance(choice.help, str):
+                    choice.help = plain(choice.help)
+            for sub in dict.fromkeys(action.choices.values()):  # aliases share a parser
+                plain_help(sub)
+
+
+class VersionAction(argparse.Action):
+    """``--version``: print :func:`walkerd.version.version_line` for the parser's prog
+    (computed when asked: no git call to build a parser) and exit 0."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS) -> None:
+        super().__init__(
+            option_strings,
+            dest=dest,
+            default=argparse.SUPPRESS,
+            nargs=0,
+            help="print the version (and the commit it was built from) and exit",
+        )
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: object,
+        option_string: str | None = None,
+    ) -> NoReturn:
+        print(version_line(parser.prog))
+        parser.exit(EXIT_OK)
+
+
 def standalone_parser(
     add_subparser: AddSubparser,
     parser_class: type[argparse.ArgumentParser] = argparse.ArgumentParser,
 ) -> argparse.ArgumentParser:
-    """The top-level parser of a command module that adds one command."""
+    """The top-level parser of a command module that adds one command, with ``--version``
+    and plain help texts (:func:`plain_help`)."""
     shim = Standalone(parser_class)
     add_subparser(shim)
     if len(shim.parsers) != 1:
         raise TypeError(f"add_subparser added {len(shim.parsers)} commands, not one")
-    return shim.parsers[0]
+    parser = shim.parsers[0]
+    if "--version" not in parser._option_string_actions:
+        parser.add_argument("--version", action=VersionAction)
+    plain_help(parser)
+    return parser
 
 
 def fail(prog: str, message: object) -> None:
@@ -118,8 +208,8 @@ def fail(prog: str, message: object) -> None:
 def execute(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> int:
     """Parse ``argv``, run ``args.func(args)`` and return its exit code; errors and Ctrl-C
     as in the module docstring."""
-    args = parser.parse_args(argv)
     try:
+        args = parser.parse_args(argv)
         return int(args.func(args))
     except ERRORS as exc:
         fail(parser.prog, exc)
@@ -147,3 +237,20 @@ def writing(where: object = None, what: str = "cannot write output") -> Iterator
     except OSError as exc:
         prefix = "" if where is None else f"{where}: "
         raise CommandError(f"{prefix}{what}: {exc.strerror or exc}") from exc
+
+
+PLOTS_EXTRA = "pip install 'walkerd[plots]'"
+
+
+def plots_wanted(prog: str, no_plots: bool) -> bool:
+    """Whether a command that writes plots should: not with ``--no-plots``; not without
+    matplotlib (the ``plots`` extra), which is said in one line ``PROG: plots need matplotlib
+    (...); wrote no plots`` on stderr, the command then going on as with ``--no-plots``."""
+    if no_plots:
+        return False
+    try:
+        importlib.import_module("matplotlib")
+    except ImportError:
+        fail(prog, f"plots need matplotlib ({PLOTS_EXTRA}); wrote no plots")
+        return False
+    return True

@@ -36,11 +36,12 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from firmware_protocol import load
-from walkerd.cli import EXIT_OK, CommandError, Subparsers, run_script, writing
+from walkerd.cli import EXIT_OK, CommandError, Subparsers, plots_wanted, run_script, writing
 from walkerd.config import load_config
 from walkerd.io.files import null_nonfinite
 from walkerd.tuning.calibration import calibrate_files
 from walkerd.tuning.identify import format_result, identify_log, write_outputs
+from walkerd.tuning.logs import REORDER_WINDOW_S, STDIN
 
 PROG = "walker-identify"
 
@@ -52,7 +53,11 @@ JSON_HELP = """output (printed; --json: one JSON object on stdout):
   spans, span_s          spans used and their length (s)
   steps_used, steps_total, steps_excluded   encoder steps and why some were not used
   translation, yaw       residual_rms, residual_lag1_autocorr, variance_inflation
-  gaps                   silences beyond the DBC timeout (their steps are excluded)
+  log                    path, kind, frames, from_s/to_s (from the first frame), origin_s,
+                         reordered {frames, max_step_back_s, window_s} (sorted back)
+  gaps                   per message: count, total_s, longest_s, longest_from_s,
+                         first_from_s of its silences beyond the DBC timeout (their steps
+                         are excluded); gap_details: each {message, from_s, to_s, length_s}
   config                 the robot section as model: r, b from the config
   calibration            with --calibrate: r_r, r_l, b (m), brake_gain_r, brake_gain_l
                          (x nominal), brake_lag_s (s), each {value, se, ci95, method} or
@@ -72,9 +77,17 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "log",
-        type=Path,
-        help="CAN log (.log, .asc, .blf) or tick recording of "
-        "a walk: pushes and coasts with walkerd commanding the brakes",
+        help="CAN log (.log candump, .asc, .blf, .csv, .trc, .db, .mf4; also gzipped; - for "
+        "a candump -L log on stdin) or tick recording of a walk: pushes and coasts with "
+        "walkerd commanding the brakes",
+    )
+    p.add_argument(
+        "--reorder-window-s",
+        type=float,
+        default=REORDER_WINDOW_S,
+        metavar="S",
+        help="sort frames logged out of time order by up to S seconds (default "
+        f"{REORDER_WINDOW_S:g}); a larger step back is an error",
     )
     p.add_argument(
         "--config", type=Path, help="config whose r, b are used (default: built-in values)"
@@ -133,6 +146,7 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("--no-plots", action="store_true", help="write no PNG plot")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument("--verbose", action="store_true", help="print every gap, not only per message")
     p.set_defaults(func=run)
     return p
 
@@ -147,9 +161,13 @@ def run(args: argparse.Namespace) -> int:
     length = args.distance_m if args.distance_m is not None else args.length
     if args.span_s <= 0 or (length is not None and length <= 0) or args.length_sd < 0:
         raise CommandError("--span-s and --length (--distance-m) must be positive")
+    if not args.reorder_window_s >= 0:
+        raise CommandError("--reorder-window-s must be >= 0")
     calibrating = bool(
         args.calibrate or args.calibration_out is not None or args.distance_m is not None
     )
+    if calibrating and args.log == STDIN:
+        raise CommandError("calibrating reads LOG twice: give a file, not - (stdin)")
     cfg = load_config(args.config)
     result, fits = identify_log(
         args.log,
@@ -161,6 +179,8 @@ def run(args: argparse.Namespace) -> int:
         length=length if args.straight is not None else None,
         length_sd=args.length_sd,
         model_required=not calibrating or args.fragment is not None,
+        reorder_window_s=args.reorder_window_s,
+        stdin=sys.stdin,
     )
     cal = None
     if calibrating:
@@ -179,13 +199,14 @@ def run(args: argparse.Namespace) -> int:
         args.out / "calibration.yaml" if args.out and calibrating else None
     )
     with writing():
-        write_outputs(result, fits, str(args.log), args.out, frag_path, not args.no_plots)
+        plots = plots_wanted(PROG, args.no_plots)
+        write_outputs(result, fits, str(args.log), args.out, frag_path, plots)
         if cal is not None and cal_path is not None:
             cal.write(cal_path, str(args.log))
     if args.json:
         print(json.dumps(null_nonfinite(result), allow_nan=False))
     else:
-        print(format_result(result, str(args.log)))
+        print(format_result(result, str(args.log), verbose=args.verbose))
         if cal is not None:
             print(cal.format())
         for path in (frag_path if result.get("m") else None, cal_path):

@@ -4,9 +4,10 @@ Decoded frames per message with their rates (against the DBC period), E2E errors
 frames, the nodes' heartbeats, walkerd's ControllerStatus and, with ``--walkerd-socket``, the
 daemon's own status over its control socket. ``--record FILE`` writes every frame to a CAN log
 at the same time (``.log`` candump, ``.asc``, ``.blf``; a ``.blf`` is complete only when the
-monitor stops). On a terminal the view is redrawn every ``--interval`` seconds; otherwise
-(and with ``--json``) one snapshot is printed at the end. Stops after ``--duration`` seconds,
-or on Ctrl-C.
+monitor stops). On a terminal the view is redrawn in place every ``--interval`` seconds,
+fitted to the terminal (80 x 24 or larger: no line wraps; the message rows that do not fit
+are counted); otherwise (and with ``--json``) one snapshot is printed at the end. Stops after
+``--duration`` seconds, or on Ctrl-C.
 
 Exit codes: 0 done; 2 the bus (or the record file) could not be opened, one line on stderr.
 """
@@ -15,9 +16,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +28,14 @@ from walkerd.cli import EXIT_OK, Subparsers, fail, run_script
 from walkerd.io.bus import open_bus
 from walkerd.io.files import null_nonfinite
 from walkerd.tuning.logs import LogError, LogWriter
-from walkerd.tuning.monitor import BusMonitor, daemon_status, render, watch
+from walkerd.tuning.monitor import (
+    BusMonitor,
+    SignalFormats,
+    daemon_status,
+    render,
+    signal_formats,
+    watch,
+)
 
 PROG = "walker-monitor"
 
@@ -68,10 +77,19 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def draw(snap: dict[str, Any]) -> None:
-    """Redraw the terminal with the snapshot."""
-    sys.stdout.write("\x1b[H\x1b[2J" + render(snap) + "\n")
-    sys.stdout.flush()
+def screen(formats: SignalFormats) -> Callable[[dict[str, Any]], None]:
+    """A ``draw`` for :func:`watch`: redraw the terminal in place with the snapshot, fitted
+    to the terminal's size now (no line wraps, no line scrolls the header away)."""
+
+    def draw(snap: dict[str, Any]) -> None:
+        size = shutil.get_terminal_size()
+        lines = render(snap, formats, width=size.columns, height=size.lines).split("\n")
+        # Home, each line over the last (erasing its rest), then the rest of the screen; no
+        # newline after the last line, so that a full screen does not scroll.
+        sys.stdout.write("\x1b[H" + "\n".join(f"{line}\x1b[K" for line in lines) + "\x1b[J")
+        sys.stdout.flush()
+
+    return draw
 
 
 def run(args: argparse.Namespace) -> int:
@@ -84,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
         bus.shutdown()
         raise
     mon = BusMonitor(proto)
+    formats = signal_formats(proto)
     live = sys.stdout.isatty() and not args.json
     try:
         daemon = watch(
@@ -93,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
             duration=args.duration,
             interval=args.interval,
             socket=args.walkerd_socket,
-            draw=draw if live else None,
+            draw=screen(formats) if live else None,
             warn=lambda message: fail(PROG, message),
         )
     finally:
@@ -108,7 +127,9 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(null_nonfinite(snap), default=str, allow_nan=False))
     else:
-        print(render(snap))
+        if live:
+            sys.stdout.write("\n")
+        print(render(snap, formats, width=shutil.get_terminal_size().columns))
         if writer is not None:
             print(f"recorded {writer.count} frames to {args.record}")
     return EXIT_OK

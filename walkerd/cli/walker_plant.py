@@ -27,7 +27,6 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
-from typing import NoReturn
 
 from firmware_protocol import load
 from walkerd.cli import EXIT_OK, CommandError, Subparsers, run_script
@@ -39,14 +38,6 @@ from walkerd.sim.scenario import Scenario, load_scenario
 
 TICK_S = 1e-3
 FAST_STEP_S = 0.01  # --no-realtime: emulated time per advance_to call
-
-
-class _Usage(argparse.ArgumentParser):
-    """argparse with a one-line error (status 2)."""
-
-    def error(self, message: str) -> NoReturn:
-        print(f"{self.prog}: {message}", file=sys.stderr)
-        raise SystemExit(2)
 
 
 def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
@@ -147,8 +138,8 @@ def emulate(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """The ``walker-plant`` console script (usage errors in one line)."""
-    return run_script(add_subparser, argv, parser_class=_Usage)
+    """The ``walker-plant`` console script."""
+    return run_script(add_subparser, argv)
 
 
 if __name__ == "__main__":

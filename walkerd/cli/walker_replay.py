@@ -2,10 +2,16 @@
 commands that were sent.
 
 LOG is a walkerd tick recording (``walkerd run --record``, ``walkerd demo --record``): replayed
-bit for bit, or a CAN log (candump ``.log``, ``.asc``, ``.blf``): ticks reconstructed from the
-frames between consecutive ``BrakeCommand`` frames (docs/tuning.md, walkerd/tuning/log_replay.py
-for the limits). Reports the first divergence and gain-error statistics; with ``--out`` writes
-``comparison.csv``, ``summary.json``, ``path.png`` and ``timeline.png``.
+bit for bit, or a CAN log in any format python-can reads (candump ``.log``, ``.asc``, ``.blf``,
+``.csv``, ``.trc``, ``.db``, ``.mf4`` with asammdf; gzipped ``.log.gz``, ...; ``-``: a
+candump ``-L`` log on stdin, ``candump -L can0 | walker-replay - ...``): ticks reconstructed
+from the frames between consecutive ``BrakeCommand`` frames (docs/tuning.md,
+walkerd/tuning/log_replay.py for the limits). Frames logged out of order by up to
+``--reorder-window-s`` (a logger timestamping two processes' frames on receive) are sorted
+and counted. Reports the first divergence, gain-error statistics and the gaps per message
+(each with ``--verbose``), times from the log's first frame; with ``--out`` writes
+``comparison.csv``, ``summary.json``, ``path.png`` and ``timeline.png`` (brake torques
+``tau = -K omega``: negative while a wheel rolls forward, as walker-sim plots them).
 
 Exit codes: 0 every tick agrees and the log has no gaps; 1 a divergence, or gaps (the
 comparison does not cover the whole run); 2 nothing could be replayed (unreadable log, no
@@ -21,22 +27,34 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from firmware_protocol import load
-from walkerd.cli import EXIT_NOT_CLEAN, EXIT_OK, Subparsers, run_script, writing
+from walkerd.cli import (
+    EXIT_NOT_CLEAN,
+    EXIT_OK,
+    CommandError,
+    Subparsers,
+    plots_wanted,
+    run_script,
+    writing,
+)
 from walkerd.io.files import null_nonfinite
 from walkerd.tuning.log_replay import format_result, prepare, replay_log, result, write_outputs
-from walkerd.tuning.logs import read_log
+from walkerd.tuning.logs import REORDER_WINDOW_S, read_log
 
 PROG = "walker-replay"
 
 JSON_HELP = """output (printed; --json: one JSON object on stdout):
-  log                 path, kind (can | recording), frames, time span, unknown ids, error frames
+  log                 path, kind (can | recording), frames, from_s/to_s (from the first frame),
+                      origin_s (the first frame's time in the log: epoch s for a candump log),
+                      reordered {frames, max_step_back_s, window_s}, unknown ids, error frames
   ticks, compared     ticks replayed; ticks with a valid sent BrakeCommand
   agree, mode_agree   ticks whose replayed command equals the sent one; whose brake mode does
   comparison          bit-identical (recording) or quantised as sent (CAN log)
   gain_error_*        replayed minus sent gain, N m s/rad: mean, rms, max_abs, p99_abs
   first_divergence    null, or {index, t, sent: {mode, K, status_mode}, replayed: {...}}
   shutdown_tick       the last command looked like the daemon's shutdown DAMP (not counted)
-  gaps                [{message, from_s, to_s, length_s}]: silences beyond the DBC timeout
+  gaps                per message: [{message, count, total_s, longest_s, longest_from_s,
+                      first_from_s}] of its silences beyond the DBC timeout
+  gap_details         every gap: [{message, from_s, to_s, length_s}]
   complete            no gaps: the comparison covers the whole log
   identical           complete, and every compared tick agrees
 """
@@ -52,7 +70,18 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
-        "log", type=Path, help="tick recording (JSON lines) or CAN log (.log candump, .asc, .blf)"
+        "log",
+        help="tick recording (JSON lines), CAN log (.log candump, .asc, .blf, .csv, .trc, "
+        ".db, .mf4; also gzipped), or - for a candump -L log on stdin",
+    )
+    p.add_argument(
+        "--reorder-window-s",
+        type=float,
+        default=REORDER_WINDOW_S,
+        metavar="S",
+        help="sort frames logged out of time order by up to S seconds (default "
+        f"{REORDER_WINDOW_S:g}: two processes' frames timestamped on receive); a larger "
+        "step back is an error",
     )
     p.add_argument(
         "--config",
@@ -89,6 +118,7 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--verbose", action="store_true", help="print every gap, not only per message")
     p.set_defaults(func=run)
     return p
 
@@ -96,7 +126,9 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Replay the log, write the outputs (``--out``), print the result; 1 unless identical."""
     proto = load()
-    log = read_log(args.log, proto)
+    if not args.reorder_window_s >= 0:
+        raise CommandError("--reorder-window-s must be >= 0")
+    log = read_log(args.log, proto, reorder_window_s=args.reorder_window_s, stdin=sys.stdin)
     cfg, route, it = prepare(
         log, proto, config=args.config, scenario=args.scenario, start=args.start, goal=args.goal
     )
@@ -104,11 +136,12 @@ def run(args: argparse.Namespace) -> int:
     res = result(log, proto, rows, cfg)
     if args.out is not None:
         with writing(args.out):
-            write_outputs(args.out, log, proto, cfg, route, rows, res, not args.no_plots)
+            plots = plots_wanted(PROG, args.no_plots)
+            write_outputs(args.out, log, proto, cfg, route, rows, res, plots)
     if args.json:
         print(json.dumps(null_nonfinite(res), allow_nan=False))
     else:
-        print(format_result(res))
+        print(format_result(res, verbose=args.verbose))
     return EXIT_OK if res["identical"] else EXIT_NOT_CLEAN
 
 

@@ -1,5 +1,8 @@
 """``walker-sim``: run a scenario in closed loop, write the trace and plots, print a summary.
 
+Plots need matplotlib (the ``plots`` extra): without it walker-sim says so in one line and
+writes no plots, as with ``--no-plots``.
+
 ``walker-sim --suite DIR`` runs every scenario of a directory (and the paper's walker on each,
 for comparison) in parallel, holds each to its target (``DIR/targets.yaml``), prints the table
 and writes ``suite.md`` and ``suite.json`` under ``--out`` (:mod:`walkerd.sim.suite`).
@@ -18,7 +21,15 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from walkerd.cli import EXIT_NOT_CLEAN, EXIT_OK, CommandError, Subparsers, run_script, writing
+from walkerd.cli import (
+    EXIT_NOT_CLEAN,
+    EXIT_OK,
+    CommandError,
+    Subparsers,
+    plots_wanted,
+    run_script,
+    writing,
+)
 from walkerd.config import load_config
 from walkerd.io.atomic import write_text
 from walkerd.io.files import null_nonfinite
@@ -26,12 +37,14 @@ from walkerd.sim.report import SUMMARY_HELP, report, write_outputs
 from walkerd.sim.scenario import load_scenario
 from walkerd.sim.simulator import simulate
 
+PROG = "walker-sim"
+
 
 def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
     """``walker-sim SCENARIO [--config FILE] [--out DIR] [--no-plots] [--json]``, or
     ``walker-sim --suite DIR [--config FILE] [--out DIR] [--jobs N] [--json]``."""
     p = subparsers.add_parser(
-        "walker-sim",
+        PROG,
         help="run a scenario in closed loop",
         description=__doc__.split("\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -94,11 +107,12 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError("--jobs is for --suite")
     cfg = load_config(args.config)
     sc = load_scenario(args.scenario, cfg)
+    plots = args.out is not None and plots_wanted(PROG, args.no_plots)
     res = simulate(sc, cfg)
     if args.out is not None:
         with writing(args.out):
-            write_outputs(res, args.out, sc.name, not args.no_plots)
-    report(res.summary, f"{sc.name}:", args.out, not args.no_plots, args.json)
+            write_outputs(res, args.out, sc.name, plots)
+    report(res.summary, f"{sc.name}:", args.out, plots, args.json)
     return EXIT_OK
 
 

@@ -3,14 +3,17 @@ best as a config.
 
 Candidates are a grid (every combination of the ``--param`` values) or ``--random N`` samples
 (seeded); each runs every scenario in the closed-loop simulator (walkerd.sim.simulator,
-deterministic), in parallel over ``--jobs`` processes. Metrics and the score are documented
+deterministic), in parallel over ``--jobs`` processes, or on a Dask cluster (``--executor
+dask [--scheduler ADDRESS]``). Metrics and the score are documented
 in walkerd/tuning/metrics.py and docs/tuning.md. ``--out DIR`` receives ``results.csv`` (one
-row per candidate), ``per_scenario.csv``, ``summary.md``, ``front_*.png`` and ``best.yaml`` (the
+row per candidate), ``per_scenario.csv``, ``summary.md``, ``front.png`` and ``best.yaml`` (the
 best candidate as a complete config: ``walkerd check-config`` accepts it).
 
 Exit codes: 0 every candidate ran; 1 some candidate was invalid or failed (listed in the
 outputs; the best is the best of the rest); 2 nothing could be ranked (bad arguments, config or
-scenario, every candidate invalid), with one line on stderr.
+scenario, every candidate invalid, ``--executor dask`` without dask.distributed, a scheduler
+out of reach), with one line on stderr; 130 interrupted (Ctrl-C: the workers are stopped,
+one line ``walker-tune: interrupted``, nothing written).
 """
 
 from __future__ import annotations
@@ -23,9 +26,18 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from walkerd.cli import EXIT_NOT_CLEAN, EXIT_OK, CommandError, Subparsers, run_script, writing
+from walkerd.cli import (
+    EXIT_NOT_CLEAN,
+    EXIT_OK,
+    CommandError,
+    Subparsers,
+    plots_wanted,
+    run_script,
+    writing,
+)
 from walkerd.config import WalkerConfig, load_config
 from walkerd.io.files import null_nonfinite
+from walkerd.sim.parallel import DaskCluster, Executor, distributed_module, local_executor
 from walkerd.sim.scenario import Scenario, load_scenario
 from walkerd.tuning.sweep import (
     EPILOG,
@@ -35,6 +47,7 @@ from walkerd.tuning.sweep import (
     parse_spec,
     result,
     run_sweep,
+    say,
     standard_suite,
     write_outputs,
 )
@@ -87,7 +100,20 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
         "--jobs",
         type=int,
         default=min(2, os.cpu_count() or 1),
-        help="worker processes (default: 2, or fewer cores)",
+        help="worker processes (default: 2, or fewer cores); with --executor dask and no "
+        "--scheduler, the local cluster's workers",
+    )
+    p.add_argument(
+        "--executor",
+        choices=("local", "dask"),
+        default="local",
+        help="where the runs are done: local processes (default) or a Dask cluster",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="with --executor dask: the scheduler (tcp://HOST:PORT); default a local cluster "
+        "on 127.0.0.1 started for the sweep",
     )
     p.add_argument(
         "--out", type=Path, default=Path("out/tune"), help="output directory (default out/tune)"
@@ -112,6 +138,8 @@ def inputs(
         raise CommandError("--random must be at least 1")
     if args.jobs < 1:
         raise CommandError("--jobs must be at least 1")
+    if args.scheduler is not None and args.executor != "dask":
+        raise CommandError("--scheduler is for --executor dask")
     scenarios = [load_scenario(p, base) for p in args.scenario] or standard_suite(S_SHAPE, base)
     names = [s.name for s in scenarios]
     if len(set(names)) != len(names):
@@ -119,9 +147,19 @@ def inputs(
     return base, specs, scenarios, candidates(specs, args.random, args.seed)
 
 
+def executor_for(args: argparse.Namespace) -> Executor:
+    """``--executor``: local processes, or Dask (checked to be installed now, not after the
+    scenarios have been read)."""
+    if args.executor == "dask":
+        distributed_module()
+        return DaskCluster(args.scheduler, args.jobs, announce=say)
+    return local_executor(args.jobs)
+
+
 def run(args: argparse.Namespace) -> int:
     """Sweep, rank, write the outputs, print the result; 1 when some candidate failed."""
     base, specs, scenarios, cands = inputs(args)
+    executor = executor_for(args)
     sweep = run_sweep(
         base,
         specs,
@@ -129,11 +167,11 @@ def run(args: argparse.Namespace) -> int:
         scenarios,
         target_speed=args.target_speed,
         p_floor=args.p_floor,
-        jobs=args.jobs,
+        executor=executor,
         progress=False if args.quiet or args.json else None,
     )
     with writing(args.out):
-        files = write_outputs(sweep, args.out, not args.no_plots)
+        files = write_outputs(sweep, args.out, plots_wanted(PROG, args.no_plots))
     if args.json:
         print(json.dumps(null_nonfinite(result(sweep, files)), allow_nan=False))
     else:

@@ -22,6 +22,7 @@ import structlog
 from firmware_protocol import load
 from walkerd.cli import EXIT_OK, CommandError, Subparsers
 from walkerd.config import WalkerConfig, load_config, validate
+from walkerd.daemon.env import require_flatness
 from walkerd.daemon.loop import Loop
 from walkerd.daemon.persistence import FILE_NAME as STATE_FILE
 from walkerd.errors import WalkerdError
@@ -71,9 +72,9 @@ def effective_config(args: argparse.Namespace) -> WalkerConfig:
         daemon = dataclasses.replace(daemon, state_dir=args.state_dir or None)
     if args.log_format:
         daemon = dataclasses.replace(daemon, log_format=args.log_format)
-    return validate(
-        dataclasses.replace(cfg, bus=bus, daemon=daemon), str(args.config or "<command line>")
-    )
+    source = str(args.config or "<command line>")
+    require_flatness(cfg.controller.kind, source)  # (the daemon runs Algorithm 1 only)
+    return validate(dataclasses.replace(cfg, bus=bus, daemon=daemon), source)
 
 
 def open_files(cfg: WalkerConfig) -> tuple[Recorder | None, DurableFile | None]:

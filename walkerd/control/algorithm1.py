@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
@@ -112,6 +114,112 @@ class Planner:
         balance = left * self.params.r**2 / (self.Kc[0] + self.Kc[1])
         return min(self.v_min, self.v_min_kc_ratio * balance)
 
+    # The candidates' time transforms over the window depend on the configuration only: they
+    # are computed once, on first use (``cached_property`` writes the instance's ``__dict__``,
+    # which a frozen dataclass allows), and read only after.
+
+    @cached_property
+    def window_powers(self) -> np.ndarray:
+        """``(1, t, t^2, t^3, t^4)`` at the window's sample times ``t`` (5, samples): the
+        unscaled trajectory (``s = 1``, ``u(t) = t``) is evaluated at them."""
+        return _powers(self.window)
+
+    @cached_property
+    def loop_index(self) -> np.ndarray:
+        """Algorithm 1's loop counter ``n = 1..n_max`` of the candidates."""
+        n = np.arange(1, self.n_max + 1)
+        n.setflags(write=False)
+        return n
+
+    @cached_property
+    def window_end(self) -> float:
+        """The window's last sample time, s."""
+        return float(self.window[-1])
+
+    @cached_property
+    def decrease_grid(self) -> CandidateGrid:
+        """The slow-down candidates' time transforms over the window."""
+        return CandidateGrid.build(self.s_decrease, self)
+
+    @cached_property
+    def increase_grid(self) -> CandidateGrid:
+        """The speed-up candidates' time transforms over the window."""
+        return CandidateGrid.build(self.s_increase, self)
+
+    @cached_property
+    def decrease_chunks(self) -> tuple[CandidateGrid, ...]:
+        """:attr:`decrease_grid` in the chunks of :data:`CHUNKS` (Algorithm 1's loop exits
+        early as a rule: the later candidates are evaluated only when it has not)."""
+        return tuple(CandidateGrid.build(c, self) for c in _chunks(self.s_decrease))
+
+    @cached_property
+    def increase_chunks(self) -> tuple[CandidateGrid, ...]:
+        """:attr:`increase_grid` in the chunks of :data:`CHUNKS`."""
+        return tuple(CandidateGrid.build(c, self) for c in _chunks(self.s_increase))
+
+    @cached_property
+    def _pairs(self) -> dict[tuple[Direction, int], CandidateGrid]:
+        return {}
+
+    def pair_grid(self, direction: Direction, n: int) -> CandidateGrid:
+        """The candidates ``n - 1`` and ``n`` (``n`` alone for ``n = 1``) of a branch
+        (1 <= n <= n_max), for the warm start (:func:`warm_scaled`); built on first use
+        (a few per walk: its cache is filled in order of use, the same grids whatever the
+        order)."""
+        grid = self._pairs.get((direction, n))
+        if grid is None:
+            s = self.s_decrease if direction is Direction.DECREASE else self.s_increase
+            grid = CandidateGrid.build(s[max(n - 2, 0) : n], self)
+            self._pairs[(direction, n)] = grid
+        return grid
+
+
+CHUNKS = (4, 12)
+"""The sizes of the first chunks of candidates ``n = 1..`` evaluated at a time (the rest is
+the last chunk): in a walk Algorithm 1's loop exits within the first four candidates most
+of the time, within sixteen nearly always."""
+
+
+def _chunks(s: np.ndarray) -> list[np.ndarray]:
+    """``s`` cut into chunks of :data:`CHUNKS` sizes, the rest last (none empty)."""
+    cuts = np.cumsum(CHUNKS)
+    return [c for c in np.split(s, cuts[cuts < s.size]) if c.size]
+
+
+def _powers(u: np.ndarray) -> np.ndarray:
+    """``(1, u, u^2, u^3, u^4)`` (5, u.size), as :meth:`FlatTrajectory.derivatives` forms
+    them (the same operations: the same numbers)."""
+    u2 = u * u
+    powers = np.stack([np.ones_like(u), u, u2, u2 * u, u2 * u2]).reshape(5, -1)
+    powers.setflags(write=False)
+    return powers
+
+
+@dataclass(frozen=True)
+class CandidateGrid:
+    """Eqs. (18)-(19) for candidates ``s`` (N,) over the window (N, samples): ``u'``,
+    ``u''``, the powers of ``u`` (5, N * samples) and ``u``'s largest value (s): fixed by the
+    configuration, so computed once per planner (:class:`Planner`)."""
+
+    shape: tuple[int, int]
+    u: np.ndarray
+    u1: np.ndarray
+    u2: np.ndarray
+    powers: np.ndarray
+    u_max: float
+
+    @classmethod
+    def build(cls, s: np.ndarray, pl: Planner) -> CandidateGrid:
+        u, u1, u2, _ = time_transform(s[:, None], pl.alpha, pl.window, pl.window_e)
+        for a in (u, u1, u2):
+            a.setflags(write=False)
+        return cls(u.shape, u, u1, u2, _powers(u), float(u[:, -1].max()))
+
+    def derivatives(self, traj: FlatTrajectory) -> tuple[np.ndarray, ...]:
+        """``traj.derivatives(u)`` on this grid (the same numbers, :meth:`FlatTrajectory.
+        derivatives`), each (N, samples)."""
+        return tuple((traj.deriv @ self.powers).reshape((6, *self.shape)))
+
 
 class CandidateStats(NamedTuple):
     """Algorithm 1's test quantities per candidate ``s`` (arrays of shape (N,)).
@@ -140,10 +248,122 @@ def candidate_stats(
     """
     u, u1, u2, _ = time_transform(s[:, None], pl.alpha, pl.window, pl.window_e)
     v, w, v_dot, w_dot = scale_speeds(*speeds(*traj.derivatives(u)), u1, u2)
+    return _stats(v, w, v_dot, w_dot, u, float(u[:, -1].max()), traj, F, pl, M)
+
+
+def grid_stats(
+    traj: FlatTrajectory, grid: CandidateGrid, F: float, pl: Planner, M: float = 0.0
+) -> CandidateStats:
+    """:func:`candidate_stats` of the candidates of ``grid`` (``pl.decrease_grid`` or
+    ``pl.increase_grid``): the same numbers, their time transforms computed once."""
+    v, w, v_dot, w_dot = scale_speeds(*speeds(*grid.derivatives(traj)), grid.u1, grid.u2)
+    return _stats(v, w, v_dot, w_dot, grid.u, grid.u_max, traj, F, pl, M)
+
+
+def unscaled_stats(traj: FlatTrajectory, F: float, pl: Planner, M: float = 0.0) -> CandidateStats:
+    """:func:`candidate_stats` of the unscaled trajectory alone (``s = 1``: ``u(t) = t``,
+    ``u' = 1``, ``u'' = -0``), the same numbers with the time transform left out: eq. (20)
+    at ``s = 1`` is ``v^s = v``, ``v^s' = v' + (-0) v`` (kept: it is ``nan`` where ``v`` is
+    infinite, as the general form gives)."""
+    d = (traj.deriv @ pl.window_powers).reshape(6, 1, -1)
+    v, w, v_dot, w_dot = speeds(*d)
+    v_dot = v_dot + -0.0 * v
+    w_dot = w_dot + -0.0 * w
+    return _stats(v, w, v_dot, w_dot, pl.window[None, :], pl.window_end, traj, F, pl, M)
+
+
+def scaled_stats(
+    traj: FlatTrajectory,
+    chunks: tuple[CandidateGrid, ...],
+    exits: Callable[[CandidateStats, np.ndarray, Planner], np.ndarray],
+    F: float,
+    pl: Planner,
+    M: float = 0.0,
+) -> CandidateStats:
+    """:func:`grid_stats` of the candidates ``n = 1..`` chunk by chunk (``pl.decrease_chunks``
+    or ``pl.increase_chunks``) up to the first chunk in which Algorithm 1's loop exits
+    (``exits``: :func:`decrease_exits` or :func:`increase_exits`): the statistics of the
+    candidates up to there, each the same numbers as the whole grid's (each candidate's are
+    its own: the loop takes the first exit, so the later ones are never looked at)."""
+    parts: list[CandidateStats] = []
+    first = 1
+    for grid in chunks:
+        st = grid_stats(traj, grid, F, pl, M)
+        parts.append(st)
+        n = pl.loop_index[first - 1 : first - 1 + st.p.size]
+        first += st.p.size
+        if exits(st, n, pl).any():
+            break
+    if len(parts) == 1:
+        return parts[0]
+    return CandidateStats(*(np.concatenate(f) for f in zip(*parts, strict=True)))
+
+
+def decrease_exits(s: CandidateStats, n: np.ndarray, pl: Planner) -> np.ndarray:
+    """Where the slow-down loop stops, per candidate ``n`` (its continue test false)."""
+    return ~(((s.p < pl.p_min) & (n < pl.n_max)) | (s.v > pl.v_bar) | (s.w > pl.w_bar))
+
+
+def increase_exits(s: CandidateStats, n: np.ndarray, pl: Planner) -> np.ndarray:
+    """Where the speed-up loop stops, per candidate ``n`` (its continue test false)."""
+    return ~(
+        (s.p > pl.p_max) & (s.v < pl.beta * pl.v_bar) & (s.w < pl.beta * pl.w_bar) & (n < pl.n_max)
+    )
+
+
+def warm_scaled(
+    traj: FlatTrajectory,
+    previous: Plan | None,
+    target: Pose,
+    direction: Direction,
+    F: float,
+    pl: Planner,
+    M: float = 0.0,
+) -> tuple[CandidateStats, int] | None:
+    """Algorithm 1's scaling loop warm-started from the ``previous`` plan's ``n`` (a
+    departure from the paper's loop, which starts at ``n = 1``: docs/paper-notes.md item 15).
+
+    When the previous plan went to the same ``target`` through the same branch
+    (``direction``), only its candidates ``n - 1`` and ``n`` are evaluated; if the loop
+    continues at ``n - 1`` and exits at ``n`` (the same tests, :func:`decrease_exits`,
+    :func:`increase_exits`), ``n`` is taken, with the statistics of the two (``n``'s last).
+    That is the paper's ``n`` when the loop's continue test holds for every candidate below
+    ``n - 1`` too, as it does where the test quantities are monotone in ``s`` (a slower plan
+    brakes less hard and turns slower, a faster one the reverse). ``None``: the full loop
+    decides (no previous plan, another target or branch, or ``n`` is no longer the exit).
+    """
+    if previous is None or previous.direction is not direction or previous.target != target:
+        return None
+    n = previous.n
+    if not 1 <= n <= pl.n_max:
+        return None
+    st = grid_stats(traj, pl.pair_grid(direction, n), F, pl, M)
+    exits = decrease_exits if direction is Direction.DECREASE else increase_exits
+    stop = exits(st, pl.loop_index[max(n - 2, 0) : n], pl)
+    if stop[-1] and (stop.size == 1 or not stop[0]):
+        return st, n
+    return None
+
+
+def _stats(
+    v: np.ndarray,
+    w: np.ndarray,
+    v_dot: np.ndarray,
+    w_dot: np.ndarray,
+    u: np.ndarray,
+    u_max: float,
+    traj: FlatTrajectory,
+    F: float,
+    pl: Planner,
+    M: float,
+) -> CandidateStats:
+    """The test quantities from the scaled states (N, samples): eqs. (9), (21) and (12)-(13);
+    ``u`` (N, samples) is the transformed time, ``u_max`` its largest value (s): a sample
+    with ``u > t_f`` is outside the plan."""
     T_r, T_l = contact_forces(v_dot, w_dot, F, pl.params, M)
     p = passive_index(T_r, T_l, F)
     w_abs = np.abs(w)
-    if u[:, -1].max() > traj.tf:  # u is increasing in t: only then is a sample outside
+    if u_max > traj.tf:  # u is increasing in t: only then is a sample outside
         inside = u <= traj.tf
         p, v, w_abs = (
             np.where(inside, p, np.inf),
@@ -162,10 +382,10 @@ def candidate_stats(
     )
 
 
-def _first_false(cont: np.ndarray) -> int:
-    """Index of the first ``False`` in ``cont``, or the last index if there is none."""
-    idx = np.flatnonzero(~cont)
-    return int(idx[0]) if idx.size else cont.size - 1
+def _first_true(stop: np.ndarray) -> int:
+    """Index of the first ``True`` in ``stop``, or the last index if there is none."""
+    idx = np.flatnonzero(stop)
+    return int(idx[0]) if idx.size else stop.size - 1
 
 
 def select(
@@ -177,25 +397,18 @@ def select(
     """Algorithm 1's branch and loop exit, from candidate statistics.
 
     ``st0`` is the unscaled trajectory (n = 0); ``stats_dec``/``stats_inc`` hold candidates
-    n = 1..n_max of the branch that runs (computed by the caller on demand).
+    n = 1.. of the branch that runs (computed by the caller on demand): all ``n_max``, or
+    those up to the first exit (:func:`scaled_stats`).
     """
     p0, v0, w0 = float(st0.p[0]), float(st0.v[0]), float(st0.w[0])
-    n = np.arange(1, pl.n_max + 1)
     if decrease_needed(p0, v0, w0, pl):
         assert stats_dec is not None
-        s = stats_dec
-        cont = ((s.p < pl.p_min) & (n < pl.n_max)) | (s.v > pl.v_bar) | (s.w > pl.w_bar)
-        return Direction.DECREASE, 1 + _first_false(cont)
+        n = pl.loop_index[: stats_dec.p.size]
+        return Direction.DECREASE, 1 + _first_true(decrease_exits(stats_dec, n, pl))
     if increase_wanted(p0, v0, w0, pl):
         assert stats_inc is not None
-        s = stats_inc
-        cont = (
-            (s.p > pl.p_max)
-            & (s.v < pl.beta * pl.v_bar)
-            & (s.w < pl.beta * pl.w_bar)
-            & (n < pl.n_max)
-        )
-        return Direction.INCREASE, 1 + _first_false(cont)
+        n = pl.loop_index[: stats_inc.p.size]
+        return Direction.INCREASE, 1 + _first_true(increase_exits(stats_inc, n, pl))
     return Direction.KEEP, 0
 
 
@@ -216,7 +429,9 @@ class Plan:
     ``trajectory`` is the constant-speed fit (15)-(16), ``transform`` the chosen scaling
     (18)-(19), ``F`` the force (N) held over the plan, ``n`` and ``direction`` Algorithm 1's
     loop result, ``p``/``v``/``w`` its test values over the window, ``M`` the yaw moment
-    besides the brakes' (N m) held over the plan.
+    besides the brakes' (N m) held over the plan; ``target`` the pose it was fitted to and
+    ``tf_unit`` its ``t_f`` in units of ``chord / v(0)`` (what the next replan to the same
+    target warm-starts from, :func:`fit_to_target`; ``nan``: none).
     """
 
     trajectory: FlatTrajectory
@@ -228,6 +443,8 @@ class Plan:
     v: float
     w: float
     M: float = 0.0
+    target: Pose | None = None
+    tf_unit: float = math.nan
 
     def sample(self, t: float, params: WalkerParams) -> FlatEval:
         """States, gains and passive index of the plan ``t`` seconds after it was made."""
@@ -253,15 +470,28 @@ def constant(pl: Planner, reason: Reason) -> Decision:
     return Decision(pl.Kc[0], pl.Kc[1], reason)
 
 
-def fit_to_target(state: State, target: Pose, pl: Planner) -> FlatTrajectory | None:
-    """The constant-speed trajectory (14)-(16) from ``state`` to ``target``, or ``None``."""
+def fit_to_target(
+    state: State, target: Pose, pl: Planner, previous: Plan | None = None
+) -> FlatTrajectory | None:
+    """The constant-speed trajectory (14)-(16) from ``state`` to ``target``, or ``None``.
+
+    With a ``previous`` plan to the same ``target``, the ``t_f`` search (16) is warm-started
+    from its ``t_f`` rescaled to the new chord and speed (``tf_unit x chord / v(0)``: the
+    full search's grid is in these units, so between replans a few centimetres apart the
+    optimum moves by a grid step or less): :func:`~walkerd.control.trajectory.optimal_tf`,
+    docs/paper-notes.md item 15.
+    """
     x, y, th, v, w = state
     dx, dy = target[0] - x, target[1] - y
     # The target must lie ahead: the quintic would otherwise loop back.
-    if math.hypot(dx, dy) < 1e-3 or dx * math.cos(th) + dy * math.sin(th) <= 0.0:
+    chord = math.hypot(dx, dy)
+    if chord < 1e-3 or dx * math.cos(th) + dy * math.sin(th) <= 0.0:
         return None
     bc = Boundary.from_states(x, y, th, v, w, *target)
-    tf = optimal_tf(bc, v, pl.tf_grid, pl.rule)
+    hint = None
+    if previous is not None and previous.target == target and v > 0.0:
+        hint = previous.tf_unit * chord / v
+    tf = optimal_tf(bc, v, pl.tf_grid, pl.rule, hint=hint)
     if not (math.isfinite(tf) and tf > 0):
         return None
     return FlatTrajectory.fit(bc, tf)
@@ -274,6 +504,7 @@ def algorithm1(
     pl: Planner,
     offset: float = 0.0,
     M: float = 0.0,
+    previous: Plan | None = None,
 ) -> Decision:
     """Algorithm 1: gains for the next period from the state, the measured force and target.
 
@@ -281,13 +512,14 @@ def algorithm1(
     the push and the brakes (a slope, an off-centre push, a brake off its calibration: the
     disturbance observer's estimate, :mod:`walkerd.control.observer`), taken into eq. (13)
     as ``F + offset`` and ``M``; 0 in the paper. The push ``F`` itself must reach ``F_min``,
-    and so must ``F + offset`` (the force the brakes plan against).
+    and so must ``F + offset`` (the force the brakes plan against). ``previous``, the last
+    replan's plan, warm-starts the search (:func:`fit_to_target`); ``None``: the full search.
 
     Never raises on numeric input and never returns a negative or non-finite gain: every
     singular case gives ``Kc`` with its :class:`Reason`.
     """
     if not (
-        state.is_finite()
+        all(map(math.isfinite, state))
         and math.isfinite(F)
         and math.isfinite(offset)
         and math.isfinite(M)
@@ -305,16 +537,29 @@ def algorithm1(
     if state.v - b * abs(state.w) <= 0.0:
         return constant(pl, Reason.WHEEL_SPEED)
     with np.errstate(all="ignore"):  # non-finite intermediate values are caught below
-        traj = fit_to_target(state, target, pl)
+        traj = fit_to_target(state, target, pl, previous)
         if traj is None:
             return constant(pl, Reason.DEGENERATE_PATH)
-        st0 = candidate_stats(traj, np.ones(1), F, pl, M)
+        st0 = unscaled_stats(traj, F, pl, M)
         p0, v0, w0 = float(st0.p[0]), float(st0.v[0]), float(st0.w[0])
         dec = inc = None
+        warm = None
         if decrease_needed(p0, v0, w0, pl):
-            dec = candidate_stats(traj, pl.s_decrease, F, pl, M)
+            warm = warm_scaled(traj, previous, target, Direction.DECREASE, F, pl, M)
+            if warm is None:
+                dec = scaled_stats(traj, pl.decrease_chunks, decrease_exits, F, pl, M)
         elif increase_wanted(p0, v0, w0, pl):
-            inc = candidate_stats(traj, pl.s_increase, F, pl, M)
+            warm = warm_scaled(traj, previous, target, Direction.INCREASE, F, pl, M)
+            if warm is None:
+                inc = scaled_stats(traj, pl.increase_chunks, increase_exits, F, pl, M)
+        if warm is not None:
+            assert previous is not None
+            direction, n = previous.direction, warm[1]
+            s_n = pl.s_decrease if direction is Direction.DECREASE else pl.s_increase
+            st = warm[0]
+            return _decide(
+                st, st.p.size - 1, traj, float(s_n[n - 1]), direction, n, F, M, pl, (state, target)
+            )
         direction, n = select(st0, dec, inc, pl)
     chosen = {Direction.KEEP: st0, Direction.DECREASE: dec, Direction.INCREASE: inc}[direction]
     i = 0 if direction is Direction.KEEP else n - 1
@@ -323,7 +568,8 @@ def algorithm1(
         if direction is Direction.KEEP
         else float((pl.s_decrease if direction is Direction.DECREASE else pl.s_increase)[i])
     )
-    return _decide(chosen, i, traj, s, direction, n, F, M, pl)  # type: ignore[arg-type]  # select() picks only a branch with stats
+    fitted = (state, target)
+    return _decide(chosen, i, traj, s, direction, n, F, M, pl, fitted)  # type: ignore[arg-type]  # select() picks only a branch with stats
 
 
 def _decide(
@@ -336,7 +582,10 @@ def _decide(
     F: float,
     M: float,
     pl: Planner,
+    fitted: tuple[State, Pose],
 ) -> Decision:
+    state, target = fitted
+    chord = math.hypot(target[0] - state.x, target[1] - state.y)
     plan = Plan(
         traj,
         TimeTransform(s, pl.alpha),
@@ -347,6 +596,8 @@ def _decide(
         float(st.v[i]),
         float(st.w[i]),
         M,
+        target,
+        traj.tf * state.v / chord,
     )
     return checked(float(st.K_r[i]), float(st.K_l[i]), float(st.p_now[i]), plan, pl, Reason.GUIDING)
 

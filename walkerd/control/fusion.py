@@ -45,7 +45,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+
+from walkerd.control.records import evolve
 
 Pose = tuple[float, float, float]
 Cov = tuple[tuple[float, ...], ...]
@@ -289,7 +291,7 @@ class PoseEstimate:
                 out = self._next(st, m, self.still_since)
                 if out is self:
                     return self
-                return replace(out, rate_var=var, rate_n=n)
+                return evolve(out, rate_var=var, rate_n=n)
         m = _transform(m, ((ITH, ((IB, -dt),)),))
         q = math.sqrt(noise2) * dt
         m[ITH][ITH] += q * q
@@ -384,16 +386,8 @@ class PoseEstimate:
             return self
         x, y, theta, bias, scale, yaw = st
         cov = tuple(map(tuple, m))
-        return replace(
-            self,
-            x=x,
-            y=y,
-            theta=theta,
-            bias=bias,
-            scale=scale,
-            yaw=yaw,
-            cov=cov,
-            still_since=still_since,
+        return PoseEstimate(
+            x, y, theta, bias, scale, yaw, cov, still_since, self.rate_var, self.rate_n
         )
 
     def _state(self) -> tuple[float, float, float, float, float, float]:
@@ -405,18 +399,22 @@ def _rows(cov: Cov) -> list[list[float]]:
 
 
 def _transform(c: list[list[float]], f: _Sparse) -> list[list[float]]:
-    """``F C F'`` for ``F = I + f`` (sparse): the row operations, then the column ones."""
+    """``F C F'`` for ``F = I + f`` (sparse): the row operations (``F C``), then the column
+    ones (``(F C) F'``), each entry the sum in the order of ``f``'s terms."""
     m = [r[:] for r in c]
     for i, terms in f:
         row = m[i]
         for j, a in terms:
             row[:] = [u + a * v for u, v in zip(row, c[j], strict=True)]
+    cols = [i for i, _ in f]
     for row in m:
-        orig = row[:]
-        for i, terms in f:
-            v = orig[i]
+        new = []
+        for i, terms in f:  # (from the row as it was: it is written after)
+            v = row[i]
             for j, a in terms:
-                v += a * orig[j]
+                v += a * row[j]
+            new.append(v)
+        for i, v in zip(cols, new, strict=True):
             row[i] = v
     return m
 

@@ -22,6 +22,8 @@ A pure step ``(GuidanceState, time, state, force) -> (GuidanceState, Command)`` 
 - **Replanning.** A plan is made on every call with ``replan=True`` (the caller's replan
   period), and sampled in between. Within ``hold_distance_m`` of the goal the last plan is
   sampled instead of replanned: the quintic to a target a few centimetres ahead is too stiff.
+  A replan is warm-started from the last plan to the same target (its ``t_f``:
+  :func:`~walkerd.control.algorithm1.fit_to_target`, docs/paper-notes.md item 15).
 - **Shaping** (:mod:`walkerd.control.shaping`): Algorithm 1 sees the measured force through a
   low-pass (``Planner.force_tau``), and a guiding gain moves at most ``Planner.K_rate`` per
   second from the last gain commanded.
@@ -37,7 +39,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Protocol, cast
 
 from walkerd.control import dubins
@@ -52,6 +54,7 @@ from walkerd.control.algorithm1 import (
 )
 from walkerd.control.model import State
 from walkerd.control.observer import Disturbance
+from walkerd.control.records import evolve
 from walkerd.control.route import RouteLine, ahead, past_line, replanned
 from walkerd.control.shaping import Filtered, elapsed, low_pass, rate_limited
 from walkerd.control.yaw_hold import yaw_hold
@@ -136,7 +139,7 @@ class GuidanceState:
         """Steering along a replanned ``route`` from ``start`` since ``t`` (s); what the
         guidance learnt (filter, disturbance, last gains) is kept."""
         new = GuidanceState.with_route(route, start, radius)
-        return replace(
+        return evolve(
             self,
             route=new.route,
             line=new.line,
@@ -201,7 +204,7 @@ def advance(
         )
     if idx != gs.index or reached != gs.reached:
         unsure = reached and not gs.reached and not sigma <= path.arrival_sigma_m
-        return replace(
+        return evolve(
             gs,
             index=idx,
             reached=reached,
@@ -265,7 +268,7 @@ def step(
     ``sigma`` is the pose estimate's 1 sigma (m: the stop criterion's ``arrival_sigma_m``)."""
     if not gs.route:
         return _out(gs, t, constant(pl, Reason.NO_GOAL), Mode.DAMP, False, pl)
-    if not state.is_finite():
+    if not all(map(math.isfinite, state)):  # (State.is_finite, without numpy)
         return _out(gs, t, constant(pl, Reason.NON_FINITE_INPUT), Mode.DAMP, False, pl)
     flt, F_used = low_pass(gs.force, F, t, pl.force_tau)
     dist = gs.disturbance
@@ -274,7 +277,7 @@ def step(
             math.isfinite(F) and pl.F_min <= F and state.v >= pl.start_speed(F_used, dist.moment)
         )
         dist = dist.update(t, state.v, state.w, F, moving, gs.last_K, pl.params, pl.observer)
-    gs = replace(gs, force=flt, disturbance=dist)
+    gs = evolve(gs, force=flt, disturbance=dist)
     gs = advance(gs, state, path, sigma)
     if gs.reached:
         return _out(gs, t, constant(pl, Reason.GOAL_REACHED), Mode.REACHED, False, pl)
@@ -296,11 +299,11 @@ def step(
         if held is not None:
             return _out(gs, t, held, _mode(held), False, pl, rerouted)
     offset, M = (dist.force, dist.moment) if pl.observer is not None else (0.0, 0.0)
-    d = algorithm1(state, F_used, target, pl, offset, M)
+    d = algorithm1(state, F_used, target, pl, offset, M, gs.plan)  # warm-started by the last plan
     if d.plan is not None and d.reason is Reason.GUIDING:
-        gs = replace(gs, plan=d.plan, plan_time=t, replans=gs.replans + 1)
+        gs = evolve(gs, plan=d.plan, plan_time=t, replans=gs.replans + 1)
     else:  # Kc now (a stop, a pull, an infeasible plan): no plan to hold
-        gs = replace(gs, plan=None)
+        gs = evolve(gs, plan=None)
     if pl.yaw_hold and d.reason in YAW_HOLD_REASONS and pl.F_min <= F_used:
         K = yaw_hold(pl.Kc, state, M, pl.params, pl.K_max)
         if pl.Kc != K:  # the user pushes and the walker turns (or is turned): hold its yaw
@@ -342,6 +345,6 @@ def _out(
     K = (d.K_r, d.K_l)
     if mode is Mode.GUIDE and gs.last_K is not None and gs.last_t is not None:
         K = rate_limited(K, gs.last_K, elapsed(t, gs.last_t), pl.K_rate)
-    gs = replace(gs, last_K=K, last_t=t)
+    gs = evolve(gs, last_K=K, last_t=t)
     cmd = Command(K[0], K[1], mode, d.reason, gs.index, d.p, d.plan, replanned_, rerouted)
     return gs, cmd

@@ -18,10 +18,11 @@ and asks for the :class:`~walkerd.control.model.State` when the guidance runs:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from walkerd.control.fusion import FixOutcome, FusionParams, PoseEstimate
 from walkerd.control.model import State
+from walkerd.control.records import evolve
 
 Pose = tuple[float, float, float]
 
@@ -71,49 +72,49 @@ class Localiser:
 
     def widened(self, sigma_xy: float, sigma_theta: float) -> Localiser:
         """With the pose's uncertainty grown (:meth:`PoseEstimate.widened`)."""
-        return replace(self, pose=self.pose.widened(sigma_xy, sigma_theta))
+        return evolve(self, pose=self.pose.widened(sigma_xy, sigma_theta))
 
     def with_bias(self, bias: float, sigma: float) -> Localiser:
         """With the gyro's bias known to be ``bias`` (rad/s) to ``sigma`` (1 sigma, rad/s): a
         resume after a restart keeps what was learnt standing."""
-        return replace(self, pose=self.pose.with_bias(bias, sigma))
+        return evolve(self, pose=self.pose.with_bias(bias, sigma))
 
     def wheels(self, t: float, angle_r: float, angle_l: float, gyro_fresh: bool) -> Localiser:
         """A wheel sample at ``t`` (s): accumulated angles (rad); the heading from the gyro
         (``gyro_fresh``) or from this step."""
         seen = (*self.wheels_seen, (t, angle_r, angle_l))[-(self.window + 1) :]
         if not self.wheels_seen:
-            return replace(self, wheels_seen=seen, theta_wheels=self.pose.theta)
+            return evolve(self, wheels_seen=seen, theta_wheels=self.pose.theta)
         _, r0, l0 = self.wheels_seen[-1]
         ds, dth = self.geometry.step(angle_r - r0, angle_l - l0)
         turned = self.pose.theta - self.theta_wheels  # the gyro's, since the last sample
         est = self.pose.odometry(ds, dth, t, gyro_fresh, self.params, turned)
-        return replace(self, pose=est, wheels_seen=seen, theta_wheels=est.theta)
+        return evolve(self, pose=est, wheels_seen=seen, theta_wheels=est.theta)
 
     def rewound(self, to: Localiser) -> Localiser:
         """Back to ``to`` (an earlier copy of this estimate: the wheel steps since are doubted)
         for everything the wheels gave, keeping the heading and bias the gyro has measured
         since: the next wheel step is integrated from ``to``'s wheel samples along the
         heading between then and now."""
-        pose = replace(to.pose, theta=self.pose.theta, bias=self.pose.bias)
-        return replace(to, pose=pose, gyro_seen=self.gyro_seen)
+        pose = evolve(to.pose, theta=self.pose.theta, bias=self.pose.bias)
+        return evolve(to, pose=pose, gyro_seen=self.gyro_seen)
 
     def restart_wheels(self) -> Localiser:
         """Forget the wheel samples (a new encoder baseline): the next sample is a start."""
-        return replace(self, wheels_seen=())
+        return evolve(self, wheels_seen=())
 
     def gyro(self, t: float, rate: float, dt: float) -> Localiser:
         """A gyro sample at ``t`` (s): the mean yaw rate (rad/s) over the ``dt`` (s) before."""
         est = self.pose.gyro(rate, dt, t, self.params)
         seen = (*self.gyro_seen, (t, rate))[-self.window :]
-        return replace(self, pose=est, gyro_seen=seen)
+        return evolve(self, pose=est, gyro_seen=seen)
 
     def fix(
         self, x: float, y: float, theta: float, sigma_xy: float, sigma_theta: float
     ) -> tuple[Localiser, FixOutcome]:
         """A pose fix (m, m, rad) with its 1-sigma uncertainty (m, rad)."""
         est, out = self.pose.fix(x, y, theta, sigma_xy, sigma_theta, self.params)
-        return replace(self, pose=est), out
+        return evolve(self, pose=est), out
 
     def speeds(self, gyro_fresh: bool) -> tuple[float, float]:
         """``v`` (m/s) over the wheel window; ``w`` (rad/s) from the gyro when fresh."""

@@ -11,6 +11,8 @@ scales the trajectory's speed by ``s``.
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 from typing import cast
 
@@ -74,8 +76,9 @@ class Boundary:
 
     def hermite_weights(self, tf: float) -> np.ndarray:
         """The six Hermite weights ``(6, 2)`` in ``tau`` units for duration ``tf`` (s)."""
-        return np.stack(
-            [self.p0, self.d0 * tf, self.a0 * tf * tf, self.pf, self.df * tf, self.af * tf * tf]
+        # (np.array of the rows: np.stack's numbers, without its generic overhead)
+        return np.array(
+            (self.p0, self.d0 * tf, self.a0 * tf * tf, self.pf, self.df * tf, self.af * tf * tf)
         )
 
 
@@ -86,6 +89,12 @@ _DERIV[0] = np.diag(np.arange(1.0, 6.0)).T
 _DERIV[1, 1:, :4] = np.diag([2.0, 6.0, 12.0, 20.0])
 _DERIV[2, 2:, :3] = np.diag([6.0, 24.0, 60.0])
 _DERIV.setflags(write=False)
+_DERIV_FLAT = np.ascontiguousarray(_DERIV.transpose(1, 0, 2).reshape(5, 15))
+"""``_DERIV`` as one (5, 15) matrix: ``coeffs[:, 1:] @ _DERIV_FLAT`` is the einsum
+``jc,ick->jik`` (each entry one product plus exact zeros: the same numbers, faster)."""
+_DERIV_FLAT.setflags(write=False)
+_MINUS_POWERS = -np.arange(6.0)
+_MINUS_POWERS.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -104,9 +113,9 @@ class FlatTrajectory:
     def fit(cls, bc: Boundary, tf: float) -> FlatTrajectory:
         """Eq. (15) through the boundary conditions ``bc`` in time ``tf`` (s), closed form."""
         tau_coeffs = HERMITE.T @ bc.hermite_weights(tf)  # (6 powers, 2 outputs)
-        scale = tf ** -np.arange(6.0)
+        scale = tf**_MINUS_POWERS
         coeffs = np.ascontiguousarray((tau_coeffs * scale[:, None]).T)
-        deriv = np.einsum("jc,ick->jik", coeffs[:, 1:], _DERIV).reshape(6, 5)
+        deriv = (coeffs[:, 1:] @ _DERIV_FLAT).reshape(6, 5)
         return cls(coeffs=coeffs, tf=tf, deriv=deriv)
 
     def derivatives(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -137,59 +146,135 @@ class TfRule:
         hd = np.stack([np.polynomial.polynomial.polyval(nodes, h) for h in HERMITE_D1])
         return cls(nodes, 0.5 * w, hd)
 
+    @functools.cached_property
+    def gram(self) -> np.ndarray:
+        """(5 q, 25): row ``m q + i`` maps the Gram matrix of the boundary vectors
+        ``(p_f - p_0, d_0, d_f, a_0, a_f)`` (flattened) to the coefficient of ``t_f^m`` in
+        ``|dP/dtau|^2`` at node ``i`` (:func:`speed_quartic`)."""
+        basis = self.hd[[3, 1, 4, 2, 5]]  # (5, q), the Hermite derivative of each vector
+        power = np.array([0, 1, 1, 2, 2])  # the power of t_f each vector's weight carries
+        q = self.nodes.size
+        gram = np.zeros((5, q, 5, 5))
+        for a in range(5):
+            for c in range(5):
+                gram[power[a] + power[c], :, a, c] = basis[a] * basis[c]
+        gram = gram.reshape(5 * q, 25)
+        gram.setflags(write=False)
+        return gram
+
 
 def speed_quartic(bc: Boundary, rule: TfRule) -> np.ndarray:
     """Coefficients (5, q) of ``|dP/dtau|^2`` at each quadrature node as a quartic in t_f.
 
-    ``dP/dtau = g0 + t_f g1 + t_f^2 g2`` at each node (the Hermite form of (15)).
+    ``dP/dtau = g0 + t_f g1 + t_f^2 g2`` at each node (the Hermite form of (15)), with
+    ``g0 = H3'(tau) (p_f - p_0)`` (``H0' = -H3'``), ``g1 = H1' d_0 + H4' d_f`` and
+    ``g2 = H2' a_0 + H5' a_f``: the squared norm is a quadratic form in the boundary vectors,
+    so the coefficients are one product of :attr:`TfRule.gram` with their Gram matrix.
     """
-    hd = rule.hd
-    g0 = hd[0][:, None] * bc.p0 + hd[3][:, None] * bc.pf  # (q, 2)
-    g1 = hd[1][:, None] * bc.d0 + hd[4][:, None] * bc.df
-    g2 = hd[2][:, None] * bc.a0 + hd[5][:, None] * bc.af
-    return np.stack(
-        [
-            (g0 * g0).sum(1),
-            2 * (g0 * g1).sum(1),
-            (g1 * g1).sum(1) + 2 * (g0 * g2).sum(1),
-            2 * (g1 * g2).sum(1),
-            (g2 * g2).sum(1),
-        ]
-    )
+    b = np.array((bc.pf - bc.p0, bc.d0, bc.df, bc.a0, bc.af))
+    return (rule.gram @ (b @ b.T).ravel()).reshape(5, -1)
 
 
 def cost_tf(quartic: np.ndarray, tfs: np.ndarray, rule: TfRule, v0: float) -> np.ndarray:
     """Eq. (16) for each candidate duration in ``tfs`` (s), by Gauss-Legendre quadrature.
 
     ``J(t_f) = 1/t_f int_0^t_f (v - v(0))^2 dt = int_0^1 (|dP/dtau| / t_f - v(0))^2 dtau``,
-    with ``quartic`` from :func:`speed_quartic`.
+    with ``quartic`` from :func:`speed_quartic`. (Horner's rule, then the speed, in one
+    buffer: the hot path of the replan.)
     """
     tf = tfs[:, None]
     q = quartic
-    sq = q[0] + tf * (q[1] + tf * (q[2] + tf * (q[3] + tf * q[4])))
-    speed = np.sqrt(np.maximum(sq, 0.0)) / tf
-    return cast(np.ndarray, ((speed - v0) ** 2) @ rule.weights)
+    sq = tf * q[4]  # q0 + tf (q1 + tf (q2 + tf (q3 + tf q4))), innermost first
+    sq += q[3]
+    sq *= tf
+    sq += q[2]
+    sq *= tf
+    sq += q[1]
+    sq *= tf
+    sq += q[0]
+    np.maximum(sq, 0.0, out=sq)
+    np.sqrt(sq, out=sq)
+    sq /= tf  # the speed
+    sq -= v0
+    np.square(sq, out=sq)
+    return cast(np.ndarray, sq @ rule.weights)
 
 
-def optimal_tf(bc: Boundary, v0: float, grid: int, rule: TfRule, passes: int = 3) -> float:
+def optimal_tf(
+    bc: Boundary,
+    v0: float,
+    grid: int,
+    rule: TfRule,
+    passes: int = 3,
+    hint: float | None = None,
+) -> float:
     """Solve (16) for ``t_f`` (s): a log grid over ``[0.5, 4] x chord / v(0)``, refined
-    ``passes`` times around the best candidate. Deterministic; ``nan`` when degenerate."""
+    ``passes`` times around the best candidate. Deterministic; ``nan`` when degenerate.
+
+    ``hint`` (s), when given, warm-starts the search (a departure from the paper, which
+    does not say how (16) is solved: docs/paper-notes.md item 15): one pass of ``grid``
+    candidates over the last pass's bracket (:func:`warm_width`) centred on ``hint``, at the
+    full search's resolution; if its best candidate is at the bracket's edge, or the bracket
+    leaves the full search's range, the full search runs instead. For a hint within a few
+    final grid steps of the optimum (the last replan's, rescaled, :func:`walkerd.control.
+    algorithm1.fit_to_target`), both give ``t_f`` within two final grid steps
+    (:func:`warm_tolerance`) where ``J`` has one minimum near the hint.
+    """
     chord = float(np.hypot(*(bc.pf - bc.p0)))
     if not (v0 > 0 and chord > 0 and np.isfinite(chord)):
         return float("nan")
-    lo, hi = np.log(0.5 * chord / v0), np.log(4.0 * chord / v0)
+    lo, hi = float(np.log(0.5 * chord / v0)), float(np.log(4.0 * chord / v0))
     quartic = speed_quartic(bc, rule)
-    best = float("nan")
+    if hint is not None and passes >= 2 and hint > 0.0 and math.isfinite(hint):
+        half = 0.5 * warm_width(grid, passes)
+        at = math.log(hint)
+        if lo <= at - half and at + half <= hi:
+            logs = _linspace(at - half, at + half, grid)
+            j = cost_tf(quartic, np.exp(logs), rule, v0)
+            if np.isfinite(j).all():
+                i = int(j.argmin())
+                if 0 < i < grid - 1:
+                    return float(np.exp(logs[i]))
+    best_log = None
     for _ in range(passes):
-        logs = np.linspace(lo, hi, grid)
+        logs = _linspace(lo, hi, grid)
         j = cost_tf(quartic, np.exp(logs), rule, v0)
-        if not np.all(np.isfinite(j)):
+        if not np.isfinite(j).all():
             return float("nan")
-        i = int(np.argmin(j))
-        best = float(np.exp(logs[i]))
-        step = logs[1] - logs[0]
-        lo, hi = logs[i] - step, logs[i] + step
-    return best
+        i = int(j.argmin())
+        best_log = logs[i]
+        at, step = float(best_log), float(logs[1]) - float(logs[0])
+        lo, hi = at - step, at + step
+    return float("nan") if best_log is None else float(np.exp(best_log))
+
+
+@functools.cache
+def warm_width(grid: int, passes: int) -> float:
+    """Width (in ``log t_f``) of the full search's last bracket: ``log 8`` narrowed
+    ``passes - 1`` times to two grid steps (cached: a function of the configuration)."""
+    width = math.log(8.0)
+    for _ in range(passes - 1):
+        width = 2.0 * width / (grid - 1)
+    return width
+
+
+def warm_tolerance(grid: int, passes: int) -> float:
+    """How far (in ``log t_f``) a warm-started ``t_f`` may lie from the full search's: two
+    steps of the last pass (each lies within one of the minimum of ``J`` on its grid)."""
+    return 2.0 * warm_width(grid, passes) / (grid - 1)
+
+
+def _linspace(lo: float, hi: float, n: int) -> np.ndarray:
+    """``np.linspace(lo, hi, n)`` (n >= 2) by its own arithmetic (``k * step + lo``, the
+    last ``hi``): the same numbers without its generic overhead."""
+    step = (hi - lo) / (n - 1)
+    if step == 0.0:  # (numpy's own special case)
+        return np.linspace(lo, hi, n)
+    y = np.arange(n, dtype=float)
+    y *= step
+    y += lo
+    y[-1] = hi
+    return y
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ import numpy as np
 
 from firmware_protocol import FallbackReason, Protocol
 from firmware_protocol.e2e import COUNTER_MODULUS
-from walkerd.config import RobotConfig, WalkerConfig
+from walkerd.config import ConfigError, RobotConfig, WalkerConfig
 from walkerd.control.algorithm1 import Planner
 from walkerd.control.estimator import Encoders, MotionLimits
 from walkerd.control.fusion import FusionParams
@@ -91,6 +91,17 @@ def motion_limits(cfg: WalkerConfig) -> MotionLimits:
 def walker_params(c: RobotConfig) -> WalkerParams:
     """The model parameters of eqs. (4)-(10) from the ``robot`` section."""
     return WalkerParams(m=c.m, I=c.I, r=c.r, b=c.b)
+
+
+def require_flatness(kind: str | None, source: str, key: str = "controller.kind") -> None:
+    """The daemon runs Algorithm 1 only: a :class:`~walkerd.config.ConfigError` (``source``:
+    the file, ``key``) for any other ``kind`` (``None``: not set, the config's)."""
+    if kind not in (None, "flatness"):
+        raise ConfigError(
+            source,
+            key,
+            f"the daemon runs Algorithm 1 only (flatness), got {kind!r} (walker-sim runs it)",
+        )
 
 
 def planner_for(cfg: WalkerConfig) -> Planner:
@@ -180,6 +191,7 @@ class Env:
 
     @classmethod
     def build(cls, cfg: WalkerConfig, proto: Protocol, guide: GuideFn = guidance_step) -> Env:
+        require_flatness(cfg.controller.kind, "config")
         enc = proto.message("EncoderData")
         counts = enc.signal("counts_r")
         imu = proto.message("ImuData")

@@ -68,7 +68,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import partial
 from types import MappingProxyType
-from typing import Any, TypeGuard, TypeVar
+from typing import Any, TypeGuard
 
 from firmware_protocol import (
     BrakeMode,
@@ -97,6 +97,7 @@ from walkerd.control.guidance import Mode as GuidanceMode
 from walkerd.control.localiser import Localiser
 from walkerd.control.model import WalkerParams, wheel_speeds
 from walkerd.control.odometry import Odometry
+from walkerd.control.records import evolve
 from walkerd.control.shaping import sent_gains
 from walkerd.daemon.env import INPUTS, Env, SpeedLimits
 
@@ -151,21 +152,7 @@ GUIDANCE_MODES = {
 # input exactly one timeout old is not stale yet.
 TIME_EPS = 1e-6
 
-_Record = TypeVar("_Record")
-
-
-def evolve(obj: _Record, **changes: Any) -> _Record:
-    """``dataclasses.replace`` for the tick's own frozen records (none has a
-    ``__post_init__`` or slots): a copy of ``obj``'s fields with ``changes``, without the
-    generated ``__init__``: the tick copies its working record about 16 times a tick, and
-    ``replace`` was a quarter of the tick's CPU time. Unknown fields raise TypeError."""
-    fields = obj.__dataclass_fields__  # type: ignore[attr-defined]  # a dataclass
-    if not changes.keys() <= fields.keys():
-        raise TypeError(f"{type(obj).__name__} has no field {sorted(changes.keys() - fields)}")
-    new = object.__new__(type(obj))
-    new.__dict__.update(obj.__dict__, **changes)
-    return new
-
+_new = object.__new__
 
 Meter = Callable[[Callable[[], Any]], tuple[Any, float]]
 """Runs a callable and returns its result and the CPU time it took (s)."""
@@ -444,8 +431,13 @@ class Working:
         return evolve(self, faults=(*self.faults, *reasons)) if reasons else self
 
     def with_state(self, **changes: Any) -> Working:
-        """With ``changes`` to the state being built."""
-        return evolve(self, state=evolve(self.state, **changes))
+        """With ``changes`` to the state being built (``evolve(self, state=evolve(self.state,
+        **changes))``, the outer copy inline: the tick's most frequent copy)."""
+        new = _new(Working)
+        d = new.__dict__
+        d.update(self.__dict__)
+        d["state"] = evolve(self.state, **changes)
+        return new
 
     def decide(
         self, mode: Mode, reason: FallbackReason, K: tuple[float, float], **kw: Any
@@ -742,13 +734,20 @@ def estimate(w: Working, fr: Frame, t: float, env: Env) -> Working:
     if any(stuck := after.stuck(env.motion)):
         return found_stuck(w, after, stuck)
     new = est.update(counts, periods, enc, odometry_params(env), t, gyro_fresh(s, t, env))
-    nxt = evolve(chk, counter=fr.counter, t=t, before=chk.snapshot(est), chain=None)
-    nxt = evolve(nxt, stuck=after, data=fr.data)
+    nxt = evolve(
+        chk,
+        counter=fr.counter,
+        t=t,
+        before=chk.snapshot(est),
+        chain=None,
+        stuck=after,
+        data=fr.data,
+    )
     snap = nxt.snapshot(new)
     moved = watch.moved(counts, enc)
     stood = (snap if moved[0] else chk.stood[0], snap if moved[1] else chk.stood[1])
-    w = w.with_state(estimate=new, encoder=evolve(nxt, stood=stood))
-    return track(w, "EncoderData", t, fr.signals)
+    tracks = {**w.state.tracks, "EncoderData": Track(t, fr.signals)}  # (:func:`track`, one copy)
+    return w.with_state(estimate=new, encoder=evolve(nxt, stood=stood), tracks=tracks)
 
 
 def found_stuck(w: Working, watch: StuckWatch, stuck: tuple[bool, bool]) -> Working:

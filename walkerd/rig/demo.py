@@ -9,6 +9,12 @@ so the walk runs much faster than real time and the same way every time; with
 
 The summary has the keys of ``walker-sim --json`` (:func:`walkerd.sim.simulator.summarize`),
 and ``faults`` (:func:`fault_summary`: walker-sim has no daemon).
+
+``can_log``: the bus as a passive logger would have logged it (every frame the daemon and the
+emulator send, :class:`~walkerd.rig.capture.TapPort`), in any format of
+:class:`~walkerd.tuning.logs.LogWriter` by suffix (candump ``.log``, ``.asc``, ``.blf``, ...),
+timestamped from ``log_epoch``, the wall time (s since 1970) of the run's start: the log
+walker-replay and walker-identify take.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -28,10 +35,12 @@ from walkerd.daemon.env import GuideFn
 from walkerd.daemon.loop import Loop
 from walkerd.daemon.tick import Mode, TickOutput
 from walkerd.io.clock import Clock, MonotonicClock, SimClock
+from walkerd.rig.capture import TapPort
 from walkerd.rig.pair import build_pair, start_world
 from walkerd.sim.plant import PlantState
 from walkerd.sim.scenario import Scenario
 from walkerd.sim.simulator import REST_SPEED, SimResult, make_route, summarize
+from walkerd.tuning.logs import LogWriter
 
 
 @dataclass(frozen=True)
@@ -51,8 +60,13 @@ def run_demo(
     record: str | None = None,
     guide: GuideFn | None = None,
     status: Callable[[str], Any] | None = None,
+    can_log: str | Path | None = None,
+    log_epoch: float = 0.0,
 ) -> DemoResult:
-    """Walk scenario ``sc`` through the bus; deterministic unless ``realtime``."""
+    """Walk scenario ``sc`` through the bus; deterministic unless ``realtime``. With
+    ``can_log``, log the bus there, the run's start (the standing included) at
+    ``log_epoch`` (s since 1970; the shell passes ``time.time()``). Raises
+    :class:`~walkerd.tuning.logs.LogError` for a log that cannot be written."""
     proto = load()
     outputs: list[TickOutput] = []
     # The walker stands sc.stand_s before the scenario starts at t = 0 of the simulated clock.
@@ -77,6 +91,11 @@ def run_demo(
         stand_s=sc.stand_s,
     )
     pair.append(loop)
+    writer = None
+    if can_log is not None:
+        writer = LogWriter(can_log, channel="vcan0", epoch=log_epoch - clock.now())
+        loop.port = TapPort(loop.port, clock.now, [writer])
+        emu.port = TapPort(emu.port, lambda: emu.time, [writer])
     t0 = emu.walk_start  # (the walker stood sc.stand_s before: the daemon learnt its gyro)
     reached: list[float] = []
     believed: list[tuple[float, float, float]] = []  # the daemon's pose at the stop
@@ -115,6 +134,8 @@ def run_demo(
             stop_world()
         loop.port.close()
         emu.port.close()
+        if writer is not None:
+            writer.close()
     route = tuple(loop.state.guidance.route)
     phys = emu.trace()
     walked = phys["t"] >= t0 - 1e-9  # (the rows of the walk, not of the standing before)

@@ -6,6 +6,7 @@ emulator wrap it so that the user stops pushing once the goal is reached.
 
 from __future__ import annotations
 
+import bisect
 import io
 import math
 import warnings
@@ -36,7 +37,7 @@ class StepForce:
     levels: tuple[float, ...]
 
     def __call__(self, t: float) -> float:
-        i = int(np.searchsorted(self.times, t, side="right")) - 1
+        i = bisect.bisect_right(self.times, t) - 1  # np.searchsorted(side="right"), no copy
         return self.levels[i] if i >= 0 else 0.0
 
 
@@ -91,4 +92,24 @@ class TableForce:
         return cls(tuple(map(float, t)), tuple(map(float, F)))
 
     def __call__(self, t: float) -> float:
-        return float(np.interp(t, self.t, self.F))
+        """``np.interp(t, self.t, self.F)`` to the bit, in O(log n): a binary search of the
+        sorted times (``bisect``) and numpy's own formula. ``np.interp`` on the tuples copied
+        the whole table into arrays at every call: 3 ms on 20,000 rows, against 1.5 us now
+        (``bench/bench_sweep.py``), at three calls per 1 ms RK4 step."""
+        ts, fs = self.t, self.F
+        if len(ts) == 1:  # numpy's one-point case: F[0] everywhere, NaN included
+            return float(fs[0])
+        if math.isnan(t):
+            return t
+        j = bisect.bisect_right(ts, t) - 1  # ts[j] <= t < ts[j + 1]
+        if j < 0:
+            return float(fs[0])
+        if j >= len(ts) - 1 or ts[j] == t:
+            return float(fs[j])
+        slope = (fs[j + 1] - fs[j]) / (ts[j + 1] - ts[j])
+        f = slope * (t - ts[j]) + fs[j]
+        if math.isnan(f):  # as numpy: an infinite slope, tried from the other end
+            f = slope * (t - ts[j + 1]) + fs[j + 1]
+            if math.isnan(f) and fs[j] == fs[j + 1]:
+                f = fs[j]
+        return float(f)

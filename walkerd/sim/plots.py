@@ -14,6 +14,16 @@ import numpy as np
 
 from walkerd.sim.simulator import SimResult
 
+TORQUE_CONVENTION = (
+    "tau = -K * omega: a brake torque opposes its wheel's motion, so it is negative while "
+    "the wheel rolls forward"
+)
+"""The sign of every brake torque plotted (walker-sim's ``tau_r``, ``tau_l``, walker-replay's
+BrakeStatus torques): the paper's braking law. BrakeStatus carries the opposite
+sign on the wire (positive when opposing forward rolling); walker-replay negates it."""
+TORQUE_LABEL = "brake torque tau (N m)\n(< 0: opposes forward rolling)"
+"""The y label of a brake torque axis (:data:`TORQUE_CONVENTION`)."""
+
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
@@ -46,7 +56,7 @@ def write_plots(res: SimResult, out: Path, title: str) -> list[Path]:
     ax.plot(tr["t"], tr["tau_r"], label="tau_r")
     ax.plot(tr["t"], tr["tau_l"], label="tau_l")
     ax.axhline(0.0, color="k", lw=0.5)
-    ax.set(xlabel="t (s)", ylabel="brake torque (N m)", title=f"{title}: brake torques")
+    ax.set(xlabel="t (s)", ylabel=TORQUE_LABEL, title=f"{title}: brake torques")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best")
     files.append(_save(fig, out / "torques.png"))

@@ -48,6 +48,8 @@ Schema (every key optional unless said; units SI, angles in radians)::
       period_s: null                    # controller sample period, s (default: replan period)
       calibrate: false                  # calibrate the config on this walker first (walker-
                                         # identify on calibration walks in the rig)
+      kind: null                        # flatness | path_follower (walker-sim only); null:
+                                        # the config's controller.kind
     duration_s: 150                     # simulated time limit, s (from the first push)
     stand_s: 120                        # the walker stands this long first, the controller up
                                         # (it learns the gyro's bias, to 4.6e-5 rad/s in 2 min
@@ -174,10 +176,13 @@ class ControllerSpec:
     """The controller's sample period (s); ``None`` takes the config's replan period.
     ``calibrate``: the run's config first gets the ``calibration`` section that walker-identify
     measures on this walker (:mod:`walkerd.tuning.calibration`: calibration walks in the rig,
-    with this scenario's plant and sensors), as a real walker would be calibrated once."""
+    with this scenario's plant and sensors), as a real walker would be calibrated once.
+    ``kind``: the controller walker-sim runs (``flatness`` or ``path_follower``); ``None``
+    takes the config's ``controller.kind``."""
 
     period_s: float | None = bounded(None, 0.001, 5.0)
     calibrate: bool = bounded(False)
+    kind: Literal["flatness", "path_follower"] | None = None
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,9 @@
-"""The closed-loop simulator: plant, user, sensors and the guidance controller.
+"""The closed-loop simulator: plant, user, sensors and a controller.
+
+The controller is Algorithm 1's guidance (``controller.kind: flatness``, the default) or the
+hybrid bang-bang path follower (``path_follower``): the scenario's ``controller.kind``, else
+the config's; or any object passed as ``simulate(..., controller=obj)`` that satisfies
+:class:`walkerd.sim.controllers.Controller` (it overrides ``kind``).
 
 The controller is sampled every ``period`` seconds (the paper's ``dt = 0.25 s`` by default)
 and its gains are held in between (zero-order hold, as a brake servo would); it replans at
@@ -13,17 +18,19 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
 from walkerd.config import WalkerConfig
 from walkerd.control import dubins
-from walkerd.control.guidance import Command, GuidanceState, Mode, lateral, step
+from walkerd.control.guidance import Command, GuidanceState, Mode, lateral
 from walkerd.control.localiser import Localiser
 from walkerd.control.model import WalkerParams
 from walkerd.control.route import RouteLine
 from walkerd.control.shaping import sent_gains
-from walkerd.daemon.env import brake_gains, fusion_params, planner_for, wheels_for
+from walkerd.daemon.env import brake_gains, fusion_params, wheels_for
+from walkerd.sim.controllers import Controller, controller_for
 from walkerd.sim.plant import Plant, PlantState
 from walkerd.sim.scenario import Scenario
 
@@ -180,10 +187,16 @@ class _Sensors:
         return t - self.gyro_at <= period + GYRO_TIMEOUT_S + 1e-9
 
 
-def simulate(sc: Scenario, cfg: WalkerConfig) -> SimResult:
-    """Run scenario ``sc`` with controller configuration ``cfg``; deterministic."""
+def simulate(
+    sc: Scenario, cfg: WalkerConfig, *, controller: Controller[Any] | None = None
+) -> SimResult:
+    """Run scenario ``sc`` with configuration ``cfg``; deterministic. The controller is
+    ``controller`` if given, else the one of ``kind``: the scenario's ``controller.kind``,
+    else the config's (:func:`walkerd.sim.controllers.controller_for`)."""
     route, dpath = make_route(sc, cfg)
-    pl = planner_for(cfg)
+    if controller is None:
+        controller = controller_for(cfg, sc.controller.kind or cfg.controller.kind)
+    K_max = cfg.brake.K_max
     plant = plant_for(sc, cfg)
     period = sc.controller.period_s or cfg.controller.replan_period_s
     replan_period = cfg.controller.replan_period_s
@@ -200,8 +213,9 @@ def simulate(sc: Scenario, cfg: WalkerConfig) -> SimResult:
     )
     loc = sensors.stand(loc, sc.stand_s)
     sensors.sample(0.0, ps, user(0.0))
-    gs = GuidanceState.with_route(route, sc.start, cfg.path.turning_radius)
-    line = gs.line
+    # The route as planned at the start (path_deviation_max_m), whatever the controller.
+    line = GuidanceState.with_route(route, sc.start, cfg.path.turning_radius).line
+    cs = controller.start(route, sc.start)
     rows: list[tuple] = []
     fixes: list[bool] = []
     t, last_replan = 0.0, -math.inf
@@ -215,7 +229,7 @@ def simulate(sc: Scenario, cfg: WalkerConfig) -> SimResult:
         meas = loc.state(sensors.fresh(t))
         # Controller.
         replan = t - last_replan >= replan_period - 1e-9
-        gs, cmd = step(gs, t, meas, sensors.force, replan, pl, cfg.path, loc.pose.sigma_xy)
+        cs, cmd = controller.step(cs, t, meas, sensors.force, replan, loc.pose.sigma_xy)
         if cmd.replanned:
             last_replan = t
         ticks += 1
@@ -226,7 +240,7 @@ def simulate(sc: Scenario, cfg: WalkerConfig) -> SimResult:
             believed = (meas.x, meas.y, meas.theta)
             user.stopped = True
         # The brakes get the gains divided by their calibrated torque per gain.
-        K = sent_gains((cmd.K_r, cmd.K_l), gain, pl.K_max)
+        K = sent_gains((cmd.K_r, cmd.K_l), gain, K_max)
         # Plant, with the gains held over the period; sensor samples and a trace row every
         # SENSOR_PERIOD_S.
         done = 0
@@ -244,28 +258,29 @@ def simulate(sc: Scenario, cfg: WalkerConfig) -> SimResult:
     if believed is None:
         p = loc.pose
         believed = (p.x, p.y, p.theta)
+    rep = controller.report(cs)
     summary = summarize(
         trace,
         ps,
         reached_at,
         route,
-        gs.replans,
+        rep.replans,
         fallback,
         ticks,
         t,
         F_min=cfg.controller.F_min,
         believed=believed,
-        reroutes=gs.reroutes,
+        reroutes=rep.reroutes,
         line=line,
     )
-    summary["arrived_uncertain"] = gs.arrived_uncertain
-    if gs.arrived_uncertain:  # stopped at the goal line, the pose not known well enough
+    summary["arrived_uncertain"] = rep.arrived_uncertain
+    if rep.arrived_uncertain:  # stopped at the goal line, the pose not known well enough
         summary["reached"] = False
     summary["pose_sigma_m"] = loc.pose.sigma_xy
     summary["pose_fixes_accepted"] = sum(fixes)
     summary["pose_fixes_rejected"] = len(fixes) - sum(fixes)
-    summary["disturbance_force_N"] = gs.disturbance.force
-    summary["disturbance_moment_Nm"] = gs.disturbance.moment
+    summary["disturbance_force_N"] = rep.disturbance_force_N
+    summary["disturbance_moment_Nm"] = rep.disturbance_moment_Nm
     return SimResult(trace, summary, route, dpath)
 
 

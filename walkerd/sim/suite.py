@@ -31,10 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import multiprocessing
-import os
 from collections.abc import Callable, Mapping
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,6 +46,7 @@ from walkerd.config import (
     read_yaml,
 )
 from walkerd.io.files import null_nonfinite
+from walkerd.sim.parallel import local_executor
 from walkerd.sim.scenario import (
     ControllerSpec,
     ForceSpec,
@@ -391,25 +389,16 @@ def run_all(
     """:func:`run_task` of every task in ``jobs`` worker processes (1: in this one), by
     ``(index, role)``; ``advance()`` after each."""
     out: dict[tuple[int, str], Run] = {}
-    if jobs == 1 or len(todo) <= 1:
-        for t in todo:
-            i, role, r = run_task(t)
-            out[i, role] = r
-            if advance:
-                advance()
-        return out
-    # One BLAS thread per worker (as walker-tune: the planner's matrices are small).
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    ctx = multiprocessing.get_context("spawn")
-    # The longest runs first (calibrations, long routes), so the pool ends together.
+
+    def done(result: tuple[int, str, Run]) -> None:
+        i, role, r = result
+        out[i, role] = r
+        if advance:
+            advance()
+
+    # The longest runs first (calibrations, long routes), so the workers end together.
     order = sorted(todo, key=lambda t: -_cost(t[2]))
-    with ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx) as pool:
-        for fut in as_completed([pool.submit(run_task, t) for t in order]):
-            i, role, r = fut.result()
-            out[i, role] = r
-            if advance:
-                advance()
+    local_executor(1 if len(todo) <= 1 else jobs).map(run_task, order, done)
     return out
 
 

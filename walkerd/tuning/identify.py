@@ -55,7 +55,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -64,7 +64,15 @@ from walkerd.config import WalkerConfig
 from walkerd.errors import WalkerdError
 from walkerd.io.atomic import write_text
 from walkerd.io.files import null_nonfinite
-from walkerd.tuning.logs import BusLog, find_gaps, read_log
+from walkerd.tuning.logs import (
+    REORDER_WINDOW_S,
+    BusLog,
+    find_gaps,
+    format_gaps,
+    format_reordering,
+    gap_summary,
+    read_log,
+)
 
 MIN_SPANS = 30
 Z95 = 1.959963984540054
@@ -323,7 +331,7 @@ def identify(steps: Steps, cfg: WalkerConfig, W: int) -> dict[str, Any]:
     if len(starts) < MIN_SPANS:
         raise IdentificationError(
             f"only {len(starts)} usable spans of {2 * W * steps.period:.2f} s (need "
-            f"{MIN_SPANS}): log more pushing and coasting, or use a shorter --window"
+            f"{MIN_SPANS}): log more pushing and coasting, or use a shorter --span-s"
         )
     s = np.arange(2 * W)
     k = np.where(s < W, (s + 0.5) / W, (2 * W - s - 0.5) / W)
@@ -384,7 +392,7 @@ def wheel_radius(
 
 
 def identify_log(
-    path: Path,
+    path: str | Path,
     cfg: WalkerConfig,
     proto: Protocol,
     *,
@@ -394,12 +402,16 @@ def identify_log(
     length: float | None = None,
     length_sd: float = 0.01,
     model_required: bool = True,
+    reorder_window_s: float = REORDER_WINDOW_S,
+    stdin: TextIO | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Identify from the log at ``path`` with spans of about ``span_s`` seconds (and ``r``
     from the ``straight`` log of measured ``length``): the result (``walker-identify --help``)
     and the two fits (``translation``, ``yaw``: residuals, observations and predictions; empty
-    when ``model_required`` is False and the log does not allow the fit: module docstring)."""
-    log = read_log(path, proto)
+    when ``model_required`` is False and the log does not allow the fit: module docstring).
+    ``path`` ``-`` reads a candump log from ``stdin``; frames logged out of order by up to
+    ``reorder_window_s`` (s) are sorted (:func:`walkerd.tuning.logs.read_log`)."""
+    log = read_log(path, proto, reorder_window_s=reorder_window_s, stdin=stdin)
     res: dict[str, Any] | None = None
     steps: Steps | None = None
     refused = None
@@ -414,7 +426,7 @@ def identify_log(
     r_est = None
     if straight is not None:
         assert length is not None
-        sl = read_log(straight, proto)
+        sl = read_log(straight, proto, reorder_window_s=reorder_window_s)
         try:
             st2 = extract_steps(sl, cfg, proto, latency=latency)
             cpr = int(proto.message("EncoderData").signal("counts_r").attributes["CountsPerRev"])
@@ -451,12 +463,14 @@ def identify_log(
             "yaw": None,
             "model_refused": refused,
         }
+    gaps = find_gaps(log, proto)
     out: dict[str, Any] = {
         "log": log.describe(),
         **{k: model[k] for k in ("m", "I", "force_offset_N")},
         "r": r_est.as_dict() if r_est else None,
         **{k: v for k, v in model.items() if k not in ("m", "I", "force_offset_N")},
-        "gaps": [g.as_dict() for g in find_gaps(log, proto)],
+        "gaps": gap_summary(gaps),
+        "gap_details": [g.as_dict() for g in gaps],
         "config": {"r": cfg.robot.r, "b": cfg.robot.b},
     }
     return out, fits
@@ -507,13 +521,15 @@ def write_outputs(
         if plots and fits:
             from walkerd.tuning.plots import identify_plot
 
-            identify_plot(fits, out)
+            identify_plot(fits, out, result)
     if fragment_path is not None and result.get("m"):
         write_text(fragment_path, fragment(result, source))
 
 
-def format_result(result: dict[str, Any], source: str) -> str:
-    """The printed result: spans, the estimates with their intervals, the gaps."""
+def format_result(result: dict[str, Any], source: str, verbose: bool = False) -> str:
+    """The printed result: spans, the estimates with their intervals, the frames sorted back
+    into time order, the gaps per message (each gap with ``verbose``; times from the log's
+    first frame)."""
     if result.get("m"):
         lines = [
             f"{source}: {result['spans']} spans of {result['span_s']:g} s "
@@ -528,9 +544,8 @@ def format_result(result: dict[str, Any], source: str) -> str:
                 f"  {k:<15} {e['value']:10.5g} {unit:<7} 95 % CI "
                 f"[{e['ci95'][0]:.5g}, {e['ci95'][1]:.5g}]"
             )
-    for g in result["gaps"]:
-        lines.append(
-            f"  gap: {g['message']} silent {g['length_s']:.3f} s from t = "
-            f"{g['from_s']:.3f} s (excluded)"
-        )
+    lines.extend(format_reordering(result["log"]))
+    lines.extend(
+        format_gaps(result["gaps"], result["gap_details"] if verbose else None, note=" (excluded)")
+    )
     return "\n".join(lines)

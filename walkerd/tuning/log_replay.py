@@ -25,7 +25,15 @@ sent ones. Limits, stated plainly:
   last command of that form that differs from the replay is reported as ``shutdown``, not as
   a divergence;
 - frames the logger lost (gaps) were probably seen by the daemon: the replay sees timeouts it
-  did not; gaps are listed and make the result incomplete.
+  did not; gaps are summarised per message (listed with ``--verbose``) and make the result
+  incomplete;
+- a logger timestamping each frame on receive (candump, ``can.logger``) logs the frames of
+  two processes a few ms out of order: they are sorted within ``--reorder-window-s``
+  (:func:`walkerd.tuning.logs.reorder`) and the count reported; a tick's frames are those
+  of the sorted log.
+
+Times are relative to the log's first frame everywhere (the tick times given to the
+controller too: it depends on time differences only).
 """
 
 from __future__ import annotations
@@ -56,7 +64,14 @@ from walkerd.io.files import null_nonfinite
 from walkerd.io.frames import decode_raw
 from walkerd.sim.scenario import load_scenario
 from walkerd.sim.simulator import make_route
-from walkerd.tuning.logs import BusLog, LogError, find_gaps
+from walkerd.tuning.logs import (
+    BusLog,
+    LogError,
+    find_gaps,
+    format_gaps,
+    format_reordering,
+    gap_summary,
+)
 from walkerd.tuning.progress import Progress
 
 Pose = tuple[float, float, float]
@@ -188,7 +203,7 @@ def replay_rec(log: BusLog) -> Iterator[Compared]:
             want = rec.out
             same = same_output(want, out)
             yield Compared(
-                rec.t,
+                rec.t - log.origin,
                 "GUIDE" if want["mode"] == "GUIDING" else "DAMP",
                 (float(want["K_r"]), float(want["K_l"])),
                 out,
@@ -346,7 +361,8 @@ def result(log: BusLog, proto: Protocol, rows: list[Compared], cfg: WalkerConfig
         **stats,
         "first_divergence": None if first is None else divergence(rows[first], first),
         "shutdown_tick": shutdown,
-        "gaps": [g.as_dict() for g in gaps],
+        "gaps": gap_summary(gaps),
+        "gap_details": [g.as_dict() for g in gaps],
         "complete": not gaps,
         "identical": first is None and not gaps,
     }
@@ -379,7 +395,10 @@ def write_outputs(
 def path_and_torques(
     log: BusLog, cfg: WalkerConfig, proto: Protocol, start: tuple
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Odometry of the logged encoder frames, and the logged BrakeStatus torques."""
+    """Odometry of the logged encoder frames, and the logged BrakeStatus torques as the
+    model's ``tau_r``, ``tau_l`` (N m; :data:`walkerd.sim.plots.TORQUE_CONVENTION`: negative
+    while the wheel rolls forward; BrakeStatus carries the opposite sign, positive when it
+    opposes forward rolling)."""
     rx = Receiver(proto, node="PC")
     enc, bs = proto.message("EncoderData"), proto.message("BrakeStatus")
     sig = enc.signal("counts_r")
@@ -407,9 +426,9 @@ def path_and_torques(
             fr = rx.decode(f.frame_id, f.data, timestamp=f.t)
             if fr.fresh:
                 tt.append(f.t)
-                tr.append(float(fr.signals["torque_r"]))
-                tl.append(float(fr.signals["torque_l"]))
-    return np.array(xy), {"t": np.array(tt), "torque_r": np.array(tr), "torque_l": np.array(tl)}
+                tr.append(-float(fr.signals["torque_r"]))
+                tl.append(-float(fr.signals["torque_l"]))
+    return np.array(xy), {"t": np.array(tt), "tau_r": np.array(tr), "tau_l": np.array(tl)}
 
 
 def comparison_csv(rows: list[Compared]) -> str:
@@ -452,12 +471,14 @@ def comparison_csv(rows: list[Compared]) -> str:
     return buf.getvalue()
 
 
-def format_result(r: dict[str, Any]) -> str:
-    """The printed result: the log, agreement, gain error, first divergence, gaps."""
+def format_result(r: dict[str, Any], verbose: bool = False) -> str:
+    """The printed result: the log, its reordering, agreement, gain error, first divergence,
+    the gaps per message (each gap with ``verbose``). Times from the log's first frame."""
     lg = r["log"]
     lines = [
         f"{lg['path']}: {lg['kind']} log, {lg['frames']} frames, {lg['to_s'] - lg['from_s']:.2f} s"
     ]
+    lines.extend(format_reordering(lg))
     if lg["unknown_ids"]:
         lines.append(f"  unknown ids (ignored): {lg['unknown_ids']}")
     lines.append(
@@ -477,10 +498,10 @@ def format_result(r: dict[str, Any]) -> str:
         else f"  first divergence: tick {d['index']} at t = {d['t']:.3f} s: sent "
         f"{d['sent']}, replayed {d['replayed']}"
     )
-    for g in r["gaps"]:
-        lines.append(
-            f"  GAP: {g['message']} silent {g['length_s']:.3f} s from t = {g['from_s']:.3f} s"
-        )
+    lines.extend(format_gaps(r["gaps"], r["gap_details"] if verbose else None))
     if r["gaps"]:
-        lines.append("  INCOMPLETE: the log has gaps; the comparison does not cover the run")
+        lines.append(
+            "  INCOMPLETE: the log has gaps; the comparison does not cover the run"
+            + ("" if verbose else " (--verbose lists each)")
+        )
     return "\n".join(lines)

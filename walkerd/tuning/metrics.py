@@ -51,6 +51,24 @@ RANKED = (
     "time_s",
 )
 """Metrics of the Pareto front; all minimised except ``min_passive_index`` (maximised)."""
+LABELS = {
+    "goal_error_m": "goal error (m)",
+    "heading_error_rad": "heading error (rad)",
+    "speed_error_mps": "speed error |mean - target| (m/s)",
+    "min_passive_index": "smallest passive index (21), higher is better",
+    "torque_roughness_Nmps": "brake torque roughness (N m/s)",
+    "time_s": "time to the goal (s)",
+    "score": "score (lower is better)",
+}
+"""Axis labels of the metrics, with their units."""
+FRONT_PAIRS = (
+    ("goal_error_m", "torque_roughness_Nmps"),
+    ("goal_error_m", "time_s"),
+    ("speed_error_mps", "min_passive_index"),
+    ("goal_error_m", "heading_error_rad"),
+)
+"""The trade-offs the front plot shows, one panel each: accuracy against smooth braking and
+against pace, pace against the passivity margin, position against heading."""
 
 
 def scenario_metrics(

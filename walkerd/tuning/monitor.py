@@ -1,7 +1,8 @@
 """What ``walker-monitor`` shows: per-message counts, rates and E2E status, node heartbeats,
 walkerd's ControllerStatus, from frames fed one at a time (:class:`BusMonitor` and
-:func:`render` are pure: time comes with each frame); and :func:`watch`, the monitor's loop
-over a live bus.
+:func:`render` are pure: time comes with each frame; :func:`render` fits a screen of a
+given width and height, 80 x 24 included, with fixed decimals and units); and :func:`watch`,
+the monitor's loop over a live bus.
 
 Rates are frames per second over the last ``window`` seconds (or since the message's first
 frame, if shorter). A node is ``alive`` while its heartbeat is younger than the heartbeat's
@@ -10,11 +11,13 @@ DBC timeout.
 
 from __future__ import annotations
 
+import math
+import textwrap
 import time
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeAlias
 
 import can
 
@@ -136,61 +139,158 @@ class BusMonitor:
         }
 
 
-def render(snap: dict[str, Any]) -> str:
-    """The snapshot as a text screen."""
-    lines = [
-        f"{'message':<20} {'id':>5} {'count':>7} {'rate':>7} {'nominal':>7} "
-        f"{'e2e err':>7} {'lost':>5}  last values"
-    ]
+SignalFormats: TypeAlias = "dict[tuple[str, str], tuple[int, str]]"
+"""(message, signal) -> (decimals, unit) of every scaled signal (:func:`signal_formats`)."""
+
+MAX_DECIMALS = 5
+TRUNCATED = "..."
+NBSP = "\xa0"  # not a break for textwrap: a node's name and state stay on one line
+HIDDEN_SIGNALS = ("fault_", "e2e_", "node_id")
+
+
+def decimals_for(scale: float) -> int:
+    """The decimals that show a signal of DBC resolution ``scale`` exactly enough: 0.001 ->
+    3, 0.016 -> 2, 5e-05 -> 5 (at most :data:`MAX_DECIMALS`), 1 -> 0."""
+    if not scale > 0 or scale >= 1:
+        return 0
+    return min(MAX_DECIMALS, math.ceil(-math.log10(scale) - 1e-9))
+
+
+def signal_formats(proto: Protocol) -> SignalFormats:
+    """Decimals (from the DBC resolution) and unit of every signal of ``proto``."""
+    return {
+        (m.name, sg.name): (decimals_for(float(sg.scale)), sg.unit or "")
+        for m in proto.messages
+        for sg in m.signals
+    }
+
+
+def fmt_value(value: Any, decimals: int = 3, unit: str = "") -> str:
+    """A signal's value: a float with fixed ``decimals``, then its unit; others as they are."""
+    if isinstance(value, bool) or not isinstance(value, float | int):
+        return str(value)
+    text = str(value) if isinstance(value, int) and decimals == 0 else f"{value:.{decimals}f}"
+    return f"{text} {unit}" if unit else text
+
+
+def _fixed(values: Any, decimals: int, unit: str) -> str:
+    """A list of numbers as ``a b UNIT`` (fixed decimals), or ``-`` for None."""
+    if values is None:
+        return "-"
+    if isinstance(values, list | tuple):
+        return " ".join(fmt_value(float(v), decimals) for v in values) + (
+            f" {unit}" if unit else ""
+        )
+    return fmt_value(float(values), decimals, unit)
+
+
+def clip(line: str, width: int) -> str:
+    """``line`` cut to ``width`` characters (ending in ``...`` when cut)."""
+    return line if len(line) <= width else line[: max(0, width - len(TRUNCATED))] + TRUNCATED
+
+
+def _wrapped(text: str, width: int) -> list[str]:
+    return textwrap.wrap(text, width, subsequent_indent="  ", break_on_hyphens=False) or [""]
+
+
+def render(
+    snap: dict[str, Any],
+    formats: SignalFormats | None = None,
+    width: int = 80,
+    height: int | None = None,
+) -> str:
+    """The snapshot as a text screen of lines at most ``width`` long and (``height``) at
+    most ``height`` lines: the header line first, the status lines last, as many message
+    rows between as fit (the rest counted in one line). Floats have fixed decimals (from the
+    DBC resolution in ``formats``, else 3) and units."""
+    formats = formats or {}
+    header = (
+        f"{'message':<19} {'id':>5} {'count':>8} {'rate/s':>6} {'nom/s':>5} "
+        f"{'e2e':>4} {'lost':>4}  last values"
+    )
+    rows = []
     for name, m in snap["messages"].items():
         sig = ", ".join(
-            f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+            f"{k} {fmt_value(v, *formats.get((name, k), (3, '')))}"
             for k, v in m["signals"].items()
-            if not k.startswith(("fault_", "e2e_"))
+            if not k.startswith(HIDDEN_SIGNALS)
         )
         nominal = f"{m['nominal_hz']:.0f}" if m["nominal_hz"] else "event"
-        lines.append(
-            f"{name:<20} {m['id']:>5} {m['count']:>7} {m['rate_hz']:>7.1f} "
-            f"{nominal:>7} {m['e2e_errors']:>7} {m['lost']:>5}  {sig[:70]}"
+        rows.append(
+            f"{name:<19} {m['id']:>5} {m['count']:>8} {m['rate_hz']:>6.1f} {nominal:>5} "
+            f"{m['e2e_errors']:>4} {m['lost']:>4}  {sig}".rstrip()
         )
-    lines.append(
-        "nodes: "
-        + "  ".join(
-            f"{n} {'alive' if v['alive'] else 'SILENT'}"
-            + (f" ({v['state']})" if v["state"] else "")
-            for n, v in snap["nodes"].items()
-        )
+    nodes = "  ".join(
+        f"{n}{NBSP}{'ok' if v['alive'] else 'SILENT'}"
+        + (f"{NBSP}({v['state']})" if v["state"] not in (None, "OPERATIONAL") else "")
+        for n, v in snap["nodes"].items()
     )
-    w = snap["walkerd"]
-    lines.append(
-        "walkerd: "
-        + (
-            "no ControllerStatus seen"
-            if not w
-            else f"mode {w.get('mode')}, reason {w.get('fallback_reason')}, "
-            f"passive index {w.get('passive_index')}, waypoint "
-            f"{w.get('waypoint_index')}"
-        )
-    )
+    footer = [line.replace(NBSP, " ") for line in _wrapped(f"nodes: {nodes or 'none seen'}", width)]
+    footer += _wrapped(f"walkerd: {controller_status(snap['walkerd'], formats)}", width)
     if snap.get("daemon_status"):
-        lines.append(f"walkerd status (socket): {json_short(snap['daemon_status'])}")
-    lines.append(
+        footer += _wrapped(f"daemon (socket): {json_short(snap['daemon_status'])}", width)
+    unknown = ", ".join(f"{i} x{n}" for i, n in snap["unknown_ids"].items()) or "none"
+    footer += _wrapped(
         f"frames {snap['frames']}, E2E errors {snap['e2e_errors']}, error frames "
-        f"{snap['error_frames']}, unknown ids {snap['unknown_ids'] or 'none'}"
+        f"{snap['error_frames']}, unknown ids {unknown}",
+        width,
     )
-    return "\n".join(lines)
+    if height is not None:
+        room = max(0, height - 1 - len(footer))
+        if len(rows) > room:
+            keep = max(0, room - 1)
+            rows = [*rows[:keep], f"({len(rows) - keep} more messages)"][:room]
+    lines = [clip(line, width) for line in [header, *rows, *footer]]
+    return "\n".join(lines[:height] if height is not None else lines)
+
+
+def controller_status(w: dict[str, Any] | None, formats: SignalFormats) -> str:
+    """walkerd's last ControllerStatus: mode, reason, passive index (fixed decimals),
+    waypoint and its flags."""
+    if not w:
+        return "no ControllerStatus seen"
+    decimals = formats.get(("ControllerStatus", "passive_index"), (3, ""))[0]
+    p = w.get("passive_index")
+    text = (
+        f"mode {w.get('mode')}, reason {w.get('fallback_reason')}, passive index "
+        f"{fmt_value(p, decimals) if isinstance(p, float | int) else p}, waypoint "
+        f"{w.get('waypoint_index')}"
+    )
+    flags = [k.replace("_", " ") for k in ("pose_uncertain", "speed_limiting") if w.get(k)]
+    if w.get("passive_valid") == 0:
+        flags.append("passive index not valid")
+    return text + "".join(f", {f}" for f in flags)
 
 
 def json_short(d: Any) -> str:
-    """The interesting keys of the daemon's status, as ``k=v`` pairs."""
-    if isinstance(d, dict):
-        keep = {
-            k: d[k]
-            for k in ("mode", "reason", "K", "pose", "goal", "ticks", "overruns", "error")
-            if k in d
-        }
-        return ", ".join(f"{k}={v}" for k, v in keep.items())
-    return str(d)
+    """The daemon's status (its control socket's ``status``): mode, reason, gains, pose,
+    speed, goal, ticks and overruns, in fixed decimals with units."""
+    if not isinstance(d, dict):
+        return str(d)
+    if "error" in d and "mode" not in d:
+        return f"error {d['error']}"
+    parts = [f"mode {d.get('mode')} ({d.get('reason')})"]
+    if "K" in d:
+        parts.append(f"K {_fixed(d['K'], 4, 'N.m.s/rad')}")
+    if "pose" in d:
+        pose = d["pose"]
+        parts.append(
+            "pose -"
+            if pose is None
+            else f"pose {_fixed(pose[:2], 3, 'm')} {_fixed(pose[2:3], 3, 'rad')}"
+        )
+    if "speed" in d:
+        v = d["speed"]
+        parts.append(
+            "v -" if v is None else f"v {_fixed(v[0], 2, 'm/s')} w {_fixed(v[1], 2, 'rad/s')}"
+        )
+    if "goal" in d:
+        g = d["goal"]
+        parts.append(
+            "goal -" if g is None else f"goal {_fixed(g[:2], 3, 'm')} {_fixed(g[2:3], 3, 'rad')}"
+        )
+    parts += [f"{k} {d[k]}" for k in ("ticks", "overruns") if k in d]
+    return ", ".join(parts)
 
 
 def daemon_status(path: str | None) -> Any:

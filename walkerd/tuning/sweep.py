@@ -12,19 +12,22 @@ import dataclasses
 import io
 import itertools
 import math
-import multiprocessing
-import os
-from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from walkerd.config import ConfigError, WalkerConfig, override, to_yaml
 from walkerd.errors import WalkerdError
 from walkerd.io.atomic import write_text
+from walkerd.sim.parallel import (
+    CLUSTER_EXTRA,
+    Executor,
+    InProcess,
+)
 from walkerd.sim.scenario import ForceSpec, PlantSpec, Scenario, SensorSpec
 from walkerd.sim.simulator import simulate
 from walkerd.tuning import metrics as mt
@@ -71,7 +74,15 @@ metrics (worst case over the scenarios): goal_error_m, heading_error_rad, speed_
   below --p-floor, + {mt.MISS_PENALTY:g} per scenario not reached. Ranked by score; the Pareto
   front is the set no candidate beats on every metric.
 
---json prints {{candidates, failed, best: {{candidate, params, score, ...}}, front, files}}.
+executors (--executor): local (default) runs --jobs spawned processes on this machine (1:
+  in this process); dask runs every run as a task on the Dask scheduler at --scheduler
+  ADDRESS (tcp://HOST:PORT; its workers need the same walkerd and numpy, and the files
+  the scenarios name, at the same paths), or without --scheduler on a local cluster started
+  for the sweep on 127.0.0.1 with --jobs worker processes. Either gives the same tables.
+  dask needs the extra: {CLUSTER_EXTRA}.
+
+--json prints {{candidates, failed, best: {{candidate, params, score, ...}}, front, files,
+  runs, cpu_s (the runs' CPU time summed over the workers), walk_s (simulated time walked)}}.
 """
 
 
@@ -161,21 +172,37 @@ def candidate_config(base: WalkerConfig, params: dict[str, float]) -> WalkerConf
     return override(base, changes, "<candidate>")
 
 
-def evaluate(task: Task) -> tuple[int, str, Metrics]:
-    """One candidate on one scenario (a worker process); never raises."""
+@dataclass(frozen=True)
+class Run:
+    """One finished run: its candidate and scenario, its metrics, the CPU time the run took
+    in the thread that ran it (``time.thread_time``, s) and the simulated time walked
+    (``rest_time_s``: from the first push to rest, s; 0 for a failed run)."""
+
+    candidate: int
+    scenario: str
+    metrics: Metrics
+    cpu_s: float
+    walk_s: float
+
+
+def evaluate(task: Task) -> Run:
+    """One candidate on one scenario (in a worker); never raises."""
     i, cfg, sc, target = task
+    c0 = time.thread_time()
     try:
         res = simulate(sc, cfg)
-        return i, sc.name, {"ok": True, **mt.scenario_metrics(res.summary, res.trace, target)}
+        m = {"ok": True, **mt.scenario_metrics(res.summary, res.trace, target)}
+        walk = float(cast(float, res.summary["rest_time_s"]))
     except Exception as exc:  # a candidate that breaks the simulator is a result, not a crash
-        return i, sc.name, {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+        m, walk = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}, 0.0
+    return Run(i, sc.name, m, time.thread_time() - c0, walk)
 
 
 @dataclass
 class Sweep:
     """A finished sweep: one row per candidate (``ok``, the parameters, the aggregates or
     ``error``; ranked rows also ``rank``), every run's metrics, the candidates' configs, the
-    ranking (best first) and the Pareto front."""
+    ranking (best first), the Pareto front, and what the runs cost."""
 
     rows: list[dict[str, Any]]
     per: dict[int, dict[str, Metrics]]
@@ -186,6 +213,11 @@ class Sweep:
     front: list[int]
     target_speed: float
     p_floor: float
+    runs: int = 0
+    cpu_s: float = 0.0
+    walk_s: float = 0.0
+    """The runs done, their CPU time summed over the workers (s) and the simulated time
+    walked (s)."""
 
     @property
     def failed(self) -> list[dict[str, Any]]:
@@ -218,30 +250,9 @@ def plan(
     return rows, configs, tasks
 
 
-def run_tasks(
-    tasks: list[Task],
-    jobs: int,
-    per: dict[int, dict[str, Metrics]],
-    advance: Callable[[], object],
-) -> None:
-    """:func:`evaluate` every task, in ``jobs`` worker processes (1: in this one), into
-    ``per[candidate][scenario]``; ``advance()`` after each."""
-    if jobs == 1:
-        for t in tasks:
-            i, name, m = evaluate(t)
-            per[i][name] = m
-            advance()
-        return
-    # One BLAS thread per worker: the planner's small matrices gain nothing from
-    # threads, and N workers x N BLAS threads spin the cores for nothing.
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        for fut in as_completed([pool.submit(evaluate, t) for t in tasks]):
-            i, name, m = fut.result()
-            per[i][name] = m
-            advance()
+def say(message: str) -> None:
+    """A note on stderr, as ``walker-tune: message``."""
+    print(f"walker-tune: {message}", file=sys.stderr, flush=True)
 
 
 def rank(
@@ -281,22 +292,43 @@ def run_sweep(
     *,
     target_speed: float,
     p_floor: float,
-    jobs: int,
+    executor: Executor | None = None,
     progress: bool | None = None,
 ) -> Sweep:
-    """Every candidate on every scenario, ranked (``progress``: the bar's ``enabled``)."""
+    """Every candidate on every scenario with ``executor`` (default this process), ranked
+    (``progress``: the bar's ``enabled``)."""
+    executor = executor if executor is not None else InProcess()
     names = [s.name for s in scenarios]
     rows, configs, tasks = plan(base, cands, scenarios, target_speed)
     per: dict[int, dict[str, Metrics]] = {i: {} for i in configs}
+    totals = [0.0, 0.0]
     with Progress(
         len(tasks),
         f"runs ({len(configs)} candidates x {len(scenarios)} scenarios)",
         enabled=progress,
     ) as bar:
-        run_tasks(tasks, jobs, per, bar.advance)
+
+        def done(r: Run) -> None:
+            per[r.candidate][r.scenario] = r.metrics
+            totals[0] += r.cpu_s
+            totals[1] += r.walk_s
+            bar.advance()
+
+        executor.map(evaluate, tasks, done)
     ok = rank(rows, per, names, p_floor)
     return Sweep(
-        rows, per, configs, names, list(specs), ok, mt.pareto_front(ok), target_speed, p_floor
+        rows,
+        per,
+        configs,
+        names,
+        list(specs),
+        ok,
+        mt.pareto_front(ok),
+        target_speed,
+        p_floor,
+        runs=len(tasks),
+        cpu_s=totals[0],
+        walk_s=totals[1],
     )
 
 
@@ -387,7 +419,7 @@ def summary_md(sweep: Sweep) -> str:
 
 
 def write_outputs(sweep: Sweep, out: Path, plots: bool) -> list[str]:
-    """Write the tables, ``summary.md``, ``best.yaml`` and (``plots``) the front plots into
+    """Write the tables, ``summary.md``, ``best.yaml`` and (``plots``) ``front.png`` into
     ``out``; the files written. Raises ``OSError``."""
     out.mkdir(parents=True, exist_ok=True)
     best = sweep.best
@@ -403,8 +435,7 @@ def write_outputs(sweep: Sweep, out: Path, plots: bool) -> list[str]:
     if plots:
         from walkerd.tuning.plots import front_plot
 
-        for x, y in (("goal_error_m", "torque_roughness_Nmps"), ("goal_error_m", "time_s")):
-            files.append(str(front_plot(sweep.ranked, out, x, y, sweep.front, best["candidate"])))
+        files.append(str(front_plot(sweep.ranked, out, sweep.front, best["candidate"])))
     return files
 
 
@@ -420,6 +451,9 @@ def result(sweep: Sweep, files: list[str]) -> dict[str, Any]:
         },
         "front": sweep.front,
         "files": files,
+        "runs": sweep.runs,
+        "cpu_s": sweep.cpu_s,
+        "walk_s": sweep.walk_s,
     }
 
 
@@ -432,6 +466,8 @@ def format_result(sweep: Sweep, files: list[str]) -> str:
             f"{len(sweep.failed)} invalid or failed; Pareto front {sweep.front}",
             f"best: #{best['candidate']} score {best['score']:.3f}: "
             + ", ".join(f"{k}={best[k]:g}" for k in sweep.params),
+            f"{sweep.runs} runs: {sweep.walk_s:.0f} s walked in {sweep.cpu_s:.1f} s of CPU "
+            f"({sweep.walk_s / sweep.cpu_s if sweep.cpu_s > 0 else math.inf:.0f} s per CPU s)",
             "wrote " + ", ".join(files),
         ]
     )

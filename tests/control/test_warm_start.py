@@ -1,0 +1,182 @@
+"""The warm start of a replan from the last plan (docs/paper-notes.md item 15): the same
+``t_f`` as the full search of (16) within its stated tolerance, and the same ``n`` of
+Algorithm 1's scaling loop as the paper's loops, for random boundaries."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from walkerd.control.algorithm1 import (
+    Direction,
+    Planner,
+    algorithm1,
+    fit_to_target,
+    warm_scaled,
+)
+from walkerd.control.model import State
+from walkerd.control.reference import algorithm1_plain
+from walkerd.control.trajectory import (
+    Boundary,
+    TfRule,
+    cost_tf,
+    optimal_tf,
+    speed_quartic,
+    warm_tolerance,
+    warm_width,
+)
+
+RULE = TfRule.gauss_legendre(16)
+GRID, PASSES = 24, 3
+
+
+def boundaries():
+    """A boundary (14) to a target ahead, and the speed: as in a walk (any pose)."""
+    return st.tuples(
+        st.floats(-50.0, 50.0),
+        st.floats(-50.0, 50.0),
+        st.floats(-math.pi, math.pi),
+        st.floats(0.03, 0.6),
+        st.floats(-0.25, 0.25),
+        st.floats(0.3, 8.0),
+        st.floats(-1.3, 1.3),
+        st.floats(-1.6, 1.6),
+    ).map(_boundary)
+
+
+def _boundary(a: tuple[float, ...]) -> tuple[Boundary, float]:
+    x, y, th, v, w, d, brg, dth = a
+    target = (x + d * math.cos(th + brg), y + d * math.sin(th + brg), th + dth)
+    return Boundary.from_states(x, y, th, v, w, *target), v
+
+
+@given(boundaries(), st.floats(-5.0, 5.0))
+def test_warm_tf_equals_the_full_search_within_two_final_steps(
+    bv: tuple[Boundary, float], steps: float
+) -> None:
+    """A hint within five final grid steps of the full search's ``t_f`` (a replan's is
+    within one) gives ``t_f`` within :func:`warm_tolerance` of it (in ``log t_f``), and
+    never a larger cost (16) than a dense scan's minimum allows."""
+    bc, v = bv
+    full = optimal_tf(bc, v, GRID, RULE, PASSES)
+    assume(math.isfinite(full))
+    step = warm_width(GRID, PASSES) / (GRID - 1)
+    warm = optimal_tf(bc, v, GRID, RULE, PASSES, hint=full * math.exp(steps * step))
+    assert abs(math.log(warm / full)) <= warm_tolerance(GRID, PASSES) * (1 + 1e-9)
+    # Against an independent reference: the cost at the warm t_f is within the cost's
+    # variation over one final step of the best of a fine scan around it.
+    q = speed_quartic(bc, RULE)
+    fine = np.exp(np.linspace(math.log(full) - 0.05, math.log(full) + 0.05, 4001))
+    j = cost_tf(q, fine, RULE, v)
+    jw = float(cost_tf(q, np.array([warm]), RULE, v)[0])
+    near = np.abs(np.log(fine / warm)) <= step
+    assert jw <= float(j[near].max()) + 1e-15
+
+
+def test_warm_tf_tolerance_is_two_final_steps() -> None:
+    """The tolerance by hand for the configured search: log 8 narrowed twice to two steps of
+    23, the last pass's step, twice."""
+    width = 2 * (2 * math.log(8.0) / 23) / 23
+    assert warm_width(24, 3) == pytest.approx(width, rel=1e-12)
+    assert warm_tolerance(24, 3) == pytest.approx(2 * width / 23, rel=1e-12)
+
+
+@given(boundaries(), st.sampled_from([0.5, 0.9, 1.1, 2.0]))
+def test_a_far_hint_falls_back_to_the_full_search(
+    bv: tuple[Boundary, float], factor: float
+) -> None:
+    """A hint 10 % or more off: the optimum is at the warm bracket's edge (or the bracket
+    leaves the search's range), so the full search runs and gives its ``t_f`` bit for bit."""
+    bc, v = bv
+    full = optimal_tf(bc, v, GRID, RULE, PASSES)
+    assume(math.isfinite(full))
+    q = speed_quartic(bc, RULE)
+    # Only where J has one minimum near the optimum (the warm bracket is then one-sided).
+    half = 0.5 * warm_width(GRID, PASSES)
+    span = np.exp(math.log(full * factor) + np.array([-half, 0.0, half]))
+    j = cost_tf(q, span, RULE, v)
+    assume(bool(np.all(np.diff(j) > 0) or np.all(np.diff(j) < 0)))
+    assert optimal_tf(bc, v, GRID, RULE, PASSES, hint=full * factor) == full
+
+
+def situations():
+    """Guidance situations (as tests/control/test_algorithm1.py's): state, target, force."""
+    return st.tuples(
+        st.floats(-math.pi, math.pi),
+        st.floats(0.03, 0.6),
+        st.floats(-0.25, 0.25),
+        st.floats(0.3, 8.0),
+        st.floats(-1.3, 1.3),
+        st.floats(-1.6, 1.6),
+        st.floats(0.1, 40.0),
+        st.floats(0.002, 0.03),
+    )
+
+
+def _replan(sit: tuple[float, ...]) -> tuple[State, State, tuple[float, float, float], float]:
+    """The state of a first plan and of the replan ``ds`` metres further along the heading."""
+    th, v, w, d, brg, dth, F, ds = sit
+    s0 = State(0.0, 0.0, th, v, w)
+    s1 = State(ds * math.cos(th), ds * math.sin(th), th + w * ds / v, v, w)
+    target = (d * math.cos(th + brg), d * math.sin(th + brg), th + dth)
+    return s0, s1, target, F
+
+
+@pytest.mark.slow  # the paper's plain loops, 60 times (a second or more)
+@given(situations())
+@settings(max_examples=60)
+def test_warm_scaling_loop_takes_the_papers_n(planner: Planner, sit: tuple) -> None:
+    """Warm-started from the last plan's ``n``, Algorithm 1's scaling loop (when it accepts
+    the warm ``n``) ends where the paper's loops do on the same trajectory."""
+    s0, s1, target, F = _replan(sit)
+    first = algorithm1(s0, F, target, planner)
+    assume(first.plan is not None and first.plan.direction is not Direction.KEEP)
+    traj = fit_to_target(s1, target, planner)
+    assert traj is not None
+    warm = warm_scaled(traj, first.plan, target, first.plan.direction, F, planner)
+    assume(warm is not None)
+    tf, n, _, _ = algorithm1_plain(s1, F, target, planner)
+    assert traj.tf == pytest.approx(tf, rel=1e-12)
+    signed = -warm[1] if first.plan.direction is Direction.INCREASE else warm[1]
+    assert signed == n
+
+
+@given(situations())
+@settings(max_examples=80)
+def test_warm_replan_reaches_the_same_decision(planner: Planner, sit: tuple) -> None:
+    """A replan warm-started from the last plan accepts or rejects as the full replan does
+    (the same reason, branch and ``n``), its ``t_f`` within the search's tolerance and its
+    gains close (they move with ``t_f`` only)."""
+    s0, s1, target, F = _replan(sit)
+    first = algorithm1(s0, F, target, planner)
+    assume(first.plan is not None)
+    full = algorithm1(s1, F, target, planner)
+    warm = algorithm1(s1, F, target, planner, previous=first.plan)
+    assert warm.reason is full.reason
+    if full.plan is None:
+        assert warm.plan is None
+        return
+    assert warm.plan is not None
+    assert (warm.plan.direction, warm.plan.n) == (full.plan.direction, full.plan.n)
+    tol = warm_tolerance(planner.tf_grid, 3)
+    assert abs(math.log(warm.plan.trajectory.tf / full.plan.trajectory.tf)) <= tol * (1 + 1e-9)
+    assert warm.K_r == pytest.approx(full.K_r, rel=0.02, abs=1e-3)
+    assert warm.K_l == pytest.approx(full.K_l, rel=0.02, abs=1e-3)
+
+
+def test_no_warm_start_for_another_target(planner: Planner) -> None:
+    """A previous plan to another target is not used: the full search's plan bit for bit."""
+    s0 = State(0.0, 0.0, 0.0, 0.3, 0.0)
+    first = algorithm1(s0, 10.0, (3.0, 0.5, 0.2), planner)
+    assert first.plan is not None
+    s1 = State(0.01, 0.0, 0.0, 0.3, 0.0)
+    other = (3.0, 0.6, 0.2)
+    a = algorithm1(s1, 10.0, other, planner, previous=first.plan)
+    b = algorithm1(s1, 10.0, other, planner)
+    assert a.plan is not None and b.plan is not None
+    np.testing.assert_array_equal(a.plan.trajectory.coeffs, b.plan.trajectory.coeffs)
+    assert (a.K_r, a.K_l) == (b.K_r, b.K_l)

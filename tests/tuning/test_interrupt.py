@@ -1,0 +1,96 @@
+"""Ctrl-C during a sweep: one line ``walker-tune: interrupted``, exit 130, no traceback, no
+output written, and every worker process gone. Ctrl-C is SIGINT to the whole foreground
+process group, so the test runs walker-tune in a process group of its own and signals it."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+SHORT = """name: straight
+start: [0.0, 0.0, 1.5707963267948966]
+goal: [0.0, 1.5, 1.5707963267948966]
+force: {profile: paper, f_p: 10}
+duration_s: 30
+stand_s: 0
+"""
+
+
+def group(pgid: int) -> list[int]:
+    """The live processes of process group ``pgid`` (from /proc; zombies excluded)."""
+    out = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{d}/stat").read_text()
+        except OSError:
+            continue
+        fields = stat.rsplit(")", 1)[1].split()  # after the command name
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            out.append(int(d))
+    return out
+
+
+def wait_for(cond: object, timeout: float) -> bool:
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if cond():  # type: ignore[operator]
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def interrupt_sweep(tmp_path: Path, *extra: str) -> tuple[int, str, str, list[int]]:
+    """Start a 40-run sweep, wait until its two workers run, Ctrl-C it; its exit code,
+    stdout, stderr and the processes of its group still alive 10 s after it exited."""
+    sc = tmp_path / "straight.yaml"
+    sc.write_text(SHORT)
+    out = tmp_path / "out"
+    argv = ["--param", "v_bar=0.2:0.3:40", "--scenario", str(sc), "--out", str(out)]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "walkerd.cli.walker_tune", *argv, "--jobs", "2", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as a shell job has
+    )
+    try:
+        # The command, its two workers and multiprocessing's resource tracker.
+        assert wait_for(lambda: len(group(proc.pid)) >= 4, 60), group(proc.pid)
+        time.sleep(1.0)  # the workers importing walkerd, or in their first walks
+        assert proc.poll() is None, "the sweep ended before it could be interrupted"
+        os.killpg(proc.pid, signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+    wait_for(lambda: not group(proc.pid), 10)
+    assert not out.exists()
+    return proc.returncode, stdout, stderr, group(proc.pid)
+
+
+@pytest.mark.slow  # worker processes start, walk, and are stopped
+def test_ctrl_c_in_a_local_sweep(tmp_path: Path) -> None:
+    code, stdout, stderr, left = interrupt_sweep(tmp_path)
+    assert (code, stdout, stderr) == (130, "", "walker-tune: interrupted\n")
+    assert left == []
+
+
+@pytest.mark.slow  # a local Dask cluster starts, walks, and is stopped
+def test_ctrl_c_in_a_dask_sweep(tmp_path: Path) -> None:
+    pytest.importorskip("distributed")
+    code, stdout, stderr, left = interrupt_sweep(tmp_path, "--executor", "dask")
+    lines = stderr.splitlines()
+    assert code == 130 and stdout == "", stderr
+    assert lines[-1] == "walker-tune: interrupted", stderr
+    # Before it, at most the note that a local cluster was started: no traceback.
+    assert len(lines) <= 2 and all(line.startswith("walker-tune: ") for line in lines), stderr
+    assert left == []

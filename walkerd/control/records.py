@@ -1,0 +1,31 @@
+"""Copies of frozen records with some fields changed, cheaply.
+
+The pure cores hand immutable dataclasses from step to step; ``dataclasses.replace`` makes
+each copy through the generated ``__init__`` (every field passed by keyword, defaults and
+``field(default_factory=...)`` looked at again), which on the daemon's hot path was a large
+share of a tick's CPU time. :func:`evolve` copies the instance's ``__dict__`` instead.
+"""
+
+from __future__ import annotations
+
+from typing import Any, TypeVar
+
+_Record = TypeVar("_Record")
+
+_new = object.__new__
+
+
+def evolve(obj: _Record, **changes: Any) -> _Record:
+    """``dataclasses.replace(obj, **changes)`` for a frozen dataclass without
+    ``__post_init__``, ``InitVar`` fields or slots (the records of :mod:`walkerd.control`
+    and :mod:`walkerd.daemon.tick`): a copy of ``obj``'s fields with ``changes``, without
+    the generated ``__init__``. A name that is not a field raises ``TypeError``."""
+    d = obj.__dict__  # (a dataclass instance)
+    if not changes.keys() <= d.keys():
+        fields = obj.__dataclass_fields__  # type: ignore[attr-defined]
+        raise TypeError(f"{type(obj).__name__} has no field {sorted(changes.keys() - fields)}")
+    new = _new(type(obj))
+    nd = new.__dict__
+    nd.update(d)
+    nd.update(changes)
+    return new

@@ -1,0 +1,215 @@
+"""Many simulations at once: in this process, on local worker processes, or on a Dask cluster.
+
+An :class:`Executor` calls one picklable function on every task and hands each result to
+``done`` in the calling thread as it finishes, in any order. walker-tune's sweeps
+(:mod:`walkerd.tuning.sweep`) and walker-sim's suites (:mod:`walkerd.sim.suite`) run on
+them. Ctrl-C is handled here, once: the terminal sends SIGINT to the whole foreground process
+group, so the workers are started with SIGINT blocked and only this process sees it; it then
+cancels what has not started and stops its workers before the ``KeyboardInterrupt``
+propagates (one line and exit 130 in the command, no traceback from each worker, no worker
+left behind).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import multiprocessing
+import os
+import signal
+import warnings
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from multiprocessing import resource_tracker
+from typing import Any, Protocol, TypeVar
+
+from walkerd.errors import WalkerdError
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+CLUSTER_EXTRA = "pip install walkerd[cluster]"
+"""What the Dask executor needs installed."""
+CONNECT_TIMEOUT_S = 10.0
+"""How long to try to reach a Dask scheduler, s."""
+
+
+class ExecutorError(WalkerdError, RuntimeError):
+    """The machinery failed (a worker died, the cluster is unreachable or lost a run): one
+    line. A task that fails is the task's own result, never this."""
+
+
+class Executor(Protocol):
+    """Where the runs are done: :meth:`map` calls ``fn`` on every task and ``done(result)``
+    in the calling thread as each finishes, in any order; it raises :class:`ExecutorError`
+    when the machinery fails, and on any exception (Ctrl-C included) stops its workers
+    before it propagates. ``fn`` must not raise."""
+
+    def map(
+        self, fn: Callable[[T], R], tasks: Sequence[T], done: Callable[[R], object]
+    ) -> None: ...
+
+    def describe(self) -> str: ...
+
+
+def one_blas_thread() -> None:
+    """One BLAS thread per worker (inherited by workers started after this): the planner's
+    small matrices gain nothing from threads, and N workers x N BLAS threads spin the cores
+    for nothing."""
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
+@contextlib.contextmanager
+def sigint_held() -> Iterator[None]:
+    """Hold SIGINT (blocked, not ignored) in this thread while it starts worker processes or
+    the threads that start them: they inherit it blocked (a signal mask survives ``fork`` and
+    ``exec``), so Ctrl-C reaches only this process, which stops the workers itself. A Ctrl-C
+    meanwhile is pending, and delivered (KeyboardInterrupt) when the hold ends.
+
+    multiprocessing's resource tracker is started first: starting it unblocks SIGINT in the
+    thread that starts it (a Dask cluster's loop thread would, and its workers then inherit
+    SIGINT unblocked)."""
+    resource_tracker.ensure_running()
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+@dataclass(frozen=True)
+class InProcess:
+    """Every run in this process, one after the other (``--jobs 1``)."""
+
+    def map(self, fn: Callable[[T], R], tasks: Sequence[T], done: Callable[[R], object]) -> None:
+        for t in tasks:
+            done(fn(t))
+
+    def describe(self) -> str:
+        return "this process"
+
+
+@dataclass(frozen=True)
+class LocalProcesses:
+    """``jobs`` spawned worker processes on this machine (the default executor); tasks are
+    submitted in the order given (put the longest first, so the workers end together)."""
+
+    jobs: int
+
+    def map(self, fn: Callable[[T], R], tasks: Sequence[T], done: Callable[[R], object]) -> None:
+        one_blas_thread()
+        pool = ProcessPoolExecutor(
+            max_workers=max(1, min(self.jobs, len(tasks))),
+            mp_context=multiprocessing.get_context("spawn"),
+        )
+        try:
+            with sigint_held():  # the workers start as tasks are submitted
+                futures = [pool.submit(fn, t) for t in tasks]
+            for fut in as_completed(futures):
+                done(_result(fut))
+        except BaseException:
+            _stop(pool)
+            raise
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    def describe(self) -> str:
+        return f"{self.jobs} local processes"
+
+
+def _result(fut: Future[R]) -> R:
+    """A run's result; a worker that died is an :class:`ExecutorError`."""
+    try:
+        return fut.result()
+    except Exception as exc:  # fn never raises: this is the pool failing
+        raise ExecutorError(f"a worker process failed: {type(exc).__name__}: {exc}") from exc
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Cancel what has not started and terminate the workers (what Python 3.14's
+    ``ProcessPoolExecutor.terminate_workers`` does; before it, the pool's processes are
+    only in its private ``_processes``)."""
+    procs = dict(getattr(pool, "_processes", None) or {})
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs.values():
+        with contextlib.suppress(ValueError, ProcessLookupError):
+            if proc.is_alive():
+                proc.terminate()
+    for proc in procs.values():
+        with contextlib.suppress(ValueError):
+            proc.join(5.0)
+
+
+def distributed_module() -> Any:
+    """``dask.distributed``, imported only now (an optional extra)."""
+    try:
+        import distributed
+    except ImportError:
+        raise ExecutorError(f"--executor dask needs dask.distributed: {CLUSTER_EXTRA}") from None
+    return distributed
+
+
+@dataclass(frozen=True)
+class DaskCluster:
+    """The runs as tasks on a Dask cluster: the scheduler at ``scheduler`` (``tcp://HOST:PORT``),
+    or, without one, a ``LocalCluster`` started for the runs on 127.0.0.1 (``workers``
+    single-threaded worker processes, no dashboard; ``announce`` says so) and closed after
+    them. The workers need the same walkerd (and numpy, for the same floats) and every file
+    a scenario names (a force CSV) at the same path."""
+
+    scheduler: str | None = None
+    workers: int = 2
+    announce: Callable[[str], object] = lambda _msg: None
+
+    def map(self, fn: Callable[[T], R], tasks: Sequence[T], done: Callable[[R], object]) -> None:
+        distributed = distributed_module()
+        with contextlib.ExitStack() as stack:
+            address = self.scheduler
+            if address is None:
+                one_blas_thread()
+                with sigint_held(), warnings.catch_warnings():
+                    # Dask's scheduler serves a few HTTP routes even without the dashboard,
+                    # on 8787 or, when that is taken, another port, warning about it.
+                    warnings.filterwarnings("ignore", "Port .* is already in use")
+                    cluster = distributed.LocalCluster(
+                        n_workers=self.workers,
+                        threads_per_worker=1,
+                        processes=True,
+                        host="127.0.0.1",
+                        dashboard_address=None,
+                        silence_logs=logging.ERROR,
+                    )
+                    stack.callback(cluster.close)  # before a Ctrl-C held meanwhile lands
+                address = cluster.scheduler_address
+                self.announce(
+                    f"no --scheduler: started a local Dask cluster at {address} "
+                    f"({self.workers} worker processes)"
+                )
+            try:
+                client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S)
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise ExecutorError(
+                    f"cannot reach the Dask scheduler at {address}: " + " ".join(str(exc).split())
+                ) from None
+            stack.callback(client.close)
+            futures = client.map(fn, list(tasks), pure=False)
+            stack.callback(client.cancel, futures)  # first on the way out: nothing left running
+            for fut in distributed.as_completed(futures):
+                try:
+                    result = fut.result()
+                except Exception as exc:  # fn never raises: the cluster lost the run
+                    raise ExecutorError(
+                        f"the Dask cluster failed a run: {type(exc).__name__}: {exc}"
+                    ) from exc
+                done(result)
+
+    def describe(self) -> str:
+        where = self.scheduler or f"a local cluster of {self.workers} processes"
+        return f"Dask ({where})"
+
+
+def local_executor(jobs: int) -> Executor:
+    """This process (``jobs == 1``) or ``jobs`` local worker processes."""
+    return InProcess() if jobs == 1 else LocalProcesses(jobs)
