@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 import struct
-import timeit
 
 import numpy as np
 from hypothesis import given, settings
@@ -70,15 +69,27 @@ def test_step_force_is_searchsorted(data: st.DataObject) -> None:
         assert same(steps(t), want)
 
 
-def test_lookup_does_not_grow_with_the_table() -> None:
-    """A call on 20,000 rows costs about what it costs on 20 (a scan would be ~1000x)."""
-    small = TableForce(tuple(float(i) for i in range(20)), tuple(float(i % 7) for i in range(20)))
+class _Counted(tuple):  # type: ignore[type-arg]
+    """A tuple that counts the elements read from it."""
+
+    reads = 0
+
+    def __getitem__(self, i):  # type: ignore[no-untyped-def]
+        _Counted.reads += 1
+        return tuple.__getitem__(self, i)
+
+
+def test_lookup_reads_log_n_rows_not_the_table() -> None:
+    """A call on 20,000 rows reads O(log n) of its times (a binary search: about 15 plus the
+    interval's ends), not the table (the old lookup copied all 20,000 into an array)."""
     n = 20_000
-    big = TableForce(tuple(0.01 * i for i in range(n)), tuple(float(i % 7) for i in range(n)))
-    t_small = min(timeit.repeat(lambda: small(9.5), number=2000, repeat=5))
-    t_big = min(timeit.repeat(lambda: big(95.005), number=2000, repeat=5))
-    # log2(20,000) / log2(20) is 3.3 comparisons more per call; a scan is 1000x the work.
-    assert t_big < 10 * t_small, (t_big, t_small)
+    times = _Counted(0.01 * i for i in range(n))
+    table = TableForce(times, tuple(float(i % 7) for i in range(n)))
+    want = float(np.interp(95.005, np.array(times), np.array(table.F)))
+    _Counted.reads = 0
+    got = table(95.005)
+    assert got == want
+    assert 0 < _Counted.reads <= 2 * math.ceil(math.log2(n)) + 4, _Counted.reads
 
 
 def test_numpys_fallbacks_for_overflowing_spans() -> None:
