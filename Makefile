@@ -43,6 +43,8 @@ bench: $(STAMP)
 	$(PY) bench/bench_controller.py
 	$(PY) bench/bench_protocol.py
 	$(PY) bench/bench_daemon.py
+	$(PY) bench/bench_peers.py
+	$(PY) bench/bench_sweep.py
 
 # Packaging (docs/deployment.md): the sdist and the self-contained wheel in dist/, and the
 # Debian package for the walker's PC (a venv under /opt/walkerd from the wheel and
