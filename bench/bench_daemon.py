@@ -20,7 +20,10 @@ Then the same walk twice on the simulated clock (:func:`simulated_loop`, ``--pro
 each): the emulator advanced between ticks in this thread, every run the same ticks with the
 same inputs (no overrun, no stale input on a busy machine): the tick's CPU time (metered
 alone) and its profile, to compare code with code; ``simulated``, ``simulated_profiled``,
-``tick_sim_median_ms``, ``tick_sim_p99_ms`` in the JSON.
+``tick_sim_median_ms``, ``tick_sim_p99_ms`` in the JSON. Last, the warm start of a replan
+from the last plan (docs/paper-notes.md item 15) on and off (:func:`warm_start_ab`: the
+simulated walk ``--ab-runs`` times each, interleaved, each tick's least CPU time over its
+runs: what the other jobs of a busy machine add falls out), ``warm_start_ab`` in the JSON.
 
 The emulator thread shares the interpreter with the loop; the GIL switch interval is set
 to 0.5 ms (``sys.setswitchinterval``) so that the loop waits less for it behind the
@@ -38,7 +41,8 @@ side, ``walkerd_profiled`` phase 4). At the top level: ``tick_median_ms``, ``tic
 (phase 2, unmetered), ``target_p99_ms`` (issue 13: 0.5 ms with a replan every tick),
 ``meets_target`` and ``profile`` ``{stage: {median_ms, p99_ms, share}}``.
 
-Run: ``.venv/bin/python bench/bench_daemon.py [--seconds 60] [--profile-seconds 20]``.
+Run: ``.venv/bin/python bench/bench_daemon.py [--seconds 60] [--profile-seconds 20]
+[--ab-runs 3]``.
 """
 
 from __future__ import annotations
@@ -55,6 +59,7 @@ import threading
 import time
 from collections import Counter, deque
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from provenance import provenance  # bench/provenance.py, beside this script
@@ -290,11 +295,14 @@ def restore() -> None:
         setattr(loop_mod, k, v)
 
 
-def simulated_loop(seconds: float, cfg, sc, profile: bool) -> dict[str, object]:
+def simulated_loop(
+    seconds: float, cfg, sc, profile: bool, keep_cpu: bool = False
+) -> dict[str, object]:
     """The same walk on the simulated clock (the emulator advanced between ticks, in this
     thread): every run ticks the same inputs, so its CPU time per tick compares code with
     code whatever else the machine runs (no overruns, no stale inputs). Metered per tick
-    (``time.thread_time_ns``, the tick alone) or, with ``profile``, per stage."""
+    (``time.thread_time_ns``, the tick alone; ``keep_cpu``: each tick's, s, as ``cpu``) or,
+    with ``profile``, per stage."""
     proto = load()
     clock = SimClock(0.0)
     n_ticks = int(seconds / PERIOD) + 100
@@ -334,7 +342,40 @@ def simulated_loop(seconds: float, cfg, sc, profile: bool) -> dict[str, object]:
         c = cpu[: min(count[0], n_ticks)] / 1e9
         out["cpu_s"] = pct(c)
         out["cpu_median_s"] = float(np.median(c))
+        if keep_cpu:
+            out["cpu"] = c
     return out
+
+
+def warm_start_ab(seconds: float, cfg: Any, sc: Any, runs: int) -> dict[str, Any]:
+    """The simulated walk (:func:`simulated_loop`) with the replan's warm start (``warm``)
+    and without (``cold``: the guidance's last plan not passed to Algorithm 1, a bench-only
+    patch of :mod:`walkerd.control.guidance`, undone after), ``runs`` times each,
+    interleaved; per variant the percentiles of each tick's least CPU time over its runs
+    (the same ticks every run of a variant), and the ratios warm / cold."""
+    import walkerd.control.guidance as guidance_mod
+    from walkerd.control.algorithm1 import algorithm1 as warm_fn
+
+    def cold_fn(
+        state: Any, F: float, target: Any, pl: Any, offset: float = 0.0, M: float = 0.0, *_: Any
+    ) -> Any:
+        return warm_fn(state, F, target, pl, offset, M)
+
+    cpu: dict[str, list[np.ndarray]] = {"cold": [], "warm": []}
+    res: dict[str, Any] = {"runs": runs}
+    try:
+        for _ in range(runs):
+            for name, fn in (("cold", cold_fn), ("warm", warm_fn)):
+                guidance_mod.__dict__["algorithm1"] = fn
+                out = simulated_loop(seconds, cfg, sc, profile=False, keep_cpu=True)
+                cpu[name].append(np.asarray(out.pop("cpu")))
+    finally:
+        guidance_mod.__dict__["algorithm1"] = warm_fn
+    for name, arrs in cpu.items():
+        n = min(a.size for a in arrs)
+        res[name] = pct(np.min(np.stack([a[:n] for a in arrs]), axis=0))
+    res["ratio"] = {k: res["warm"][k] / res["cold"][k] for k in ("p50", "p99", "max")}
+    return res
 
 
 def walkerd_loop(seconds: float, cfg, sc, profile: bool = False) -> dict[str, object]:
@@ -457,6 +498,9 @@ def main() -> None:
     ap.add_argument(
         "--profile-seconds", type=float, default=20.0, help="length of the profile phase, s"
     )
+    ap.add_argument(
+        "--ab-runs", type=int, default=3, help="runs of each variant of the warm-start A/B"
+    )
     ap.add_argument("--out", type=Path, default=ROOT / "bench/results/daemon.json")
     args = ap.parse_args()
     prov = provenance()  # before the timed phases
@@ -485,6 +529,7 @@ def main() -> None:
     prof = wd_prof["profile"]
     sim = simulated_loop(args.profile_seconds, cfg, sc, profile=False)
     sim_prof = simulated_loop(args.profile_seconds, cfg, sc, profile=True)
+    ab = warm_start_ab(args.profile_seconds, cfg, sc, args.ab_runs)
     tick_p99, tick_median = wd["cpu_s"]["p99"], wd["cpu_s"]["p50"]
     gc_cmp = {
         "cpu_p99_points_s": wd["cpu_s"]["p99"],
@@ -507,6 +552,7 @@ def main() -> None:
         "walkerd_profiled": wd_prof,
         "simulated": sim,
         "simulated_profiled": sim_prof,
+        "warm_start_ab": ab,
         "tick_sim_median_ms": sim["cpu_s"]["p50"] * 1e3,
         "tick_sim_p99_ms": sim["cpu_s"]["p99"] * 1e3,
         "tick_median_ms": tick_median * 1e3,
@@ -600,6 +646,14 @@ def main() -> None:
                 f"  {name:<10} {st['median_ms']:10.3f} {st['p99_ms']:10.3f} "
                 f"{st['share']:7.1%}  {st['what']}"
             )
+    print(
+        f"warm start of the replan, simulated clock, least CPU per tick over {ab['runs']} runs "
+        "each (p50 p99 max, ms):"
+    )
+    for name in ("cold", "warm"):
+        print(f"  {name:<6} {ms(ab[name])}")
+    r = ab["ratio"]
+    print(f"  warm / cold: p50 {r['p50']:.2f}, p99 {r['p99']:.2f}, max {r['max']:.2f}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")

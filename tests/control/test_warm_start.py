@@ -4,6 +4,7 @@ Algorithm 1's scaling loop as the paper's loops, for random boundaries."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -16,6 +17,8 @@ from walkerd.control.algorithm1 import (
     Planner,
     algorithm1,
     fit_to_target,
+    unscaled_stats,
+    warm_grid_stats,
     warm_scaled,
 )
 from walkerd.control.model import State
@@ -34,7 +37,7 @@ RULE = TfRule.gauss_legendre(16)
 GRID, PASSES = 24, 3
 
 
-def boundaries():
+def boundaries() -> st.SearchStrategy[tuple[Boundary, float]]:
     """A boundary (14) to a target ahead, and the speed: as in a walk (any pose)."""
     return st.tuples(
         st.floats(-50.0, 50.0),
@@ -103,7 +106,7 @@ def test_a_far_hint_falls_back_to_the_full_search(
     assert optimal_tf(bc, v, GRID, RULE, PASSES, hint=full * factor) == full
 
 
-def situations():
+def situations() -> st.SearchStrategy[tuple[float, ...]]:
     """Guidance situations (as tests/control/test_algorithm1.py's): state, target, force."""
     return st.tuples(
         st.floats(-math.pi, math.pi),
@@ -134,14 +137,17 @@ def test_warm_scaling_loop_takes_the_papers_n(planner: Planner, sit: tuple) -> N
     the warm ``n``) ends where the paper's loops do on the same trajectory."""
     s0, s1, target, F = _replan(sit)
     first = algorithm1(s0, F, target, planner)
-    assume(first.plan is not None and first.plan.direction is not Direction.KEEP)
+    plan = first.plan
+    assume(plan is not None and plan.direction is not Direction.KEEP)
+    assert plan is not None
     traj = fit_to_target(s1, target, planner)
     assert traj is not None
-    warm = warm_scaled(traj, first.plan, target, first.plan.direction, F, planner)
+    warm = warm_scaled(traj, plan, target, plan.direction, F, planner)
     assume(warm is not None)
+    assert warm is not None
     tf, n, _, _ = algorithm1_plain(s1, F, target, planner)
     assert traj.tf == pytest.approx(tf, rel=1e-12)
-    signed = -warm[1] if first.plan.direction is Direction.INCREASE else warm[1]
+    signed = -warm[1] if plan.direction is Direction.INCREASE else warm[1]
     assert signed == n
 
 
@@ -180,3 +186,22 @@ def test_no_warm_start_for_another_target(planner: Planner) -> None:
     assert a.plan is not None and b.plan is not None
     np.testing.assert_array_equal(a.plan.trajectory.coeffs, b.plan.trajectory.coeffs)
     assert (a.K_r, a.K_l) == (b.K_r, b.K_l)
+
+
+@given(situations(), st.sampled_from([Direction.DECREASE, Direction.INCREASE]), st.integers(1, 100))
+def test_warm_grid_row_zero_is_the_unscaled_trajectory(
+    planner: Planner, sit: tuple, direction: Direction, n: int
+) -> None:
+    """The warm start's one pass (:func:`warm_grid_stats`) holds the unscaled trajectory's
+    statistics in its row 0 (``s = 1`` gives ``u = t``, ``u' = 1``, ``u'' = -0`` exactly):
+    :func:`unscaled_stats`'s numbers (to the matrix product's rounding)."""
+    s0, _, target, F = _replan(sit)
+    first = algorithm1(s0, F, target, planner)
+    assume(first.plan is not None)
+    assert first.plan is not None
+    plan = dataclasses.replace(first.plan, direction=direction, n=n)
+    stw = warm_grid_stats(plan.trajectory, plan, target, F, planner)
+    assert stw is not None and stw.p.size == (2 if n == 1 else 3)
+    st0 = unscaled_stats(plan.trajectory, F, planner)
+    for a, b in zip(st0, stw, strict=True):
+        np.testing.assert_allclose(b[:1], a, rtol=1e-12, atol=1e-15)

@@ -10,7 +10,11 @@ maxima over the samples of the window that lie within the plan.
 
 Deviation from the paper, on purpose: the slow-down loop also stops at ``n_max`` when
 ``v > v_bar`` or ``|w| > w_bar`` persists (the paper's loop would not terminate when the
-current speed itself is above ``v_bar``, since ``u'(0) = 1`` for every ``s``).
+current speed itself is above ``v_bar``, since ``u'(0) = 1`` for every ``s``). And a replan
+given the last plan to the same target is warm-started from it (docs/paper-notes.md item
+15): the ``t_f`` search around its ``t_f`` (:func:`fit_to_target`), the scaling loop at its
+``n`` (:func:`warm_accept`), each falling back to the full procedure when the warm one does
+not settle.
 """
 
 from __future__ import annotations
@@ -161,15 +165,16 @@ class Planner:
     def _pairs(self) -> dict[tuple[Direction, int], CandidateGrid]:
         return {}
 
-    def pair_grid(self, direction: Direction, n: int) -> CandidateGrid:
-        """The candidates ``n - 1`` and ``n`` (``n`` alone for ``n = 1``) of a branch
-        (1 <= n <= n_max), for the warm start (:func:`warm_scaled`); built on first use
-        (a few per walk: its cache is filled in order of use, the same grids whatever the
-        order)."""
+    def warm_grid(self, direction: Direction, n: int) -> CandidateGrid:
+        """The unscaled trajectory (``s = 1``: ``u(t) = t``, ``u' = 1``, ``u'' = -0``
+        exactly, as :func:`unscaled_stats` has them) and the candidates ``n - 1`` and ``n``
+        (``n`` alone for ``n = 1``) of a branch (1 <= n <= n_max), for the warm start
+        (:func:`warm_grid_stats`); built on first use (a few per walk: its cache is filled
+        in order of use, the same grids whatever the order)."""
         grid = self._pairs.get((direction, n))
         if grid is None:
             s = self.s_decrease if direction is Direction.DECREASE else self.s_increase
-            grid = CandidateGrid.build(s[max(n - 2, 0) : n], self)
+            grid = CandidateGrid.build(np.concatenate(([1.0], s[max(n - 2, 0) : n])), self)
             self._pairs[(direction, n)] = grid
         return grid
 
@@ -311,6 +316,46 @@ def increase_exits(s: CandidateStats, n: np.ndarray, pl: Planner) -> np.ndarray:
     )
 
 
+def warm_grid_stats(
+    traj: FlatTrajectory,
+    previous: Plan | None,
+    target: Pose,
+    F: float,
+    pl: Planner,
+    M: float = 0.0,
+) -> CandidateStats | None:
+    """The statistics of :meth:`Planner.warm_grid` for the ``previous`` plan's branch and
+    ``n`` (row 0 the unscaled trajectory, then candidates ``n - 1`` and ``n``) in one array
+    pass, when that plan went to the same ``target`` with a scaling; else ``None``."""
+    if previous is None or previous.direction is Direction.KEEP or previous.target != target:
+        return None
+    if not 1 <= previous.n <= pl.n_max:
+        return None
+    return grid_stats(traj, pl.warm_grid(previous.direction, previous.n), F, pl, M)
+
+
+def warm_accept(
+    stw: CandidateStats, previous: Plan, pl: Planner
+) -> tuple[CandidateStats, int] | None:
+    """Algorithm 1's scaling loop warm-started from the ``previous`` plan's ``n`` (a
+    departure from the paper's loop, which starts at ``n = 1``: docs/paper-notes.md item 15),
+    on :func:`warm_grid_stats`'s ``stw`` of the same branch.
+
+    If the loop continues at ``n - 1`` and exits at ``n`` (the same tests,
+    :func:`decrease_exits`, :func:`increase_exits`), ``n`` is taken, with the statistics of
+    the two (``n``'s last). That is the paper's ``n`` when the loop's continue test holds for
+    every candidate below ``n - 1`` too, as it does where the test quantities are monotone in
+    ``s`` (a slower plan brakes less hard and turns slower, a faster one the reverse).
+    ``None``: the full loop decides (``n`` is no longer the exit)."""
+    n = previous.n
+    pair = CandidateStats(*(f[1:] for f in stw))
+    exits = decrease_exits if previous.direction is Direction.DECREASE else increase_exits
+    stop = exits(pair, pl.loop_index[max(n - 2, 0) : n], pl)
+    if stop[-1] and (stop.size == 1 or not stop[0]):
+        return pair, n
+    return None
+
+
 def warm_scaled(
     traj: FlatTrajectory,
     previous: Plan | None,
@@ -320,29 +365,12 @@ def warm_scaled(
     pl: Planner,
     M: float = 0.0,
 ) -> tuple[CandidateStats, int] | None:
-    """Algorithm 1's scaling loop warm-started from the ``previous`` plan's ``n`` (a
-    departure from the paper's loop, which starts at ``n = 1``: docs/paper-notes.md item 15).
-
-    When the previous plan went to the same ``target`` through the same branch
-    (``direction``), only its candidates ``n - 1`` and ``n`` are evaluated; if the loop
-    continues at ``n - 1`` and exits at ``n`` (the same tests, :func:`decrease_exits`,
-    :func:`increase_exits`), ``n`` is taken, with the statistics of the two (``n``'s last).
-    That is the paper's ``n`` when the loop's continue test holds for every candidate below
-    ``n - 1`` too, as it does where the test quantities are monotone in ``s`` (a slower plan
-    brakes less hard and turns slower, a faster one the reverse). ``None``: the full loop
-    decides (no previous plan, another target or branch, or ``n`` is no longer the exit).
-    """
-    if previous is None or previous.direction is not direction or previous.target != target:
+    """:func:`warm_accept` of the ``previous`` plan when it took the branch ``direction``
+    to the same ``target``; ``None``: the full loop decides."""
+    if previous is None or previous.direction is not direction:
         return None
-    n = previous.n
-    if not 1 <= n <= pl.n_max:
-        return None
-    st = grid_stats(traj, pl.pair_grid(direction, n), F, pl, M)
-    exits = decrease_exits if direction is Direction.DECREASE else increase_exits
-    stop = exits(st, pl.loop_index[max(n - 2, 0) : n], pl)
-    if stop[-1] and (stop.size == 1 or not stop[0]):
-        return st, n
-    return None
+    stw = warm_grid_stats(traj, previous, target, F, pl, M)
+    return None if stw is None else warm_accept(stw, previous, pl)
 
 
 def _stats(
@@ -540,16 +568,31 @@ def algorithm1(
         traj = fit_to_target(state, target, pl, previous)
         if traj is None:
             return constant(pl, Reason.DEGENERATE_PATH)
-        st0 = unscaled_stats(traj, F, pl, M)
+        # Warm start: the unscaled trajectory and the last plan's candidates in one pass.
+        stw = warm_grid_stats(traj, previous, target, F, pl, M)
+        if stw is None:
+            st0 = unscaled_stats(traj, F, pl, M)
+        else:
+            st0 = CandidateStats(*(f[:1] for f in stw))
         p0, v0, w0 = float(st0.p[0]), float(st0.v[0]), float(st0.w[0])
         dec = inc = None
         warm = None
         if decrease_needed(p0, v0, w0, pl):
-            warm = warm_scaled(traj, previous, target, Direction.DECREASE, F, pl, M)
+            if (
+                stw is not None
+                and previous is not None
+                and previous.direction is Direction.DECREASE
+            ):
+                warm = warm_accept(stw, previous, pl)
             if warm is None:
                 dec = scaled_stats(traj, pl.decrease_chunks, decrease_exits, F, pl, M)
         elif increase_wanted(p0, v0, w0, pl):
-            warm = warm_scaled(traj, previous, target, Direction.INCREASE, F, pl, M)
+            if (
+                stw is not None
+                and previous is not None
+                and previous.direction is Direction.INCREASE
+            ):
+                warm = warm_accept(stw, previous, pl)
             if warm is None:
                 inc = scaled_stats(traj, pl.increase_chunks, increase_exits, F, pl, M)
         if warm is not None:

@@ -154,11 +154,11 @@ class TfRule:
         basis = self.hd[[3, 1, 4, 2, 5]]  # (5, q), the Hermite derivative of each vector
         power = np.array([0, 1, 1, 2, 2])  # the power of t_f each vector's weight carries
         q = self.nodes.size
-        gram = np.zeros((5, q, 5, 5))
+        blocks = np.zeros((5, q, 5, 5))
         for a in range(5):
             for c in range(5):
-                gram[power[a] + power[c], :, a, c] = basis[a] * basis[c]
-        gram = gram.reshape(5 * q, 25)
+                blocks[power[a] + power[c], :, a, c] = basis[a] * basis[c]
+        gram: np.ndarray = blocks.reshape(5 * q, 25)
         gram.setflags(write=False)
         return gram
 
@@ -172,7 +172,8 @@ def speed_quartic(bc: Boundary, rule: TfRule) -> np.ndarray:
     so the coefficients are one product of :attr:`TfRule.gram` with their Gram matrix.
     """
     b = np.array((bc.pf - bc.p0, bc.d0, bc.df, bc.a0, bc.af))
-    return (rule.gram @ (b @ b.T).ravel()).reshape(5, -1)
+    quartic: np.ndarray = (rule.gram @ (b @ b.T).ravel()).reshape(5, -1)
+    return quartic
 
 
 def cost_tf(quartic: np.ndarray, tfs: np.ndarray, rule: TfRule, v0: float) -> np.ndarray:
@@ -226,15 +227,13 @@ def optimal_tf(
     lo, hi = float(np.log(0.5 * chord / v0)), float(np.log(4.0 * chord / v0))
     quartic = speed_quartic(bc, rule)
     if hint is not None and passes >= 2 and hint > 0.0 and math.isfinite(hint):
-        half = 0.5 * warm_width(grid, passes)
-        at = math.log(hint)
-        if lo <= at - half and at + half <= hi:
-            logs = _linspace(at - half, at + half, grid)
-            j = cost_tf(quartic, np.exp(logs), rule, v0)
+        tfs = hint * warm_ratios(grid, passes)
+        if math.exp(lo) <= tfs[0] and tfs[-1] <= math.exp(hi):
+            j = cost_tf(quartic, tfs, rule, v0)
             if np.isfinite(j).all():
                 i = int(j.argmin())
                 if 0 < i < grid - 1:
-                    return float(np.exp(logs[i]))
+                    return float(tfs[i])
     best_log = None
     for _ in range(passes):
         logs = _linspace(lo, hi, grid)
@@ -256,6 +255,16 @@ def warm_width(grid: int, passes: int) -> float:
     for _ in range(passes - 1):
         width = 2.0 * width / (grid - 1)
     return width
+
+
+@functools.cache
+def warm_ratios(grid: int, passes: int) -> np.ndarray:
+    """The warm start's candidates over its hint: ``exp`` of ``grid`` log steps evenly over
+    :func:`warm_width` centred on 0 (cached, read only: a function of the configuration)."""
+    half = 0.5 * warm_width(grid, passes)
+    ratios: np.ndarray = np.exp(_linspace(-half, half, grid))
+    ratios.setflags(write=False)
+    return ratios
 
 
 def warm_tolerance(grid: int, passes: int) -> float:
