@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import signal
 import threading
+import time
 
 import pytest
 from testkit import PROTO, STAND_S, Run, assert_always_safe, scenario, walk
@@ -331,7 +332,17 @@ def test_sigterm_commands_kc_before_exit(tmp_path, cfg: WalkerConfig) -> None:
 
     channel = "walkerd-sigterm-test"
     watcher = CanPort(open_bus("virtual", channel))
-    timer = threading.Timer(0.5, signal.raise_signal, args=(signal.SIGTERM,))
+    counter = open_bus("virtual", channel)  # a second listener: SIGTERM after 10 commands
+    brake_id = PROTO.message("BrakeCommand").frame_id
+
+    def terminate_after_ten_commands() -> None:
+        seen, deadline = 0, time.monotonic() + 60.0  # (a loaded machine starts slowly)
+        while seen < 10 and time.monotonic() < deadline:
+            msg = counter.recv(timeout=0.1)
+            seen += msg is not None and msg.arbitration_id == brake_id
+        signal.raise_signal(signal.SIGTERM)
+
+    timer = threading.Thread(target=terminate_after_ten_commands, daemon=True)
     timer.start()
     try:
         rc = main(
@@ -348,7 +359,8 @@ def test_sigterm_commands_kc_before_exit(tmp_path, cfg: WalkerConfig) -> None:
             ]
         )
     finally:
-        timer.cancel()
+        timer.join(61.0)
+        counter.shutdown()
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         signal.signal(signal.SIGINT, signal.default_int_handler)
     assert rc == 0
