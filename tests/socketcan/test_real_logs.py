@@ -80,9 +80,9 @@ def test_candump_and_can_logger_logs_go_through_replay_and_identify(
             "walkerd hearing walker-plant",
         )
         time.sleep(30.0)
-    else:
+    else:  # a guided walk long enough to identify from (30 spans of 1 s)
         d.mode_event("GUIDING", UP_S)
-        time.sleep(20.0)
+        time.sleep(45.0)
     assert p.stop(signal.SIGTERM) == 0
     assert d.stop(signal.SIGTERM) == 0
     dump.stop()
@@ -112,9 +112,14 @@ def test_candump_and_can_logger_logs_go_through_replay_and_identify(
         code, r, err = run_json(
             [bins["walker-identify"], str(log), "--config", str(cfg), "--no-plots", *WINDOW]
         )
-        # A short walk may be too little to estimate from (exit 2, said why): the log
-        # itself must have been taken.
-        assert code == 0 or (code == 2 and not any(e in err for e in READ_ERRORS)), err
+        # Under TCG the daemon ticks slower than the brake node's command timeout, so the
+        # brakes are in their own fallback and walker-identify has no span to estimate from
+        # (exit 2, said why): there the log itself must have been taken. On a host with
+        # vcan, the walk is identified.
+        if SLOW_GUEST:
+            assert code == 0 or (code == 2 and not any(e in err for e in READ_ERRORS)), err
+        else:
+            assert code == 0, err
         if code == 0:
             assert r["log"]["reordered"]["frames"] >= 0 and r["spans"] > 0
     # The two loggers saw the same bus: the same ticks, up to when each started and stopped.
