@@ -242,6 +242,23 @@ def writing(where: object = None, what: str = "cannot write output") -> Iterator
 PLOTS_EXTRA = "pip install 'walkerd[plots]'"
 
 
+def add_log_options(p: argparse.ArgumentParser) -> None:
+    """The options of a command that reads a CAN log (walker-replay, walker-identify):
+    ``--reorder-window-s`` and ``--verbose`` (:mod:`walkerd.tuning.logs`)."""
+    from walkerd.tuning.logs import REORDER_WINDOW_S  # (only these commands load it)
+
+    p.add_argument(
+        "--reorder-window-s",
+        type=float,
+        default=REORDER_WINDOW_S,
+        metavar="S",
+        help="sort frames logged out of time order by up to S seconds (default "
+        f"{REORDER_WINDOW_S:g}: two processes' frames timestamped on receive); a larger "
+        "step back is an error",
+    )
+    p.add_argument("--verbose", action="store_true", help="print every gap, not only per message")
+
+
 def plots_wanted(prog: str, no_plots: bool) -> bool:
     """Whether a command that writes plots should: not with ``--no-plots``; not without
     matplotlib (the ``plots`` extra), which is said in one line ``PROG: plots need matplotlib

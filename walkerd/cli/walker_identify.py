@@ -36,12 +36,20 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from firmware_protocol import load
-from walkerd.cli import EXIT_OK, CommandError, Subparsers, plots_wanted, run_script, writing
+from walkerd.cli import (
+    EXIT_OK,
+    CommandError,
+    Subparsers,
+    add_log_options,
+    plots_wanted,
+    run_script,
+    writing,
+)
 from walkerd.config import load_config
 from walkerd.io.files import null_nonfinite
 from walkerd.tuning.calibration import calibrate_files
 from walkerd.tuning.identify import format_result, identify_log, write_outputs
-from walkerd.tuning.logs import REORDER_WINDOW_S, STDIN
+from walkerd.tuning.logs import STDIN
 
 PROG = "walker-identify"
 
@@ -80,14 +88,6 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
         help="CAN log (.log candump, .asc, .blf, .csv, .trc, .db, .mf4; also gzipped; - for "
         "a candump -L log on stdin) or tick recording of a walk: pushes and coasts with "
         "walkerd commanding the brakes",
-    )
-    p.add_argument(
-        "--reorder-window-s",
-        type=float,
-        default=REORDER_WINDOW_S,
-        metavar="S",
-        help="sort frames logged out of time order by up to S seconds (default "
-        f"{REORDER_WINDOW_S:g}); a larger step back is an error",
     )
     p.add_argument(
         "--config", type=Path, help="config whose r, b are used (default: built-in values)"
@@ -146,7 +146,7 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("--no-plots", action="store_true", help="write no PNG plot")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
-    p.add_argument("--verbose", action="store_true", help="print every gap, not only per message")
+    add_log_options(p)
     p.set_defaults(func=run)
     return p
 

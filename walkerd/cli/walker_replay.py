@@ -32,13 +32,14 @@ from walkerd.cli import (
     EXIT_OK,
     CommandError,
     Subparsers,
+    add_log_options,
     plots_wanted,
     run_script,
     writing,
 )
 from walkerd.io.files import null_nonfinite
 from walkerd.tuning.log_replay import format_result, prepare, replay_log, result, write_outputs
-from walkerd.tuning.logs import REORDER_WINDOW_S, read_log
+from walkerd.tuning.logs import read_log
 
 PROG = "walker-replay"
 
@@ -75,15 +76,6 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
         ".db, .mf4; also gzipped), or - for a candump -L log on stdin",
     )
     p.add_argument(
-        "--reorder-window-s",
-        type=float,
-        default=REORDER_WINDOW_S,
-        metavar="S",
-        help="sort frames logged out of time order by up to S seconds (default "
-        f"{REORDER_WINDOW_S:g}: two processes' frames timestamped on receive); a larger "
-        "step back is an error",
-    )
-    p.add_argument(
         "--config",
         type=Path,
         help="config of the run (CAN logs; default: the "
@@ -118,7 +110,7 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--verbose", action="store_true", help="print every gap, not only per message")
+    add_log_options(p)
     p.set_defaults(func=run)
     return p
 
