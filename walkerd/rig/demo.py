@@ -36,6 +36,7 @@ from walkerd.daemon.loop import Loop
 from walkerd.daemon.tick import Mode, TickOutput
 from walkerd.io.clock import Clock, MonotonicClock, SimClock
 from walkerd.rig.capture import TapPort
+from walkerd.rig.emulator import PlantEmulator
 from walkerd.rig.pair import build_pair, start_world
 from walkerd.sim.plant import PlantState
 from walkerd.sim.scenario import Scenario
@@ -50,6 +51,17 @@ class DemoResult(SimResult):
 
     outputs: list[TickOutput]
     loop: Loop
+
+
+def tap_can_log(
+    loop: Loop, emu: PlantEmulator, clock: Clock, path: str | Path, epoch: float
+) -> LogWriter:
+    """Log every frame the daemon and the emulator send to ``path`` (format by suffix), the
+    clock's present time at ``epoch`` (s since 1970): a logger on the bus."""
+    writer = LogWriter(path, channel="vcan0", epoch=epoch - clock.now())
+    loop.port = TapPort(loop.port, clock.now, [writer])
+    emu.port = TapPort(emu.port, lambda: emu.time, [writer])
+    return writer
 
 
 def run_demo(
@@ -91,11 +103,7 @@ def run_demo(
         stand_s=sc.stand_s,
     )
     pair.append(loop)
-    writer = None
-    if can_log is not None:
-        writer = LogWriter(can_log, channel="vcan0", epoch=log_epoch - clock.now())
-        loop.port = TapPort(loop.port, clock.now, [writer])
-        emu.port = TapPort(emu.port, lambda: emu.time, [writer])
+    writer = None if can_log is None else tap_can_log(loop, emu, clock, can_log, log_epoch)
     t0 = emu.walk_start  # (the walker stood sc.stand_s before: the daemon learnt its gyro)
     reached: list[float] = []
     believed: list[tuple[float, float, float]] = []  # the daemon's pose at the stop
