@@ -7,7 +7,8 @@ STAMP := $(VENV)/.installed
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml
+# (pip install -e compiles walkerd/control/_replan.c in place: again when it changes)
+$(STAMP): pyproject.toml walkerd/control/_replan.c
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[test,bench,cluster]'

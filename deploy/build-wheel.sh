@@ -56,8 +56,11 @@ if [ -n "$commit" ]; then echo "$commit" >"$STAGE/walkerd/_commit.txt"; fi
 "$PY" -m build --sdist --wheel --outdir "$STAGE/dist" "$STAGE" >"$STAGE/build.log" 2>&1 \
   || { cat "$STAGE/build.log" >&2; die "python -m build failed"; }
 version=$("$PY" -c 'import sys, tomllib; print(tomllib.load(open(sys.argv[1], "rb"))["project"]["version"])' "$STAGE/pyproject.toml")
-wheel=$STAGE/dist/walkerd-$version-py3-none-any.whl
-[ -f "$wheel" ] || die "no $wheel (see the build log above)"
+# (a platform wheel: walkerd.control._replan is compiled, walkerd/control/_replan.c)
+wheel=$(ls "$STAGE"/dist/walkerd-"$version"-*.whl 2>/dev/null | head -n1)
+[ -n "$wheel" ] && [ -f "$wheel" ] || die "no wheel in $STAGE/dist (see the build log above)"
+"$PY" -c 'import sys, zipfile; sys.exit(not any(n.startswith("walkerd/control/_replan") and n.endswith(".so") for n in zipfile.ZipFile(sys.argv[1]).namelist()))' \
+  "$wheel" || die "the wheel lacks the compiled walkerd/control/_replan"
 for need in walkerd/data/scenarios/s-shape.yaml walkerd/data/config/walkerd.yaml \
     walkerd/data/systemd/walkerd.service firmware_protocol/c/walker.c firmware_protocol/walker.dbc; do
   "$PY" -c 'import sys, zipfile; sys.exit(sys.argv[2] not in zipfile.ZipFile(sys.argv[1]).namelist())' \

@@ -87,5 +87,5 @@ def test_a_plan_shorter_than_the_window_leaves_its_tail_out_the_same_way(
 def test_the_grids_are_read_only_and_built_once(planner: Planner) -> None:
     g = planner.decrease_grid
     assert planner.decrease_grid is g
-    assert not g.powers.flags.writeable and not planner.window_powers.flags.writeable
+    assert not g.u.flags.writeable and not planner.unscaled_grid.u1.flags.writeable
     assert g.shape == (planner.n_max, planner.window.size)

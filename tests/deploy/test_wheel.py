@@ -63,6 +63,8 @@ def test_the_wheel_carries_the_data_and_the_license(tmp_path: Path) -> None:
     for f in ("walkerd.service", "80-can0.network", "walkerd.sysusers"):
         assert f"walkerd/data/systemd/{f}" in names
     assert "walkerd/data/config/walkerd.yaml" in names
+    # the compiled hot path of a replan (walkerd/control/_replan.c): a platform wheel
+    assert any(n.startswith("walkerd/control/_replan.") and n.endswith(".so") for n in names)
     c_files = [p.name for p in (REPO / "firmware_protocol" / "c").iterdir()]
     assert all(f"firmware_protocol/c/{n}" in names for n in c_files), c_files
     assert f"walkerd-{VERSION}.dist-info/licenses/LICENSE" in names

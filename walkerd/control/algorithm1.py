@@ -28,13 +28,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from walkerd.control import _replan
 from walkerd.control.flatness import (
     FlatEval,
-    contact_forces,
     evaluate,
-    gains,
-    passive_index,
-    speeds,
 )
 from walkerd.control.model import State, WalkerParams
 from walkerd.control.observer import ObserverParams
@@ -45,7 +42,6 @@ from walkerd.control.trajectory import (
     TimeTransform,
     optimal_tf,
     scale_derivatives,
-    scale_speeds,
     time_transform,
 )
 
@@ -123,10 +119,10 @@ class Planner:
     # which a frozen dataclass allows), and read only after.
 
     @cached_property
-    def window_powers(self) -> np.ndarray:
-        """``(1, t, t^2, t^3, t^4)`` at the window's sample times ``t`` (5, samples): the
-        unscaled trajectory (``s = 1``, ``u(t) = t``) is evaluated at them."""
-        return _powers(self.window)
+    def unscaled_grid(self) -> CandidateGrid:
+        """The unscaled trajectory's (``s = 1``: ``u(t) = t``, ``u' = 1``, ``u'' = -0``) time
+        transform over the window."""
+        return CandidateGrid.build(np.ones(1), self)
 
     @cached_property
     def loop_index(self) -> np.ndarray:
@@ -191,39 +187,26 @@ def _chunks(s: np.ndarray) -> list[np.ndarray]:
     return [c for c in np.split(s, cuts[cuts < s.size]) if c.size]
 
 
-def _powers(u: np.ndarray) -> np.ndarray:
-    """``(1, u, u^2, u^3, u^4)`` (5, u.size), as :meth:`FlatTrajectory.derivatives` forms
-    them (the same operations: the same numbers)."""
-    u2 = u * u
-    powers = np.stack([np.ones_like(u), u, u2, u2 * u, u2 * u2]).reshape(5, -1)
-    powers.setflags(write=False)
-    return powers
-
-
 @dataclass(frozen=True)
 class CandidateGrid:
-    """Eqs. (18)-(19) for candidates ``s`` (N,) over the window (N, samples): ``u'``,
-    ``u''``, the powers of ``u`` (5, N * samples) and ``u``'s largest value (s): fixed by the
-    configuration, so computed once per planner (:class:`Planner`)."""
+    """Eqs. (18)-(19) for candidates ``s`` (N,) over the window (N, samples): ``u``, ``u'``,
+    ``u''`` and ``u``'s largest value (s): fixed by the configuration, so computed once per
+    planner (:class:`Planner`). C-contiguous and read only (the compiled statistics,
+    :func:`_stats`, read them in place)."""
 
     shape: tuple[int, int]
     u: np.ndarray
     u1: np.ndarray
     u2: np.ndarray
-    powers: np.ndarray
     u_max: float
 
     @classmethod
     def build(cls, s: np.ndarray, pl: Planner) -> CandidateGrid:
         u, u1, u2, _ = time_transform(s[:, None], pl.alpha, pl.window, pl.window_e)
+        u, u1, u2 = (np.ascontiguousarray(a, dtype=float) for a in (u, u1, u2))
         for a in (u, u1, u2):
             a.setflags(write=False)
-        return cls(u.shape, u, u1, u2, _powers(u), float(u[:, -1].max()))
-
-    def derivatives(self, traj: FlatTrajectory) -> tuple[np.ndarray, ...]:
-        """``traj.derivatives(u)`` on this grid (the same numbers, :meth:`FlatTrajectory.
-        derivatives`), each (N, samples)."""
-        return tuple((traj.deriv @ self.powers).reshape((6, *self.shape)))
+        return cls(u.shape, u, u1, u2, float(u[:, -1].max()))
 
 
 class CandidateStats(NamedTuple):
@@ -252,8 +235,7 @@ def candidate_stats(
     ``M`` (N m) are the push and the yaw moment besides the brakes' held over the plan.
     """
     u, u1, u2, _ = time_transform(s[:, None], pl.alpha, pl.window, pl.window_e)
-    v, w, v_dot, w_dot = scale_speeds(*speeds(*traj.derivatives(u)), u1, u2)
-    return _stats(v, w, v_dot, w_dot, u, float(u[:, -1].max()), traj, F, pl, M)
+    return _stats(u, u1, u2, float(u[:, -1].max()), traj, F, pl, M)
 
 
 def grid_stats(
@@ -261,20 +243,13 @@ def grid_stats(
 ) -> CandidateStats:
     """:func:`candidate_stats` of the candidates of ``grid`` (``pl.decrease_grid`` or
     ``pl.increase_grid``): the same numbers, their time transforms computed once."""
-    v, w, v_dot, w_dot = scale_speeds(*speeds(*grid.derivatives(traj)), grid.u1, grid.u2)
-    return _stats(v, w, v_dot, w_dot, grid.u, grid.u_max, traj, F, pl, M)
+    return _stats(grid.u, grid.u1, grid.u2, grid.u_max, traj, F, pl, M)
 
 
 def unscaled_stats(traj: FlatTrajectory, F: float, pl: Planner, M: float = 0.0) -> CandidateStats:
     """:func:`candidate_stats` of the unscaled trajectory alone (``s = 1``: ``u(t) = t``,
-    ``u' = 1``, ``u'' = -0``), the same numbers with the time transform left out: eq. (20)
-    at ``s = 1`` is ``v^s = v``, ``v^s' = v' + (-0) v`` (kept: it is ``nan`` where ``v`` is
-    infinite, as the general form gives)."""
-    d = (traj.deriv @ pl.window_powers).reshape(6, 1, -1)
-    v, w, v_dot, w_dot = speeds(*d)
-    v_dot = v_dot + -0.0 * v
-    w_dot = w_dot + -0.0 * w
-    return _stats(v, w, v_dot, w_dot, pl.window[None, :], pl.window_end, traj, F, pl, M)
+    ``u' = 1``, ``u'' = -0``), on its grid computed once (:attr:`Planner.unscaled_grid`)."""
+    return grid_stats(traj, pl.unscaled_grid, F, pl, M)
 
 
 def scaled_stats(
@@ -374,40 +349,46 @@ def warm_scaled(
 
 
 def _stats(
-    v: np.ndarray,
-    w: np.ndarray,
-    v_dot: np.ndarray,
-    w_dot: np.ndarray,
     u: np.ndarray,
+    u1: np.ndarray,
+    u2: np.ndarray,
     u_max: float,
     traj: FlatTrajectory,
     F: float,
     pl: Planner,
     M: float,
 ) -> CandidateStats:
-    """The test quantities from the scaled states (N, samples): eqs. (9), (21) and (12)-(13);
-    ``u`` (N, samples) is the transformed time, ``u_max`` its largest value (s): a sample
-    with ``u > t_f`` is outside the plan."""
-    T_r, T_l = contact_forces(v_dot, w_dot, F, pl.params, M)
-    p = passive_index(T_r, T_l, F)
-    w_abs = np.abs(w)
-    if u_max > traj.tf:  # u is increasing in t: only then is a sample outside
-        inside = u <= traj.tf
-        p, v, w_abs = (
-            np.where(inside, p, np.inf),
-            np.where(inside, v, -np.inf),
-            np.where(inside, w_abs, -np.inf),
-        )
-    K_r, K_l = gains(v[:, 0], w[:, 0], T_r[:, 0], T_l[:, 0], pl.params)
-    # fmin/fmax skip a NaN sample (a sample exactly at v = 0), as the paper's scalar loop does.
-    return CandidateStats(
-        np.fmin.reduce(p, axis=1),
-        np.fmax.reduce(v, axis=1),
-        np.fmax.reduce(w_abs, axis=1),
-        K_r,
-        K_l,
-        p[:, 0],
+    """The test quantities of candidates at the transformed times ``u`` (N, samples; ``u_max``
+    its largest value, s: a sample with ``u > t_f`` is outside the plan, left out) with the
+    transform's ``u'``, ``u''``: per sample the unscaled trajectory's derivatives at ``u``
+    (:meth:`FlatTrajectory.derivatives`), eqs. (11) (:func:`~walkerd.control.flatness.
+    speeds`), (20) (:func:`~walkerd.control.trajectory.scale_speeds`), (9) (:func:`~walkerd.
+    control.flatness.contact_forces`) and (21); the gains (12)-(13) at ``t = 0``. Compiled
+    (:mod:`walkerd.control._replan`: on these small arrays each numpy call costs more than
+    its arithmetic, and this is a replan's hot path); tests/control/test_replan_kernel.py
+    holds it to the composition of those functions. ``fmin``/``fmax`` over the window skip a
+    NaN sample (a sample exactly at ``v = 0``), as the paper's scalar loop does."""
+    n, samples = u.shape
+    out = np.empty((6, n))
+    prm = pl.params
+    _replan.candidate_stats(
+        traj.deriv,
+        u,
+        u1,
+        u2,
+        out,
+        n,
+        samples,
+        u_max > traj.tf,  # u is increasing in t: only then is a sample outside
+        traj.tf,
+        F,
+        M,
+        prm.m,
+        prm.I,
+        prm.b,
+        prm.r,
     )
+    return CandidateStats(*out)
 
 
 def _first_true(stop: np.ndarray) -> int:

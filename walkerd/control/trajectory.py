@@ -14,10 +14,10 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from typing import cast
 
 import numpy as np
 
+from walkerd.control import _replan
 from walkerd.control.flatness import state_to_flat
 
 # Quintic Hermite basis on [0, 1], rows H0..H5 for (P(0), P'(0), P''(0), P(1), P'(1), P''(1)),
@@ -40,15 +40,11 @@ HERMITE_D1.setflags(write=False)
 
 @dataclass(frozen=True)
 class Boundary:
-    """Boundary conditions (14) of one trajectory: positions (m), velocities (m/s) and
-    accelerations (m/s^2) of the flat outputs at both ends, each an array of shape (2,)."""
+    """Boundary conditions (14) of one trajectory: ``rows`` (6, 2) the positions (m),
+    velocities (m/s) and accelerations (m/s^2) of the flat outputs at the start, then the
+    same at the end (:attr:`p0` .. :attr:`af`, each of shape (2,))."""
 
-    p0: np.ndarray
-    d0: np.ndarray
-    a0: np.ndarray
-    pf: np.ndarray
-    df: np.ndarray
-    af: np.ndarray
+    rows: np.ndarray
 
     @classmethod
     def from_states(
@@ -65,36 +61,47 @@ class Boundary:
         """Eq. (14) with ``v'(0) = v'(t_f) = 0``, ``v(t_f) = v(0)``, ``w(t_f) = 0``."""
         d1, dd1, d2, dd2 = state_to_flat(theta0, v0, w0)
         e1, ee1, e2, ee2 = state_to_flat(thetaf, v0, 0.0)
-        return cls(
-            np.array([x0, y0]),
-            np.array([d1, d2]),
-            np.array([dd1, dd2]),
-            np.array([xf, yf]),
-            np.array([e1, e2]),
-            np.array([ee1, ee2]),
-        )
+        return cls(np.array(((x0, y0), (d1, d2), (dd1, dd2), (xf, yf), (e1, e2), (ee1, ee2))))
 
-    def hermite_weights(self, tf: float) -> np.ndarray:
-        """The six Hermite weights ``(6, 2)`` in ``tau`` units for duration ``tf`` (s)."""
-        # (np.array of the rows: np.stack's numbers, without its generic overhead)
-        return np.array(
-            (self.p0, self.d0 * tf, self.a0 * tf * tf, self.pf, self.df * tf, self.af * tf * tf)
-        )
+    @property
+    def p0(self) -> np.ndarray:
+        """Position at the start, m."""
+        return self._row(0)
 
+    @property
+    def d0(self) -> np.ndarray:
+        """Velocity at the start, m/s."""
+        return self._row(1)
 
-# (3, 5, 5): row k of matrix i maps c_1..c_5 of sum_k c_k t^k to the coefficient of t^k
-# in its (i+1)-th derivative.
-_DERIV = np.zeros((3, 5, 5))
-_DERIV[0] = np.diag(np.arange(1.0, 6.0)).T
-_DERIV[1, 1:, :4] = np.diag([2.0, 6.0, 12.0, 20.0])
-_DERIV[2, 2:, :3] = np.diag([6.0, 24.0, 60.0])
-_DERIV.setflags(write=False)
-_DERIV_FLAT = np.ascontiguousarray(_DERIV.transpose(1, 0, 2).reshape(5, 15))
-"""``_DERIV`` as one (5, 15) matrix: ``coeffs[:, 1:] @ _DERIV_FLAT`` is the einsum
-``jc,ick->jik`` (each entry one product plus exact zeros: the same numbers, faster)."""
-_DERIV_FLAT.setflags(write=False)
-_MINUS_POWERS = -np.arange(6.0)
-_MINUS_POWERS.setflags(write=False)
+    @property
+    def a0(self) -> np.ndarray:
+        """Acceleration at the start, m/s^2."""
+        return self._row(2)
+
+    @property
+    def pf(self) -> np.ndarray:
+        """Position at the end, m."""
+        return self._row(3)
+
+    @property
+    def df(self) -> np.ndarray:
+        """Velocity at the end, m/s."""
+        return self._row(4)
+
+    @property
+    def af(self) -> np.ndarray:
+        """Acceleration at the end, m/s^2."""
+        return self._row(5)
+
+    def _row(self, i: int) -> np.ndarray:
+        row: np.ndarray = self.rows[i]
+        return row
+
+    @property
+    def chord(self) -> float:
+        """Straight-line distance from the start to the end, m."""
+        (x0, y0), (xf, yf) = self.rows[0].tolist(), self.rows[3].tolist()
+        return math.hypot(xf - x0, yf - y0)
 
 
 @dataclass(frozen=True)
@@ -111,11 +118,13 @@ class FlatTrajectory:
 
     @classmethod
     def fit(cls, bc: Boundary, tf: float) -> FlatTrajectory:
-        """Eq. (15) through the boundary conditions ``bc`` in time ``tf`` (s), closed form."""
-        tau_coeffs = HERMITE.T @ bc.hermite_weights(tf)  # (6 powers, 2 outputs)
-        scale = tf**_MINUS_POWERS
-        coeffs = np.ascontiguousarray((tau_coeffs * scale[:, None]).T)
-        deriv = (coeffs[:, 1:] @ _DERIV_FLAT).reshape(6, 5)
+        """Eq. (15) through the boundary conditions ``bc`` in time ``tf`` (s), closed form:
+        the quintic Hermite basis :data:`HERMITE` on ``tau = t / tf``, weighted by the
+        conditions in ``tau`` units (velocities times ``tf``, accelerations times ``tf^2``),
+        then in powers of ``t``; ``deriv`` by the power rule (compiled:
+        :mod:`walkerd.control._replan`)."""
+        coeffs, deriv = np.empty((2, 6)), np.empty((6, 5))
+        _replan.fit(bc.rows, HERMITE, float(tf), coeffs, deriv)
         return cls(coeffs=coeffs, tf=tf, deriv=deriv)
 
     def derivatives(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -169,10 +178,12 @@ def speed_quartic(bc: Boundary, rule: TfRule) -> np.ndarray:
     ``dP/dtau = g0 + t_f g1 + t_f^2 g2`` at each node (the Hermite form of (15)), with
     ``g0 = H3'(tau) (p_f - p_0)`` (``H0' = -H3'``), ``g1 = H1' d_0 + H4' d_f`` and
     ``g2 = H2' a_0 + H5' a_f``: the squared norm is a quadratic form in the boundary vectors,
-    so the coefficients are one product of :attr:`TfRule.gram` with their Gram matrix.
+    so the coefficients are one product of :attr:`TfRule.gram` with their Gram matrix
+    (compiled: :mod:`walkerd.control._replan`).
     """
-    b = np.array((bc.pf - bc.p0, bc.d0, bc.df, bc.a0, bc.af))
-    quartic: np.ndarray = (rule.gram @ (b @ b.T).ravel()).reshape(5, -1)
+    q = rule.nodes.size
+    quartic = np.empty((5, q))
+    _replan.speed_quartic(bc.rows, rule.gram, quartic, q)
     return quartic
 
 
@@ -180,25 +191,18 @@ def cost_tf(quartic: np.ndarray, tfs: np.ndarray, rule: TfRule, v0: float) -> np
     """Eq. (16) for each candidate duration in ``tfs`` (s), by Gauss-Legendre quadrature.
 
     ``J(t_f) = 1/t_f int_0^t_f (v - v(0))^2 dt = int_0^1 (|dP/dtau| / t_f - v(0))^2 dtau``,
-    with ``quartic`` from :func:`speed_quartic`. (Horner's rule, then the speed, in one
-    buffer: the hot path of the replan.)
+    with ``quartic`` from :func:`speed_quartic` (compiled: :mod:`walkerd.control._replan`).
     """
-    tf = tfs[:, None]
-    q = quartic
-    sq = tf * q[4]  # q0 + tf (q1 + tf (q2 + tf (q3 + tf q4))), innermost first
-    sq += q[3]
-    sq *= tf
-    sq += q[2]
-    sq *= tf
-    sq += q[1]
-    sq *= tf
-    sq += q[0]
-    np.maximum(sq, 0.0, out=sq)
-    np.sqrt(sq, out=sq)
-    sq /= tf  # the speed
-    sq -= v0
-    np.square(sq, out=sq)
-    return cast(np.ndarray, sq @ rule.weights)
+    return _costs(quartic, tfs, rule, v0)[0]
+
+
+def _costs(quartic: np.ndarray, tfs: np.ndarray, rule: TfRule, v0: float) -> tuple[np.ndarray, int]:
+    """:func:`cost_tf` and the index of its least value (the first of equals), or -1 if a
+    cost is not finite."""
+    tfs = np.ascontiguousarray(tfs, dtype=float)
+    j = np.empty(tfs.size)
+    best = _replan.tf_costs(quartic, rule.weights, tfs, v0, j, rule.nodes.size, tfs.size)
+    return j, best
 
 
 def optimal_tf(
@@ -221,26 +225,23 @@ def optimal_tf(
     algorithm1.fit_to_target`), both give ``t_f`` within two final grid steps
     (:func:`warm_tolerance`) where ``J`` has one minimum near the hint.
     """
-    chord = float(np.hypot(*(bc.pf - bc.p0)))
-    if not (v0 > 0 and chord > 0 and np.isfinite(chord)):
+    chord = bc.chord
+    if not (v0 > 0 and chord > 0 and math.isfinite(chord)):
         return float("nan")
-    lo, hi = float(np.log(0.5 * chord / v0)), float(np.log(4.0 * chord / v0))
+    lo, hi = math.log(0.5 * chord / v0), math.log(4.0 * chord / v0)
     quartic = speed_quartic(bc, rule)
     if hint is not None and passes >= 2 and hint > 0.0 and math.isfinite(hint):
         tfs = hint * warm_ratios(grid, passes)
         if math.exp(lo) <= tfs[0] and tfs[-1] <= math.exp(hi):
-            j = cost_tf(quartic, tfs, rule, v0)
-            if np.isfinite(j).all():
-                i = int(j.argmin())
-                if 0 < i < grid - 1:
-                    return float(tfs[i])
+            i = _costs(quartic, tfs, rule, v0)[1]  # (-1: a cost not finite)
+            if 0 < i < grid - 1:
+                return float(tfs[i])
     best_log = None
     for _ in range(passes):
         logs = _linspace(lo, hi, grid)
-        j = cost_tf(quartic, np.exp(logs), rule, v0)
-        if not np.isfinite(j).all():
+        i = _costs(quartic, np.exp(logs), rule, v0)[1]
+        if i < 0:
             return float("nan")
-        i = int(j.argmin())
         best_log = logs[i]
         at, step = float(best_log), float(logs[1]) - float(logs[0])
         lo, hi = at - step, at + step

@@ -1,0 +1,213 @@
+"""The compiled hot path of a replan (walkerd/control/_replan.c, issue 13) against numpy
+transcriptions of the equations it implements, written here independently of it: the fit
+(15), the t_f cost (16), and Algorithm 1's candidate statistics by the composition of
+:mod:`walkerd.control.flatness` and :mod:`walkerd.control.trajectory`'s array functions,
+(11), (20), (9), (21) and (12)-(13), for any trajectory, push and yaw moment."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from walkerd.control import _replan
+from walkerd.control.algorithm1 import CandidateStats, Planner, candidate_stats, grid_stats
+from walkerd.control.flatness import contact_forces, gains, passive_index, speeds
+from walkerd.control.trajectory import (
+    HERMITE,
+    Boundary,
+    FlatTrajectory,
+    TfRule,
+    cost_tf,
+    optimal_tf,
+    scale_speeds,
+    speed_quartic,
+    time_transform,
+)
+
+RTOL = 1e-9
+"""The kernel and the references round differently (the order of sums, a power by products
+or by ``**``): equal to this, relative to each number or, for a number that is rounding
+noise about zero, to the largest of its kind."""
+
+
+def situations() -> st.SearchStrategy[tuple[float, ...]]:
+    """A state, a target ahead (distance, bearing, heading change), a push and a yaw moment."""
+    return st.tuples(
+        st.floats(-math.pi, math.pi),  # heading
+        st.floats(0.03, 0.6),  # v
+        st.floats(-0.3, 0.3),  # w
+        st.floats(0.05, 8.0),  # distance
+        st.floats(-1.3, 1.3),  # bearing
+        st.floats(-1.6, 1.6),  # heading change
+        st.floats(0.1, 40.0),  # F
+        st.floats(-3.0, 3.0),  # M
+    )
+
+
+def boundary(sit: tuple[float, ...]) -> tuple[Boundary, float]:
+    th, v, w, d, brg, dth, *_ = sit
+    tx, ty = d * math.cos(th + brg), d * math.sin(th + brg)
+    return Boundary.from_states(0.0, 0.0, th, v, w, tx, ty, th + dth), v
+
+
+def close(got: np.ndarray, want: np.ndarray, scale: float = 1.0) -> None:
+    """Equal to ``RTOL`` (relative, or absolute against ``scale`` for numbers near zero),
+    non-finite where the reference is, with its sign."""
+    got, want = np.asarray(got, dtype=float), np.asarray(want, dtype=float)
+    assert got.shape == want.shape
+    fin = np.isfinite(want)
+    np.testing.assert_array_equal(np.isfinite(got), fin)
+    np.testing.assert_array_equal(got[~fin], want[~fin])  # (nan where nan, inf with its sign)
+    np.testing.assert_allclose(got[fin], want[fin], rtol=RTOL, atol=RTOL * scale)
+
+
+# -- the references --------------------------------------------------------------------------
+
+
+def reference_fit(bc: Boundary, tf: float) -> tuple[np.ndarray, np.ndarray]:
+    """(15) by the Hermite basis in numpy, and the derivatives' coefficients by the power
+    rule: ``coeffs`` (2, 6), ``deriv`` (6, 5)."""
+    weights = np.array((bc.p0, bc.d0 * tf, bc.a0 * tf**2, bc.pf, bc.df * tf, bc.af * tf**2))
+    coeffs = ((HERMITE.T @ weights) * (tf ** -np.arange(6.0))[:, None]).T
+    deriv = np.zeros((6, 5))
+    for j in range(2):
+        c = np.polynomial.Polynomial(coeffs[j])
+        for order in (1, 2, 3):
+            dc = c.deriv(order).coef
+            deriv[3 * j + order - 1, : dc.size] = dc
+    return coeffs, deriv
+
+
+def reference_quartic(bc: Boundary, rule: TfRule) -> np.ndarray:
+    """``|dP/dtau|^2`` at the nodes as quartics in t_f, from its definition: ``dP/dtau =
+    H3' (p_f - p_0) + t_f (H1' d_0 + H4' d_f) + t_f^2 (H2' a_0 + H5' a_f)``, squared."""
+    g0 = np.outer(rule.hd[3], bc.pf - bc.p0)
+    g1 = np.outer(rule.hd[1], bc.d0) + np.outer(rule.hd[4], bc.df)
+    g2 = np.outer(rule.hd[2], bc.a0) + np.outer(rule.hd[5], bc.af)
+    dot = lambda a, b: (a * b).sum(axis=1)  # noqa: E731
+    return np.array(
+        (dot(g0, g0), 2 * dot(g0, g1), dot(g1, g1) + 2 * dot(g0, g2), 2 * dot(g1, g2), dot(g2, g2))
+    )
+
+
+def reference_cost(quartic: np.ndarray, tfs: np.ndarray, rule: TfRule, v0: float) -> np.ndarray:
+    """(16) by quadrature: ``sum_i w_i (sqrt(P_i(t_f)) / t_f - v0)^2``."""
+    tf = tfs[:, None]
+    sq = sum(quartic[k] * tf**k for k in range(5))
+    return ((np.sqrt(np.maximum(sq, 0.0)) / tf - v0) ** 2) @ rule.weights
+
+
+def reference_stats(
+    traj: FlatTrajectory, s: np.ndarray, F: float, pl: Planner, M: float
+) -> CandidateStats:
+    """Algorithm 1's test quantities by the flatness maps over the grid of ``s`` and the
+    window: the speeds (11) of the trajectory at ``u``, scaled (20), the contact forces (9),
+    the passive index (21); the minimum p and maximum v and |w| over the samples inside the
+    plan (NaN skipped), the gains (12)-(13) and p at t = 0."""
+    u, u1, u2, _ = time_transform(s[:, None], pl.alpha, pl.window, pl.window_e)
+    v, w, v_dot, w_dot = scale_speeds(*speeds(*traj.derivatives(u)), u1, u2)
+    T_r, T_l = contact_forces(v_dot, w_dot, F, pl.params, M)
+    p = passive_index(T_r, T_l, F)
+    inside = u <= traj.tf
+    K_r, K_l = gains(v[:, 0], w[:, 0], T_r[:, 0], T_l[:, 0], pl.params)
+    return CandidateStats(
+        np.fmin.reduce(np.where(inside, p, np.inf), axis=1),
+        np.fmax.reduce(np.where(inside, v, -np.inf), axis=1),
+        np.fmax.reduce(np.where(inside, np.abs(w), -np.inf), axis=1),
+        K_r,
+        K_l,
+        p[:, 0],
+    )
+
+
+# -- the kernel against them -----------------------------------------------------------------
+
+
+@given(situations(), st.floats(0.2, 30.0))
+@settings(max_examples=80, deadline=None)
+def test_the_fit_is_the_hermite_quintic(sit: tuple[float, ...], tf: float) -> None:
+    bc, _ = boundary(sit)
+    traj = FlatTrajectory.fit(bc, tf)
+    coeffs, deriv = reference_fit(bc, tf)
+    scale = float(np.abs(bc.rows).max()) + 1.0
+    close(traj.coeffs, coeffs, scale)
+    close(traj.deriv, deriv, scale * 60.0)
+
+
+@given(situations())
+@settings(max_examples=80, deadline=None)
+def test_the_speed_quartic_is_the_square_of_the_hermite_derivative(
+    planner: Planner, sit: tuple[float, ...]
+) -> None:
+    bc, _ = boundary(sit)
+    want = reference_quartic(bc, planner.rule)
+    close(speed_quartic(bc, planner.rule), want, float(np.abs(want).max()))
+
+
+@given(situations())
+@settings(max_examples=80, deadline=None)
+def test_the_tf_cost_is_the_quadrature_of_16(planner: Planner, sit: tuple[float, ...]) -> None:
+    bc, v = boundary(sit)
+    q = speed_quartic(bc, planner.rule)
+    tfs = np.geomspace(0.5 * bc.chord / v, 4.0 * bc.chord / v, 37)
+    want = reference_cost(q, tfs, planner.rule, v)
+    close(cost_tf(q, tfs, planner.rule, v), want, float(np.abs(want).max()))
+
+
+@given(situations())
+@settings(max_examples=60, deadline=None)
+def test_candidate_statistics_are_the_flatness_maps_over_the_grid(
+    planner: Planner, sit: tuple[float, ...]
+) -> None:
+    bc, v = boundary(sit)
+    F, M = sit[6], sit[7]
+    tf = optimal_tf(bc, v, planner.tf_grid, planner.rule)
+    if not (math.isfinite(tf) and tf > 0):
+        return
+    traj = FlatTrajectory.fit(bc, tf)
+    for s in (np.ones(1), planner.s_decrease, planner.s_increase):
+        with np.errstate(all="ignore"):
+            want = reference_stats(traj, s, F, planner, M)
+        got = candidate_stats(traj, s, F, planner, M)
+        for g, r in zip(got, want, strict=True):
+            fin = r[np.isfinite(r)]
+            close(g, r, max(float(np.abs(fin).max()) if fin.size else 0.0, 1.0))
+
+
+def test_a_plan_ending_inside_the_window_leaves_its_tail_out(planner: Planner) -> None:
+    """A target 0.3 m ahead at 0.5 m/s: t_f below the window's end; the grid's statistics
+    (precomputed transforms) are the reference's, samples past t_f excluded."""
+    bc, v = boundary((0.0, 0.5, 0.0, 0.3, 0.1, 0.0, 10.0, 0.0))
+    traj = FlatTrajectory.fit(bc, optimal_tf(bc, v, planner.tf_grid, planner.rule))
+    assert traj.tf < planner.window_end
+    want = reference_stats(traj, planner.s_decrease, 10.0, planner, 0.0)
+    for g, r in zip(grid_stats(traj, planner.decrease_grid, 10.0, planner), want, strict=True):
+        close(g, r, max(float(np.abs(r[np.isfinite(r)]).max()), 1.0))
+
+
+def test_the_same_inputs_give_the_same_bits(planner: Planner) -> None:
+    bc, v = boundary((0.4, 0.3, 0.05, 2.0, 0.3, 0.5, 12.0, 0.4))
+    traj = FlatTrajectory.fit(bc, optimal_tf(bc, v, planner.tf_grid, planner.rule))
+    a = grid_stats(traj, planner.increase_grid, 12.0, planner, 0.4)
+    b = grid_stats(traj, planner.increase_grid, 12.0, planner, 0.4)
+    assert all(x.tobytes() == y.tobytes() for x, y in zip(a, b, strict=True))
+
+
+def test_a_buffer_of_the_wrong_size_is_a_clear_error() -> None:
+    with pytest.raises(ValueError, match="rows: 12 doubles expected"):
+        _replan.fit(np.zeros(10), HERMITE, 1.0, np.empty(12), np.empty(30))
+    with pytest.raises(ValueError, match="out: 6 doubles expected"):
+        z = np.zeros(41)
+        _replan.candidate_stats(
+            np.zeros(30), z, z, z, np.empty(5), 1, 41, False, 1.0, 1.0, 0.0, 1, 1, 1, 1
+        )
+    with pytest.raises(ValueError, match="not C-contiguous"):  # a strided view is refused
+        _replan.fit(np.zeros((6, 4))[:, ::2], HERMITE, 1.0, np.empty(12), np.empty(30))
+    with pytest.raises(TypeError):  # read-only output
+        out = np.empty(12)
+        out.setflags(write=False)
+        _replan.fit(np.zeros(12), HERMITE, 1.0, out, np.empty(30))

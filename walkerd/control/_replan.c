@@ -1,0 +1,256 @@
+/* The compiled hot path of a replan (issue 13): the loops of Algorithm 1's arithmetic over
+ * small arrays, where a numpy call costs more than the numbers it computes.
+ *
+ * walkerd.control.trajectory and walkerd.control.algorithm1 call these; they hold the
+ * equations' meaning and their docstrings; tests/control/test_replan_kernel.py checks
+ * every function against a numpy transcription of the equations.
+ *
+ * Determinism: plain IEEE double arithmetic in the order written, no fused multiply-add
+ * (built with -ffp-contract=off, see setup.py) and no -ffast-math: the same inputs give the
+ * same bits on every call. Units are SI throughout (m, s, rad, N, N m).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+
+/* A C-contiguous buffer of n doubles, or a Python error. */
+static int doubles(Py_buffer *view, Py_ssize_t n, const char *what) {
+    if (view->len != n * (Py_ssize_t)sizeof(double)) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd doubles expected, %zd bytes given", what, n,
+                     view->len);
+        return 0;
+    }
+    return 1;
+}
+
+/* fit(rows, hermite, tf, coeffs, deriv): eq. (15) in closed form, the quintic through the
+ * boundary conditions rows (6, 2) = (p_0, d_0, a_0, p_f, d_f, a_f) in time tf (s), by the
+ * quintic Hermite basis hermite (6, 6) on tau = t / tf (row h: the coefficients of tau^0..5
+ * of the basis polynomial of condition h). Writes coeffs (2, 6), of t^0..t^5 per flat
+ * output, and deriv (6, 5), the coefficients of t^0..t^4 of the first three derivatives of
+ * each flat output (FlatTrajectory.deriv) by the power rule. */
+static PyObject *fit(PyObject *self, PyObject *args) {
+    Py_buffer rows, hermite, coeffs, deriv;
+    double tf;
+    if (!PyArg_ParseTuple(args, "y*y*dw*w*", &rows, &hermite, &tf, &coeffs, &deriv)) return NULL;
+    PyObject *result = NULL;
+    if (doubles(&rows, 12, "rows") && doubles(&hermite, 36, "hermite") &&
+        doubles(&coeffs, 12, "coeffs") && doubles(&deriv, 30, "deriv")) {
+        const double *bc = rows.buf, *H = hermite.buf;
+        double *c = coeffs.buf, *d = deriv.buf;
+        /* the weight of each condition in tau units: positions as they are, velocities
+         * times tf, accelerations times tf^2 */
+        const double scale[6] = {1.0, tf, tf * tf, 1.0, tf, tf * tf};
+        const double inv = 1.0 / tf;
+        for (int j = 0; j < 2; j++) {
+            double inv_k = 1.0; /* tf^-k */
+            for (int k = 0; k < 6; k++) {
+                double acc = 0.0;
+                for (int h = 0; h < 6; h++) acc += H[6 * h + k] * (bc[2 * h + j] * scale[h]);
+                c[6 * j + k] = acc * inv_k;
+                inv_k *= inv;
+            }
+            for (int order = 1; order <= 3; order++) {
+                double *row = d + 5 * (3 * j + order - 1);
+                for (int k = 0; k < 5; k++) {
+                    const int power = k + order; /* d^order/dt^order of t^power: t^k */
+                    double factor = 1.0;
+                    for (int f = 0; f < order; f++) factor *= (double)(power - f);
+                    row[k] = power <= 5 ? factor * c[6 * j + power] : 0.0;
+                }
+            }
+        }
+        Py_INCREF(Py_None);
+        result = Py_None;
+    }
+    PyBuffer_Release(&rows);
+    PyBuffer_Release(&hermite);
+    PyBuffer_Release(&coeffs);
+    PyBuffer_Release(&deriv);
+    return result;
+}
+
+/* speed_quartic(rows, gram, out, q): eq. (16)'s |dP/dtau|^2 at each of q quadrature nodes
+ * as a quartic in t_f. rows (6, 2): the boundary conditions (p_0, d_0, a_0, p_f, d_f, a_f);
+ * B (5, 2) = (p_f - p_0, d_0, d_f, a_0, a_f); gram (5 q, 25); out (5 q) = gram @ vec(B B^T). */
+static PyObject *speed_quartic(PyObject *self, PyObject *args) {
+    Py_buffer rows, gram, out;
+    Py_ssize_t q;
+    if (!PyArg_ParseTuple(args, "y*y*w*n", &rows, &gram, &out, &q)) return NULL;
+    PyObject *result = NULL;
+    if (doubles(&rows, 12, "rows") && doubles(&gram, 5 * q * 25, "gram") &&
+        doubles(&out, 5 * q, "out")) {
+        const double *bc = rows.buf, *g = gram.buf;
+        /* the boundary vectors (p_f - p_0, d_0, d_f, a_0, a_f) */
+        const double b[10] = {bc[6] - bc[0], bc[7] - bc[1], bc[2], bc[3], bc[8],
+                              bc[9], bc[4], bc[5], bc[10], bc[11]};
+        double *o = out.buf, bb[25];
+        for (int i = 0; i < 5; i++)
+            for (int j = 0; j < 5; j++) bb[5 * i + j] = b[2 * i] * b[2 * j] + b[2 * i + 1] * b[2 * j + 1];
+        for (Py_ssize_t row = 0; row < 5 * q; row++) {
+            const double *gr = g + 25 * row;
+            double acc = 0.0;
+            for (int k = 0; k < 25; k++) acc += gr[k] * bb[k];
+            o[row] = acc;
+        }
+        Py_INCREF(Py_None);
+        result = Py_None;
+    }
+    PyBuffer_Release(&rows);
+    PyBuffer_Release(&gram);
+    PyBuffer_Release(&out);
+    return result;
+}
+
+/* tf_costs(quartic, weights, tfs, v0, out, q, n) -> int: eq. (16) for each of n durations
+ * (s): J = sum_i weights_i (sqrt(max(P_i(t_f), 0)) / t_f - v0)^2, P_i the quartic of node i
+ * (5, q). Returns the index of the least J (the first of equals), or -1 if any J is not
+ * finite. */
+static PyObject *tf_costs(PyObject *self, PyObject *args) {
+    Py_buffer quartic, weights, tfs, out;
+    double v0;
+    Py_ssize_t q, n;
+    if (!PyArg_ParseTuple(args, "y*y*y*dw*nn", &quartic, &weights, &tfs, &v0, &out, &q, &n))
+        return NULL;
+    PyObject *result = NULL;
+    if (doubles(&quartic, 5 * q, "quartic") && doubles(&weights, q, "weights") &&
+        doubles(&tfs, n, "tfs") && doubles(&out, n, "out")) {
+        const double *c = quartic.buf, *w = weights.buf, *t = tfs.buf;
+        double *j = out.buf;
+        Py_ssize_t best = -1;
+        int finite = 1;
+        for (Py_ssize_t k = 0; k < n; k++) {
+            const double tf = t[k];
+            double acc = 0.0;
+            for (Py_ssize_t i = 0; i < q; i++) {
+                double sq = tf * c[4 * q + i];  /* Horner: q0 + tf (q1 + tf (q2 + ...)) */
+                sq += c[3 * q + i];
+                sq *= tf;
+                sq += c[2 * q + i];
+                sq *= tf;
+                sq += c[q + i];
+                sq *= tf;
+                sq += c[i];
+                if (sq < 0.0) sq = 0.0;
+                double e = sqrt(sq) / tf - v0;
+                acc += (e * e) * w[i];
+            }
+            j[k] = acc;
+            if (!isfinite(acc)) finite = 0;
+            else if (best < 0 || acc < j[best]) best = k;
+        }
+        result = PyLong_FromSsize_t(finite ? best : -1);
+    }
+    PyBuffer_Release(&quartic);
+    PyBuffer_Release(&weights);
+    PyBuffer_Release(&tfs);
+    PyBuffer_Release(&out);
+    return result;
+}
+
+/* candidate_stats(deriv, u, u1, u2, out, N, S, clip, tf, F, M, m, I, b, r): Algorithm 1's
+ * test quantities for N candidates over S window samples each.
+ *
+ * deriv (6, 5): the power-basis coefficients of (y1', y1'', y1''', y2', y2'', y2''') in t
+ * (FlatTrajectory.deriv); u, u1, u2 (N, S): the time transform (18)-(19) and its first two
+ * derivatives. Per sample: (11) the speeds of the unscaled trajectory at u, (20) scaled by
+ * u' and u'', (9) the contact forces T_r, T_l = (common -+ diff) / 2 for push F (N) and yaw
+ * moment M (N m), (21) p = min(T_r, T_l) / F. clip: samples with u > tf lie outside the
+ * plan and are left out of the tests (as p = +inf, v = |w| = -inf).
+ * out (6, N): the minimum p, the maximum v (m/s) and |w| (rad/s) over the window, NaN
+ * samples skipped (numpy's fmin/fmax); the gains K_r, K_l (N m s/rad) of (12)-(13) and p at
+ * t = 0 (sample 0). */
+static PyObject *candidate_stats(PyObject *self, PyObject *args) {
+    Py_buffer deriv, ub, u1b, u2b, out;
+    Py_ssize_t N, S;
+    int clip;
+    double tf, F, M, m, I, b, r;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*w*nnpddddddd", &deriv, &ub, &u1b, &u2b, &out, &N, &S,
+                          &clip, &tf, &F, &M, &m, &I, &b, &r))
+        return NULL;
+    PyObject *result = NULL;
+    if (N < 0 || S < 1) {
+        PyErr_SetString(PyExc_ValueError, "N >= 0 candidates of S >= 1 samples expected");
+    } else if (doubles(&deriv, 30, "deriv") && doubles(&ub, N * S, "u") &&
+               doubles(&u1b, N * S, "u1") && doubles(&u2b, N * S, "u2") &&
+               doubles(&out, 6 * N, "out")) {
+        const double *c = deriv.buf, *U = ub.buf, *U1 = u1b.buf, *U2 = u2b.buf;
+        double *o = out.buf;
+        for (Py_ssize_t i = 0; i < N; i++) {
+            double p_min = 0.0, v_max = 0.0, w_max = 0.0;
+            for (Py_ssize_t k = 0; k < S; k++) {
+                const Py_ssize_t at = i * S + k;
+                const double t = U[at], t2 = t * t, t3 = t2 * t, t4 = t2 * t2;
+                double d[6];
+                for (int row = 0; row < 6; row++) {
+                    const double *cr = c + 5 * row;
+                    d[row] = cr[0] + cr[1] * t + cr[2] * t2 + cr[3] * t3 + cr[4] * t4;
+                }
+                const double a1 = d[0], a2 = d[1], a3 = d[2], b1 = d[3], b2 = d[4], b3 = d[5];
+                /* (11) */
+                const double v2 = a1 * a1 + b1 * b1;
+                const double v = sqrt(v2);
+                const double w = (a1 * b2 - b1 * a2) / v2;
+                const double v_dot = (a1 * a2 + b1 * b2) / v;
+                const double w_dot = (a1 * b3 - b1 * a3) / v2 - 2.0 * v_dot * w / v;
+                /* (20) */
+                const double s1 = U1[at], s2 = U2[at], s1sq = s1 * s1;
+                const double vs = s1 * v, ws = s1 * w;
+                const double vs_dot = s1sq * v_dot + s2 * v;
+                const double ws_dot = s1sq * w_dot + s2 * w;
+                /* (9), (21) */
+                const double common = F - m * vs_dot;
+                const double diff = M != 0.0 ? (I * ws_dot - M) / b : I * ws_dot / b;
+                const double p = 0.5 * (common - fabs(diff)) / F;
+                const int inside = !clip || t <= tf;
+                const double pk = inside ? p : INFINITY;
+                const double vk = inside ? vs : -INFINITY;
+                const double wk = inside ? fabs(ws) : -INFINITY;
+                if (k == 0) {
+                    /* (12)-(13): K = T r / wheel speed (8) */
+                    const double T_r = 0.5 * (common - diff), T_l = 0.5 * (common + diff);
+                    o[3 * N + i] = T_r * r / ((vs + b * ws) / r);
+                    o[4 * N + i] = T_l * r / ((vs - b * ws) / r);
+                    o[5 * N + i] = p;
+                    p_min = pk;
+                    v_max = vk;
+                    w_max = wk;
+                } else {
+                    p_min = fmin(p_min, pk);
+                    v_max = fmax(v_max, vk);
+                    w_max = fmax(w_max, wk);
+                }
+            }
+            o[i] = p_min;
+            o[N + i] = v_max;
+            o[2 * N + i] = w_max;
+        }
+        Py_INCREF(Py_None);
+        result = Py_None;
+    }
+    PyBuffer_Release(&deriv);
+    PyBuffer_Release(&ub);
+    PyBuffer_Release(&u1b);
+    PyBuffer_Release(&u2b);
+    PyBuffer_Release(&out);
+    return result;
+}
+
+static PyMethodDef methods[] = {
+    {"fit", fit, METH_VARARGS,
+     "fit(rows, hermite, tf, coeffs, deriv): eq. (15), written to coeffs and deriv."},
+    {"speed_quartic", speed_quartic, METH_VARARGS,
+     "speed_quartic(rows, gram, out, q): eq. (16)'s speed quartics, written to out."},
+    {"tf_costs", tf_costs, METH_VARARGS,
+     "tf_costs(quartic, weights, tfs, v0, out, q, n) -> index of the least cost, or -1."},
+    {"candidate_stats", candidate_stats, METH_VARARGS,
+     "candidate_stats(deriv, u, u1, u2, out, N, S, clip, tf, F, M, m, I, b, r)."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_replan",
+    "The compiled hot path of a replan (walkerd/control/_replan.c).", -1, methods,
+};
+
+PyMODINIT_FUNC PyInit__replan(void) { return PyModule_Create(&module); }
