@@ -252,31 +252,30 @@ def unscaled_stats(traj: FlatTrajectory, F: float, pl: Planner, M: float = 0.0) 
     return grid_stats(traj, pl.unscaled_grid, F, pl, M)
 
 
-def scaled_stats(
+def scaled_choice(
     traj: FlatTrajectory,
     chunks: tuple[CandidateGrid, ...],
     exits: Callable[[CandidateStats, np.ndarray, Planner], np.ndarray],
     F: float,
     pl: Planner,
     M: float = 0.0,
-) -> CandidateStats:
-    """:func:`grid_stats` of the candidates ``n = 1..`` chunk by chunk (``pl.decrease_chunks``
-    or ``pl.increase_chunks``) up to the first chunk in which Algorithm 1's loop exits
-    (``exits``: :func:`decrease_exits` or :func:`increase_exits`): the statistics of the
-    candidates up to there, each the same numbers as the whole grid's (each candidate's are
-    its own: the loop takes the first exit, so the later ones are never looked at)."""
-    parts: list[CandidateStats] = []
+) -> tuple[CandidateStats, int, int]:
+    """Algorithm 1's scaling loop over the candidates ``n = 1..n_max`` of a branch, evaluated
+    chunk by chunk (``pl.decrease_chunks`` or ``pl.increase_chunks``, :func:`grid_stats`) up
+    to the first chunk in which the loop exits (``exits``: :func:`decrease_exits` or
+    :func:`increase_exits`): that chunk's statistics, the index of the exit in it and its
+    ``n``; without an exit, ``n_max`` (the last candidate). Each candidate's numbers are its
+    own, the same as the whole grid's: the loop takes the first exit, so the later ones are
+    never looked at."""
     first = 1
     for grid in chunks:
         st = grid_stats(traj, grid, F, pl, M)
-        parts.append(st)
-        n = pl.loop_index[first - 1 : first - 1 + st.p.size]
-        first += st.p.size
-        if exits(st, n, pl).any():
-            break
-    if len(parts) == 1:
-        return parts[0]
-    return CandidateStats(*(np.concatenate(f) for f in zip(*parts, strict=True)))
+        size = st.p.size
+        idx = np.flatnonzero(exits(st, pl.loop_index[first - 1 : first - 1 + size], pl))
+        if idx.size:
+            return st, int(idx[0]), first + int(idx[0])
+        first += size
+    return st, size - 1, first - 1
 
 
 def decrease_exits(s: CandidateStats, n: np.ndarray, pl: Planner) -> np.ndarray:
@@ -389,36 +388,6 @@ def _stats(
         prm.r,
     )
     return CandidateStats(*out)
-
-
-def _first_true(stop: np.ndarray) -> int:
-    """Index of the first ``True`` in ``stop``, or the last index if there is none."""
-    idx = np.flatnonzero(stop)
-    return int(idx[0]) if idx.size else stop.size - 1
-
-
-def select(
-    st0: CandidateStats,
-    stats_dec: CandidateStats | None,
-    stats_inc: CandidateStats | None,
-    pl: Planner,
-) -> tuple[Direction, int]:
-    """Algorithm 1's branch and loop exit, from candidate statistics.
-
-    ``st0`` is the unscaled trajectory (n = 0); ``stats_dec``/``stats_inc`` hold candidates
-    n = 1.. of the branch that runs (computed by the caller on demand): all ``n_max``, or
-    those up to the first exit (:func:`scaled_stats`).
-    """
-    p0, v0, w0 = float(st0.p[0]), float(st0.v[0]), float(st0.w[0])
-    if decrease_needed(p0, v0, w0, pl):
-        assert stats_dec is not None
-        n = pl.loop_index[: stats_dec.p.size]
-        return Direction.DECREASE, 1 + _first_true(decrease_exits(stats_dec, n, pl))
-    if increase_wanted(p0, v0, w0, pl):
-        assert stats_inc is not None
-        n = pl.loop_index[: stats_inc.p.size]
-        return Direction.INCREASE, 1 + _first_true(increase_exits(stats_inc, n, pl))
-    return Direction.KEEP, 0
 
 
 def decrease_needed(p: float, v: float, w: float, pl: Planner) -> bool:
@@ -555,45 +524,24 @@ def algorithm1(
             st0 = unscaled_stats(traj, F, pl, M)
         else:
             st0 = CandidateStats(*(f[:1] for f in stw))
+        fitted = (state, target)
         p0, v0, w0 = float(st0.p[0]), float(st0.v[0]), float(st0.w[0])
-        dec = inc = None
-        warm = None
         if decrease_needed(p0, v0, w0, pl):
-            if (
-                stw is not None
-                and previous is not None
-                and previous.direction is Direction.DECREASE
-            ):
-                warm = warm_accept(stw, previous, pl)
-            if warm is None:
-                dec = scaled_stats(traj, pl.decrease_chunks, decrease_exits, F, pl, M)
+            direction, chunks, exits = Direction.DECREASE, pl.decrease_chunks, decrease_exits
         elif increase_wanted(p0, v0, w0, pl):
-            if (
-                stw is not None
-                and previous is not None
-                and previous.direction is Direction.INCREASE
-            ):
-                warm = warm_accept(stw, previous, pl)
-            if warm is None:
-                inc = scaled_stats(traj, pl.increase_chunks, increase_exits, F, pl, M)
+            direction, chunks, exits = Direction.INCREASE, pl.increase_chunks, increase_exits
+        else:
+            return _decide(st0, 0, traj, 1.0, Direction.KEEP, 0, F, M, pl, fitted)
+        warm = None
+        if stw is not None and previous is not None and previous.direction is direction:
+            warm = warm_accept(stw, previous, pl)
         if warm is not None:
-            assert previous is not None
-            direction, n = previous.direction, warm[1]
-            s_n = pl.s_decrease if direction is Direction.DECREASE else pl.s_increase
-            st = warm[0]
-            return _decide(
-                st, st.p.size - 1, traj, float(s_n[n - 1]), direction, n, F, M, pl, (state, target)
-            )
-        direction, n = select(st0, dec, inc, pl)
-    chosen = {Direction.KEEP: st0, Direction.DECREASE: dec, Direction.INCREASE: inc}[direction]
-    i = 0 if direction is Direction.KEEP else n - 1
-    s = (
-        1.0
-        if direction is Direction.KEEP
-        else float((pl.s_decrease if direction is Direction.DECREASE else pl.s_increase)[i])
-    )
-    fitted = (state, target)
-    return _decide(chosen, i, traj, s, direction, n, F, M, pl, fitted)  # type: ignore[arg-type]  # select() picks only a branch with stats
+            st, n = warm
+            i = st.p.size - 1
+        else:
+            st, i, n = scaled_choice(traj, chunks, exits, F, pl, M)
+        s_n = pl.s_decrease if direction is Direction.DECREASE else pl.s_increase
+        return _decide(st, i, traj, float(s_n[n - 1]), direction, n, F, M, pl, fitted)
 
 
 def _decide(
