@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 setup: $(STAMP)
 
 # (pip install -e compiles walkerd/control/_replan.c in place: again when it changes)
-$(STAMP): pyproject.toml walkerd/control/_replan.c
+$(STAMP): pyproject.toml setup.py walkerd/control/_replan.c
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[test,bench,cluster]'

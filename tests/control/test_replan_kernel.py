@@ -207,7 +207,13 @@ def test_a_buffer_of_the_wrong_size_is_a_clear_error() -> None:
         )
     with pytest.raises(ValueError, match="not C-contiguous"):  # a strided view is refused
         _replan.fit(np.zeros((6, 4))[:, ::2], HERMITE, 1.0, np.empty(12), np.empty(30))
-    with pytest.raises(TypeError):  # read-only output
+    with pytest.raises(TypeError, match="float64"):  # 12 int64 are 12 doubles' bytes: refused
+        _replan.fit(np.zeros(12, dtype=np.int64), HERMITE, 1.0, np.empty(12), np.empty(30))
+    with pytest.raises(TypeError, match="float64"):
+        _replan.fit(np.zeros(24, dtype=np.float32), HERMITE, 1.0, np.empty(12), np.empty(30))
+    with pytest.raises(TypeError, match="float64"):  # bytes have no float64 format
+        _replan.fit(bytes(96), HERMITE, 1.0, np.empty(12), np.empty(30))
+    with pytest.raises(ValueError, match="read-only"):  # a read-only output
         out = np.empty(12)
         out.setflags(write=False)
         _replan.fit(np.zeros(12), HERMITE, 1.0, out, np.empty(30))

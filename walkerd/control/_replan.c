@@ -13,7 +13,53 @@
 #include <Python.h>
 #include <math.h>
 
-/* A C-contiguous buffer of n doubles, or a Python error. */
+/* PyArg "O&" converters: a C-contiguous buffer of float64 (format "d", native order), read
+ * only (doubles_in) or writable (doubles_out); anything else (another dtype, a strided
+ * view, a read-only output) is refused with a Python error, never reinterpreted. The
+ * buffer is released by the caller, or by PyArg_ParseTuple if a later argument fails. */
+static int float64_format(const Py_buffer *view) {
+    const char *f = view->format;
+    if (f == NULL || view->itemsize != (Py_ssize_t)sizeof(double)) return 0;
+#if PY_LITTLE_ENDIAN
+    const char native = '<';
+#else
+    const char native = '>';
+#endif
+    if (*f == '@' || *f == '=' || *f == native) f++;
+    return f[0] == 'd' && f[1] == '\0';
+}
+
+static int doubles_buffer(PyObject *obj, Py_buffer *view, int flags) {
+    if (PyObject_GetBuffer(obj, view, flags | PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return 0;
+    if (!float64_format(view)) {
+        PyBuffer_Release(view);
+        PyErr_SetString(PyExc_TypeError, "a C-contiguous float64 array expected");
+        return 0;
+    }
+    return Py_CLEANUP_SUPPORTED;
+}
+
+static int doubles_in(PyObject *obj, void *view) {
+    if (obj == NULL) {
+        PyBuffer_Release((Py_buffer *)view);
+        return 1;
+    }
+    return doubles_buffer(obj, (Py_buffer *)view, PyBUF_SIMPLE);
+}
+
+static int doubles_out(PyObject *obj, void *view) {
+    if (obj == NULL) {
+        PyBuffer_Release((Py_buffer *)view);
+        return 1;
+    }
+    return doubles_buffer(obj, (Py_buffer *)view, PyBUF_WRITABLE);
+}
+
+/* numpy's fmin and fmax: the other number when one is NaN (inline: libm's are calls). */
+static inline double nan_min(double a, double b) { return (b < a || a != a) ? b : a; }
+static inline double nan_max(double a, double b) { return (b > a || a != a) ? b : a; }
+
+/* The buffer holds n doubles, or a Python error. */
 static int doubles(Py_buffer *view, Py_ssize_t n, const char *what) {
     if (view->len != n * (Py_ssize_t)sizeof(double)) {
         PyErr_Format(PyExc_ValueError, "%s: %zd doubles expected, %zd bytes given", what, n,
@@ -32,7 +78,8 @@ static int doubles(Py_buffer *view, Py_ssize_t n, const char *what) {
 static PyObject *fit(PyObject *self, PyObject *args) {
     Py_buffer rows, hermite, coeffs, deriv;
     double tf;
-    if (!PyArg_ParseTuple(args, "y*y*dw*w*", &rows, &hermite, &tf, &coeffs, &deriv)) return NULL;
+    if (!PyArg_ParseTuple(args, "O&O&dO&O&", doubles_in, &rows, doubles_in, &hermite, &tf,
+                          doubles_out, &coeffs, doubles_out, &deriv)) return NULL;
     PyObject *result = NULL;
     if (doubles(&rows, 12, "rows") && doubles(&hermite, 36, "hermite") &&
         doubles(&coeffs, 12, "coeffs") && doubles(&deriv, 30, "deriv")) {
@@ -76,7 +123,8 @@ static PyObject *fit(PyObject *self, PyObject *args) {
 static PyObject *speed_quartic(PyObject *self, PyObject *args) {
     Py_buffer rows, gram, out;
     Py_ssize_t q;
-    if (!PyArg_ParseTuple(args, "y*y*w*n", &rows, &gram, &out, &q)) return NULL;
+    if (!PyArg_ParseTuple(args, "O&O&O&n", doubles_in, &rows, doubles_in, &gram, doubles_out,
+                          &out, &q)) return NULL;
     PyObject *result = NULL;
     if (doubles(&rows, 12, "rows") && doubles(&gram, 5 * q * 25, "gram") &&
         doubles(&out, 5 * q, "out")) {
@@ -110,7 +158,8 @@ static PyObject *tf_costs(PyObject *self, PyObject *args) {
     Py_buffer quartic, weights, tfs, out;
     double v0;
     Py_ssize_t q, n;
-    if (!PyArg_ParseTuple(args, "y*y*y*dw*nn", &quartic, &weights, &tfs, &v0, &out, &q, &n))
+    if (!PyArg_ParseTuple(args, "O&O&O&dO&nn", doubles_in, &quartic, doubles_in, &weights,
+                          doubles_in, &tfs, &v0, doubles_out, &out, &q, &n))
         return NULL;
     PyObject *result = NULL;
     if (doubles(&quartic, 5 * q, "quartic") && doubles(&weights, q, "weights") &&
@@ -165,7 +214,8 @@ static PyObject *candidate_stats(PyObject *self, PyObject *args) {
     Py_ssize_t N, S;
     int clip;
     double tf, F, M, m, I, b, r;
-    if (!PyArg_ParseTuple(args, "y*y*y*y*w*nnpddddddd", &deriv, &ub, &u1b, &u2b, &out, &N, &S,
+    if (!PyArg_ParseTuple(args, "O&O&O&O&O&nnpddddddd", doubles_in, &deriv, doubles_in, &ub,
+                          doubles_in, &u1b, doubles_in, &u2b, doubles_out, &out, &N, &S,
                           &clip, &tf, &F, &M, &m, &I, &b, &r))
         return NULL;
     PyObject *result = NULL;
@@ -216,9 +266,9 @@ static PyObject *candidate_stats(PyObject *self, PyObject *args) {
                     v_max = vk;
                     w_max = wk;
                 } else {
-                    p_min = fmin(p_min, pk);
-                    v_max = fmax(v_max, vk);
-                    w_max = fmax(w_max, wk);
+                    p_min = nan_min(p_min, pk);
+                    v_max = nan_max(v_max, vk);
+                    w_max = nan_max(w_max, wk);
                 }
             }
             o[i] = p_min;
