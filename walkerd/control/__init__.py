@@ -15,6 +15,7 @@ Modules, in the order of the paper:
   accumulated wheel angles, and speeds timed by the encoder node's own counter.
 - :mod:`~walkerd.control.reference`: a plain scalar transcription of the paper (tests, bench).
 
-It imports numpy, the standard library and its own C extension only (and :mod:`walkerd.errors`, which imports
-nothing); the adapters from the configuration are :mod:`walkerd.daemon.env`'s.
+It imports numpy, the standard library and its own C extension only (and
+:mod:`walkerd.errors`, which imports nothing); the adapters from the configuration are
+:mod:`walkerd.daemon.env`'s.
 """
