@@ -14,13 +14,21 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from walkerd.control import _replan
-from walkerd.control.algorithm1 import CandidateStats, Planner, candidate_stats, grid_stats
+from walkerd.control.algorithm1 import (
+    CandidateStats,
+    Direction,
+    Plan,
+    Planner,
+    candidate_stats,
+    grid_stats,
+)
 from walkerd.control.flatness import contact_forces, gains, passive_index, speeds
 from walkerd.control.trajectory import (
     HERMITE,
     Boundary,
     FlatTrajectory,
     TfRule,
+    TimeTransform,
     cost_tf,
     optimal_tf,
     scale_speeds,
@@ -217,3 +225,36 @@ def test_a_buffer_of_the_wrong_size_is_a_clear_error() -> None:
         out = np.empty(12)
         out.setflags(write=False)
         _replan.fit(np.zeros(12), HERMITE, 1.0, out, np.empty(30))
+
+
+@given(situations(), st.floats(0.0, 12.0), st.sampled_from(("decrease", "increase", "keep")))
+@settings(max_examples=60, deadline=None)
+def test_a_held_plan_gives_the_gains_of_its_full_evaluation(
+    planner: Planner, sit: tuple[float, ...], t: float, branch: str
+) -> None:
+    """:meth:`Plan.gains_at` (the hot path of holding a plan) against :meth:`Plan.sample`, the
+    flatness maps (11)-(13), (21) on the scaled derivatives (20), at any time of the plan
+    and past its end (the trajectory held at ``t_f``)."""
+    bc, v = boundary(sit)
+    F, M = sit[6], sit[7]
+    tf = optimal_tf(bc, v, planner.tf_grid, planner.rule)
+    if not (math.isfinite(tf) and tf > 0):
+        return
+    s = {"decrease": planner.s_decrease[3], "increase": planner.s_increase[3], "keep": 1.0}
+    plan = Plan(
+        FlatTrajectory.fit(bc, tf),
+        TimeTransform(float(s[branch]), planner.alpha),
+        F,
+        4,
+        Direction.KEEP,
+        0.0,
+        0.0,
+        0.0,
+        M,
+    )
+    with np.errstate(all="ignore"):
+        ev = plan.sample(t, planner.params)
+    got = plan.gains_at(t, planner)
+    want = (float(ev.K_r), float(ev.K_l), float(ev.p))
+    for g, r in zip(got, want, strict=True):
+        close(np.array(g), np.array(r), max(abs(r) if math.isfinite(r) else 0.0, 1.0))

@@ -431,6 +431,19 @@ class Plan:
         d = scale_derivatives(self.trajectory.derivatives(u), u1, u2, u3)
         return evaluate(*d, self.F, params, self.M)
 
+    def gains_at(self, t: float, pl: Planner) -> tuple[float, float, float]:
+        """The gains ``K_r``, ``K_l`` (N m s/rad) and passive index of the plan ``t`` seconds
+        after it was made: :meth:`sample`'s, by the candidates' statistics (:func:`_stats`)
+        on one sample, the hot path of holding a plan between replans."""
+        tt = self.transform
+        u, u1, u2, _ = time_transform(tt.s, tt.alpha, t, math.exp(-t / tt.alpha))  # (floats)
+        traj = self.trajectory
+        u = min(u, traj.tf)
+        st = _stats(
+            np.array(((u,),)), np.array(((u1,),)), np.array(((u2,),)), u, traj, self.F, pl, self.M
+        )
+        return float(st.K_r[0]), float(st.K_l[0]), float(st.p_now[0])
+
 
 @dataclass(frozen=True)
 class Decision:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
@@ -299,10 +300,14 @@ class TimeTransform:
         return time_transform(np.asarray(self.s), self.alpha, t)
 
 
+_Times = TypeVar("_Times", float, np.ndarray)
+
+
 def time_transform(
-    s: np.ndarray, alpha: float, t: np.ndarray, e: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Eqs. (18)-(19) and their derivatives, broadcast over ``s`` and ``t``.
+    s: _Times, alpha: float, t: _Times, e: _Times | None = None
+) -> tuple[_Times, _Times, _Times, _Times]:
+    """Eqs. (18)-(19) and their derivatives, broadcast over ``s`` and ``t`` (arrays), or of
+    one ``s`` at one ``t`` (floats, with ``e``).
 
     ``e``, if given, is ``exp(-t / alpha)`` precomputed (the look-ahead window is fixed).
     """
