@@ -127,23 +127,26 @@ class MessageCodec:
 
 
 def _raw(s: SignalDef, value: Value | str, message: str) -> int:
-    where = f"{message}.{s.name}"
     if isinstance(value, str):
         for raw, label in s.choices.items():
             if label == value:
                 return raw
-        raise EncodeError(f"{where}: {value!r} is not one of {sorted(s.choices.values())}")
+        raise EncodeError(
+            f"{message}.{s.name}: {value!r} is not one of {sorted(s.choices.values())}"
+        )
     try:
         x = float(value)
     except (TypeError, ValueError):
-        raise EncodeError(f"{where}: {value!r} is not a number") from None
+        raise EncodeError(f"{message}.{s.name}: {value!r} is not a number") from None
     if not math.isfinite(x):
-        raise EncodeError(f"{where}: non-finite value {value!r}")
+        raise EncodeError(f"{message}.{s.name}: non-finite value {value!r}")
     if not s.minimum <= x <= s.maximum:
-        raise EncodeError(f"{where}: {value!r} outside [{s.minimum}, {s.maximum}] {s.unit}")
+        raise EncodeError(
+            f"{message}.{s.name}: {value!r} outside [{s.minimum}, {s.maximum}] {s.unit}"
+        )
     if s.log2:  # rounded to the nearest step of the logarithm (as the C codec's encode)
         x = math.log2(x)
     raw = min(max(round_half_away((x - s.offset) / s.scale), s.raw_min), s.raw_max)
     if s.choices and raw not in s.choices:
-        raise EncodeError(f"{where}: {value!r} is not one of {dict(s.choices)}")
+        raise EncodeError(f"{message}.{s.name}: {value!r} is not one of {dict(s.choices)}")
     return raw

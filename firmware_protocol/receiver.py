@@ -38,6 +38,10 @@ class FrameStatus(enum.Enum):
     UNKNOWN_ID = "unknown_id"
     """The arbitration id is not in the protocol (or is an extended id)."""
 
+    # Members are singletons compared by identity: hashed by identity too, in C (``Enum``'s
+    # own ``__hash__`` is Python code, and every frame counts its status in a dict).
+    __hash__ = object.__hash__
+
 
 FRESH = frozenset({FrameStatus.OK, FrameStatus.SKIPPED})
 _EMPTY: Mapping[str, Value] = {}
@@ -63,8 +67,9 @@ class Frame(NamedTuple):
 
     @property
     def fresh(self) -> bool:
-        """The frame brings new, valid values (``OK`` or ``SKIPPED``)."""
-        return self.status in FRESH
+        """The frame brings new, valid values (``OK`` or ``SKIPPED``: :data:`FRESH`)."""
+        st = self.status
+        return st is FrameStatus.OK or st is FrameStatus.SKIPPED
 
 
 @dataclass(frozen=True)

@@ -57,6 +57,8 @@ _Sparse = Sequence[tuple[int, Sequence[tuple[int, float]]]]
 
 N = 6
 IX, IY, ITH, IB, IS, IK = range(N)
+_UPPER = tuple((i, j) for i in range(N) for j in range(i + 1, N))
+"""The entries ``(i, j)`` above the diagonal, row by row."""
 STILL_EPS = 1e-9
 """A step with ``|ds|`` (m) and ``|dtheta|`` (rad) below this: both wheels stand."""
 SIGMA_FLOOR = 1e-4
@@ -237,7 +239,7 @@ class PoseEstimate:
                 (IY, ((ITH, mx), (IS, ds * s), (IK, h * mx))),
                 (ITH, ((IK, ds),)),
             )
-        m = _transform(_rows(self.cov), f)
+        m = _transform(self.cov, f)
         q = fp.odo_scale_sigma * ds  # the distance's random error, along (c, s)
         _add_outer(m, (IX, IY), (c, s), q * q)
         if not gyro_heading:  # the heading's random walk, with its share of the position
@@ -376,12 +378,12 @@ class PoseEstimate:
         """The estimate with the state ``st`` (x, y, theta, bias, scale, yaw), covariance
         ``m`` (symmetrised in place, its diagonal clipped at 0) and ``still_since``; ``self``
         if any of it is non-finite."""
-        for i in range(N):
-            row = m[i]
+        for i, row in enumerate(m):
             if row[i] < 0.0:
                 row[i] = 0.0
-            for j in range(i + 1, N):
-                row[j] = m[j][i] = 0.5 * (row[j] + m[j][i])
+        for i, j in _UPPER:
+            ri, rj = m[i], m[j]
+            ri[j] = rj[i] = 0.5 * (ri[j] + rj[i])
         if not math.isfinite(sum(st) + sum(map(sum, m))):  # an inf, a nan, or an overflow
             return self
         x, y, theta, bias, scale, yaw = st
@@ -398,14 +400,16 @@ def _rows(cov: Cov) -> list[list[float]]:
     return [list(r) for r in cov]
 
 
-def _transform(c: list[list[float]], f: _Sparse) -> list[list[float]]:
+def _transform(c: Sequence[Sequence[float]], f: _Sparse) -> list[list[float]]:
     """``F C F'`` for ``F = I + f`` (sparse): the row operations (``F C``), then the column
-    ones (``(F C) F'``), each entry the sum in the order of ``f``'s terms."""
-    m = [r[:] for r in c]
-    for i, terms in f:
+    ones (``(F C) F'``), each entry the sum in the order of ``f``'s terms; a new matrix
+    (``c``, rows of lists or a :data:`Cov`, is not changed)."""
+    m = [list(r) for r in c]
+    for i, terms in f:  # (each row operation with ``c``'s rows as they were)
         row = m[i]
         for j, a in terms:
-            row[:] = [u + a * v for u, v in zip(row, c[j], strict=True)]
+            row = [u + a * v for u, v in zip(row, c[j], strict=True)]
+        m[i] = row
     cols = [i for i, _ in f]
     for row in m:
         new = []

@@ -21,11 +21,11 @@ def evolve(obj: _Record, **changes: Any) -> _Record:
     and :mod:`walkerd.daemon.tick`): a copy of ``obj``'s fields with ``changes``, without
     the generated ``__init__``. A name that is not a field raises ``TypeError``."""
     d = obj.__dict__  # (a dataclass instance)
-    if not changes.keys() <= d.keys():
-        fields = obj.__dataclass_fields__  # type: ignore[attr-defined]
-        raise TypeError(f"{type(obj).__name__} has no field {sorted(changes.keys() - fields)}")
     new = _new(type(obj))
     nd = new.__dict__
     nd.update(d)
     nd.update(changes)
+    if len(nd) != len(d):  # a name that is not a field (cheaper than a subset test first)
+        fields = obj.__dataclass_fields__  # type: ignore[attr-defined]
+        raise TypeError(f"{type(obj).__name__} has no field {sorted(changes.keys() - fields)}")
     return new

@@ -230,6 +230,8 @@ class SenderWatch:
 FRESH_FRAME, REPEATED_SAME, REPEATED_OTHER = 0, 1, 2
 """:attr:`SenderWatch.recent`'s codes: fresh; repeated counter, the same bytes (a copy);
 repeated counter, other bytes (a second sender)."""
+NO_SENDER_WATCH = SenderWatch()
+"""A message's :class:`SenderWatch` before its first frame."""
 
 
 @dataclass(frozen=True)
@@ -509,8 +511,9 @@ def frame_status(fr: Frame, max_lost: int) -> tuple[bool, tuple[FallbackReason, 
 
 def content_fault(name: str, sig: Mapping[str, Any]) -> FallbackReason | None:
     """The node's own word on its values: ``None`` when they are usable."""
-    if not all(isinstance(v, int) or math.isfinite(v) for v in sig.values()):
-        return R.NON_FINITE_INPUT
+    for v in sig.values():  # (a loop: this runs for every input frame)
+        if not (isinstance(v, int) or math.isfinite(v)):
+            return R.NON_FINITE_INPUT
     if name == "EncoderData" and (sig.get("fault_r") or sig.get("fault_l")):
         return R.SENSOR_INVALID
     if name == "HandleForce" and (not sig.get("valid", 1) or sig.get("saturated")):
@@ -622,13 +625,13 @@ def take_gyro(w: Working, fr: Frame, t: float, env: Env) -> Working:
         )
     if a.gyro_lost:
         w = w.event("gyro_restored", {"lost_since": a.gyro_t})
-    w = w.with_state(aiding=evolve(a, gyro_t=t, gyro_counter=fr.counter, gyro_lost=False))
+    aiding = evolve(a, gyro_t=t, gyro_counter=fr.counter, gyro_lost=False)
     est = s.estimate
     if est is None or est.fused is None:
-        return w
+        return w.with_state(aiding=aiding)
     rate = float(sig["yaw_rate"])
     fused = est.fused.gyro(t, rate, n * env.gyro_period)
-    return w.with_state(estimate=est.with_fused(fused))
+    return w.with_state(aiding=aiding, estimate=est.with_fused(fused))
 
 
 def take_fix(w: Working, pose: Pose, sigma: tuple[float, float], source: str, env: Env) -> Working:
@@ -697,9 +700,9 @@ def pushed(w: Working, env: Env) -> bool:
     return abs(float(sig.get("force", 0.0))) >= env.cfg.controller.F_min
 
 
-def standing_stuck(watch: StuckWatch, counts: tuple[int, int], env: Env) -> bool:
-    """A wheel found stuck that still stands at ``counts``."""
-    moved = watch.moved(counts, env.encoders)
+def standing_stuck(watch: StuckWatch, moved: tuple[bool, bool], env: Env) -> bool:
+    """A wheel found stuck that still stands (``moved``: :meth:`StuckWatch.moved` at the
+    frame's counts)."""
     return any(st and not mv for st, mv in zip(watch.stuck(env.motion), moved, strict=True))
 
 
@@ -724,7 +727,8 @@ def estimate(w: Working, fr: Frame, t: float, env: Env) -> Working:
         return track(w, "EncoderData", t, fr.signals)
     chk = s.encoder
     watch = chk.stuck or StuckWatch.start(est.counts)
-    if standing_stuck(watch, counts, env):
+    moved = watch.moved(counts, enc)  # (each wheel off its anchor: used twice)
+    if standing_stuck(watch, moved, env):
         return w.fault(R.WHEEL_STUCK)
     periods = frame_periods(chk.counter, chk.t, fr, t, enc)
     why = implausible(est, counts, periods, enc, env.motion)
@@ -744,7 +748,6 @@ def estimate(w: Working, fr: Frame, t: float, env: Env) -> Working:
         data=fr.data,
     )
     snap = nxt.snapshot(new)
-    moved = watch.moved(counts, enc)
     stood = (snap if moved[0] else chk.stood[0], snap if moved[1] else chk.stood[1])
     tracks = {**w.state.tracks, "EncoderData": Track(t, fr.signals)}  # (:func:`track`, one copy)
     return w.with_state(estimate=new, encoder=evolve(nxt, stood=stood), tracks=tracks)
@@ -841,14 +844,14 @@ def watch_sender(w: Working, fr: Frame, env: Env) -> tuple[Working, bool]:
     if fr.counter is None or fr.name is None or not (fr.fresh or fr.status is FrameStatus.REPEATED):
         return w, True
     d, name = env.cfg.daemon, fr.name
-    sw = w.state.senders.get(name, SenderWatch())
+    sw = w.state.senders.get(name, NO_SENDER_WATCH)
     if fr.status is FrameStatus.REPEATED:
         code, data = (REPEATED_SAME if fr.data == sw.data else REPEATED_OTHER), sw.data
     else:
         code, data = FRESH_FRAME, fr.data
     recent = (*sw.recent, code)[-d.repeat_window_frames :]
     other = REPEATED_OTHER in recent
-    suspect = other or sum(c != FRESH_FRAME for c in recent) > d.max_repeated_frames
+    suspect = other or len(recent) - recent.count(FRESH_FRAME) > d.max_repeated_frames
     w = w.with_state(senders={**w.state.senders, name: SenderWatch(data, recent, suspect)})
     if code == REPEATED_OTHER and name == "EncoderData":
         w = undo_twin(w, fr, data)
@@ -997,13 +1000,12 @@ def brake_disagreement(
     x = est.state()
     speeds = wheel_speeds(x.v, x.w, env.planner.params)
     lim, tol = env.cfg.brake.torque_max_Nm, env.cfg.daemon.brake_torque_tol_Nm
-    g = env.brake_gain  # (the torque per commanded gain the calibration measured)
+    g_r, g_l = env.brake_gain  # (the torque per commanded gain the calibration measured)
+    om_r, om_l = speeds
     for _, K_r, K_l in same:
-        expected = [
-            min(max(K * gi * om, -lim), lim)
-            for K, gi, om in zip((K_r, K_l), g, speeds, strict=True)
-        ]
-        if all(abs(tau - e) <= tol for tau, e in zip(taus, expected, strict=True)):
+        e_r = min(max(K_r * g_r * om_r, -lim), lim)
+        e_l = min(max(K_l * g_l * om_l, -lim), lim)
+        if abs(taus[0] - e_r) <= tol and abs(taus[1] - e_l) <= tol:
             return None
     return "torque"
 
@@ -1070,11 +1072,14 @@ def mode_machine(w: Working, inp: TickInput, env: Env) -> Working:
     """STARTING and FAULT decide Kc; a latched fault clears after ``fault_clear_s`` healthy,
     or at a reset while healthy (then the tick goes on to the guidance)."""
     s, t, kc = w.state, inp.t, env.planner.Kc
-    started = all(tr.last is not None for tr in s.tracks.values())
     brake = s.tracks["BrakeStatus"].signals
     brake_fallback = bool(brake and brake.get("fallback_active"))
-    active = tuple(sorted(set(w.faults), key=FAULT_ORDER.index))
-    if s.mode is Mode.STARTING and not (started and not active and not brake_fallback):
+    active = tuple(sorted(set(w.faults), key=FAULT_ORDER.index)) if w.faults else ()
+    if s.mode is Mode.STARTING and not (
+        all(tr.last is not None for tr in s.tracks.values())  # every input fresh once
+        and not active
+        and not brake_fallback
+    ):
         return w.decide(Mode.STARTING, active[0] if active else R.STARTING, kc, active=active)
     if brake_fallback and s.mode is not Mode.STARTING:
         active = (*active, R.BRAKE_FALLBACK)
@@ -1331,16 +1336,16 @@ def finish(w: Working, inp: TickInput) -> tuple[DaemonState, TickOutput]:
 def step(s: DaemonState, inp: TickInput, env: Env, meter: Meter) -> tuple[DaemonState, TickOutput]:
     """One tick: the stages in order until one decides, then :func:`finish`. Never raises
     for any frame content or command."""
-    stages: tuple[Stage, ...] = (
-        *STAGES,
-        partial(guide, meter=meter),
-        partial(keep_within_budget, meter=meter),
-        check_gains,
-    )
     w = Working(s)
-    for stage in stages:
+    for stage in STAGES:
         w = stage(w, inp, env)
         if w.decision is not None:
             break
+    else:  # the guidance stages, which also take the meter
+        w = guide(w, inp, env, meter)
+        if w.decision is None:
+            w = keep_within_budget(w, inp, env, meter)
+        if w.decision is None:
+            w = check_gains(w, inp, env)
     w = limit_speed(w, inp, env)
     return finish(calibrate_brakes(w, env), inp)
