@@ -8,6 +8,8 @@
      loop always runs all ``n_max`` iterations (``u'(0) = 1``: no ``s`` lowers ``v(0)``), and
    - as configured (Section V), for scale.
 2. Times whole S-shape simulations against the walker's own walking time.
+3. Times each update of the pose EKF (:mod:`walkerd.control.fusion`, the configured
+   parameters): the least over 5 runs of 300 calls each of the CPU time per call.
 
 Prints a table and writes JSON (default ``bench/results/controller.json``).
 Run: ``.venv/bin/python bench/bench_controller.py [--repeat N] [--out FILE]``.
@@ -18,6 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import platform
 import time
 from pathlib import Path
@@ -27,10 +30,11 @@ from provenance import provenance  # bench/provenance.py, beside this script
 
 from walkerd.config import load_config
 from walkerd.control.algorithm1 import algorithm1
+from walkerd.control.fusion import PoseEstimate
 from walkerd.control.guidance import GuidanceState, step
 from walkerd.control.model import State
 from walkerd.control.reference import algorithm1_plain
-from walkerd.daemon.env import planner_for
+from walkerd.daemon.env import fusion_params, planner_for
 from walkerd.sim.scenario import load_scenario
 from walkerd.sim.simulator import simulate
 
@@ -77,6 +81,30 @@ def stats(a: np.ndarray) -> dict[str, float]:
     }
 
 
+def ekf_updates_us(cfg) -> dict[str, float]:
+    """Part 3 of the module docstring: CPU time (us) per call of each pose-EKF update."""
+    fp, dt = fusion_params(cfg), 0.01
+    est = PoseEstimate.start((0.0, 0.0, 0.3), fp, 0.1, 0.05)
+    calls = {
+        "odometry (gyro fresh)": lambda e, i: e.odometry(0.005, 0.001, i * dt, True, fp),
+        "odometry alone": lambda e, i: e.odometry(0.005, 0.001, i * dt, False, fp),
+        "gyro": lambda e, i: e.gyro(0.1, dt, i * dt, fp, False),
+        "gyro standing": lambda e, i: e.gyro(0.001, dt, i * dt, fp, True),
+        "pose fix": lambda e, i: e.fix(e.x + 0.01, e.y, e.theta, 0.05, 0.05, fp)[0],
+    }
+    out = {}
+    for name, call in calls.items():
+        best = math.inf
+        for _ in range(5):
+            e = est
+            t0 = time.thread_time_ns()
+            for i in range(300):
+                e = call(e, i)
+            best = min(best, (time.thread_time_ns() - t0) / 300 / 1e3)
+        out[name] = best
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=5, help="passes over the recorded replans")
@@ -117,6 +145,7 @@ def main() -> None:
             (time.perf_counter() - t0, time.process_time() - c0, float(res.summary["rest_time_s"]))
         )
     wall, cpu, walk = (float(np.median([s[i] for s in sims])) for i in range(3))
+    ekf = ekf_updates_us(cfg)
     result = {
         "machine": platform.platform(),
         "python": platform.python_version(),
@@ -130,6 +159,7 @@ def main() -> None:
             "realtime_factor_wall": walk / wall,
             "realtime_factor_cpu": walk / cpu,
         },
+        "ekf_update_us": ekf,
     }
 
     print(f"one replan (t_f search + Algorithm 1), CPU time, {len(cases)} recorded S-shape states")
@@ -146,6 +176,10 @@ def main() -> None:
     print(
         f"S-shape simulation: {sim['walk_s']:.1f} s of walking in {sim['wall_s']:.3f} s wall "
         f"({sim['realtime_factor_wall']:.0f}x real time; CPU {sim['realtime_factor_cpu']:.0f}x)"
+    )
+    print(
+        "pose EKF, CPU per update (least of 5 x 300 calls): "
+        + ", ".join(f"{k} {v:.1f} us" for k, v in ekf.items())
     )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")

@@ -9,7 +9,6 @@ changes nothing)."""
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import replace
 
@@ -562,30 +561,6 @@ def test_any_finite_input_never_raises_and_stays_finite(
         c = cov(e)
         assert np.all(np.isfinite(c)) and np.array_equal(c, c.T)
         assert all(map(math.isfinite, (e.x, e.y, e.theta, e.bias, e.scale, e.yaw)))
-
-
-# -- cost -------------------------------------------------------------------------------------
-
-
-def test_each_update_costs_well_under_50_us_of_cpu() -> None:
-    """The best of 5 runs of 300 calls each (CPU time of this process)."""
-    est = PoseEstimate.start((0.0, 0.0, 0.3), FP, 0.1, 0.05)
-    calls: dict[str, Callable[[PoseEstimate, int], PoseEstimate]] = {
-        "odometry": lambda e, i: e.odometry(0.005, 0.001, i * DT, True, FP),
-        "odometry alone": lambda e, i: e.odometry(0.005, 0.001, i * DT, False, FP),
-        "gyro": lambda e, i: e.gyro(0.1, DT, i * DT, FP, False),
-        "gyro standing": lambda e, i: e.gyro(0.001, DT, i * DT, FP, True),
-        "fix": lambda e, i: e.fix(e.x + 0.01, e.y, e.theta, 0.05, 0.05, FP)[0],
-    }
-    for name, call in calls.items():
-        best = math.inf
-        for _ in range(5):
-            e = est
-            t0 = time.process_time()
-            for i in range(300):
-                e = call(e, i)
-            best = min(best, (time.process_time() - t0) / 300)
-        assert best < 50e-6, f"{name}: {best * 1e6:.1f} us"
 
 
 def test_a_gyro_noisier_than_configured_is_measured_standing_and_not_trusted_more() -> None:

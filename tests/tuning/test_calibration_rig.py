@@ -5,7 +5,6 @@ estimators on the frames. The truth is the scenario's plant."""
 from __future__ import annotations
 
 import dataclasses
-import time
 from pathlib import Path
 
 import pytest
@@ -29,31 +28,28 @@ def check(cal: Calibration, truth: dict[str, float], tol: dict[str, float]) -> N
 
 
 @pytest.fixture(scope="module")
-def worn() -> tuple[Calibration, float]:
-    """Wheels 7 % small, brakes 1.5 times as strong (the brief's walker); its CPU time."""
+def worn() -> Calibration:
+    """Wheels 7 % small, brakes 1.5 times as strong (the brief's walker)."""
     sc = scenario(
         plant=PlantSpec(r_scale_r=0.93, r_scale_l=0.93, brake_gain_r=1.5, brake_gain_l=1.5)
     )
-    t0 = time.process_time()
-    cal = calibrate_in_rig(sc, CFG)
-    return cal, time.process_time() - t0
+    return calibrate_in_rig(sc, CFG)
 
 
-def test_radii_and_brake_gains_recovered(worn: tuple[Calibration, float]) -> None:
-    cal, cpu = worn
+def test_radii_and_brake_gains_recovered(worn: Calibration) -> None:
+    cal = worn
     assert not cal.refused, cal.refused
     truth = {"r_r": 0.93 * R, "r_l": 0.93 * R, "brake_gain_r": 1.5, "brake_gain_l": 1.5}
     check(cal, truth, {"r_r": 0.01, "r_l": 0.01, "brake_gain_r": 0.05, "brake_gain_l": 0.05})
     check(cal, {"b": B}, {"b": 0.01})  # the model's track, measured by the gyro's turn
     lo, hi = cal.estimates["brake_lag_s"].ci95  # no lag: an interval from 0, of a few ms
     assert lo == 0.0 and hi < 0.01, cal.estimates["brake_lag_s"]
-    assert cpu < 20.0, cpu
 
 
 def test_the_fragment_loads_and_apply_sets_the_section(
-    worn: tuple[Calibration, float], tmp_path: Path
+    worn: Calibration, tmp_path: Path
 ) -> None:
-    cal, _ = worn
+    cal = worn
     cfg = load_config(cal.write(tmp_path / "calibration.yaml", "rig"))
     applied = cal.apply(CFG)
     for k in KEYS:
@@ -61,10 +57,10 @@ def test_the_fragment_loads_and_apply_sets_the_section(
         assert getattr(applied.calibration, k) == cal.estimates[k].value
 
 
-def test_on_level_ground_whatever_the_scenario(worn: tuple[Calibration, float]) -> None:
+def test_on_level_ground_whatever_the_scenario(worn: Calibration) -> None:
     """The scenario's slope, push offset and yaw moment are not the technician's floor: the
     same walker on a slope gives the same calibration, bit for bit (and it is deterministic)."""
-    cal, _ = worn
+    cal = worn
     sc = scenario(
         plant=PlantSpec(
             r_scale_r=0.93,

@@ -323,8 +323,8 @@ def _sample(gs: GuidanceState, t: float, state: State, F: float, pl: Planner) ->
     assert plan is not None
     if not math.isfinite(F) or pl.F_min > F or state.v < pl.start_speed(plan.F, plan.M):
         return None  # Algorithm 1's own tests decide (Kc)
-    ev = plan.sample(t - gs.plan_time, pl.params)
-    return checked(float(ev.K_r), float(ev.K_l), float(ev.p), plan, pl, Reason.HOLDING)
+    K_r, K_l, p = plan.gains_at(t - gs.plan_time, pl)
+    return checked(K_r, K_l, p, plan, pl, Reason.HOLDING)
 
 
 def _mode(d: Decision) -> Mode:
