@@ -9,6 +9,9 @@ plant emulator advancing in its own thread (the same background load):
    with the garbage collector at its points (the default: :class:`~walkerd.daemon.loop.GcPoints`,
    ``gc.freeze()`` at start, a young collection between ticks every
    ``daemon.gc_young_every_ticks``, a full one every ``daemon.gc_full_period_s``);
+   2b. the same with the emulator in a process of its own (:mod:`process_link`: the bus a
+   Unix socket pair, one system call per frame as on SocketCAN; ``walkerd_emulator_process``
+   in the JSON): what the emulator's thread in the daemon's process costs the tick;
 3. the same with Python's automatic collector (``gc_young_every_ticks: 0``), which collects
    wherever an allocation trips its threshold, inside ticks too;
 4. the profile (issue 13, ``--profile-seconds``, default 20): phase 2 again with each stage of
@@ -16,11 +19,14 @@ plant emulator advancing in its own thread (the same background load):
    meter's own ``thread_time_ns`` calls, two per stage entered, land in the stages: the
    metered total is above the unmetered tick).
 
-Then the same walk twice on the simulated clock (:func:`simulated_loop`, ``--profile-seconds``
+Then the same walk on the simulated clock (:func:`simulated_loop`, ``--profile-seconds``
 each): the emulator advanced between ticks in this thread, every run the same ticks with the
 same inputs (no overrun, no stale input on a busy machine): the tick's CPU time (metered
 alone) and its profile, to compare code with code; ``simulated``, ``simulated_profiled``,
-``tick_sim_median_ms``, ``tick_sim_p99_ms`` in the JSON. Last, the warm start of a replan
+``tick_sim_median_ms``, ``tick_sim_p99_ms`` in the JSON; and once more asleep 9 ms before
+each tick (``simulated_resting``): a tick after the thread slept costs more than one run
+back to back (its caches cooled, and other processes ran on its core), which the real-time
+phases include. Last, the warm start of a replan
 from the last plan (docs/paper-notes.md item 15) on and off (:func:`warm_start_ab`: the
 simulated walk ``--ab-runs`` times each, interleaved, each tick's least CPU time over its
 runs: what the other jobs of a busy machine add falls out), ``warm_start_ab`` in the JSON.
@@ -58,10 +64,12 @@ import sys
 import threading
 import time
 from collections import Counter, deque
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from process_link import link, start_process_world  # bench/process_link.py
 from provenance import provenance  # bench/provenance.py, beside this script
 
 from firmware_protocol import load
@@ -70,7 +78,8 @@ from walkerd.daemon.stats import LoopStats, Window
 from walkerd.daemon.tick import Mode
 from walkerd.io.clock import MonotonicClock, SimClock
 from walkerd.io.logsetup import silence
-from walkerd.rig.demo import build_pair, start_world
+from walkerd.rig.emulator import PlantEmulator
+from walkerd.rig.pair import build_pair, guided_loop, start_world
 from walkerd.sim.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -296,13 +305,14 @@ def restore() -> None:
 
 
 def simulated_loop(
-    seconds: float, cfg, sc, profile: bool, keep_cpu: bool = False
+    seconds: float, cfg, sc, profile: bool, keep_cpu: bool = False, rest_s: float = 0.0
 ) -> dict[str, object]:
     """The same walk on the simulated clock (the emulator advanced between ticks, in this
     thread): every run ticks the same inputs, so its CPU time per tick compares code with
     code whatever else the machine runs (no overruns, no stale inputs). Metered per tick
     (``time.thread_time_ns``, the tick alone; ``keep_cpu``: each tick's, s, as ``cpu``) or,
-    with ``profile``, per stage."""
+    with ``profile``, per stage. ``rest_s``: the thread sleeps that long (real time) before
+    each tick, as the daemon does between its ticks (its caches then cool)."""
     proto = load()
     clock = SimClock(0.0)
     n_ticks = int(seconds / PERIOD) + 100
@@ -318,6 +328,8 @@ def simulated_loop(
         bare, count = loop.tick, [0]
 
         def metered(deadline: float):
+            if rest_s:
+                time.sleep(rest_s)
             c0 = time.thread_time_ns()
             out = bare(deadline)
             if count[0] < n_ticks:
@@ -378,7 +390,13 @@ def warm_start_ab(seconds: float, cfg: Any, sc: Any, runs: int) -> dict[str, Any
     return res
 
 
-def walkerd_loop(seconds: float, cfg, sc, profile: bool = False) -> dict[str, object]:
+def walkerd_loop(
+    seconds: float, cfg, sc, profile: bool = False, process: bool = False
+) -> dict[str, object]:
+    """The daemon's loop in real time against the emulator, as a thread of this process
+    (:func:`start_world`, on the virtual bus) or, with ``process``, in a process of its own
+    (:mod:`process_link`: the link is a Unix socket pair; frame-to-setpoint latency is not
+    instrumented there)."""
     proto = load()
     clock = MonotonicClock()
     n_ticks = int(seconds / PERIOD) + 100
@@ -395,7 +413,14 @@ def walkerd_loop(seconds: float, cfg, sc, profile: bool = False) -> dict[str, ob
             counts["faults"] += 1
             fault_reasons.add(out.reason)
 
-    loop, emu = build_pair(sc, cfg, clock, proto, on_tick=on_tick, history=1000)
+    if process:
+        port, other = link()
+        loop = guided_loop(sc, cfg, clock, proto, port, on_tick=on_tick)
+        t0 = clock.now()
+        world = partial(start_process_world, partial(_emulator, sc, cfg, t0), other)
+    else:
+        loop, emu = build_pair(sc, cfg, clock, proto, on_tick=on_tick, history=1000)
+        world = partial(start_world, emu, clock)
     loop.stats = LoopStats(
         lateness=Window(n_ticks), exec_wall=Window(n_ticks), exec_cpu=Window(n_ticks)
     )
@@ -407,7 +432,8 @@ def walkerd_loop(seconds: float, cfg, sc, profile: bool = False) -> dict[str, ob
     order: deque[bytes] = deque(maxlen=256)  # bounded: fills within 3 s
     latency = Window(n_ticks)
     newest: list[bytes | None] = [None]
-    emu_send, d_drain, d_send = emu.port.send, loop.port.drain, loop.port.send
+    d_drain, d_send = loop.port.drain, loop.port.send
+    emu_send = None if process else emu.port.send
 
     def emu_send_t(frame_id: int, data: bytes, timeout: float = 0.0) -> bool:
         if frame_id == enc_id:
@@ -415,6 +441,7 @@ def walkerd_loop(seconds: float, cfg, sc, profile: bool = False) -> dict[str, ob
                 sent_at.pop(order[0], None)
             order.append(data)
             sent_at[data] = time.monotonic()
+        assert emu_send is not None
         return emu_send(frame_id, data, timeout)
 
     def drain_t(limit: int = 10_000):
@@ -430,12 +457,13 @@ def walkerd_loop(seconds: float, cfg, sc, profile: bool = False) -> dict[str, ob
             newest[0] = None
         return ok
 
-    emu.port.send, loop.port.drain, loop.port.send = emu_send_t, drain_t, send_t
+    if not process:
+        emu.port.send, loop.port.drain, loop.port.send = emu_send_t, drain_t, send_t
     prof = StageProfile(n_ticks) if profile else None
     if prof is not None:
         instrument(loop, prof)
     rss: list[tuple[float, int]] = []
-    stop_world = start_world(emu, clock)
+    stop_world = world()
     time.sleep(0.2)
     t_start = clock.now()
     next_rss = [t_start]
@@ -463,8 +491,10 @@ def walkerd_loop(seconds: float, cfg, sc, profile: bool = False) -> dict[str, ob
     lat = st.lateness.buf[: st.lateness.n]
     rp = replanned[: cpu.size]
     loop.port.close()
-    emu.port.close()
+    if not process:
+        emu.port.close()
     return {
+        "emulator": "own process" if process else "thread of this process",
         "ticks": st.ticks,
         "cpu_s": pct(cpu),
         "exec_wall_s": pct(wall),
@@ -490,6 +520,11 @@ def walkerd_loop(seconds: float, cfg, sc, profile: bool = False) -> dict[str, ob
         "gc_points": points,
         **({"profile": prof.summary()} if prof is not None else {}),
     }
+
+
+def _emulator(sc, cfg, start_time: float, port) -> PlantEmulator:
+    """The emulator of :func:`walkerd_loop` with ``process`` (made in the child)."""
+    return PlantEmulator(port, sc, cfg, start_time=start_time, history=1000)
 
 
 def main() -> None:
@@ -521,6 +556,7 @@ def main() -> None:
     )
     floor = bare_loop(args.seconds)
     wd = walkerd_loop(args.seconds, cfg, sc)
+    wd_proc = walkerd_loop(args.seconds, cfg, sc, process=True)
     auto_cfg = dataclasses.replace(
         cfg, daemon=dataclasses.replace(cfg.daemon, gc_young_every_ticks=0)
     )
@@ -529,6 +565,8 @@ def main() -> None:
     prof = wd_prof["profile"]
     sim = simulated_loop(args.profile_seconds, cfg, sc, profile=False)
     sim_prof = simulated_loop(args.profile_seconds, cfg, sc, profile=True)
+    rest = PERIOD - 0.001  # (about what a tick leaves of its period)
+    sim_rest = simulated_loop(args.profile_seconds, cfg, sc, profile=False, rest_s=rest)
     ab = warm_start_ab(args.profile_seconds, cfg, sc, args.ab_runs)
     tick_p99, tick_median = wd["cpu_s"]["p99"], wd["cpu_s"]["p50"]
     gc_cmp = {
@@ -547,11 +585,13 @@ def main() -> None:
         "seconds": args.seconds,
         "bare_loop": floor,
         "walkerd": wd,
+        "walkerd_emulator_process": wd_proc,
         "walkerd_gc_automatic": wd_auto,
         "gc_comparison": gc_cmp,
         "walkerd_profiled": wd_prof,
         "simulated": sim,
         "simulated_profiled": sim_prof,
+        "simulated_resting": {**sim_rest, "rest_s": rest},
         "warm_start_ab": ab,
         "tick_sim_median_ms": sim["cpu_s"]["p50"] * 1e3,
         "tick_sim_p99_ms": sim["cpu_s"]["p99"] * 1e3,
@@ -589,6 +629,10 @@ def main() -> None:
         f"{'walkerd CPU, ticks that replanned':<34} {ms(wd['cpu_replan_ticks_s'])}   p99 = "
         f"{wd['cpu_p99_replan_fraction_of_period']:.1%} of the period "
         f"({wd['ticks_replanned']} ticks)"
+    )
+    print(
+        f"{'  the emulator in its own process':<34} {ms(wd_proc['cpu_s'])}   "
+        f"(a Unix socket pair for the bus; overruns {wd_proc['overruns']})"
     )
     print(f"{'walkerd wall execution per tick':<34} {ms(wd['exec_wall_s'])}")
     print(f"{'frame-to-setpoint latency':<34} {ms(wd['frame_to_setpoint_s'])}")
@@ -628,6 +672,12 @@ def main() -> None:
         f"tick CPU on the simulated clock (the same {sim['ticks']} ticks every run, "
         f"{sim['replans']} replans, modes {sim['modes']}): median {sc_['p50'] * 1e3:.3f} ms, "
         f"p99 {sc_['p99'] * 1e3:.3f} ms, max {sc_['max'] * 1e3:.3f} ms"
+    )
+    sr = sim_rest["cpu_s"]
+    print(
+        f"the same, asleep {rest * 1e3:g} ms before each tick (as between real ticks): median "
+        f"{sr['p50'] * 1e3:.3f} ms, p99 {sr['p99'] * 1e3:.3f} ms, max {sr['max'] * 1e3:.3f} ms "
+        f"({sr['p50'] / sc_['p50']:.2f}x, {sr['p99'] / sc_['p99']:.2f}x the hot ticks)"
     )
     for title, p in (
         (f"profile, real time ({args.profile_seconds:g} s, {prof['ticks']} ticks", prof),

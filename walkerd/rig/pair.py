@@ -20,7 +20,7 @@ from walkerd.control.guidance import GuidanceState
 from walkerd.daemon.env import Env, GuideFn
 from walkerd.daemon.loop import Loop
 from walkerd.daemon.tick import TickOutput
-from walkerd.io.bus import CanPort, open_bus, open_port
+from walkerd.io.bus import CanPort, Port, open_bus, open_port
 from walkerd.io.clock import Clock
 from walkerd.io.recorder import Recorder
 from walkerd.rig.emulator import PlantEmulator
@@ -38,6 +38,33 @@ def daemon_config(sc: Scenario, cfg: WalkerConfig) -> WalkerConfig:
     )
 
 
+def guided_loop(
+    sc: Scenario,
+    cfg: WalkerConfig,
+    clock: Clock,
+    proto: Protocol,
+    port: Port,
+    *,
+    guide: GuideFn | None = None,
+    recorder: Recorder | None = None,
+    on_tick: Callable[[TickOutput], Any] | None = None,
+) -> Loop:
+    """A daemon loop on ``port`` with the config made for the scenario (:func:`daemon_config`)
+    and its route already set, from the scenario's start (``guide`` replaces the guidance
+    step: fault injection)."""
+    dcfg = daemon_config(sc, cfg)
+    route, _ = make_route(sc, cfg)
+    env = Env.build(dcfg, proto, guide) if guide is not None else None
+    loop = Loop(dcfg, port, clock, proto, env=env, on_tick=on_tick, recorder=recorder)
+    loop.state = dataclasses.replace(
+        loop.state,
+        guidance=GuidanceState.with_route(route, sc.start, cfg.path.turning_radius),
+        goal=route[-1],
+        route_pending=False,
+    )
+    return loop
+
+
 def build_pair(
     sc: Scenario,
     cfg: WalkerConfig,
@@ -51,33 +78,17 @@ def build_pair(
     history: int | None = None,
     stand_s: float = 0.0,
 ) -> tuple[Loop, PlantEmulator]:
-    """A daemon loop and an emulator on one fresh virtual channel, the route already set.
+    """A daemon loop (:func:`guided_loop`) and an emulator on one fresh virtual channel.
 
-    The daemon's config is :func:`daemon_config` of ``cfg`` (its odometry starts at the
-    scenario's start); ``guide`` replaces the guidance step (fault injection); the walker
-    stands ``stand_s`` seconds before the scenario starts (``PlantEmulator.walk_start``)."""
+    ``guide`` replaces the guidance step (fault injection); the walker stands ``stand_s``
+    seconds before the scenario starts (``PlantEmulator.walk_start``)."""
     channel = channel or f"walkerd-demo-{next(_channels)}"
     ids = [m.frame_id for m in proto.messages]
-    dcfg = daemon_config(sc, cfg)
-    route, _ = make_route(sc, cfg)
-    env = Env.build(dcfg, proto, guide) if guide is not None else None
     recorder = Recorder(record) if record else None  # a bad path fails before a bus is open
     dport = open_port("virtual", channel, receive_ids=ids)
     pport = CanPort(open_bus("virtual", channel))
-    loop = Loop(
-        dcfg,
-        dport,
-        clock,
-        proto,
-        env=env,
-        on_tick=on_tick,
-        recorder=recorder,
-    )
-    loop.state = dataclasses.replace(
-        loop.state,
-        guidance=GuidanceState.with_route(route, sc.start, cfg.path.turning_radius),
-        goal=route[-1],
-        route_pending=False,
+    loop = guided_loop(
+        sc, cfg, clock, proto, dport, guide=guide, recorder=recorder, on_tick=on_tick
     )
     emu = PlantEmulator(pport, sc, cfg, start_time=clock.now(), history=history, stand_s=stand_s)
     return loop, emu
