@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import fields, replace
 
 import numpy as np
 import pytest
@@ -490,6 +490,8 @@ def apply(est: PoseEstimate, op: tuple, t: float, fp: FusionParams) -> PoseEstim
 
 
 def assert_sane(est: PoseEstimate) -> None:
+    assert est == PoseEstimate(**vars(est))  # every field there (the steps bypass __init__)
+    assert vars(est).keys() == {f.name for f in fields(PoseEstimate)}
     c = cov(est)
     assert np.all(np.isfinite(c))
     assert all(map(math.isfinite, (est.x, est.y, est.theta, est.bias, est.scale, est.yaw)))

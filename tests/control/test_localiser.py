@@ -13,6 +13,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from walkerd.config import WalkerConfig
+from walkerd.control.estimator import Estimate
 from walkerd.control.localiser import Localiser, Wheels
 from walkerd.daemon.env import fusion_params
 
@@ -159,6 +160,22 @@ def test_gyro_rate_is_the_mean_of_the_window() -> None:
     for k, rate in enumerate([0.3, 0.3, 0.0, 0.0, 0.1, 0.1]):
         loc = loc.gyro(0.01 * (k + 1), rate, DT)
     assert loc.speeds(gyro_fresh=True)[1] == pytest.approx(0.05, rel=1e-12)  # (0 0 .1 .1) / 4
+    assert loc.gyro_rate() == loc.speeds(gyro_fresh=True)[1]
+
+
+def test_the_estimates_state_takes_the_gyro_rate_when_fresh() -> None:
+    """:meth:`Estimate.state`: the fused pose, the odometry's ``v``, and ``w`` the gyro's
+    (:meth:`Localiser.gyro_rate`, as :meth:`Localiser.speeds` has it) while it is fresh."""
+    loc = Localiser.start((0.0, 0.0, 0.0), GEO, FP, window=4)
+    est = Estimate.start((0.0, 0.0, 0.0), (0, 0), loc)
+    assert est.state(True) == est.odometry.state()  # (no gyro sample yet: the odometry's w)
+    for k, rate in enumerate([0.3, 0.0, 0.1, 0.1, 0.2]):
+        est = est.with_fused(est.fused.gyro(0.01 * (k + 1), rate, DT))
+    f = est.fused
+    assert f is not None
+    s = est.state(gyro_fresh=True)
+    assert s == (f.pose.x, f.pose.y, f.pose.theta, est.odometry.v, f.speeds(True)[1])
+    assert est.state(gyro_fresh=False)[4] == est.odometry.w
 
 
 def test_gyro_rate_is_bias_corrected() -> None:

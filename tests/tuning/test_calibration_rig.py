@@ -46,9 +46,7 @@ def test_radii_and_brake_gains_recovered(worn: Calibration) -> None:
     assert lo == 0.0 and hi < 0.01, cal.estimates["brake_lag_s"]
 
 
-def test_the_fragment_loads_and_apply_sets_the_section(
-    worn: Calibration, tmp_path: Path
-) -> None:
+def test_the_fragment_loads_and_apply_sets_the_section(worn: Calibration, tmp_path: Path) -> None:
     cal = worn
     cfg = load_config(cal.write(tmp_path / "calibration.yaml", "rig"))
     applied = cal.apply(CFG)

@@ -122,8 +122,9 @@ class Estimate:
         if self.fused is None:
             return odo.state()
         f = self.fused
-        w = f.speeds(True)[1] if gyro_fresh and f.gyro_seen else odo.w
-        return State(f.pose.x, f.pose.y, f.pose.theta, odo.v, w)
+        w = f.gyro_rate() if gyro_fresh and f.gyro_seen else odo.w
+        p = f.pose
+        return State(p.x, p.y, p.theta, odo.v, w)
 
     def last_step(self, enc: Encoders) -> tuple[tuple[float, float], int] | None:
         """The last step taken: its wheel speeds (rad/s) and node periods; ``None`` right

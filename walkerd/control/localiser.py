@@ -126,8 +126,13 @@ class Localiser:
                 ds, dth = self.geometry.step(r1 - r0, l1 - l0)
                 v, w = ds / (t1 - t0), dth / (t1 - t0)
         if gyro_fresh and self.gyro_seen:
-            w = sum(r for _, r in self.gyro_seen) / len(self.gyro_seen) - self.pose.bias
+            w = self.gyro_rate()
         return v, w
+
+    def gyro_rate(self) -> float:
+        """The gyro's mean bias-corrected rate over its window (rad/s; at least one sample)."""
+        seen = self.gyro_seen
+        return sum([r for _, r in seen]) / len(seen) - self.pose.bias
 
     def state(self, gyro_fresh: bool) -> State:
         """The state for the guidance (module docstring)."""
