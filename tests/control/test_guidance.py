@@ -9,6 +9,7 @@ from walkerd.config import PathConfig
 from walkerd.control.algorithm1 import Planner, Reason
 from walkerd.control.guidance import GuidanceState, Mode, advance, step
 from walkerd.control.model import State
+from walkerd.control.shaping import low_pass
 
 PATH = PathConfig()
 ROUTE = ((0.0, 2.0, math.pi / 2), (2.0, 4.0, 0.0), (5.0, 4.0, 0.0))
@@ -76,3 +77,29 @@ def test_held_plan_is_sampled_between_replans(planner: Planner) -> None:
     assert c.reason is Reason.HOLDING
     g, c = step(gs, 1.01 * t_kc, s0, -3.0, False, planner, PATH)
     assert c.reason is Reason.LOW_FORCE and g.plan is None
+
+
+def test_a_step_state_is_its_parts_composed(planner: Planner) -> None:
+    """The state a step returns (one copy, made with the command) holds the force filter
+    and the disturbance estimate of :func:`low_pass` and :meth:`Disturbance.update`, and
+    the gains commanded, on the guiding path and on the goal-reached one alike."""
+    assert planner.observer is not None and planner.force_tau > 0.0
+    gs = dataclasses.replace(GuidanceState.with_route(ROUTE), last_K=planner.Kc, last_t=0.0)
+    walk = [State(0.0, 0.1 * k, math.pi / 2, 0.3, 0.01 * k) for k in range(1, 8)]
+    walk.append(State(5.1, 4.0, 0.0, 0.3, 0.0))  # past the goal line: reached
+    for k, s in enumerate(walk, start=1):
+        t, F = 0.25 * k, 10.0 + k
+        flt, F_used = low_pass(gs.force, F, t, planner.force_tau)
+        moving = planner.F_min <= F and s.v >= planner.start_speed(F_used, gs.disturbance.moment)
+        assert gs.last_K is not None
+        dist = gs.disturbance.update(
+            t, s.v, s.w, F, moving, gs.last_K, planner.params, planner.observer
+        )
+        new, cmd = step(gs, t, s, F, True, planner, PATH)
+        assert (new.force, new.disturbance) == (flt, dist)
+        assert (new.last_K, new.last_t) == ((cmd.K_r, cmd.K_l), t)
+        if cmd.mode is not Mode.REACHED:  # a plan kept only from a guiding replan
+            assert new.plan is (cmd.plan if cmd.reason is Reason.GUIDING else None)
+            assert new.replans == gs.replans + (cmd.reason is Reason.GUIDING)
+        gs = new
+    assert cmd.mode is Mode.REACHED and gs.disturbance.windows > 0

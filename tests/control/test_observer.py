@@ -370,3 +370,21 @@ def test_algorithm1_gains_give_the_plan_under_the_disturbance(
     v_dot, w_dot = accel(state.v, state.w, F, (d.K_r, d.K_l), offset, M)
     assert v_dot == pytest.approx(float(ev.v_dot), abs=1e-9)
     assert w_dot == pytest.approx(float(ev.w_dot), abs=1e-9)
+
+
+def test_a_sample_within_the_window_integrates_and_keeps_the_rest() -> None:
+    """A sample before the window is ``window_s`` long changes the impulses and the last
+    sample only (mean speeds over the step, eq. 7 at the ground, the trapezoid of the push):
+    the estimate, the window's start and the count are kept; it compares equal to the
+    record made field by field."""
+    K = (0.4, 0.2)
+    d = Disturbance(1.5, -0.25, windows=2).update(3.0, 0.5, 0.1, 20.0, True, K, WP, OP)
+    nxt = d.update(3.01, 0.52, 0.12, 21.0, True, K, WP, OP)
+    vm, wm = 0.5 * (0.52 + 0.5), 0.5 * (0.12 + 0.1)
+    wr, wl = (vm + WP.b * wm) / WP.r, (vm - WP.b * wm) / WP.r  # wheel speeds, rad/s
+    T_r, T_l = K[0] * wr / WP.r, K[1] * wl / WP.r  # at the ground, N
+    dt = 0.01
+    impulse = (21.0 - T_r - T_l) * dt
+    angular = WP.b * (T_l - T_r) * dt
+    assert nxt == Disturbance(1.5, -0.25, 3.0, 0.5, 0.1, impulse, angular, 3.01, 0.52, 0.12, 2)
+    assert nxt.update(3.01, 9.0, 9.0, 99.0, True, K, WP, OP) is nxt  # the same instant again

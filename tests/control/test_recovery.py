@@ -24,6 +24,7 @@ from walkerd.control.algorithm1 import Planner, Reason, algorithm1
 from walkerd.control.guidance import (
     GuidanceState,
     Mode,
+    advance,
     goal_reached,
     lateral,
     off_route,
@@ -418,3 +419,38 @@ def test_closed_loop_walker_turned_off_its_route_recovers(planner: Planner) -> N
     assert gs.reached and gs.route[-1] == goal
     assert abs(lateral(s[0], s[1], goal)) <= PATH.goal_gate_m
     assert original.deviation(np.array([s[0]]), np.array([s[1]]))[0] < PATH.goal_gate_m + 0.05
+
+
+@given(
+    st.floats(0.0, 7.0),  # x, m
+    st.floats(-1.5, 1.5),  # y, m
+    st.floats(-math.pi, math.pi),  # heading, rad
+    st.sampled_from([-math.inf, 0.0, 1.5, 2.5]),  # the last reroute, s
+    st.integers(0, 1),  # 1: steering to the goal (the hold near it)
+)
+def test_a_replan_reroutes_exactly_when_recover_does(
+    planner: Planner, x: float, y: float, th: float, last: float, goal_leg: int
+) -> None:
+    """The step checks the interval and the goal's hold distance once, itself: it reroutes
+    (and to the same route) exactly when :func:`recover` of the advanced state does."""
+    gs = straight()
+    if goal_leg:
+        gs = at_goal_leg(gs)
+    gs = dataclasses.replace(gs, last_reroute=last)
+    s = State(x, y, th, 0.25, 0.0)
+    t = 3.0
+    advanced = advance(gs, s, PATH)
+    new, cmd = step(gs, t, s, 10.0, True, planner, PATH)
+    if advanced.reached:
+        assert cmd.mode is Mode.REACHED and not cmd.rerouted
+        return
+    want = recover(advanced, t, s, PATH)
+    # (a reroute that arrives is reported as the arrival, as it always was)
+    assert cmd.rerouted == (want.reroutes != advanced.reroutes and not want.reached)
+    assert (new.route, new.index, new.reroutes, new.last_reroute, new.reached) == (
+        want.route,
+        want.index,
+        want.reroutes,
+        want.last_reroute,
+        want.reached,
+    )

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -258,3 +259,40 @@ def test_a_goal_behind_is_looped_back_to(pose: tuple, goal: tuple) -> None:
     assert length >= chords - 1e-9
     assert length >= max(math.dist(pose[:2], goal[:2]), math.pi * R)
     assert chords >= math.dist(pose[:2], goal[:2])
+
+
+# -- errors: the nearest sample, bit for bit ----------------------------------------------------
+
+S_ROUTE = ((2.0, 3.0, 1.2), (0.5, 6.0, 2.0), (3.0, 9.0, 0.3))
+
+
+def reference_errors(line: RouteLine, leg: int, x: float, y: float, th: float) -> tuple:
+    """The errors from ``xy`` and ``heading`` as stored (the whole computation in numpy)."""
+    lo = line.ends[leg - 1] if leg > 0 else 0
+    hi = line.ends[min(leg, len(line.ends) - 1)]
+    seg = line.xy[lo : hi + 1]
+    d2 = (seg[:, 0] - x) ** 2 + (seg[:, 1] - y) ** 2
+    i = int(np.argmin(d2))
+    dh = th - float(line.heading[lo + i])
+    return math.sqrt(float(d2[i])), abs(math.atan2(math.sin(dh), math.cos(dh)))
+
+
+@given(
+    st.integers(0, len(S_ROUTE)),
+    st.floats(-5.0, 10.0),
+    st.floats(-5.0, 15.0),
+    st.floats(-10.0, 10.0),
+)
+def test_errors_are_those_of_the_stored_samples_bit_for_bit(
+    leg: int, x: float, y: float, th: float
+) -> None:
+    """The errors (read from the contiguous columns and float headings made on first use)
+    are those computed from ``xy`` and ``heading`` themselves, to the bit; also for a line
+    unpickled from before those columns existed (its ``__dict__`` without them)."""
+    line = RouteLine.through((0.0, 0.0, 0.5), S_ROUTE, R)
+    assert line.errors(leg, x, y, th) == reference_errors(line, leg, x, y, th)
+    old = RouteLine.__new__(RouteLine)
+    old.__dict__.update(xy=line.xy, heading=line.heading, ends=line.ends)
+    assert old.errors(leg, x, y, th) == reference_errors(line, leg, x, y, th)
+    restored = pickle.loads(pickle.dumps(line))
+    assert restored.errors(leg, x, y, th) == reference_errors(line, leg, x, y, th)

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from walkerd.control.shaping import (
     TIME_STEP_S,
     Filtered,
+    clamp,
     elapsed,
     low_pass,
     rate_limited,
@@ -176,3 +177,47 @@ def test_elapsed_rounds_to_the_time_step() -> None:
     assert elapsed(1.010204, 1.0) == pytest.approx(0.0102, abs=1e-15)
     assert elapsed(1.010196, 1.0) == pytest.approx(0.0102, abs=1e-15)
     assert elapsed(1.0, 1.0102) == pytest.approx(-0.0102, abs=1e-15)
+
+
+# -- the scalar fast paths ----------------------------------------------------------------------
+
+any_float = st.floats(allow_nan=True, allow_infinity=True)
+
+
+@given(any_float, any_float, any_float)
+def test_clamp_is_min_of_max_bit_for_bit(x: float, lo: float, hi: float) -> None:
+    """``clamp`` returns the very object ``min(max(x, lo), hi)`` does (NaN, infinities and
+    signed zeros included): the rate limit and the observer's bounds are unchanged by it."""
+    assert clamp(x, lo, hi) is min(max(x, lo), hi)
+
+
+@given(any_float, any_float)
+def test_elapsed_is_the_rounded_difference_bit_for_bit(t1: float, t0: float) -> None:
+    """``elapsed`` against its definition: the difference rounded to the time step while
+    that is below 1e15 steps in magnitude, else the difference itself."""
+    d = (t1 - t0) / TIME_STEP_S
+    want = round(d) * TIME_STEP_S if abs(d) < 1e15 else t1 - t0
+    assert same(elapsed(t1, t0), want)
+
+
+@given(
+    st.tuples(any_float, any_float),
+    st.tuples(any_float, any_float),
+    st.floats(0.0, 1.0),
+    st.floats(0.0, 100.0),
+)
+def test_rate_limit_is_min_of_max_bit_for_bit(
+    K: tuple[float, float], last: tuple[float, float], dt: float, rate: float
+) -> None:
+    """The rate limit is ``min(max(K, last - step), last + step)`` for each gain."""
+    step = rate * dt
+    want = tuple(min(max(k, l - step), l + step) for k, l in zip(K, last, strict=True))
+    got = rate_limited(K, last, dt, rate)
+    assert all(same(g, w) for g, w in zip(got, want, strict=True))
+
+
+def same(a: float, b: float) -> bool:
+    """The same float: equal with the same sign (zeros), or both NaN."""
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return a == b and math.copysign(1.0, a) == math.copysign(1.0, b)

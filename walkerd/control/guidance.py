@@ -40,7 +40,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, field
-from typing import Protocol, cast
+from typing import Any, Protocol, cast
 
 from walkerd.control import dubins
 from walkerd.control.algorithm1 import (
@@ -189,10 +189,11 @@ def advance(
 ) -> GuidanceState:
     """Move past every waypoint already reached; mark the goal reached (stop criterion),
     and whether the pose was known to ``arrival_sigma_m`` then (its 1 sigma ``sigma``, m)."""
-    idx, last = gs.index, len(gs.route) - 1
+    route, idx = gs.route, gs.index
+    last = len(route) - 1
     pos = (state.x, state.y)
     while idx < last:
-        wp = gs.route[idx]
+        wp = route[idx]
         if math.dist(pos, wp[:2]) <= path.switch_distance_m or past_line(pos, wp) >= 0.0:
             idx += 1
         else:
@@ -200,7 +201,7 @@ def advance(
     reached = gs.reached
     if not reached and idx == last:
         reached = goal_reached(
-            state.x, state.y, gs.route[last], path.goal_tolerance_m, path.goal_gate_m
+            state.x, state.y, route[last], path.goal_tolerance_m, path.goal_gate_m
         )
     if idx != gs.index or reached != gs.reached:
         unsure = reached and not gs.reached and not sigma <= path.arrival_sigma_m
@@ -232,18 +233,39 @@ def off_route(gs: GuidanceState, state: State, path: RouteLimits) -> str | None:
     return None
 
 
+def near_goal(gs: GuidanceState, state: State, path: RouteLimits) -> bool:
+    """Whether the walker steers to the goal and is within ``hold_distance_m`` of it (the
+    last plan is held there: module docstring, replanning; and no reroute)."""
+    target = gs.target
+    assert target is not None
+    return (
+        gs.index == len(gs.route) - 1
+        and math.dist((state.x, state.y), target[:2]) <= path.hold_distance_m
+    )
+
+
 def recover(
     gs: GuidanceState, t: float, state: State, path: RouteLimits, sigma: float = 0.0
 ) -> GuidanceState:
     """The route replanned from the pose when the walker is off it (module docstring), at
     most once per ``reroute_interval_s``; else ``gs``."""
-    if not path.reroute or t - gs.last_reroute < path.reroute_interval_s:
+    if not may_reroute(gs, t, path) or near_goal(gs, state, path):
         return gs
-    target = gs.target
-    assert target is not None
-    last = len(gs.route) - 1
-    if gs.index == last and math.dist((state.x, state.y), target[:2]) <= path.hold_distance_m:
-        return gs
+    return _rerouted_if_off(gs, t, state, path, sigma)
+
+
+def may_reroute(gs: GuidanceState, t: float, path: RouteLimits) -> bool:
+    """Whether a reroute is allowed at ``t`` (s): ``reroute`` on, and ``reroute_interval_s``
+    since the last one."""
+    # (``not <`` rather than ``>=``: a NaN time is not "too soon", as it never was)
+    return path.reroute and not t - gs.last_reroute < path.reroute_interval_s
+
+
+def _rerouted_if_off(
+    gs: GuidanceState, t: float, state: State, path: RouteLimits, sigma: float
+) -> GuidanceState:
+    """:func:`recover` once it may reroute, not near the goal: the replanned route when the
+    walker is off its route (and a route is found), else ``gs``."""
     if off_route(gs, state, path) is None:
         return gs
     pose = (state.x, state.y, state.theta)
@@ -277,39 +299,55 @@ def step(
             math.isfinite(F) and pl.F_min <= F and state.v >= pl.start_speed(F_used, dist.moment)
         )
         dist = dist.update(t, state.v, state.w, F, moving, gs.last_K, pl.params, pl.observer)
-    gs = evolve(gs, force=flt, disturbance=dist)
+    # The filter and the estimate enter the state with the gains, in one copy (_out): nothing
+    # below reads gs.force or gs.disturbance.
     gs = advance(gs, state, path, sigma)
     if gs.reached:
-        return _out(gs, t, constant(pl, Reason.GOAL_REACHED), Mode.REACHED, False, pl)
+        d = constant(pl, Reason.GOAL_REACHED)
+        return _out(gs, t, d, Mode.REACHED, False, pl, force=flt, disturbance=dist)
     rerouted = False
-    if replan:
+    holding = near_goal(gs, state, path)
+    if replan and not holding and may_reroute(gs, t, path):  # (recover, checked once)
         before = gs.reroutes
-        gs = recover(gs, t, state, path, sigma)
-        rerouted = gs.reroutes != before
-        if gs.reached:
-            return _out(gs, t, constant(pl, Reason.GOAL_REACHED), Mode.REACHED, False, pl)
+        gs = _rerouted_if_off(gs, t, state, path, sigma)
+        if gs.reroutes != before:  # (else gs is unchanged)
+            rerouted = True
+            if gs.reached:
+                d = constant(pl, Reason.GOAL_REACHED)
+                return _out(gs, t, d, Mode.REACHED, False, pl, force=flt, disturbance=dist)
+            holding = near_goal(gs, state, path)
     target = gs.target
     assert target is not None
-    near_goal = (
-        gs.index == len(gs.route) - 1
-        and math.dist((state.x, state.y), target[:2]) <= path.hold_distance_m
-    )
-    if gs.plan is not None and (not replan or near_goal):
+    if gs.plan is not None and (not replan or holding):
         held = _sample(gs, t, state, F_used, pl)
         if held is not None:
-            return _out(gs, t, held, _mode(held), False, pl, rerouted)
+            mode = _mode(held)
+            return _out(gs, t, held, mode, False, pl, rerouted, force=flt, disturbance=dist)
     offset, M = (dist.force, dist.moment) if pl.observer is not None else (0.0, 0.0)
     d = algorithm1(state, F_used, target, pl, offset, M, gs.plan)  # warm-started by the last plan
-    if d.plan is not None and d.reason is Reason.GUIDING:
-        gs = evolve(gs, plan=d.plan, plan_time=t, replans=gs.replans + 1)
-    else:  # Kc now (a stop, a pull, an infeasible plan): no plan to hold
-        gs = evolve(gs, plan=None)
+    mode = _mode(d)
     if pl.yaw_hold and d.reason in YAW_HOLD_REASONS and pl.F_min <= F_used:
         K = yaw_hold(pl.Kc, state, M, pl.params, pl.K_max)
         if pl.Kc != K:  # the user pushes and the walker turns (or is turned): hold its yaw
-            held = Decision(K[0], K[1], d.reason, d.plan)
-            return _out(gs, t, held, Mode.GUIDE, d.plan is not None, pl, rerouted)
-    return _out(gs, t, d, _mode(d), d.plan is not None, pl, rerouted)
+            d, mode = Decision(K[0], K[1], d.reason, d.plan), Mode.GUIDE
+    planned = d.plan is not None
+    if planned and d.reason is Reason.GUIDING:
+        return _out(
+            gs,
+            t,
+            d,
+            mode,
+            planned,
+            pl,
+            rerouted,
+            force=flt,
+            disturbance=dist,
+            plan=d.plan,
+            plan_time=t,
+            replans=gs.replans + 1,
+        )
+    # Kc now (a stop, a pull, an infeasible plan, a yaw hold): no plan to hold
+    return _out(gs, t, d, mode, planned, pl, rerouted, force=flt, disturbance=dist, plan=None)
 
 
 YAW_HOLD_REASONS = frozenset({Reason.INFEASIBLE, Reason.WHEEL_SPEED, Reason.LOW_SPEED})
@@ -339,12 +377,15 @@ def _out(
     replanned_: bool,
     pl: Planner,
     rerouted: bool = False,
+    **changes: Any,
 ) -> tuple[GuidanceState, Command]:
     """The command of decision ``d``: a guiding gain rate-limited from the last gains
-    (:func:`~walkerd.control.shaping.rate_limited`); remembered for the next step."""
+    (:func:`~walkerd.control.shaping.rate_limited`); remembered for the next step, with the
+    step's other ``changes`` to ``gs`` (one copy)."""
     K = (d.K_r, d.K_l)
-    if mode is Mode.GUIDE and gs.last_K is not None and gs.last_t is not None:
-        K = rate_limited(K, gs.last_K, elapsed(t, gs.last_t), pl.K_rate)
-    gs = evolve(gs, last_K=K, last_t=t)
+    last_K, last_t = gs.last_K, gs.last_t
+    if mode is Mode.GUIDE and last_K is not None and last_t is not None:
+        K = rate_limited(K, last_K, elapsed(t, last_t), pl.K_rate)
+    gs = evolve(gs, last_K=K, last_t=t, **changes)
     cmd = Command(K[0], K[1], mode, d.reason, gs.index, d.p, d.plan, replanned_, rerouted)
     return gs, cmd

@@ -27,7 +27,8 @@ import math
 from dataclasses import dataclass
 
 from walkerd.control.model import WalkerParams
-from walkerd.control.shaping import elapsed
+from walkerd.control.records import evolve
+from walkerd.control.shaping import clamp, elapsed
 
 
 @dataclass(frozen=True)
@@ -78,48 +79,34 @@ class Disturbance:
         under a push. A non-finite input starts a new window."""
         if not (math.isfinite(t) and math.isfinite(v) and math.isfinite(w) and math.isfinite(F)):
             return Disturbance(self.force, self.moment, windows=self.windows)
-        if self.t is not None and elapsed(t, self.t) == 0.0:
+        last, t0 = self.t, self.t0
+        if last is None:
+            return self._opened(t, v, w)
+        dt = elapsed(t, last)
+        if dt == 0.0:
             return self  # the same instant again (a replay from a rotated recording's header)
-        fresh = Disturbance(self.force, self.moment, t, v, w, 0.0, 0.0, t, v, w, self.windows)
-        if (
-            not moving
-            or self.t0 is None
-            or self.t is None
-            or not 0.0 < elapsed(t, self.t) <= op.max_gap_s
-        ):
-            return fresh
-        dt = elapsed(t, self.t)
+        if not moving or t0 is None or not 0.0 < dt <= op.max_gap_s:
+            return self._opened(t, v, w)
+        r, b = p.r, p.b
         vm, wm = 0.5 * (v + self.v), 0.5 * (w + self.w)  # the step's mean speeds
-        wr, wl = (vm + p.b * wm) / p.r, (vm - p.b * wm) / p.r
+        wr, wl = (vm + b * wm) / r, (vm - b * wm) / r
         lim = op.torque_max  # eq. (7), saturated as the brake does, at the ground: N
-        T_r = min(max(K[0] * wr, -lim), lim) / p.r
-        T_l = min(max(K[1] * wl, -lim), lim) / p.r
+        T_r = clamp(K[0] * wr, -lim, lim) / r
+        T_l = clamp(K[1] * wl, -lim, lim) / r
         impulse = self.impulse + (F - T_r - T_l) * dt
-        angular = self.angular + p.b * (T_l - T_r) * dt
-        span = elapsed(t, self.t0)
-        if span < op.window_s:
-            return Disturbance(
-                self.force,
-                self.moment,
-                self.t0,
-                self.v0,
-                self.w0,
-                impulse,
-                angular,
-                t,
-                v,
-                w,
-                self.windows,
-            )
+        angular = self.angular + b * (T_l - T_r) * dt
+        span = elapsed(t, t0)
+        if span < op.window_s:  # the window stays open
+            return evolve(self, impulse=impulse, angular=angular, t=t, v=v, w=w)
         d_F = (p.m * (v - self.v0) - impulse) / span
         d_M = (p.I * (w - self.w0) - angular) / span
         a = 1.0 - math.exp(-span / op.tau)
-        force = _clip(self.force + a * (d_F - self.force), op.max_force)
-        moment = _clip(self.moment + a * (d_M - self.moment), op.max_moment)
+        force = clamp(self.force + a * (d_F - self.force), -op.max_force, op.max_force)
+        moment = clamp(self.moment + a * (d_M - self.moment), -op.max_moment, op.max_moment)
         if not (math.isfinite(force) and math.isfinite(moment)):  # (overflowing speeds)
-            return fresh
+            return self._opened(t, v, w)
         return Disturbance(force, moment, t, v, w, 0.0, 0.0, t, v, w, self.windows + 1)
 
-
-def _clip(x: float, lim: float) -> float:
-    return min(max(x, -lim), lim)
+    def _opened(self, t: float, v: float, w: float) -> Disturbance:
+        """A new window from the sample at ``t`` (s; speeds ``v``, ``w``), the estimate kept."""
+        return Disturbance(self.force, self.moment, t, v, w, 0.0, 0.0, t, v, w, self.windows)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -29,11 +30,28 @@ STEP_M = 0.05  # spacing of the samples along the line, m
 @dataclass(frozen=True, eq=False)
 class RouteLine:
     """Samples ``xy`` (N, 2) and tangent headings ``heading`` (N,) along the route, and for
-    each waypoint the index of its sample (``ends``, increasing)."""
+    each waypoint the index of its sample (``ends``, increasing).
+
+    :meth:`errors` runs on every replan: it reads the samples' ``x`` and ``y`` as contiguous
+    arrays and the headings as floats, made on first use (the same numbers as ``xy`` and
+    ``heading``; ``cached_property`` writes the instance's ``__dict__``, which a frozen
+    dataclass allows)."""
 
     xy: np.ndarray
     heading: np.ndarray
     ends: tuple[int, ...]
+
+    @cached_property
+    def _x(self) -> np.ndarray:
+        return np.ascontiguousarray(self.xy[:, 0])
+
+    @cached_property
+    def _y(self) -> np.ndarray:
+        return np.ascontiguousarray(self.xy[:, 1])
+
+    @cached_property
+    def _headings(self) -> tuple[float, ...]:
+        return tuple(self.heading.tolist())
 
     @classmethod
     def through(cls, start: Pose, route: tuple[Pose, ...], radius: float) -> RouteLine:
@@ -57,12 +75,12 @@ class RouteLine:
     def errors(self, leg: int, x: float, y: float, theta: float) -> tuple[float, float]:
         """Cross-track error (m, unsigned) and heading error (rad, wrapped to [0, pi]) of the
         pose ``(x, y, theta)`` against leg ``leg`` (the path to waypoint ``leg``)."""
-        lo = self.ends[leg - 1] if leg > 0 else 0
-        hi = self.ends[min(leg, len(self.ends) - 1)]
-        seg = self.xy[lo : hi + 1]
-        d2 = (seg[:, 0] - x) ** 2 + (seg[:, 1] - y) ** 2
-        i = int(np.argmin(d2))
-        dh = theta - float(self.heading[lo + i])
+        ends = self.ends
+        lo = ends[leg - 1] if leg > 0 else 0
+        hi = ends[min(leg, len(ends) - 1)] + 1
+        d2 = (self._x[lo:hi] - x) ** 2 + (self._y[lo:hi] - y) ** 2
+        i = int(d2.argmin())
+        dh = theta - self._headings[lo + i]
         return math.sqrt(float(d2[i])), abs(math.atan2(math.sin(dh), math.cos(dh)))
 
     def deviation(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:

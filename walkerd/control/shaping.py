@@ -29,7 +29,7 @@ def elapsed(t1: float, t0: float) -> float:
     """``t1 - t0`` (s) rounded to :data:`TIME_STEP_S`: a replay from a CAN log, whose
     timestamps are rounded to 1 us, makes the same decisions as the tick that was logged."""
     d = (t1 - t0) / TIME_STEP_S
-    return round(d) * TIME_STEP_S if abs(d) < 1e15 else t1 - t0  # (beyond: no rounding left)
+    return round(d) * TIME_STEP_S if -1e15 < d < 1e15 else t1 - t0  # (beyond: none left)
 
 
 @dataclass(frozen=True)
@@ -47,10 +47,11 @@ def low_pass(f: Filtered, x: float, t: float, tau: float) -> tuple[Filtered, flo
     not finite (the filter keeps its state) or ``tau`` is 0."""
     if not math.isfinite(x) or not math.isfinite(t):
         return f, x
-    if tau <= 0.0 or f.t is None or not math.isfinite(f.value) or t < f.t:
+    last, prev = f.t, f.value
+    if tau <= 0.0 or last is None or not math.isfinite(prev) or t < last:
         return Filtered(x, t), x
-    a = 1.0 - math.exp(-elapsed(t, f.t) / tau)
-    value = f.value + a * (x - f.value)
+    a = 1.0 - math.exp(-elapsed(t, last) / tau)
+    value = prev + a * (x - prev)
     return Filtered(value, t), value
 
 
@@ -62,10 +63,15 @@ def rate_limited(
     if rate is None or not (math.isfinite(dt) and dt >= 0.0):
         return K
     step = rate * dt
-    return (
-        min(max(K[0], last[0] - step), last[0] + step),
-        min(max(K[1], last[1] - step), last[1] + step),
-    )
+    last_r, last_l = last
+    return clamp(K[0], last_r - step, last_r + step), clamp(K[1], last_l - step, last_l + step)
+
+
+def clamp(x: float, lo: float, hi: float) -> float:
+    """``min(max(x, lo), hi)``, the very same value (a NaN ``x`` stays NaN), without the calls
+    of the builtins (the controller's hot path)."""
+    x = lo if lo > x else x
+    return hi if hi < x else x
 
 
 def sent_gains(

@@ -1196,6 +1196,8 @@ def released(m: MonitorState, v: float, F: float, t: float, lim: SpeedLimits) ->
     ``holding`` then lasts until the next push. On level ground the walker only slows down
     once let go (``Kc`` is damping), so ordinary coasting is none of these."""
     if abs(F) >= lim.F_min:
+        if not m.holding and m.low is None and m.moving_since is None:
+            return m  # (already so: no copy, the tick's common case)
         return evolve(m, holding=False, low=None, moving_since=None)
     low = v if m.low is None else min(m.low, v)
     since = (t if m.moving_since is None else m.moving_since) if v > lim.moving_mps else None
@@ -1275,8 +1277,11 @@ def limit_speed(w: Working, inp: TickInput, env: Env) -> Working:
     else:
         gain = ramp(m.gain, target, lim.rate, t - m.t, lim.K_max)
     if gain <= base:
-        m = evolve(m, gain=None, t=None)
-        return _episode_over(w.with_state(monitor=m), t, lim.quiet_s)
+        if m.gain is not None or m.t is not None:
+            m = evolve(m, gain=None, t=None)
+        if m is not s.monitor:
+            w = w.with_state(monitor=m)
+        return _episode_over(w, t, lim.quiet_s)
     m = evolve(m, t=t)
     why = (
         R.MOVING_WITHOUT_PUSH
