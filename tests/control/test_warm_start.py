@@ -20,6 +20,7 @@ from walkerd.control.algorithm1 import (
     unscaled_stats,
     warm_grid_stats,
     warm_scaled,
+    warm_window,
 )
 from walkerd.control.model import State
 from walkerd.control.reference import algorithm1_plain
@@ -134,7 +135,8 @@ def _replan(sit: tuple[float, ...]) -> tuple[State, State, tuple[float, float, f
 @settings(max_examples=60)
 def test_warm_scaling_loop_takes_the_papers_n(planner: Planner, sit: tuple) -> None:
     """Warm-started from the last plan's ``n``, Algorithm 1's scaling loop (when it accepts
-    the warm ``n``) ends where the paper's loops do on the same trajectory."""
+    the warm ``n``, in the branch the paper's loops run) ends where the paper's loops do on
+    the same trajectory."""
     s0, s1, target, F = _replan(sit)
     first = algorithm1(s0, F, target, planner)
     plan = first.plan
@@ -147,7 +149,10 @@ def test_warm_scaling_loop_takes_the_papers_n(planner: Planner, sit: tuple) -> N
     assert warm is not None
     tf, n, _, _ = algorithm1_plain(s1, F, target, planner)
     assert traj.tf == pytest.approx(tf, rel=1e-12)
-    signed = -warm[1] if plan.direction is Direction.INCREASE else warm[1]
+    # (Algorithm 1 consults the warm loop only in the branch its tests on the unscaled
+    # trajectory take: the paper's loops must run the plan's branch here too.)
+    assume(n != 0 and (n < 0) == (plan.direction is Direction.INCREASE))
+    signed = -warm[2] if plan.direction is Direction.INCREASE else warm[2]
     assert signed == n
 
 
@@ -201,7 +206,8 @@ def test_warm_grid_row_zero_is_the_unscaled_trajectory(
     assert first.plan is not None
     plan = dataclasses.replace(first.plan, direction=direction, n=n)
     stw = warm_grid_stats(plan.trajectory, plan, target, F, planner)
-    assert stw is not None and stw.p.size == (2 if n == 1 else 3)
+    first, last = warm_window(n, planner.n_max)
+    assert stw is not None and stw.p.size == 1 + last - first + 1
     st0 = unscaled_stats(plan.trajectory, F, planner)
     for a, b in zip(st0, stw, strict=True):
         np.testing.assert_allclose(b[:1], a, rtol=1e-12, atol=1e-15)

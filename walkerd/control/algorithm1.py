@@ -163,16 +163,29 @@ class Planner:
 
     def warm_grid(self, direction: Direction, n: int) -> CandidateGrid:
         """The unscaled trajectory (``s = 1``: ``u(t) = t``, ``u' = 1``, ``u'' = -0``
-        exactly, as :func:`unscaled_stats` has them) and the candidates ``n - 1`` and ``n``
-        (``n`` alone for ``n = 1``) of a branch (1 <= n <= n_max), for the warm start
+        exactly, as :func:`unscaled_stats` has them) and the candidates of
+        :func:`warm_window` around ``n`` of a branch (1 <= n <= n_max), for the warm start
         (:func:`warm_grid_stats`); built on first use (a few per walk: its cache is filled
         in order of use, the same grids whatever the order)."""
         grid = self._pairs.get((direction, n))
         if grid is None:
             s = self.s_decrease if direction is Direction.DECREASE else self.s_increase
-            grid = CandidateGrid.build(np.concatenate(([1.0], s[max(n - 2, 0) : n])), self)
+            first, last = warm_window(n, self.n_max)
+            grid = CandidateGrid.build(np.concatenate(([1.0], s[first - 1 : last])), self)
             self._pairs[(direction, n)] = grid
         return grid
+
+
+WARM_BELOW = 3
+"""How many candidates below the last plan's ``n`` the warm start evaluates (and one above):
+between replans a centimetre apart Algorithm 1's ``n`` moves by one or two, by a few where the
+walk starts (:func:`warm_accept`)."""
+
+
+def warm_window(n: int, n_max: int) -> tuple[int, int]:
+    """The warm start's candidates around the last plan's ``n``: ``first..last`` (loop
+    counters, inclusive), ``n - WARM_BELOW`` to ``n + 1`` within ``1..n_max``."""
+    return max(n - WARM_BELOW, 1), min(n + 1, n_max)
 
 
 CHUNKS = (4, 12)
@@ -299,8 +312,8 @@ def warm_grid_stats(
     M: float = 0.0,
 ) -> CandidateStats | None:
     """The statistics of :meth:`Planner.warm_grid` for the ``previous`` plan's branch and
-    ``n`` (row 0 the unscaled trajectory, then candidates ``n - 1`` and ``n``) in one array
-    pass, when that plan went to the same ``target`` with a scaling; else ``None``."""
+    ``n`` (row 0 the unscaled trajectory, then the candidates of :func:`warm_window`) in one
+    array pass, when that plan went to the same ``target`` with a scaling; else ``None``."""
     if previous is None or previous.direction is Direction.KEEP or previous.target != target:
         return None
     if not 1 <= previous.n <= pl.n_max:
@@ -310,24 +323,28 @@ def warm_grid_stats(
 
 def warm_accept(
     stw: CandidateStats, previous: Plan, pl: Planner
-) -> tuple[CandidateStats, int] | None:
+) -> tuple[CandidateStats, int, int] | None:
     """Algorithm 1's scaling loop warm-started from the ``previous`` plan's ``n`` (a
     departure from the paper's loop, which starts at ``n = 1``: docs/paper-notes.md item 15),
-    on :func:`warm_grid_stats`'s ``stw`` of the same branch.
+    on :func:`warm_grid_stats`'s ``stw`` of the same branch (row 0 the unscaled trajectory,
+    then the candidates of :func:`warm_window`).
 
-    If the loop continues at ``n - 1`` and exits at ``n`` (the same tests,
-    :func:`decrease_exits`, :func:`increase_exits`), ``n`` is taken, with the statistics of
-    the two (``n``'s last). That is the paper's ``n`` when the loop's continue test holds for
-    every candidate below ``n - 1`` too, as it does where the test quantities are monotone in
-    ``s`` (a slower plan brakes less hard and turns slower, a faster one the reverse).
-    ``None``: the full loop decides (``n`` is no longer the exit)."""
-    n = previous.n
-    pair = CandidateStats(*(f[1:] for f in stw))
+    The loop's first exit within the window (the same tests, :func:`decrease_exits`,
+    :func:`increase_exits`) is taken when the loop continues at the candidate before it in
+    the window, or when it is candidate 1: the window's statistics, the exit's index in them
+    and its ``n``, as :func:`scaled_choice` gives them. That is the paper's ``n`` when the
+    continue test holds for the candidates below the window too, as it does where the test
+    quantities are monotone in ``s`` (a slower plan brakes less hard and turns slower, a
+    faster one the reverse). ``None``: the full loop decides (the exit may lie below the
+    window, or beyond it)."""
+    first, last = warm_window(previous.n, pl.n_max)
+    cand = CandidateStats(*(f[1:] for f in stw))
     exits = decrease_exits if previous.direction is Direction.DECREASE else increase_exits
-    stop = exits(pair, pl.loop_index[max(n - 2, 0) : n], pl)
-    if stop[-1] and (stop.size == 1 or not stop[0]):
-        return pair, n
-    return None
+    idx = np.flatnonzero(exits(cand, pl.loop_index[first - 1 : last], pl))
+    if not idx.size or (idx[0] == 0 and first > 1):
+        return None
+    i = int(idx[0])
+    return cand, i, first + i
 
 
 def warm_scaled(
@@ -338,9 +355,10 @@ def warm_scaled(
     F: float,
     pl: Planner,
     M: float = 0.0,
-) -> tuple[CandidateStats, int] | None:
+) -> tuple[CandidateStats, int, int] | None:
     """:func:`warm_accept` of the ``previous`` plan when it took the branch ``direction``
-    to the same ``target``; ``None``: the full loop decides."""
+    to the same ``target``: the window's statistics, the exit's index and ``n``; ``None``:
+    the full loop decides."""
     if previous is None or previous.direction is not direction:
         return None
     stw = warm_grid_stats(traj, previous, target, F, pl, M)
@@ -548,11 +566,7 @@ def algorithm1(
         warm = None
         if stw is not None and previous is not None and previous.direction is direction:
             warm = warm_accept(stw, previous, pl)
-        if warm is not None:
-            st, n = warm
-            i = st.p.size - 1
-        else:
-            st, i, n = scaled_choice(traj, chunks, exits, F, pl, M)
+        st, i, n = warm if warm is not None else scaled_choice(traj, chunks, exits, F, pl, M)
         s_n = pl.s_decrease if direction is Direction.DECREASE else pl.s_increase
         return _decide(st, i, traj, float(s_n[n - 1]), direction, n, F, M, pl, fitted)
 
