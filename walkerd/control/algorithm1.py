@@ -551,10 +551,7 @@ def algorithm1(
             return constant(pl, Reason.DEGENERATE_PATH)
         # Warm start: the unscaled trajectory and the last plan's candidates in one pass.
         stw = warm_grid_stats(traj, previous, target, F, pl, M)
-        if stw is None:
-            st0 = unscaled_stats(traj, F, pl, M)
-        else:
-            st0 = CandidateStats(*(f[:1] for f in stw))
+        st0 = unscaled_stats(traj, F, pl, M) if stw is None else stw  # (its row 0)
         fitted = (state, target)
         p0, v0, w0 = float(st0.p[0]), float(st0.v[0]), float(st0.w[0])
         if decrease_needed(p0, v0, w0, pl):
