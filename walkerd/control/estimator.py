@@ -126,6 +126,12 @@ class Estimate:
         p = f.pose
         return State(p.x, p.y, p.theta, odo.v, w)
 
+    def speeds(self) -> tuple[float, float]:
+        """The odometry's ``v`` (m/s) and ``w`` (rad/s), without making a :class:`State`:
+        :meth:`state`'s ``v`` whatever ``gyro_fresh``, and its ``w`` without the gyro."""
+        odo = self.odometry
+        return odo.v, odo.w
+
     def last_step(self, enc: Encoders) -> tuple[tuple[float, float], int] | None:
         """The last step taken: its wheel speeds (rad/s) and node periods; ``None`` right
         after :meth:`start` or :meth:`rebase` (no step yet)."""

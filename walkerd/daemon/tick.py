@@ -511,9 +511,14 @@ def frame_status(fr: Frame, max_lost: int) -> tuple[bool, tuple[FallbackReason, 
 
 def content_fault(name: str, sig: Mapping[str, Any]) -> FallbackReason | None:
     """The node's own word on its values: ``None`` when they are usable."""
-    for v in sig.values():  # (a loop: this runs for every input frame)
-        if not (isinstance(v, int) or math.isfinite(v)):
-            return R.NON_FINITE_INPUT
+    try:  # (the common case first: every value a finite number, in one pass in C)
+        finite = all(map(math.isfinite, sig.values()))
+    except (TypeError, OverflowError):
+        finite = False
+    if not finite:  # (then value by value, as ever: an int is always finite)
+        for v in sig.values():
+            if not (isinstance(v, int) or math.isfinite(v)):
+                return R.NON_FINITE_INPUT
     if name == "EncoderData" and (sig.get("fault_r") or sig.get("fault_l")):
         return R.SENSOR_INVALID
     if name == "HandleForce" and (not sig.get("valid", 1) or sig.get("saturated")):
@@ -530,9 +535,26 @@ def classify(fr: Frame, max_lost: int) -> tuple[bool, tuple[FallbackReason, ...]
     return bad is None, faults if bad is None else (*faults, bad)
 
 
-def track(w: Working, name: str, t: float, signals: Mapping[str, Any]) -> Working:
-    """Input ``name`` fresh at ``t`` (s) with ``signals``."""
-    return w.with_state(tracks={**w.state.tracks, name: Track(t, signals)})
+def track(
+    w: Working,
+    name: str,
+    t: float,
+    signals: Mapping[str, Any],
+    senders: Mapping[str, SenderWatch] | None = None,
+) -> Working:
+    """Input ``name`` fresh at ``t`` (s) with ``signals``; and ``senders`` as the state's
+    sender watches if given (the frame's own update, deferred by :func:`read_frame` to make
+    both in one copy of the state)."""
+    tracks = {**w.state.tracks, name: Track(t, signals)}
+    if senders is None:
+        return w.with_state(tracks=tracks)
+    return w.with_state(tracks=tracks, senders=senders)
+
+
+def with_senders(w: Working, senders: Mapping[str, SenderWatch] | None) -> Working:
+    """``w`` with ``senders`` as the state's sender watches, if given (deferred by
+    :func:`read_frame`)."""
+    return w if senders is None else w.with_state(senders=senders)
 
 
 def resume_estimate(w: Working, counts: tuple[int, int], t: float, env: Env) -> Working:
@@ -706,7 +728,13 @@ def standing_stuck(watch: StuckWatch, moved: tuple[bool, bool], env: Env) -> boo
     return any(st and not mv for st, mv in zip(watch.stuck(env.motion), moved, strict=True))
 
 
-def estimate(w: Working, fr: Frame, t: float, env: Env) -> Working:
+def estimate(
+    w: Working,
+    fr: Frame,
+    t: float,
+    env: Env,
+    senders: Mapping[str, SenderWatch] | None = None,
+) -> Working:
     """The odometry from one usable EncoderData frame, and its track, if its step is motion.
 
     The step is from the last accepted counts, over the periods since that frame
@@ -714,43 +742,52 @@ def estimate(w: Working, fr: Frame, t: float, env: Env) -> Working:
     integrated. A step no walker makes (:func:`~walkerd.control.estimator.implausible`,
     ``env.motion``): IMPLAUSIBLE_MOTION, not integrated (:func:`confirm_baseline`). A step
     after which a wheel has stood, under a push, while the other turned more than
-    ``max_pivot_rad`` about it explains: WHEEL_STUCK, not integrated, the pose uncertain."""
+    ``max_pivot_rad`` about it explains: WHEEL_STUCK, not integrated, the pose uncertain.
+
+    ``senders``: the frame's sender watches, deferred by :func:`read_frame` (made with the
+    step in one copy of the state; nothing here reads them)."""
     counts = (int(fr.signals["counts_r"]), int(fr.signals["counts_l"]))
     s, enc = w.state, env.encoders
     est = s.estimate
     if est is None and s.resume is not None:
-        return track(resume_estimate(w, counts, t, env), "EncoderData", t, fr.signals)
+        return track(resume_estimate(w, counts, t, env), "EncoderData", t, fr.signals, senders)
     if est is None:
         fused = new_localiser(env.cfg.daemon.start_pose, env, s.pose_uncertain)
         est = Estimate.start(env.cfg.daemon.start_pose, counts, fused)
         w = w.with_state(estimate=est, encoder=EncoderCheck(fr.counter, t))
-        return track(w, "EncoderData", t, fr.signals)
+        return track(w, "EncoderData", t, fr.signals, senders)
     chk = s.encoder
     watch = chk.stuck or StuckWatch.start(est.counts)
     moved = watch.moved(counts, enc)  # (each wheel off its anchor: used twice)
     if standing_stuck(watch, moved, env):
-        return w.fault(R.WHEEL_STUCK)
+        return with_senders(w, senders).fault(R.WHEEL_STUCK)
     periods = frame_periods(chk.counter, chk.t, fr, t, enc)
     why = implausible(est, counts, periods, enc, env.motion)
     if why is not None:
-        return confirm_baseline(w, fr, t, counts, why, env)
+        return confirm_baseline(with_senders(w, senders), fr, t, counts, why, env)
     after = watch.update(counts, est.step_angles(counts, enc), pushed(w, env), enc)
     if any(stuck := after.stuck(env.motion)):
-        return found_stuck(w, after, stuck)
+        return found_stuck(with_senders(w, senders), after, stuck)
     new = est.update(counts, periods, enc, odometry_params(env), t, gyro_fresh(s, t, env))
-    nxt = evolve(
+    # The check after this frame without its snapshots (what :meth:`EncoderCheck.snapshot`
+    # of it holds), then with them.
+    bare = evolve(
         chk,
         counter=fr.counter,
         t=t,
-        before=chk.snapshot(est),
+        before=None,
         chain=None,
         stuck=after,
         data=fr.data,
+        stood=(None, None),
     )
-    snap = nxt.snapshot(new)
+    snap = (new, bare)
     stood = (snap if moved[0] else chk.stood[0], snap if moved[1] else chk.stood[1])
+    nxt = evolve(bare, before=chk.snapshot(est), stood=stood)
     tracks = {**w.state.tracks, "EncoderData": Track(t, fr.signals)}  # (:func:`track`, one copy)
-    return w.with_state(estimate=new, encoder=evolve(nxt, stood=stood), tracks=tracks)
+    if senders is None:
+        return w.with_state(estimate=new, encoder=nxt, tracks=tracks)
+    return w.with_state(estimate=new, encoder=nxt, tracks=tracks, senders=senders)
 
 
 def found_stuck(w: Working, watch: StuckWatch, stuck: tuple[bool, bool]) -> Working:
@@ -831,7 +868,9 @@ def rewind(s: DaemonState, to: Estimate) -> Estimate:
     return to.with_fused(cur.fused.rewound(to.fused))
 
 
-def watch_sender(w: Working, fr: Frame, env: Env) -> tuple[Working, bool]:
+def watch_sender(
+    w: Working, fr: Frame, env: Env
+) -> tuple[Working, bool, Mapping[str, SenderWatch] | None]:
     """Whether input frame ``fr`` may be used: not if its message has a second sender.
 
     A REPEATED frame whose bytes differ from the message's last fresh frame (a sender one
@@ -840,9 +879,14 @@ def watch_sender(w: Working, fr: Frame, env: Env) -> tuple[Working, bool]:
     frames with a valid CRC, is a second sender: the message is suspect until neither holds
     over its window (DUPLICATE_SENDER every tick meanwhile, :func:`read_frames`; a
     ``duplicate_sender`` event at the onset). EncoderData: the twin's step is undone
-    (:func:`undo_twin`) and the pose is uncertain."""
+    (:func:`undo_twin`) and the pose is uncertain.
+
+    The third of the result: the state's new sender watches when they are the frame's only
+    change here (the tick's common case: no event, no second sender now or before), for the
+    caller to make with the frame's next change in one copy (:func:`read_frame`); else
+    ``None``, ``w`` holding them already."""
     if fr.counter is None or fr.name is None or not (fr.fresh or fr.status is FrameStatus.REPEATED):
-        return w, True
+        return w, True, None
     d, name = env.cfg.daemon, fr.name
     sw = w.state.senders.get(name, NO_SENDER_WATCH)
     if fr.status is FrameStatus.REPEATED:
@@ -852,7 +896,10 @@ def watch_sender(w: Working, fr: Frame, env: Env) -> tuple[Working, bool]:
     recent = (*sw.recent, code)[-d.repeat_window_frames :]
     other = REPEATED_OTHER in recent
     suspect = other or len(recent) - recent.count(FRESH_FRAME) > d.max_repeated_frames
-    w = w.with_state(senders={**w.state.senders, name: SenderWatch(data, recent, suspect)})
+    senders = {**w.state.senders, name: SenderWatch(data, recent, suspect)}
+    if not (suspect or sw.suspect or code == REPEATED_OTHER):
+        return w, True, senders  # (deferred: nothing below applies)
+    w = w.with_state(senders=senders)
     if code == REPEATED_OTHER and name == "EncoderData":
         w = undo_twin(w, fr, data)
     if suspect and not sw.suspect:
@@ -862,7 +909,7 @@ def watch_sender(w: Working, fr: Frame, env: Env) -> tuple[Working, bool]:
             w = uncertain(w, "duplicate_sender")
     elif sw.suspect and not suspect:
         w = w.event("duplicate_sender_cleared", {"message": name})
-    return w, not suspect
+    return w, not suspect, None
 
 
 def is_clear_faults(sig: Mapping[str, Any]) -> bool:
@@ -881,14 +928,17 @@ def read_frame(w: Working, fr: Frame, t: float, env: Env) -> Working:
     if name is None or name in env.pc_sent:
         return w
     if name in INPUTS:
-        w, single = watch_sender(w, fr, env)
+        # (the sender watches, if deferred, are made with the track or the step: one copy)
+        w, single, senders = watch_sender(w, fr, env)
         if not single:
             return w
         usable, faults = classify(fr, env.cfg.daemon.max_lost_frames)
         w = w.fault(*faults)
         if not usable:
-            return w
-        return estimate(w, fr, t, env) if name == "EncoderData" else track(w, name, t, fr.signals)
+            return with_senders(w, senders)
+        if name == "EncoderData":
+            return estimate(w, fr, t, env, senders)
+        return track(w, name, t, fr.signals, senders)
     if not fr.fresh:
         return w
     sig = fr.signals
@@ -933,10 +983,13 @@ def check_foreign(w: Working, inp: TickInput, env: Env) -> Working:
     second controller on the bus: FOREIGN_CONTROLLER in the tick it arrives (then latched as
     any fault). One ``foreign_frame`` event per message and episode (none of it heard for
     ``fault_clear_s`` before), with its id."""
+    pc_sent = env.pc_sent
+    if not any(fr.name is not None and fr.name in pc_sent for fr in inp.frames):
+        return w  # (the common case: nothing to copy)
     seen = w.state.foreign_seen
     heard = dict(seen)
     for fr in inp.frames:
-        if fr.name is None or fr.name not in env.pc_sent:
+        if fr.name is None or fr.name not in pc_sent:
             continue
         w = w.fault(R.FOREIGN_CONTROLLER)
         last = heard.get(fr.name)
@@ -951,15 +1004,13 @@ def check_foreign(w: Working, inp: TickInput, env: Env) -> Working:
 
 def check_staleness(w: Working, inp: TickInput, env: Env) -> Working:
     """Each input last fresh more than its DBC timeout ago gives its timeout reason."""
-    tracks = w.state.tracks
-    return w.fault(
-        *(
-            why
-            for name, why in INPUTS.items()
-            if (last := tracks[name].last) is not None
-            and inp.t - last > env.timeouts[name] + TIME_EPS
-        )
-    )
+    tracks, t, timeouts = w.state.tracks, inp.t, env.timeouts
+    stale = [
+        why
+        for name, why in INPUTS.items()
+        if (last := tracks[name].last) is not None and t - last > timeouts[name] + TIME_EPS
+    ]
+    return w.fault(*stale) if stale else w
 
 
 def watch_gyro(w: Working, inp: TickInput, env: Env) -> Working:
@@ -977,9 +1028,13 @@ def watch_gyro(w: Working, inp: TickInput, env: Env) -> Working:
 def check_brake(w: Working, inp: TickInput, env: Env) -> Working:
     """A fault bit in the brake node's last status: from it, every tick, until it clears."""
     brake = w.state.tracks["BrakeStatus"].signals
-    if brake and any(brake.get(b) for b in BRAKE_FAULT_BITS):
+    if brake and any(map(brake.get, BRAKE_FAULT_BITS)):
         return w.fault(R.BRAKE_FAULT)
     return w
+
+
+_NUMBER = (int, float)
+"""A torque's types in a decoded status (``isinstance``)."""
 
 
 def brake_disagreement(
@@ -994,11 +1049,11 @@ def brake_disagreement(
     if not same:
         return "mode"
     tau_r, tau_l = sig.get("torque_r"), sig.get("torque_l")
-    if est is None or not (isinstance(tau_r, int | float) and isinstance(tau_l, int | float)):
+    if est is None or not (isinstance(tau_r, _NUMBER) and isinstance(tau_l, _NUMBER)):
         return None
     taus = (float(tau_r), float(tau_l))
-    x = est.state()
-    speeds = wheel_speeds(x.v, x.w, env.planner.params)
+    v, w = est.speeds()  # (``est.state()``'s v and w, without the gyro)
+    speeds = wheel_speeds(v, w, env.planner.params)
     lim, tol = env.cfg.brake.torque_max_Nm, env.cfg.daemon.brake_torque_tol_Nm
     g_r, g_l = env.brake_gain  # (the torque per commanded gain the calibration measured)
     om_r, om_l = speeds
@@ -1174,16 +1229,25 @@ def check_gains(w: Working, inp: TickInput, env: Env) -> Working:
     K = (cmd.K_r, cmd.K_l)
     if a.guidance.arrived_uncertain and not w.state.guidance.arrived_uncertain:
         w = uncertain(w, "arrival")  # at the goal by the estimate, not known well enough
-    w = w.with_state(guidance=a.guidance)
-    if not all(math.isfinite(k) and 0.0 <= k <= env.planner.K_max for k in K):
-        w = w.event("numeric", {"K_r": K[0], "K_l": K[1]})
+    state = evolve(w.state, guidance=a.guidance)
+    K_max = env.planner.K_max
+    if not (
+        math.isfinite(K[0])
+        and 0.0 <= K[0] <= K_max
+        and math.isfinite(K[1])
+        and 0.0 <= K[1] <= K_max
+    ):
+        w = evolve(w, state=state).event("numeric", {"K_r": K[0], "K_l": K[1]})
         return w.decide(Mode.STANDBY, R.NUMERIC, env.planner.Kc, cost=a.cost)
     mode = GUIDANCE_MODES[cmd.mode]
-    return w.decide(mode, a.why, K, p=cmd.p, replanned=cmd.replanned, cost=a.cost)
+    d = Decision(mode, a.why, K, p=cmd.p, replanned=cmd.replanned, cost=a.cost)
+    return evolve(w, state=state, decision=d)  # (the new guidance and the decision: one copy)
 
 
 # -- the physical safety monitors ------------------------------------------------------------
 
+IDLE_MONITOR = MonitorState()
+"""The speed monitors' memory when not acting (compared with, never stored)."""
 MONITORED = frozenset({Mode.STANDBY, Mode.REACHED, Mode.GUIDING})
 """The modes the speed monitors act in. STARTING and FAULT keep ``Kc``: there the speed they
 would judge may itself be what failed."""
@@ -1267,8 +1331,9 @@ def limit_speed(w: Working, inp: TickInput, env: Env) -> Working:
     assert d is not None
     force = s.tracks["HandleForce"].signals
     if not (lim.enabled and d.mode in MONITORED and s.estimate is not None and force):
-        return _episode_over(w, t, 0.0).with_state(monitor=MonitorState())
-    v = abs(s.estimate.state().v)
+        w = _episode_over(w, t, 0.0)
+        return w if w.state.monitor == IDLE_MONITOR else w.with_state(monitor=MonitorState())
+    v = abs(s.estimate.speeds()[0])  # (``s.estimate.state().v``, whatever the gyro)
     m = released(s.monitor, v, float(force["force"]), t, lim)
     over, base = overspeed_gain(v, lim), max(d.K)
     target = lim.K_max if m.holding else over
@@ -1318,23 +1383,28 @@ def finish(w: Working, inp: TickInput) -> tuple[DaemonState, TickOutput]:
     if d.mode is not s.mode:
         events += (("mode", {"from": s.mode.value, "to": d.mode.value, "reason": str(d.reason)}),)
     guiding = d.mode is Mode.GUIDING
-    out = TickOutput(
-        inp.t,
-        d.mode,
-        d.reason,
-        d.K[0],
-        d.K[1],
-        BrakeMode.GUIDE if guiding else BrakeMode.DAMP,
-        d.p if guiding else math.nan,
-        s.guidance.index,
-        d.replanned,
-        d.cost,
-        d.active,
-        events,
+    brake_mode = BrakeMode.GUIDE if guiding else BrakeMode.DAMP
+    K_r, K_l = d.K
+    # (a TickOutput made as its ``__init__`` would, field by field, without its cost: a
+    # frozen dataclass's ``__init__`` sets each of its 14 fields through object.__setattr__)
+    out = _new(TickOutput)
+    out.__dict__.update(
+        t=inp.t,
+        mode=d.mode,
+        reason=d.reason,
+        K_r=K_r,
+        K_l=K_l,
+        brake_mode=brake_mode,
+        p=d.p if guiding else math.nan,
+        waypoint=s.guidance.index,
+        replanned=d.replanned,
+        replan_cost_s=d.cost,
+        faults=d.active,
+        events=events,
         pose_uncertain=s.pose_uncertain,
         speed_limiting=d.speed_limiting,
     )
-    commanded = ((out.brake_mode, out.K_r, out.K_l), *s.commanded[:1])
+    commanded = ((brake_mode, K_r, K_l), *s.commanded[:1])
     return evolve(s, mode=d.mode, reason=d.reason, commanded=commanded), out
 
 
