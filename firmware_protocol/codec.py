@@ -1,7 +1,8 @@
 """Per-message bit-field codecs, precomputed from the DBC at load time.
 
 A codec packs / unpacks the whole frame as one little-endian integer with shifts and
-masks taken from the cantools signal definitions; it never restates a layout. It is
+masks taken from the cantools signal definitions; it never restates a layout (its decoder is
+straight-line code generated from them at load time). It is
 several times faster than ``cantools`` ``Message.decode`` (see ``bench/``), and the
 tests check it against cantools bit for bit. A ``Log2Coded`` signal (DBC value = log2 of
 the physical value) is decoded to, and encoded from, its physical value.
@@ -10,10 +11,13 @@ the physical value) is decoded to, and encoded from, its physical value.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+import sys
+from collections.abc import Callable, Mapping
+from typing import NamedTuple, cast
 
+from .crc import TABLE as _CRC_TABLE
 from .database import MessageDef, SignalDef
-from .e2e import MAX_COUNTER, p11_protect
+from .e2e import MAX_COUNTER, data_id_seed
 
 Value = float | int
 """A physical signal value: ``int`` for integer signals (scale 1, offset 0), else ``float``."""
@@ -33,21 +37,120 @@ def round_half_away(x: float) -> int:
     return math.floor(x + 0.5) if x >= 0 else -math.floor(0.5 - x)
 
 
+Decoder = Callable[[bytes | bytearray | memoryview], tuple[dict[str, Value], str | None]]
+"""A message's payload decoder (:meth:`MessageCodec.decode`)."""
+
+_Field = tuple[
+    str, int, int, int, int, float, float, int, tuple[int, int] | None, frozenset[int] | None
+]
+"""``(name, shift, mask, sign, wrap, scale, offset, kind, bounds, allowed)`` of one payload
+signal: its raw value is ``(v >> shift) & mask``, minus ``wrap`` if the ``sign`` bit is set;
+it is valid when in ``bounds`` (``(lo, hi)``, inclusive) or in ``allowed`` (a VAL_ table);
+neither is set when every raw value of the width is valid."""
+
+
+def _compile_decoder(message: str, fields: tuple[_Field, ...]) -> Decoder:
+    """The decoder of one message's ``fields``, as straight-line Python compiled once.
+
+    For each field in DBC start-bit order: extract the raw value, return ``({}, name)`` if it
+    is invalid, else convert it (``raw``, ``raw * scale + offset`` or ``2.0 ** (raw * scale +
+    offset)``); the valid frame's dict is built in the same order. It is the loop over
+    ``fields`` unrolled (the layout still comes from the DBC only): no per-field tuple
+    unpacking or branching on the kind at run time. Constants other than ints are passed
+    as names, never as ``repr`` text; the generated source is kept in ``__doc__``.
+    """
+    env: dict[str, object] = {}
+    body = ["    v = int.from_bytes(data, 'little')"]
+    items = []
+    for k, (name, shift, mask, sign, wrap, scale, offset, kind, bounds, allowed) in enumerate(
+        fields
+    ):
+        env[f"name{k}"], env[f"scale{k}"], env[f"offset{k}"] = name, scale, offset
+        r = f"r{k}"
+        body.append(f"    {r} = (v >> {shift:d}) & {mask:d}")
+        if sign:
+            body.append(f"    if {r} & {sign:d}:")
+            body.append(f"        {r} -= {wrap:d}")
+        if bounds is not None:
+            body.append(f"    if not {bounds[0]:d} <= {r} <= {bounds[1]:d}:")
+            body.append(f"        return {{}}, name{k}")
+        elif allowed is not None:
+            env[f"allowed{k}"] = allowed
+            body.append(f"    if {r} not in allowed{k}:")
+            body.append(f"        return {{}}, name{k}")
+        if kind == _INTEGER:
+            items.append(f"name{k}: {r}")
+        elif kind == _LINEAR:
+            items.append(f"name{k}: {r} * scale{k} + offset{k}")
+        else:
+            items.append(f"name{k}: 2.0 ** ({r} * scale{k} + offset{k})")
+    body.append(f"    return {{{', '.join(items)}}}, None")
+    source = "\n".join(["def decode(data):", *body])
+    exec(compile(source, f"<decoder of {message}>", "exec"), env)
+    fn = cast(Decoder, env["decode"])
+    fn.__doc__ = source
+    fn.__qualname__ = f"decode_{message}"
+    return fn
+
+
+class _Encoder(NamedTuple):
+    """One payload signal's physical-to-raw conversion, precomputed from its
+    :class:`SignalDef` (the same arithmetic as :func:`_raw`, without attribute lookups)."""
+
+    name: str
+    lo: float
+    """``minimum``, an infinite bound clipped to the largest float: then ``lo <= x <= hi``
+    fails for every non-finite ``x`` exactly when :func:`_raw` rejects it."""
+    hi: float
+    log2: bool
+    offset: float
+    scale: float
+    raw_min: int
+    raw_max: int
+    choices: Mapping[int, str] | None
+    signal: SignalDef
+    """For the error messages, and for values that are neither ``float`` nor ``int``."""
+
+
 class MessageCodec:
     """Encoder / decoder of one message's payload signals (the E2E header excluded)."""
 
-    __slots__ = ("_fields", "_names", "_signals", "data_id", "definition", "length", "name")
+    __slots__ = (
+        "_encoders",
+        "_fields",
+        "_names",
+        "_packing",
+        "_seed",
+        "_signals",
+        "data_id",
+        "decode_fn",
+        "definition",
+        "frame_id",
+        "length",
+        "name",
+    )
 
     def __init__(self, definition: MessageDef) -> None:
         self.definition = definition
         self.name = definition.name
         self.length = definition.length
+        self.frame_id = definition.frame_id
         self.data_id = definition.e2e_data_id
+        self._seed = (
+            data_id_seed(self.data_id)
+            if self.data_id is not None and 0 <= self.data_id <= 0xFFFF
+            else None
+        )
+        """CRC register after the DataID (:func:`data_id_seed`); None when unprotected (or
+        for a DataID :func:`data_id_seed` rejects: when packing, as before)."""
         fields = []
         for s in definition.payload_signals:
             mask = (1 << s.length) - 1
             sign = 1 << (s.length - 1) if s.signed else 0
             allowed = frozenset(s.choices) if s.choices else None
+            lo_bits = -sign if s.signed else 0
+            hi_bits = sign - 1 if s.signed else mask
+            full = allowed is None and s.raw_min <= lo_bits and s.raw_max >= hi_bits
             fields.append(
                 (
                     s.name,
@@ -58,39 +161,42 @@ class MessageCodec:
                     s.scale,
                     s.offset,
                     _INTEGER if s.is_integer else _LOG2 if s.log2 else _LINEAR,
-                    s.raw_min,
-                    s.raw_max,
+                    # (lo, hi) = None: every raw value of the width is valid, nothing to check
+                    None if full or allowed is not None else (s.raw_min, s.raw_max),
                     allowed,
                 )
             )
         self._fields = tuple(fields)
+        self.decode_fn: Decoder = _compile_decoder(self.name, self._fields)
+        """:meth:`decode` itself: straight-line code compiled from the fields at load time."""
         self._signals = definition.payload_signals
         self._names = frozenset(s.name for s in self._signals)
+        self._packing = tuple((s.name, s.start, (1 << s.length) - 1) for s in self._signals)
+        """``(name, shift, mask)`` of each payload signal, for :meth:`pack`."""
+        self._encoders = tuple(
+            _Encoder(
+                s.name,
+                max(s.minimum, -sys.float_info.max),
+                min(s.maximum, sys.float_info.max),
+                s.log2,
+                s.offset,
+                s.scale,
+                s.raw_min,
+                s.raw_max,
+                s.choices or None,
+                s,
+            )
+            for s in self._signals
+        )
 
     def decode(self, data: bytes | bytearray | memoryview) -> tuple[dict[str, Value], str | None]:
         """Physical values of the payload signals of a frame of the right length.
 
         Returns ``(signals, None)``, or ``({}, name)`` when signal ``name`` holds a raw
         value outside its DBC range or VAL_ table. Never raises for any byte content.
+        (:attr:`decode_fn`, the compiled decoder, is this method without its call.)
         """
-        v = int.from_bytes(data, "little")
-        out: dict[str, Value] = {}
-        for name, shift, mask, sign, wrap, scale, offset, kind, lo, hi, allowed in self._fields:
-            r = (v >> shift) & mask
-            if r & sign:
-                r -= wrap
-            if allowed is None:
-                if r < lo or r > hi:
-                    return {}, name
-            elif r not in allowed:
-                return {}, name
-            if kind == _LINEAR:
-                out[name] = r * scale + offset
-            elif kind == _INTEGER:
-                out[name] = r
-            else:
-                out[name] = 2.0 ** (r * scale + offset)
-        return out, None
+        return self.decode_fn(data)
 
     def raw(self, signals: Mapping[str, Value | str]) -> dict[str, int]:
         """Raw (integer) values of physical ``signals``, checked against the DBC.
@@ -98,32 +204,74 @@ class MessageCodec:
         Enumerated signals also take their VAL_ names (``"GUIDE"``). Raises
         :class:`EncodeError` for a missing, unknown, non-finite or out-of-range value.
         """
+        return dict(zip([e.name for e in self._encoders], self._raws(signals), strict=True))
+
+    def _raws(self, signals: Mapping[str, Value | str]) -> list[int]:
+        """:meth:`raw`'s values in payload-signal order: :func:`_raw` of each signal, with
+        its arithmetic inlined for a plain ``float`` or ``int`` (the hot path)."""
         if len(signals) != len(self._names) or not self._names.issuperset(signals):
             missing = sorted(self._names - signals.keys())
             unknown = sorted(set(signals) - self._names)
             raise EncodeError(f"{self.name}: missing signals {missing}, unknown {unknown}")
-        out = {}
-        for s in self._signals:
-            out[s.name] = _raw(s, signals[s.name], self.name)
+        out = []
+        floor = math.floor
+        for name, lo, hi, log2, offset, scale, raw_min, raw_max, choices, s in self._encoders:
+            value = signals[name]
+            x: float
+            if type(value) is float:
+                x = value
+            elif type(value) is int:
+                x = float(value)  # as _raw (an OverflowError alike)
+            else:  # a label, an enum, a bool, a numpy number, not a number: as is
+                out.append(_raw(s, value, self.name))
+                continue
+            if not lo <= x <= hi:  # NaN and infinities included: _raw raises as it should
+                out.append(_raw(s, value, self.name))
+                continue
+            if log2:
+                x = math.log2(x)
+            y = (x - offset) / scale
+            raw = floor(y + 0.5) if y >= 0 else -floor(0.5 - y)  # round_half_away
+            if raw < raw_min:
+                raw = raw_min
+            elif raw > raw_max:
+                raw = raw_max
+            if choices is not None and raw not in choices:
+                raise EncodeError(f"{self.name}.{name}: {value!r} is not one of {dict(choices)}")
+            out.append(raw)
         return out
 
     def pack(self, raw: Mapping[str, int], counter: int | None = None) -> bytes:
         """Frame bytes from raw values; a protected message gets counter and CRC."""
         v = 0
-        for name, shift, mask, *_ in self._fields:
+        for name, shift, mask in self._packing:
             v |= (raw[name] & mask) << shift
-        data = bytearray(v.to_bytes(self.length, "little"))
+        return self._frame(v, counter)
+
+    def _frame(self, v: int, counter: int | None) -> bytes:
+        """Frame bytes of the packed payload ``v``, E2E header filled (as :func:`p11_protect`:
+        byte 1's low nibble <- ``counter``, byte 0 <- the CRC of bytes 1..n-1)."""
         if self.data_id is not None:
             if counter is None or not 0 <= counter <= MAX_COUNTER:
                 raise EncodeError(f"{self.name}: E2E counter must be in 0..{MAX_COUNTER}")
-            p11_protect(data, self.data_id, counter)
-        elif counter is not None:
+            seed = self._seed
+            if seed is None:
+                seed = data_id_seed(self.data_id)  # raises ValueError
+            tail = ((v >> 8) & ~0x0F | counter).to_bytes(self.length - 1, "little")
+            crc = seed  # crc8_update(seed, tail), inlined
+            for byte in tail:
+                crc = _CRC_TABLE[crc ^ byte]
+            return bytes((crc,)) + tail
+        if counter is not None:
             raise EncodeError(f"{self.name} carries no E2E counter")
-        return bytes(data)
+        return v.to_bytes(self.length, "little")
 
     def encode(self, signals: Mapping[str, Value | str], counter: int | None = None) -> bytes:
         """Frame bytes of physical ``signals`` (SI units of the DBC), E2E header filled."""
-        return self.pack(self.raw(signals), counter)
+        v = 0
+        for (_, shift, mask), r in zip(self._packing, self._raws(signals), strict=True):
+            v |= (r & mask) << shift
+        return self._frame(v, counter)
 
 
 def _raw(s: SignalDef, value: Value | str, message: str) -> int:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from .codec import MessageCodec, Value
-from .crc import crc8_update
+from .crc import TABLE as _TABLE
 from .database import MessageDef, Protocol, load
 from .e2e import COUNTER_MODULUS, MAX_COUNTER, data_id_seed
 
@@ -44,6 +44,12 @@ class FrameStatus(enum.Enum):
 
 
 FRESH = frozenset({FrameStatus.OK, FrameStatus.SKIPPED})
+
+# The members as module constants: ``FrameStatus.OK`` is a class attribute lookup through the
+# enum machinery (about 0.2 us in Python 3.11), ``_OK`` a global one.
+_OK, _SKIPPED, _REPEATED = FrameStatus.OK, FrameStatus.SKIPPED, FrameStatus.REPEATED
+_CRC_ERROR, _WRONG_LENGTH = FrameStatus.CRC_ERROR, FrameStatus.WRONG_LENGTH
+_OUT_OF_RANGE, _UNKNOWN_ID = FrameStatus.OUT_OF_RANGE, FrameStatus.UNKNOWN_ID
 _EMPTY: Mapping[str, Value] = {}
 
 
@@ -69,7 +75,12 @@ class Frame(NamedTuple):
     def fresh(self) -> bool:
         """The frame brings new, valid values (``OK`` or ``SKIPPED``: :data:`FRESH`)."""
         st = self.status
-        return st is FrameStatus.OK or st is FrameStatus.SKIPPED
+        return st is _OK or st is _SKIPPED
+
+
+_tuple_new = tuple.__new__
+"""``_tuple_new(Frame, fields)`` is ``Frame(*fields)`` (all eight fields, in order) without
+the Python-level ``NamedTuple.__new__``: the same tuple, a function call less per frame."""
 
 
 @dataclass(frozen=True)
@@ -82,11 +93,25 @@ class MessageStats:
 
 
 class _State:
-    __slots__ = ("codec", "counts", "last_counter", "last_fresh", "lost", "message", "seed")
+    __slots__ = (
+        "codec",
+        "counts",
+        "decode",
+        "last_counter",
+        "last_fresh",
+        "length",
+        "lost",
+        "message",
+        "name",
+        "seed",
+    )
 
     def __init__(self, message: MessageDef) -> None:
         self.message = message
+        self.name = message.name
         self.codec = MessageCodec(message)
+        self.decode = self.codec.decode_fn
+        self.length = message.length
         data_id = message.e2e_data_id  # not None exactly when the message is protected
         self.seed = data_id_seed(data_id) if data_id is not None else None
         self.counts = dict.fromkeys(FrameStatus, 0)
@@ -129,43 +154,42 @@ class Receiver:
         if st is None:
             self.unknown += 1
             self.last_unknown_id = arbitration_id
-            return Frame(
-                FrameStatus.UNKNOWN_ID, arbitration_id, None, _EMPTY, None, 0, "", bytes(data)
-            )
-        name = st.message.name
-        raw = bytes(data)
-        if len(raw) != st.codec.length:
-            return self._count(st, FrameStatus.WRONG_LENGTH, arbitration_id, None, "", raw)
+            raw = bytes(data)
+            return _tuple_new(Frame, (_UNKNOWN_ID, arbitration_id, None, _EMPTY, None, 0, "", raw))
+        raw = data if type(data) is bytes else bytes(data)  # bytes(b) would be b itself
+        if len(raw) != st.length:
+            return self._count(st, _WRONG_LENGTH, arbitration_id, None, "", raw)
         seed = st.seed
         counter = None
         if seed is not None:
-            if crc8_update(seed, raw[1:]) != raw[0]:
-                return self._count(st, FrameStatus.CRC_ERROR, arbitration_id, None, "", raw)
+            crc = seed  # crc8_update(seed, raw[1:]), inlined
+            for byte in raw[1:]:
+                crc = _TABLE[crc ^ byte]
+            if crc != raw[0]:
+                return self._count(st, _CRC_ERROR, arbitration_id, None, "", raw)
             counter = raw[1] & 0x0F
             if counter > MAX_COUNTER:
-                return self._count(
-                    st, FrameStatus.OUT_OF_RANGE, arbitration_id, counter, "e2e_counter", raw
-                )
-        signals, bad = st.codec.decode(raw)
+                return self._count(st, _OUT_OF_RANGE, arbitration_id, counter, "e2e_counter", raw)
+        signals, bad = st.decode(raw)
         if bad is not None:
-            return self._count(st, FrameStatus.OUT_OF_RANGE, arbitration_id, counter, bad, raw)
+            return self._count(st, _OUT_OF_RANGE, arbitration_id, counter, bad, raw)
         lost = 0
-        status = FrameStatus.OK
+        status = _OK
         if counter is not None:
             last = st.last_counter
             st.last_counter = counter
             if last is not None:
                 delta = (counter - last) % COUNTER_MODULUS
                 if delta == 0:
-                    return self._count(st, FrameStatus.REPEATED, arbitration_id, counter, "", raw)
+                    return self._count(st, _REPEATED, arbitration_id, counter, "", raw)
                 if delta > 1:
-                    status = FrameStatus.SKIPPED
+                    status = _SKIPPED
                     lost = delta - 1
                     st.lost += lost
         st.counts[status] += 1
         if timestamp is not None:
             st.last_fresh = timestamp
-        return Frame(status, arbitration_id, name, signals, counter, lost, "", raw)
+        return _tuple_new(Frame, (status, arbitration_id, st.name, signals, counter, lost, "", raw))
 
     @staticmethod
     def _count(
@@ -177,7 +201,7 @@ class Receiver:
         data: bytes,
     ) -> Frame:
         st.counts[status] += 1
-        return Frame(status, frame_id, st.message.name, _EMPTY, counter, 0, detail, data)
+        return _tuple_new(Frame, (status, frame_id, st.name, _EMPTY, counter, 0, detail, data))
 
     def expired(self, now: float) -> tuple[str, ...]:
         """Watched cyclic messages with no fresh frame within their DBC timeout of ``now``.

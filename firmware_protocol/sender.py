@@ -7,7 +7,7 @@ from typing import NamedTuple
 
 from .codec import MessageCodec, Value
 from .database import Protocol, load
-from .e2e import next_counter
+from .e2e import MAX_COUNTER
 
 
 class OutFrame(NamedTuple):
@@ -15,6 +15,9 @@ class OutFrame(NamedTuple):
 
     arbitration_id: int
     data: bytes
+
+
+_tuple_new = tuple.__new__
 
 
 class E2ESender:
@@ -33,12 +36,13 @@ class E2ESender:
     def encode(self, name: str, signals: Mapping[str, Value | str]) -> OutFrame:
         """Frame of message ``name`` from physical ``signals`` (DBC SI units)."""
         codec = self._codecs[name]
+        # _tuple_new(OutFrame, ...) is OutFrame(...) without the Python-level __new__
         if codec.data_id is None:
-            return OutFrame(codec.definition.frame_id, codec.encode(signals))
+            return _tuple_new(OutFrame, (codec.frame_id, codec.encode(signals)))
         counter = self._counters[name]
         data = codec.encode(signals, counter)
-        self._counters[name] = next_counter(counter)
-        return OutFrame(codec.definition.frame_id, data)
+        self._counters[name] = 0 if counter >= MAX_COUNTER else counter + 1  # next_counter
+        return _tuple_new(OutFrame, (codec.frame_id, data))
 
     def counter(self, name: str) -> int:
         """Alive counter the next frame of ``name`` will carry."""

@@ -106,7 +106,7 @@ class CanPort:
     def drain(self, limit: int = 10_000) -> list[RxFrame]:
         """Every frame waiting; at most ``limit`` read, so a flood cannot stall a tick."""
         out: list[RxFrame] = []
-        recv, accept = self.bus.recv, self.accept
+        recv, accept, new = self.bus.recv, self.accept, object.__new__
         for _ in range(limit):
             try:
                 msg = recv(timeout=0.0)
@@ -120,15 +120,17 @@ class CanPort:
             elif accept is not None and (msg.is_extended_id or msg.arbitration_id not in accept):
                 self.filtered += 1
                 continue
-            out.append(
-                RxFrame(
-                    msg.arbitration_id,
-                    bytes(msg.data),
-                    msg.is_extended_id,
-                    msg.is_error_frame,
-                    msg.is_remote_frame,
-                )
+            # RxFrame(...) without the frozen dataclass's __init__ (one object.__setattr__
+            # per field): the same fields, in the same order, so the very same object.
+            frame = new(RxFrame)
+            frame.__dict__.update(
+                frame_id=msg.arbitration_id,
+                data=bytes(msg.data),
+                is_extended_id=msg.is_extended_id,
+                is_error_frame=msg.is_error_frame,
+                is_remote_frame=msg.is_remote_frame,
             )
+            out.append(frame)
         return out
 
     def send(self, frame_id: int, data: bytes, timeout: float = 0.0) -> bool:

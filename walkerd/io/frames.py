@@ -20,11 +20,7 @@ def frame_counts(rx: Receiver) -> dict[str, dict[str, int]]:
 
 def decode_raw(rx: Receiver, raw: list[RxFrame], t: float) -> tuple[Frame, ...]:
     """Decode raw frames (error frames left out) at time ``t``: the loop and replay."""
-    decode = rx.decode
+    decode = rx.decode  # positional: (arbitration_id, data, timestamp, is_extended_id)
     return tuple(
-        [
-            decode(f.frame_id, f.data, timestamp=t, is_extended_id=f.is_extended_id)
-            for f in raw
-            if not f.is_error_frame
-        ]
+        [decode(f.frame_id, f.data, t, f.is_extended_id) for f in raw if not f.is_error_frame]
     )
