@@ -17,6 +17,8 @@ test cannot import a conftest), as ``tests/protocol/conftest.py`` does for its
   :func:`assert_passive`: the "always safe" assertions.
 - :func:`meter`, :func:`call_json`: a free CPU meter for the pure tick step; a command's
   ``main`` run with ``--json``.
+- :func:`plan_situations`: hypothesis's states, targets ahead, pushes and yaw moments for
+  the planner's property tests.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import pytest
+from hypothesis import strategies as st
 
 from firmware_protocol import Protocol, load
 from walkerd.config import WalkerConfig, load_config
@@ -223,3 +226,20 @@ def call_json(
     code = main([str(a) for a in argv] + ["--json"])
     out, err = capsys.readouterr()
     return code, (json.loads(out) if out.strip() else {}), err
+
+
+def plan_situations(min_distance_m: float = 0.2) -> st.SearchStrategy[tuple[float, ...]]:
+    """``(heading, v, w, distance, bearing, heading change, F, M)``: a state (rad, m/s, rad/s)
+    at the origin, a target ``distance`` (m, at least ``min_distance_m``) ahead at
+    ``bearing`` (rad) with the heading changed by ``heading change`` (rad), a push ``F`` (N)
+    and a yaw moment ``M`` (N m): the planner's inputs for its property tests."""
+    return st.tuples(
+        st.floats(-math.pi, math.pi),
+        st.floats(0.03, 0.6),
+        st.floats(-0.3, 0.3),
+        st.floats(min_distance_m, 8.0),
+        st.floats(-1.3, 1.3),
+        st.floats(-1.6, 1.6),
+        st.floats(0.1, 40.0),
+        st.floats(-3.0, 3.0),
+    )

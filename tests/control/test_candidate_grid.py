@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 from hypothesis import given, settings
-from hypothesis import strategies as st
+from testkit import plan_situations
 
 from walkerd.control.algorithm1 import (
     CandidateStats,
@@ -18,20 +18,6 @@ from walkerd.control.algorithm1 import (
     unscaled_stats,
 )
 from walkerd.control.trajectory import Boundary, FlatTrajectory, optimal_tf
-
-
-def trajectories():
-    """Fitted trajectories to a target ahead (state, target, duration), and a push."""
-    return st.tuples(
-        st.floats(-math.pi, math.pi),  # heading
-        st.floats(0.03, 0.6),  # v
-        st.floats(-0.3, 0.3),  # w
-        st.floats(0.2, 8.0),  # distance
-        st.floats(-1.3, 1.3),  # bearing
-        st.floats(-1.6, 1.6),  # heading change
-        st.floats(0.1, 40.0),  # F
-        st.floats(-3.0, 3.0),  # M
-    )
 
 
 def same(a: CandidateStats, b: CandidateStats) -> None:
@@ -52,7 +38,7 @@ def fitted(pl: Planner, sit: tuple) -> tuple[FlatTrajectory, float, float] | Non
     return FlatTrajectory.fit(bc, tf), F, M
 
 
-@given(trajectories())
+@given(plan_situations())
 @settings(max_examples=60, deadline=None)
 def test_the_precomputed_grids_give_the_general_statistics_bit_for_bit(
     planner: Planner, sit: tuple

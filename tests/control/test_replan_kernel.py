@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from testkit import plan_situations
 
 from walkerd.control import _replan
 from walkerd.control.algorithm1 import (
@@ -40,20 +41,6 @@ RTOL = 1e-9
 """The kernel and the references round differently (the order of sums, a power by products
 or by ``**``): equal to this, relative to each number or, for a number that is rounding
 noise about zero, to the largest of its kind."""
-
-
-def situations() -> st.SearchStrategy[tuple[float, ...]]:
-    """A state, a target ahead (distance, bearing, heading change), a push and a yaw moment."""
-    return st.tuples(
-        st.floats(-math.pi, math.pi),  # heading
-        st.floats(0.03, 0.6),  # v
-        st.floats(-0.3, 0.3),  # w
-        st.floats(0.05, 8.0),  # distance
-        st.floats(-1.3, 1.3),  # bearing
-        st.floats(-1.6, 1.6),  # heading change
-        st.floats(0.1, 40.0),  # F
-        st.floats(-3.0, 3.0),  # M
-    )
 
 
 def boundary(sit: tuple[float, ...]) -> tuple[Boundary, float]:
@@ -135,7 +122,7 @@ def reference_stats(
 # -- the kernel against them -----------------------------------------------------------------
 
 
-@given(situations(), st.floats(0.2, 30.0))
+@given(plan_situations(0.05), st.floats(0.2, 30.0))
 @settings(max_examples=80, deadline=None)
 def test_the_fit_is_the_hermite_quintic(sit: tuple[float, ...], tf: float) -> None:
     bc, _ = boundary(sit)
@@ -146,7 +133,7 @@ def test_the_fit_is_the_hermite_quintic(sit: tuple[float, ...], tf: float) -> No
     close(traj.deriv, deriv, scale * 60.0)
 
 
-@given(situations())
+@given(plan_situations(0.05))
 @settings(max_examples=80, deadline=None)
 def test_the_speed_quartic_is_the_square_of_the_hermite_derivative(
     planner: Planner, sit: tuple[float, ...]
@@ -156,7 +143,7 @@ def test_the_speed_quartic_is_the_square_of_the_hermite_derivative(
     close(speed_quartic(bc, planner.rule), want, float(np.abs(want).max()))
 
 
-@given(situations())
+@given(plan_situations(0.05))
 @settings(max_examples=80, deadline=None)
 def test_the_tf_cost_is_the_quadrature_of_16(planner: Planner, sit: tuple[float, ...]) -> None:
     bc, v = boundary(sit)
@@ -166,7 +153,7 @@ def test_the_tf_cost_is_the_quadrature_of_16(planner: Planner, sit: tuple[float,
     close(cost_tf(q, tfs, planner.rule, v), want, float(np.abs(want).max()))
 
 
-@given(situations())
+@given(plan_situations(0.05))
 @settings(max_examples=60, deadline=None)
 def test_candidate_statistics_are_the_flatness_maps_over_the_grid(
     planner: Planner, sit: tuple[float, ...]
@@ -227,7 +214,9 @@ def test_a_buffer_of_the_wrong_size_is_a_clear_error() -> None:
         _replan.fit(np.zeros(12), HERMITE, 1.0, out, np.empty(30))
 
 
-@given(situations(), st.floats(0.0, 12.0), st.sampled_from(("decrease", "increase", "keep")))
+@given(
+    plan_situations(0.05), st.floats(0.0, 12.0), st.sampled_from(("decrease", "increase", "keep"))
+)
 @settings(max_examples=60, deadline=None)
 def test_a_held_plan_gives_the_gains_of_its_full_evaluation(
     planner: Planner, sit: tuple[float, ...], t: float, branch: str
