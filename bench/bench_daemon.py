@@ -417,7 +417,7 @@ def walkerd_loop(
         port, other = link()
         loop = guided_loop(sc, cfg, clock, proto, port, on_tick=on_tick)
         t0 = clock.now()
-        world = partial(start_process_world, partial(_emulator, sc, cfg, t0), other)
+        world = partial(start_process_world, partial(_emulator, sc, cfg, t0), other, port)
     else:
         loop, emu = build_pair(sc, cfg, clock, proto, on_tick=on_tick, history=1000)
         world = partial(start_world, emu, clock)

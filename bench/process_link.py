@@ -14,6 +14,7 @@ as on SocketCAN, and no traffic leaves the machine.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import socket
 import time
 from collections.abc import Callable
@@ -72,24 +73,36 @@ def link() -> tuple[DatagramPort, socket.socket]:
     return DatagramPort(a), b
 
 
-def _world(make_emulator: Callable[[DatagramPort], Any], sock: socket.socket, stop: Any) -> None:
+def _world(
+    make_emulator: Callable[[DatagramPort], Any],
+    sock: socket.socket,
+    theirs: socket.socket | None,
+    stop: Any,
+) -> None:
+    if theirs is not None:
+        theirs.close()  # (the daemon's end, inherited: its close must reach us as EOF)
+    parent = os.getppid()
     emu = make_emulator(DatagramPort(sock))
     ready = time.monotonic()
-    while not stop.is_set():
+    while not stop.is_set() and os.getppid() == parent:  # (an orphan stops)
         emu.advance_to(max(time.monotonic(), ready))
         time.sleep(0.001)
     sock.close()
 
 
 def start_process_world(
-    make_emulator: Callable[[DatagramPort], Any], sock: socket.socket
+    make_emulator: Callable[[DatagramPort], Any],
+    sock: socket.socket,
+    theirs: DatagramPort | None = None,
 ) -> Callable[[], None]:
     """Run ``make_emulator(port)``'s emulator in a forked child on the link's other end
-    ``sock``, advanced to the monotonic clock every millisecond; returns the function that
-    stops it (and closes ``sock`` here)."""
+    ``sock``, advanced to the monotonic clock every millisecond, until the returned function
+    stops it or this process ends; ``sock`` is closed here, and ``theirs`` (the daemon's
+    end) in the child."""
     ctx = mp.get_context("fork")
     stop = ctx.Event()
-    child = ctx.Process(target=_world, args=(make_emulator, sock, stop), daemon=True)
+    args = (make_emulator, sock, None if theirs is None else theirs.sock, stop)
+    child = ctx.Process(target=_world, args=args, daemon=True)
     child.start()
     sock.close()  # (the child has its copy)
 

@@ -53,7 +53,7 @@ def test_the_emulator_in_its_own_process_is_guided_in_real_time() -> None:
     def emulator(p: DatagramPort) -> PlantEmulator:
         return PlantEmulator(p, sc, cfg, start_time=t0)
 
-    stop = start_process_world(emulator, other)
+    stop = start_process_world(emulator, other, port)
     try:
         time.sleep(0.1)
         loop.run(until=clock.now() + 2.0)

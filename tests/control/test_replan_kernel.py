@@ -247,3 +247,58 @@ def test_a_held_plan_gives_the_gains_of_its_full_evaluation(
     want = (float(ev.K_r), float(ev.K_l), float(ev.p))
     for g, r in zip(got, want, strict=True):
         close(np.array(g), np.array(r), max(abs(r) if math.isfinite(r) else 0.0, 1.0))
+
+
+def test_a_count_that_overflows_or_is_no_size_is_refused_before_any_read() -> None:
+    """The counts come from Python: a product that would wrap round to a short buffer's size,
+    or a count below 1 where one is needed, is a ValueError (never a read past a buffer)."""
+    e = np.empty(0)
+    with pytest.raises(ValueError, match="not a size"):
+        _replan.tf_costs(e, e, np.ones(1), 1.0, np.empty(1), 2**61, 1)
+    with pytest.raises(ValueError, match="not a size"):
+        _replan.speed_quartic(np.zeros(12), np.zeros(125), np.zeros(5), 2**62 + 1)
+    with pytest.raises(ValueError, match="not a size"):
+        _replan.candidate_stats(
+            np.zeros(30), e, e, e, e, 2**61, 1, False, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0
+        )
+    with pytest.raises(ValueError, match="quadrature nodes"):
+        _replan.tf_costs(e, e, e, 1.0, e, 0, 0)
+    with pytest.raises(ValueError, match="not a size"):
+        _replan.tf_costs(np.zeros(5), np.zeros(1), e, 1.0, e, 1, -1)
+
+
+def test_the_passive_index_is_numpys_minimum_at_infinite_accelerations(planner: Planner) -> None:
+    """``p = min(T_r, T_l) / F`` with numpy's minimum, NaN when either force is: with
+    ``u'' = +-inf`` on a turning trajectory both accelerations are infinite, one force is
+    ``-inf + inf`` (NaN) and the other infinite; ``p`` is NaN (the window's ``fmin`` then
+    skips the sample, as the reference does), not the infinite force over ``F``."""
+    one = np.ones((1, 1))
+    deriv = np.zeros((6, 5))
+    deriv[0, 0] = 1.0  # y1' = 1 m/s
+    deriv[4, 0] = 0.5  # y2'' = 0.5 m/s^2: w = 0.5 rad/s
+    out = np.empty((6, 1))
+    prm = planner.params
+    for u2 in (np.inf, -np.inf):
+        args = (False, 5.0, 10.0, 0.0, prm.m, prm.I, prm.b, prm.r)
+        _replan.candidate_stats(deriv, np.zeros((1, 1)), one, one * u2, out, 1, 1, *args)
+        assert math.isnan(out[5, 0]) and math.isnan(out[0, 0]), (u2, out[:, 0])
+
+
+def test_a_held_plan_sampled_long_before_its_start_gives_non_finite_gains_not_an_error(
+    planner: Planner,
+) -> None:
+    """``t`` far before the plan (a clock that went back): ``exp(-t / alpha)`` overflows; the
+    gains are not finite (the safety gate then gives Kc), as :meth:`Plan.sample`'s are."""
+    bc, v = boundary((0.2, 0.3, 0.0, 2.0, 0.2, 0.3, 10.0, 0.0))
+    plan = Plan(
+        FlatTrajectory.fit(bc, optimal_tf(bc, v, planner.tf_grid, planner.rule)),
+        TimeTransform(float(planner.s_increase[2]), planner.alpha),
+        10.0,
+        3,
+        Direction.INCREASE,
+        0.0,
+        0.0,
+        0.0,
+    )
+    K_r, K_l, _ = plan.gains_at(-800.0 * planner.alpha, planner)
+    assert not (math.isfinite(K_r) and math.isfinite(K_l))

@@ -59,11 +59,26 @@ static int doubles_out(PyObject *obj, void *view) {
 static inline double nan_min(double a, double b) { return (b < a || a != a) ? b : a; }
 static inline double nan_max(double a, double b) { return (b > a || a != a) ? b : a; }
 
-/* The buffer holds n doubles, or a Python error. */
-static int doubles(Py_buffer *view, Py_ssize_t n, const char *what) {
+/* The buffer holds count * per doubles (count >= 0, per >= 1, the product computed without
+ * overflow: a count from Python is never trusted), or a Python error. */
+static int doubles(Py_buffer *view, Py_ssize_t count, Py_ssize_t per, const char *what) {
+    if (count < 0 || per < 1 || count > PY_SSIZE_T_MAX / (Py_ssize_t)sizeof(double) / per) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd x %zd doubles is not a size", what, count, per);
+        return 0;
+    }
+    const Py_ssize_t n = count * per;
     if (view->len != n * (Py_ssize_t)sizeof(double)) {
         PyErr_Format(PyExc_ValueError, "%s: %zd doubles expected, %zd bytes given", what, n,
                      view->len);
+        return 0;
+    }
+    return 1;
+}
+
+/* At least one quadrature node, or a Python error. */
+static int quadrature_nodes(Py_ssize_t q) {
+    if (q < 1) {
+        PyErr_Format(PyExc_ValueError, "q: %zd quadrature nodes (at least 1)", q);
         return 0;
     }
     return 1;
@@ -81,8 +96,8 @@ static PyObject *fit(PyObject *self, PyObject *args) {
     if (!PyArg_ParseTuple(args, "O&O&dO&O&", doubles_in, &rows, doubles_in, &hermite, &tf,
                           doubles_out, &coeffs, doubles_out, &deriv)) return NULL;
     PyObject *result = NULL;
-    if (doubles(&rows, 12, "rows") && doubles(&hermite, 36, "hermite") &&
-        doubles(&coeffs, 12, "coeffs") && doubles(&deriv, 30, "deriv")) {
+    if (doubles(&rows, 12, 1, "rows") && doubles(&hermite, 36, 1, "hermite") &&
+        doubles(&coeffs, 12, 1, "coeffs") && doubles(&deriv, 30, 1, "deriv")) {
         const double *bc = rows.buf, *H = hermite.buf;
         double *c = coeffs.buf, *d = deriv.buf;
         /* the weight of each condition in tau units: positions as they are, velocities
@@ -126,8 +141,8 @@ static PyObject *speed_quartic(PyObject *self, PyObject *args) {
     if (!PyArg_ParseTuple(args, "O&O&O&n", doubles_in, &rows, doubles_in, &gram, doubles_out,
                           &out, &q)) return NULL;
     PyObject *result = NULL;
-    if (doubles(&rows, 12, "rows") && doubles(&gram, 5 * q * 25, "gram") &&
-        doubles(&out, 5 * q, "out")) {
+    if (quadrature_nodes(q) && doubles(&rows, 12, 1, "rows") && doubles(&gram, q, 125, "gram") &&
+        doubles(&out, q, 5, "out")) {
         const double *bc = rows.buf, *g = gram.buf;
         /* the boundary vectors (p_f - p_0, d_0, d_f, a_0, a_f) */
         const double b[10] = {bc[6] - bc[0], bc[7] - bc[1], bc[2], bc[3], bc[8],
@@ -162,8 +177,8 @@ static PyObject *tf_costs(PyObject *self, PyObject *args) {
                           doubles_in, &tfs, &v0, doubles_out, &out, &q, &n))
         return NULL;
     PyObject *result = NULL;
-    if (doubles(&quartic, 5 * q, "quartic") && doubles(&weights, q, "weights") &&
-        doubles(&tfs, n, "tfs") && doubles(&out, n, "out")) {
+    if (quadrature_nodes(q) && doubles(&quartic, q, 5, "quartic") && doubles(&weights, q, 1, "weights") &&
+        doubles(&tfs, n, 1, "tfs") && doubles(&out, n, 1, "out")) {
         const double *c = quartic.buf, *w = weights.buf, *t = tfs.buf;
         double *j = out.buf;
         Py_ssize_t best = -1;
@@ -204,8 +219,9 @@ static PyObject *tf_costs(PyObject *self, PyObject *args) {
  * (FlatTrajectory.deriv); u, u1, u2 (N, S): the time transform (18)-(19) and its first two
  * derivatives. Per sample: (11) the speeds of the unscaled trajectory at u, (20) scaled by
  * u' and u'', (9) the contact forces T_r, T_l = (common -+ diff) / 2 for push F (N) and yaw
- * moment M (N m), (21) p = min(T_r, T_l) / F. clip: samples with u > tf lie outside the
- * plan and are left out of the tests (as p = +inf, v = |w| = -inf).
+ * moment M (N m), (21) p = min(T_r, T_l) / F (numpy's minimum: NaN if either is). clip:
+ * samples with u > tf lie outside the plan and are left out of the tests (as p = +inf,
+ * v = |w| = -inf).
  * out (6, N): the minimum p, the maximum v (m/s) and |w| (rad/s) over the window, NaN
  * samples skipped (numpy's fmin/fmax); the gains K_r, K_l (N m s/rad) of (12)-(13) and p at
  * t = 0 (sample 0). */
@@ -221,9 +237,9 @@ static PyObject *candidate_stats(PyObject *self, PyObject *args) {
     PyObject *result = NULL;
     if (N < 0 || S < 1) {
         PyErr_SetString(PyExc_ValueError, "N >= 0 candidates of S >= 1 samples expected");
-    } else if (doubles(&deriv, 30, "deriv") && doubles(&ub, N * S, "u") &&
-               doubles(&u1b, N * S, "u1") && doubles(&u2b, N * S, "u2") &&
-               doubles(&out, 6 * N, "out")) {
+    } else if (doubles(&deriv, 30, 1, "deriv") && doubles(&ub, N, S, "u") &&
+               doubles(&u1b, N, S, "u1") && doubles(&u2b, N, S, "u2") &&
+               doubles(&out, N, 6, "out")) {
         const double *c = deriv.buf, *U = ub.buf, *U1 = u1b.buf, *U2 = u2b.buf;
         double *o = out.buf;
         for (Py_ssize_t i = 0; i < N; i++) {
@@ -251,14 +267,16 @@ static PyObject *candidate_stats(PyObject *self, PyObject *args) {
                 /* (9), (21) */
                 const double common = F - m * vs_dot;
                 const double diff = M != 0.0 ? (I * ws_dot - M) / b : I * ws_dot / b;
-                const double p = 0.5 * (common - fabs(diff)) / F;
+                /* numpy's minimum (NaN if either is) of T_r, T_l, then (21) */
+                const double T_r = 0.5 * (common - diff), T_l = 0.5 * (common + diff);
+                const double T_min = (T_r < T_l || T_r != T_r) ? T_r : T_l;
+                const double p = T_min / F;
                 const int inside = !clip || t <= tf;
                 const double pk = inside ? p : INFINITY;
                 const double vk = inside ? vs : -INFINITY;
                 const double wk = inside ? fabs(ws) : -INFINITY;
                 if (k == 0) {
                     /* (12)-(13): K = T r / wheel speed (8) */
-                    const double T_r = 0.5 * (common - diff), T_l = 0.5 * (common + diff);
                     o[3 * N + i] = T_r * r / ((vs + b * ws) / r);
                     o[4 * N + i] = T_l * r / ((vs - b * ws) / r);
                     o[5 * N + i] = p;

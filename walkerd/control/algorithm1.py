@@ -454,7 +454,9 @@ class Plan:
         after it was made: :meth:`sample`'s, by the candidates' statistics (:func:`_stats`)
         on one sample, the hot path of holding a plan between replans."""
         tt = self.transform
-        u, u1, u2, _ = time_transform(tt.s, tt.alpha, t, math.exp(-t / tt.alpha))  # (floats)
+        x = -t / tt.alpha  # (math.exp raises past ~709 where np.exp gives inf: as sample's)
+        e = math.exp(x) if x < 709.0 else math.inf
+        u, u1, u2, _ = time_transform(tt.s, tt.alpha, t, e)  # (floats)
         traj = self.trajectory
         u = min(u, traj.tf)
         st = _stats(

@@ -87,10 +87,17 @@ def build_pair(
     recorder = Recorder(record) if record else None  # a bad path fails before a bus is open
     dport = open_port("virtual", channel, receive_ids=ids)
     pport = CanPort(open_bus("virtual", channel))
-    loop = guided_loop(
-        sc, cfg, clock, proto, dport, guide=guide, recorder=recorder, on_tick=on_tick
-    )
-    emu = PlantEmulator(pport, sc, cfg, start_time=clock.now(), history=history, stand_s=stand_s)
+    try:
+        loop = guided_loop(
+            sc, cfg, clock, proto, dport, guide=guide, recorder=recorder, on_tick=on_tick
+        )
+        emu = PlantEmulator(
+            pport, sc, cfg, start_time=clock.now(), history=history, stand_s=stand_s
+        )
+    except BaseException:  # (no route, a bad scenario: the buses are not left open)
+        dport.close()
+        pport.close()
+        raise
     return loop, emu
 
 
