@@ -24,7 +24,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -291,16 +291,26 @@ def scaled_choice(
     return st, size - 1, first - 1
 
 
+def decrease_continues(p: Any, v: Any, w: Any, n: Any, pl: Planner) -> Any:
+    """Algorithm 1's slow-down loop continues past candidate ``n`` (with its ``p``, ``v``,
+    ``|w|``): floats or arrays alike (``&``/``|`` of bools, elementwise on arrays)."""
+    return ((p < pl.p_min) & (n < pl.n_max)) | (v > pl.v_bar) | (w > pl.w_bar)
+
+
+def increase_continues(p: Any, v: Any, w: Any, n: Any, pl: Planner) -> Any:
+    """Algorithm 1's speed-up loop continues past candidate ``n``: as
+    :func:`decrease_continues`."""
+    return (p > pl.p_max) & (v < pl.beta * pl.v_bar) & (w < pl.beta * pl.w_bar) & (n < pl.n_max)
+
+
 def decrease_exits(s: CandidateStats, n: np.ndarray, pl: Planner) -> np.ndarray:
     """Where the slow-down loop stops, per candidate ``n`` (its continue test false)."""
-    return ~(((s.p < pl.p_min) & (n < pl.n_max)) | (s.v > pl.v_bar) | (s.w > pl.w_bar))
+    return ~decrease_continues(s.p, s.v, s.w, n, pl)
 
 
 def increase_exits(s: CandidateStats, n: np.ndarray, pl: Planner) -> np.ndarray:
     """Where the speed-up loop stops, per candidate ``n`` (its continue test false)."""
-    return ~(
-        (s.p > pl.p_max) & (s.v < pl.beta * pl.v_bar) & (s.w < pl.beta * pl.w_bar) & (n < pl.n_max)
-    )
+    return ~increase_continues(s.p, s.v, s.w, n, pl)
 
 
 def warm_grid_stats(
@@ -329,22 +339,22 @@ def warm_accept(
     on :func:`warm_grid_stats`'s ``stw`` of the same branch (row 0 the unscaled trajectory,
     then the candidates of :func:`warm_window`).
 
-    The loop's first exit within the window (the same tests, :func:`decrease_exits`,
-    :func:`increase_exits`) is taken when the loop continues at the candidate before it in
-    the window, or when it is candidate 1: the window's statistics, the exit's index in them
-    and its ``n``, as :func:`scaled_choice` gives them. That is the paper's ``n`` when the
-    continue test holds for the candidates below the window too, as it does where the test
-    quantities are monotone in ``s`` (a slower plan brakes less hard and turns slower, a
+    The loop's first exit within the window (the same tests, :func:`decrease_continues`,
+    :func:`increase_continues`, on each candidate's floats: a window is five candidates) is
+    taken when the loop continues at the candidate before it in the window, or when it is
+    candidate 1: ``stw``, the exit's row in it and its ``n``. That is the paper's ``n`` when
+    the continue test holds for the candidates below the window too, as it does where the
+    test quantities are monotone in ``s`` (a slower plan brakes less hard and turns slower, a
     faster one the reverse). ``None``: the full loop decides (the exit may lie below the
     window, or beyond it)."""
     first, last = warm_window(previous.n, pl.n_max)
-    cand = CandidateStats(*(f[1:] for f in stw))
-    exits = decrease_exits if previous.direction is Direction.DECREASE else increase_exits
-    idx = np.flatnonzero(exits(cand, pl.loop_index[first - 1 : last], pl))
-    if not idx.size or (idx[0] == 0 and first > 1):
-        return None
-    i = int(idx[0])
-    return cand, i, first + i
+    go = decrease_continues if previous.direction is Direction.DECREASE else increase_continues
+    p, v, w = stw.p.tolist(), stw.v.tolist(), stw.w.tolist()
+    for row in range(1, last - first + 2):
+        n = first + row - 1
+        if not go(p[row], v[row], w[row], n, pl):
+            return None if row == 1 and first > 1 else (stw, row, n)
+    return None
 
 
 def warm_scaled(
@@ -409,13 +419,15 @@ def _stats(
 
 
 def decrease_needed(p: float, v: float, w: float, pl: Planner) -> bool:
-    """Algorithm 1's slow-down test (with ``|w|``)."""
-    return p < pl.p_min or v > pl.v_bar or w > pl.w_bar
+    """Algorithm 1's slow-down test (with ``|w|``): its loop's continue test before the
+    first candidate."""
+    return bool(decrease_continues(p, v, w, 0, pl))
 
 
 def increase_wanted(p: float, v: float, w: float, pl: Planner) -> bool:
-    """Algorithm 1's speed-up test (with ``|w|``)."""
-    return p > pl.p_max and v < pl.beta * pl.v_bar and w < pl.beta * pl.w_bar
+    """Algorithm 1's speed-up test (with ``|w|``): its loop's continue test before the
+    first candidate."""
+    return bool(increase_continues(p, v, w, 0, pl))
 
 
 @dataclass(frozen=True)
