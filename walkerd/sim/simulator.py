@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from firmware_protocol import load
 from walkerd.config import WalkerConfig
 from walkerd.control import dubins
 from walkerd.control.guidance import Command, GuidanceState, Mode, lateral
@@ -82,9 +83,10 @@ class _User:
         return 0.0 if self.stopped else self.profile(t)
 
 
-SENSOR_PERIOD_S = 0.01
-"""The encoder and force nodes' period (walker.dbc's EncoderData, HandleForce), s."""
-GYRO_TIMEOUT_S = 0.05
+SENSOR_PERIOD_S = load().message("EncoderData").period_s
+"""The encoder and force nodes' period (walker.dbc's EncoderData; HandleForce has the same,
+tests/sim hold them equal), s."""
+GYRO_TIMEOUT_S = load().message("ImuData").timeout_s
 """A gyro sample older than this is not fresh (walker.dbc's ImuData timeout), s."""
 
 
