@@ -270,10 +270,11 @@ class Nmpc:
         """One warm-started solve at time ``t`` (s) from ``state`` under the push ``F`` (N)
         towards the waypoint ``target``; ``u_now`` the gains applied now (N m s/rad)."""
         prm = self.prm
-        if self._warm is None:
+        elapsed = t - self._warm_t if self._warm is not None else math.nan
+        if not math.isfinite(elapsed):  # (no warm start yet, or a non-finite time)
             ws = self._initial(state, u_now)
         else:
-            ws = self._shifted(self._warm, round((t - self._warm_t) / prm.dt), state)
+            ws = self._shifted(self._warm, round(elapsed / prm.dt), state)
         P = np.concatenate([np.asarray(state, dtype=float), [F], target, u_now])
         t0 = time.thread_time_ns()
         r = self._solver(

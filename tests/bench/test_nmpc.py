@@ -121,6 +121,22 @@ def test_a_solution_keeps_its_bounds_and_its_model(
         np.testing.assert_allclose(sol.X[k + 1], x, atol=2e-4, err_msg=f"node {k + 1}")
 
 
+@pytest.mark.parametrize("t", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_time_solves_cold_within_bounds(nmpc: Nmpc, t: float) -> None:
+    """After a warm solve, a time that is not finite cannot shift the warm start: the solve
+    starts cold (as the first of a walk) and its gains keep their bounds."""
+    nmpc.reset()
+    state = State(0.0, 0.0, 0.5, 0.25, 0.0)
+    target = (2.0 * math.cos(0.5), 2.0 * math.sin(0.5), 0.5)
+    assert nmpc.solve(state, 10.0, target, (0.08, 0.08), 0.0).success
+    sol = nmpc.solve(state, 10.0, target, (0.08, 0.08), t)
+    assert sol.success, sol.status
+    assert 0.0 <= sol.K_r <= nmpc.prm.K_max and 0.0 <= sol.K_l <= nmpc.prm.K_max
+    nmpc.reset()
+    cold = nmpc.solve(state, 10.0, target, (0.08, 0.08), 0.0)
+    assert (sol.K_r, sol.K_l, sol.iterations) == (cold.K_r, cold.K_l, cold.iterations)
+
+
 def test_the_controller_damps_without_a_push_and_holds_between_replans(
     cfg: WalkerConfig, nmpc: Nmpc
 ) -> None:
