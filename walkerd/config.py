@@ -406,7 +406,7 @@ class PathConfig:
         0.05, 0.0, 10.0, doc="goal reached when this close to the goal, m"
     )
     goal_gate_m: float = bounded(
-        0.25, 0.0, 10.0, doc="the goal line counts only this close to the goal along it, m"
+        0.25, 0.0, 10.0, doc="past the goal line counts only this close to the goal, m"
     )
     arrival_sigma_m: float = bounded(
         0.12, 0.0, 100.0, doc="reached only with the pose known to this (1 sigma) or better, m"

@@ -64,8 +64,9 @@ def test_goal_reached_is_past_the_line_within_the_gate(th: float, a: float, l: f
     x = goal[0] + a * math.cos(th) - l * math.sin(th)
     y = goal[1] + a * math.sin(th) + l * math.cos(th)
     assert lateral(x, y, goal) == pytest.approx(l, abs=1e-12)
-    expect = (a >= 0.0 and abs(l) <= PATH.goal_gate_m) or math.hypot(a, l) <= 0.05
-    if min(abs(a), abs(abs(l) - PATH.goal_gate_m), abs(math.hypot(a, l) - 0.05)) > 1e-9:
+    d = math.hypot(a, l)
+    expect = (a >= 0.0 and d <= PATH.goal_gate_m) or d <= 0.05
+    if min(abs(a), abs(d - PATH.goal_gate_m), abs(d - 0.05)) > 1e-9:
         assert goal_reached(x, y, goal, 0.05, PATH.goal_gate_m) is expect
 
 

@@ -338,6 +338,19 @@ def test_force_sensor_noise_and_bias_are_seeded(ports, cfg: WalkerConfig) -> Non
         assert f.signals["force"] == pytest.approx(F(k * H) + 1.5 + n, abs=0.005 + 1e-9)
 
 
+def test_a_walk_that_starts_past_the_goal_line_goes_on(ports, cfg: WalkerConfig) -> None:
+    """The goal 1 m behind the start, facing the same way: the walker starts past its line,
+    so the user pushes on (walking away from the goal on Kc) and does not stop at once (a
+    walk started behind the line stops where it crosses it: the next test)."""
+    emu_port, pc = ports
+    behind = {"goal": None, "waypoints": [[0.0, -1.0, HALF_PI]]}
+    push = {"profile": "steps", "times": [0.0], "levels": [12.0]}
+    emu = PlantEmulator(emu_port, make_scenario(force=push, **behind), cfg)
+    run(emu, pc, 2000)
+    assert emu.reached_at is None and emu.state.y > 0.2  # 2 s of walking away
+    assert np.all(emu.trace()["F"] == 12.0)
+
+
 @pytest.mark.parametrize("route", ["goal", "waypoints"])
 def test_user_stops_pushing_at_the_goal(ports, cfg: WalkerConfig, route: str) -> None:
     emu_port, pc = ports

@@ -127,6 +127,28 @@ def test_other_poses_reach_their_goals(cfg: WalkerConfig, start: tuple, goal: tu
     assert_summary_passive(s)
 
 
+@pytest.mark.parametrize("kind", ["flatness", "path_follower"])
+@pytest.mark.parametrize(
+    "waypoints",
+    [
+        ((0.0, -3.0, math.pi / 2),),  # the goal 3 m behind the start, facing the same way
+        ((0.0, 4.0, math.pi / 2), (0.0, 2.0, math.pi / 2)),  # out, then back behind the goal line
+    ],
+)
+def test_a_goal_behind_the_walker_is_reached_by_going_round(
+    cfg: WalkerConfig, kind: str, waypoints: tuple
+) -> None:
+    """Past the goal line, but far from the goal, is no arrival (the stop criterion's gate
+    is a half disc, not a strip): both controllers turn round, come back and reach the goal
+    itself, each claim of ``reached`` true (before, both stopped at once, 3 m and 1.8 m off)."""
+    sc = scenario(goal=None, waypoints=waypoints, stand_s=5.0, duration_s=200.0)
+    sc = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, kind=kind))
+    s = simulate(sc, cfg).summary
+    assert s["reached"] and s["goal_error_m"] <= 0.10 and s["heading_error_rad"] <= 0.05
+    assert s["reroutes"] >= 1 and s["time_s"] > 20.0
+    assert_summary_passive(s)
+
+
 @pytest.mark.parametrize("k", [0.7, 1.3])
 def test_plant_mismatch_30_percent_reaches_goal(cfg: WalkerConfig, k: float) -> None:
     res = simulate(scenario(plant=PlantSpec(m=50.0 * k, I=11.56 * k)), cfg)

@@ -7,11 +7,13 @@ A pure step ``(GuidanceState, time, state, force) -> (GuidanceState, Command)`` 
   ``switch_distance_m`` of the current one or has crossed the line through it perpendicular
   to its heading.
 - **Stop criterion (honest arrival).** The goal (last waypoint) is reached when the walker
-  crosses the goal line (through the goal, perpendicular to its heading; Table I reports the
+  is past the goal line (through the goal, perpendicular to its heading; Table I reports the
   pose when ``y = 6`` for the S-shape, which is that line) within ``goal_gate_m`` of the goal
-  along that line, or comes within ``goal_tolerance_m``. Then the gains are ``Kc`` for good
-  (mode ``REACHED``) until a new route is given. A crossing outside the gate is not an
-  arrival: the goal is then behind the walker and the route is replanned to it.
+  (a half disc: where a walk crosses the line, its distance from the goal along it), or comes
+  within ``goal_tolerance_m``. Then the gains are ``Kc`` for good (mode ``REACHED``) until a
+  new route is given. A crossing outside the gate is not an arrival, nor is a pose farther
+  past the line (a goal behind the start, an out-and-back route): the goal is then behind
+  the walker and the route is replanned to it.
 - **Recovery.** On a replan, the walker is off its route when the target waypoint is behind
   it, or it is farther than ``max_cross_track_m`` from the leg it steers along, or its
   heading is more than ``max_heading_error_rad`` off the leg's tangent
@@ -177,11 +179,10 @@ def lateral(x: float, y: float, goal: Pose) -> float:
 
 
 def goal_reached(x: float, y: float, goal: Pose, tolerance: float, gate: float = math.inf) -> bool:
-    """The stop criterion: past the goal line within ``gate`` (m) of the goal along it, or
-    within ``tolerance`` (m) of the goal."""
-    if math.dist((x, y), goal[:2]) <= tolerance:
-        return True
-    return past_line((x, y), goal) >= 0.0 and abs(lateral(x, y, goal)) <= gate
+    """The stop criterion: past the goal line and within ``gate`` (m) of the goal, or within
+    ``tolerance`` (m) of it (module docstring)."""
+    d = math.dist((x, y), goal[:2])
+    return d <= tolerance or (d <= gate and past_line((x, y), goal) >= 0.0)
 
 
 def advance(

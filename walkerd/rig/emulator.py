@@ -33,9 +33,12 @@ in this order:
    ``COMMAND_TIMEOUT``, or ``COMMAND_E2E_ERROR`` when ``BrakeCommand`` frames did arrive
    within the timeout but none was valid (CRC, length, range or repeated counter). So a
    killed daemon leaves the walker damped.
-3. *User.* The stop criterion (:func:`~walkerd.control.guidance.goal_reached` on the true
-   pose, for the scenario's goal or last waypoint, ``path.goal_tolerance_m``) is tested;
-   once met (:attr:`reached_at`) the user stops pushing for good.
+3. *User.* The user stops pushing for good (:attr:`reached_at`) when the true walker crosses
+   the goal line (through the scenario's goal or last waypoint, normal to its heading; Table
+   I's "pose when y = 6"), anywhere along it, from behind (:meth:`_crossed_goal_line`: a walk
+   that starts past the line goes on until it comes back through it), or comes within
+   ``path.goal_tolerance_m`` of the goal. This is the person's stop, not walkerd's: a walker
+   that believes it is elsewhere is stopped where the line is.
 4. *Nodes, transmit.* Each node's cyclic messages go out at their DBC cycle times (the gyro's
    ``ImuData`` every ``sensors.gyro.period_s``, the localiser's ``PoseFix`` every
    ``sensors.pose_fix.period_s``) with a fixed phase (:data:`PHASE_MS`, ms after each period
@@ -84,7 +87,7 @@ from firmware_protocol import (
     load,
 )
 from walkerd.config import WalkerConfig
-from walkerd.control.guidance import goal_reached
+from walkerd.control.route import past_line
 from walkerd.io.bus import Port
 from walkerd.rig.faults import EMULATED_NODES, ForeignSender, Transmitter, node_messages
 from walkerd.sim.plant import Plant, PlantState
@@ -269,6 +272,7 @@ class PlantEmulator:
         self.brake_fallback = True
         self.fallback_reason = BrakeFallbackReason.COMMAND_TIMEOUT
         self.reached_at: float | None = None
+        self._behind_goal = past_line((self.state.x, self.state.y), self.goal) < 0.0
         first: GainChange = (self.start_time, *self.applied, "timeout")
         # A list (sliceable) for a whole run; a bounded deque when ``history`` caps memory.
         self.gain_log: list[GainChange] | deque[GainChange] = (
@@ -336,12 +340,7 @@ class PlantEmulator:
         self._receive(k, t)
         self._brake_law(k, t)
         ps = self.state
-        if self.reached_at is None and goal_reached(
-            ps.x,
-            ps.y,
-            self.goal,
-            self.cfg.path.goal_tolerance_m,
-        ):
+        if self.reached_at is None and self._crossed_goal_line(ps):
             self.reached_at = t
             self._user.stopped = True
         if self._delayed is not None:
@@ -410,6 +409,16 @@ class PlantEmulator:
         elif f.status in _INVALID_COMMAND:
             self._last_bad_k = k
         return f
+
+    def _crossed_goal_line(self, ps: PlantState) -> bool:
+        """The user's stop (module docstring, 3): the walker at ``ps`` has crossed the goal
+        line from behind since the last step, or is within the goal tolerance."""
+        pos = (ps.x, ps.y)
+        behind, was_behind = past_line(pos, self.goal) < 0.0, self._behind_goal
+        self._behind_goal = behind
+        if math.dist(pos, self.goal[:2]) <= self.cfg.path.goal_tolerance_m:
+            return True
+        return was_behind and not behind
 
     def _brake_law(self, k: int, t: float) -> None:
         if self._last_cmd_k is None or k - self._last_cmd_k > self._timeout_k:
