@@ -48,6 +48,34 @@ def test_every_word_reaches_the_goal(start: tuple, goal: tuple, radius: float) -
     assert best.length >= math.hypot(goal[0] - start[0], goal[1] - start[1]) - 1e-9
 
 
+@given(poses, poses, st.floats(0.5, 3.0), st.sampled_from([math.inf, 5.0, 1.0]))
+@settings(max_examples=200)
+def test_the_legs_between_waypoints_are_the_path_itself(
+    start: tuple, goal: tuple, radius: float, max_leg: float
+) -> None:
+    """A piece of a shortest path is the shortest path between its ends (else the whole
+    could be shortened): the shortest paths from waypoint to waypoint add up to the one they
+    were cut from. (Where a piece was a pure arc or straight, rounding had wrapped one of its
+    zero segments into an extra full circle: legs 2 pi r too long.)"""
+    whole = shortest_path(start, goal, radius)
+    pts = (start, *waypoints(start, goal, radius, max_leg))
+    legs = [shortest_path(a, b, radius).length for a, b in itertools.pairwise(pts)]
+    assert sum(legs) == pytest.approx(whole.length, abs=1e-6 * (1.0 + whole.length))
+
+
+def test_a_pure_arc_or_straight_leg_has_no_extra_circle() -> None:
+    """The pieces of an LRL path (two arcs and a middle arc) and of a straight, each alone:
+    one arc (or line) of their own length."""
+    r, start = 2.0, (0.0, 0.0, math.pi / 2)
+    arc_end = shortest_path(start, (1.0, 0.5, -math.pi / 2), r).junctions()[0]
+    arc = shortest_path(start, arc_end, r)
+    assert arc.length == pytest.approx(1.9826675721809, abs=1e-9)
+    line = shortest_path(
+        (0.3, 0.1, 0.7), (0.3 + 2 * math.cos(0.7), 0.1 + 2 * math.sin(0.7), 0.7), r
+    )
+    assert line.length == pytest.approx(2.0, abs=1e-9)
+
+
 def test_straight_ahead_is_a_straight_line() -> None:
     p = shortest_path((0.0, 0.0, 0.3), (5 * math.cos(0.3), 5 * math.sin(0.3), 0.3), 2.0)
     assert p.length == pytest.approx(5.0)

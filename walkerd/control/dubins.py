@@ -9,6 +9,7 @@ arc/arc for the CCC words) are the waypoints the walker is guided through, the g
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from typing import Literal, cast
 
@@ -106,56 +107,79 @@ ROUND_OFF = 1e-9
 a missing word: a pure arc between two poses on one circle has a straight part of exactly 0,
 which rounding makes -1e-15 (the arc is then kept, not replaced by a loop)."""
 
+TURN_EPS = 1e-9
+"""An arc's turn (normalised, rad) this close below a full turn is a rounded 0 (:func:`_turn`):
+a shortest path never turns a whole circle minus a nanoradian."""
+
+
+def _turn(a: float) -> float:
+    """The arc turn ``a`` in ``[0, 2 pi)``, a rounded full turn as 0: where a segment is 0
+    (a pose already on the tangent, two legs of one path), rounding leaves it ``-1e-16``,
+    which wraps to a whole extra circle."""
+    m = _mod2pi(a)
+    return 0.0 if m >= TWO_PI - TURN_EPS else m
+
+
+def _noise_floor(d: float) -> float:
+    """The rounding of a word's squared straight length at normalised distance ``d`` (its
+    terms are of order ``(2 + d)^2``): below it the straight part is 0, and its direction (the
+    centres' offset, of that length) is noise."""
+    return 16.0 * sys.float_info.epsilon * (2.0 + d) ** 2
+
 
 def _word_params(word: Word, a: float, b: float, d: float) -> tuple[float, float, float] | None:
-    """Normalised segment lengths ``(t, p, q)`` of ``word``, or ``None`` where it has none."""
+    """Normalised segment lengths ``(t, p, q)`` of ``word``, or ``None`` where it has none. A
+    straight part (or CCC middle arc) within rounding of 0 is 0: for LSL and RSR the two
+    circles are then one and the word is a single arc (its split between ``t`` and ``q``
+    would follow the noise), and every turn is taken by :func:`_turn`."""
     sa, sb, ca, cb = math.sin(a), math.sin(b), math.cos(a), math.cos(b)
     cab = math.cos(a - b)
+    floor = _noise_floor(d)
     if word == "LSL":
         p2 = 2.0 + d * d - 2.0 * cab + 2.0 * d * (sa - sb)
         if p2 < -ROUND_OFF:
             return None
-        p2 = max(p2, 0.0)
+        if p2 <= floor:  # one circle: a left arc
+            return _turn(b - a), 0.0, 0.0
         t1 = math.atan2(cb - ca, d + sa - sb)
-        return _mod2pi(-a + t1), math.sqrt(p2), _mod2pi(b - t1)
+        return _turn(-a + t1), math.sqrt(p2), _turn(b - t1)
     if word == "RSR":
         p2 = 2.0 + d * d - 2.0 * cab + 2.0 * d * (sb - sa)
         if p2 < -ROUND_OFF:
             return None
-        p2 = max(p2, 0.0)
+        if p2 <= floor:  # one circle: a right arc
+            return _turn(a - b), 0.0, 0.0
         t1 = math.atan2(ca - cb, d - sa + sb)
-        return _mod2pi(a - t1), math.sqrt(p2), _mod2pi(-b + t1)
+        return _turn(a - t1), math.sqrt(p2), _turn(-b + t1)
     if word == "LSR":
         p2 = -2.0 + d * d + 2.0 * cab + 2.0 * d * (sa + sb)
         if p2 < -ROUND_OFF:
             return None
-        p2 = max(p2, 0.0)
-        p = math.sqrt(p2)
+        p = math.sqrt(p2) if p2 > floor else 0.0
         t2 = math.atan2(-ca - cb, d + sa + sb) - math.atan2(-2.0, p)
-        return _mod2pi(-a + t2), p, _mod2pi(-b + t2)
+        return _turn(-a + t2), p, _turn(-b + t2)
     if word == "RSL":
         p2 = d * d - 2.0 + 2.0 * cab - 2.0 * d * (sa + sb)
         if p2 < -ROUND_OFF:
             return None
-        p2 = max(p2, 0.0)
-        p = math.sqrt(p2)
+        p = math.sqrt(p2) if p2 > floor else 0.0
         t2 = math.atan2(ca + cb, d - sa - sb) - math.atan2(2.0, p)
-        return _mod2pi(a - t2), p, _mod2pi(b - t2)
+        return _turn(a - t2), p, _turn(b - t2)
     if word == "RLR":
         c = (6.0 - d * d + 2.0 * cab + 2.0 * d * (sa - sb)) / 8.0
         if abs(c) > 1.0 + ROUND_OFF:
             return None
-        c = min(max(c, -1.0), 1.0)
-        p = _mod2pi(TWO_PI - math.acos(c))
-        t = _mod2pi(a - math.atan2(ca - cb, d - sa + sb) + p / 2.0)
-        return t, p, _mod2pi(a - b - t + p)
+        c = 1.0 if c >= 1.0 - floor / 8.0 else max(c, -1.0)
+        p = _turn(TWO_PI - math.acos(c))
+        t = _turn(a - math.atan2(ca - cb, d - sa + sb) + p / 2.0)
+        return t, p, _turn(a - b - t + p)
     c = (6.0 - d * d + 2.0 * cab + 2.0 * d * (sb - sa)) / 8.0  # LRL
     if abs(c) > 1.0 + ROUND_OFF:
         return None
-    c = min(max(c, -1.0), 1.0)
-    p = _mod2pi(TWO_PI - math.acos(c))
-    t = _mod2pi(-a - math.atan2(ca - cb, d + sa - sb) + p / 2.0)
-    return t, p, _mod2pi(b - a - t + p)
+    c = 1.0 if c >= 1.0 - floor / 8.0 else max(c, -1.0)
+    p = _turn(TWO_PI - math.acos(c))
+    t = _turn(-a - math.atan2(ca - cb, d + sa - sb) + p / 2.0)
+    return t, p, _turn(b - a - t + p)
 
 
 def all_paths(start: Pose, goal: Pose, radius: float) -> list[DubinsPath]:
