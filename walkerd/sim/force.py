@@ -7,13 +7,10 @@ emulator wrap it so that the user stops pushing once the goal is reached.
 from __future__ import annotations
 
 import bisect
-import io
+import csv
 import math
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
-
-import numpy as np
 
 from walkerd.io.files import MAX_CSV_BYTES, read_bounded
 
@@ -74,22 +71,9 @@ class TableForce:
     def from_csv(cls, path: str | Path) -> TableForce:
         """Read columns ``t`` (s) and ``F`` (N) (a header line naming them) from ``path``: a
         regular UTF-8 file of at most :data:`~walkerd.io.files.MAX_CSV_BYTES` (else
-        :class:`~walkerd.io.files.FileError`); a bad table is a one-line ``ValueError``."""
-        text = read_bounded(path, MAX_CSV_BYTES, "force table (CSV)")
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # an empty table warns before it is refused
-                data = np.genfromtxt(io.StringIO(text), delimiter=",", names=True)
-        except (ValueError, TypeError, IndexError) as exc:
-            raise ValueError("unreadable CSV: " + " ".join(str(exc).split())[:200]) from exc
-        if data.dtype.names is None or not {"t", "F"} <= set(data.dtype.names):
-            raise ValueError("CSV needs a header with columns t and F")
-        t, F = np.atleast_1d(data["t"]), np.atleast_1d(data["F"])
-        if t.size < 1 or not (np.all(np.isfinite(t)) and np.all(np.isfinite(F))):
-            raise ValueError("CSV force table is empty or has non-finite values")
-        if np.any(np.diff(t) <= 0):
-            raise ValueError("CSV times must increase strictly")
-        return cls(tuple(map(float, t)), tuple(map(float, F)))
+        :class:`~walkerd.io.files.FileError`); a bad table is a one-line ``ValueError``
+        (:func:`parse_table`)."""
+        return cls(*parse_table(read_bounded(path, MAX_CSV_BYTES, "force table (CSV)")))
 
     def __call__(self, t: float) -> float:
         """``np.interp(t, self.t, self.F)`` to the bit, in O(log n): a binary search of the
@@ -113,3 +97,45 @@ class TableForce:
             if math.isnan(f) and fs[j] == fs[j + 1]:
                 f = fs[j]
         return float(f)
+
+
+def parse_table(text: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The times (s) and forces (N) of a comma-separated table: a header naming columns ``t``
+    and ``F`` (in any order, among others, quoted or not), then one row per sample, times
+    increasing strictly, every value a finite number. A leading byte-order mark, any line
+    ending, blank lines and ``#`` comments (whole lines or a line's end) are allowed.
+    Anything else is a ``ValueError`` naming the line."""
+    rows = []
+    for no, line in enumerate(text.removeprefix("\ufeff").splitlines(), 1):
+        body = line.split("#", 1)[0]
+        if body.strip():
+            rows.append((no, next(csv.reader([body]))))
+    if not rows:
+        raise ValueError("unreadable CSV: no header line (comma-separated, naming t and F)")
+    names = [c.strip() for c in rows[0][1]]
+    if "t" not in names or "F" not in names:
+        raise ValueError("CSV needs a header with columns t and F (comma-separated)")
+    it, iF = names.index("t"), names.index("F")
+    if len(rows) == 1:
+        raise ValueError("CSV force table is empty: a header and no rows")
+    t: list[float] = []
+    F: list[float] = []
+    for no, cells in rows[1:]:
+        if len(cells) != len(names):
+            raise ValueError(
+                f"unreadable CSV: line {no} has {len(cells)} cells, the header {len(names)}"
+            )
+        try:
+            tv, fv = float(cells[it]), float(cells[iF])
+        except ValueError:
+            raise ValueError(
+                f"unreadable CSV: line {no}: t {cells[it].strip()!r}, F {cells[iF].strip()!r}"
+                " (numbers wanted)"
+            ) from None
+        if not (math.isfinite(tv) and math.isfinite(fv)):
+            raise ValueError(f"CSV force table has non-finite values (line {no})")
+        if t and tv <= t[-1]:
+            raise ValueError(f"CSV times must increase strictly (line {no}: {tv} after {t[-1]})")
+        t.append(tv)
+        F.append(fv)
+    return tuple(t), tuple(F)
