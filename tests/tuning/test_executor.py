@@ -4,8 +4,10 @@ asked for."""
 
 from __future__ import annotations
 
+import socket
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -184,3 +186,64 @@ def test_unreachable_scheduler_is_one_line_and_exit_2(
     assert code == 2, err
     assert err.startswith("walker-tune: cannot reach the Dask scheduler at tcp://127.0.0.1:9")
     assert err.count("\n") == 1 and not (tmp_path / "t").exists()
+
+
+def _tune_on(scheduler: str, scenario: Path, out: Path, capsys: pytest.CaptureFixture[str]):
+    return call_json(
+        main,
+        capsys,
+        "--param",
+        "v_bar=0.25",
+        "--scenario",
+        scenario,
+        "--executor",
+        "dask",
+        "--scheduler",
+        scheduler,
+        "--out",
+        out,
+    )
+
+
+def test_a_silent_listener_is_one_line_and_exit_2_not_a_hang(
+    scenarios: list[Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Something that takes the connection and never answers (a wrong port: a stuck
+    service, the dashboard's HTTP): Dask's timeout bounds the connect, not its handshake;
+    walker-tune still gives up in bounded time, with one line."""
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(parallel, "CONNECT_TIMEOUT_S", 1.0)
+    monkeypatch.setattr(parallel, "CONNECT_MARGIN_S", 1.0)
+    with socket.create_server(("127.0.0.1", 0)) as silent:  # listens; never reads or writes
+        address = f"tcp://127.0.0.1:{silent.getsockname()[1]}"
+        t0 = time.monotonic()
+        code, _, err = _tune_on(address, scenarios[0], tmp_path / "t", capsys)
+        waited = time.monotonic() - t0
+    assert code == 2, err
+    assert err.startswith(f"walker-tune: cannot reach the Dask scheduler at {address}: ")
+    assert err.count("\n") == 1 and not (tmp_path / "t").exists()
+    assert waited < 60.0  # (a bound on a hang, not a timing measurement)
+
+
+def test_a_scheduler_without_workers_is_one_line_and_exit_2(
+    scenarios: list[Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    distributed = pytest.importorskip("distributed")
+    monkeypatch.setattr(parallel, "WORKERS_TIMEOUT_S", 1.0)
+    with distributed.LocalCluster(
+        host="127.0.0.1", n_workers=0, processes=False, protocol="tcp://", dashboard_address=None
+    ) as empty:
+        address = empty.scheduler_address
+        code, _, err = _tune_on(address, scenarios[0], tmp_path / "t", capsys)
+    assert code == 2, err
+    assert (
+        err
+        == f"walker-tune: the Dask scheduler at {address} has no workers (none joined within 1 s)\n"
+    )
+    assert not (tmp_path / "t").exists()

@@ -13,6 +13,7 @@ from walkerd.config import WalkerConfig, load_config, override
 from walkerd.sim.scenario import load_scenario
 from walkerd.sim.simulator import simulate
 from walkerd.tuning import metrics as mt
+from walkerd.tuning import sweep
 
 SHORT = """name: {name}
 start: [0.0, 0.0, 1.5707963267948966]
@@ -174,3 +175,14 @@ def test_score_and_front_by_hand() -> None:
         {"candidate": 2, **{k: 1.0 for k in mt.RANKED}, "time_s": 0.5, "goal_error_m": 3.0},
     ]
     assert mt.pareto_front(rows) == [0, 2]
+
+
+def test_a_candidates_failures_are_listed_in_the_scenarios_order() -> None:
+    """Runs finish in any order (local processes, a cluster): the error a failed candidate
+    gets lists its failed scenarios in the order they were given, the same every time."""
+    names = ["a", "b", "c"]
+    for finished in (["c", "a", "b"], ["b", "c", "a"]):
+        per = {0: {n: {"ok": n == "b", "error": f"{n} broke"} for n in finished}}
+        with pytest.raises(sweep.SweepError) as err:
+            sweep.rank([{"candidate": 0, "ok": True}], per, names, 0.05)
+        assert "a: a broke; c: c broke" in str(err.value)

@@ -17,6 +17,7 @@ import logging
 import multiprocessing
 import os
 import signal
+import threading
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
@@ -33,6 +34,10 @@ CLUSTER_EXTRA = "pip install walkerd[cluster]"
 """What the Dask executor needs installed."""
 CONNECT_TIMEOUT_S = 10.0
 """How long to try to reach a Dask scheduler, s."""
+CONNECT_MARGIN_S = 5.0
+"""Beyond :data:`CONNECT_TIMEOUT_S`, how long the client may take to finish its handshake, s."""
+WORKERS_TIMEOUT_S = 30.0
+"""How long a scheduler without workers is given for a first one to join, s."""
 
 
 class ExecutorError(WalkerdError, RuntimeError):
@@ -187,12 +192,7 @@ class DaskCluster:
                     f"no --scheduler: started a local Dask cluster at {address} "
                     f"({self.workers} worker processes)"
                 )
-            try:
-                client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S)
-            except (OSError, TimeoutError, ValueError) as exc:
-                raise ExecutorError(
-                    f"cannot reach the Dask scheduler at {address}: " + " ".join(str(exc).split())
-                ) from None
+            client = connect(distributed, address)
             stack.callback(client.close)
             futures = client.map(fn, list(tasks), pure=False)
             stack.callback(client.cancel, futures)  # first on the way out: nothing left running
@@ -208,6 +208,48 @@ class DaskCluster:
     def describe(self) -> str:
         where = self.scheduler or f"a local cluster of {self.workers} processes"
         return f"Dask ({where})"
+
+
+def connect(distributed: Any, address: str) -> Any:
+    """A ``distributed.Client`` of the scheduler at ``address`` with at least one worker, in
+    bounded time; else :class:`ExecutorError`, one line. Dask's own ``timeout`` bounds the
+    TCP connect, not the handshake after it: something else listening there (a silent
+    socket, the dashboard's HTTP port) would hang the sweep with no word, so the client is
+    made in a thread given :data:`CONNECT_TIMEOUT_S` plus a margin (a thread still waiting
+    then is a daemon: it ends with the process). A scheduler without workers would run
+    nothing: :data:`WORKERS_TIMEOUT_S` for a first one to join."""
+    made: list[Any] = []
+    failed: list[BaseException] = []
+
+    def attempt() -> None:
+        try:
+            made.append(distributed.Client(address, timeout=CONNECT_TIMEOUT_S))
+        except BaseException as exc:  # reported below, whatever it is
+            failed.append(exc)
+
+    worker = threading.Thread(target=attempt, name="dask-connect", daemon=True)
+    worker.start()
+    worker.join(CONNECT_TIMEOUT_S + CONNECT_MARGIN_S)
+    if failed:
+        exc = failed[0]
+        why = " ".join(str(exc).split()) or type(exc).__name__
+        raise ExecutorError(f"cannot reach the Dask scheduler at {address}: {why}") from None
+    if not made:
+        raise ExecutorError(
+            f"cannot reach the Dask scheduler at {address}: no answer within "
+            f"{CONNECT_TIMEOUT_S + CONNECT_MARGIN_S:g} s (is it a Dask scheduler's address? "
+            "the dashboard's port is not)"
+        )
+    client = made[0]
+    try:
+        client.wait_for_workers(1, timeout=WORKERS_TIMEOUT_S)
+    except Exception:
+        client.close()
+        raise ExecutorError(
+            f"the Dask scheduler at {address} has no workers (none joined within "
+            f"{WORKERS_TIMEOUT_S:g} s)"
+        ) from None
+    return client
 
 
 def local_executor(jobs: int) -> Executor:

@@ -267,7 +267,8 @@ def rank(
         i = row["candidate"]
         if not row["ok"]:
             continue
-        bad = [f"{n}: {m['error']}" for n, m in per[i].items() if not m["ok"]]
+        # (in the scenarios' order: runs finish in any order)
+        bad = [f"{n}: {per[i][n]['error']}" for n in names if n in per[i] and not per[i][n]["ok"]]
         if bad:
             row.update(ok=False, error="failed: " + "; ".join(bad))
         else:
