@@ -9,7 +9,6 @@ arc/arc for the CCC words) are the waypoints the walker is guided through, the g
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass
 from typing import Literal, cast
 
@@ -107,6 +106,8 @@ ROUND_OFF = 1e-9
 a missing word: a pure arc between two poses on one circle has a straight part of exactly 0,
 which rounding makes -1e-15 (the arc is then kept, not replaced by a loop)."""
 
+DOUBLE_EPS = 2.0**-52
+"""The spacing of doubles at 1 (``sys.float_info.epsilon``)."""
 TURN_EPS = 1e-9
 """An arc's turn (normalised, rad) this close below a full turn is a rounded 0 (:func:`_turn`):
 a shortest path never turns a whole circle minus a nanoradian."""
@@ -124,7 +125,7 @@ def _noise_floor(d: float) -> float:
     """The rounding of a word's squared straight length at normalised distance ``d`` (its
     terms are of order ``(2 + d)^2``): below it the straight part is 0, and its direction (the
     centres' offset, of that length) is noise."""
-    return 16.0 * sys.float_info.epsilon * (2.0 + d) ** 2
+    return 16.0 * DOUBLE_EPS * (2.0 + d) ** 2
 
 
 def _word_params(word: Word, a: float, b: float, d: float) -> tuple[float, float, float] | None:

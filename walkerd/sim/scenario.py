@@ -16,7 +16,7 @@ Schema (every key optional unless said; units SI, angles in radians)::
       pause_s: 2.0                      # push-pull-push: no force after the pull, s
       times: [0.0, 10.0]                # steps: times, s ...
       levels: [10.0, 5.0]               # ... and the force from each time on, N
-      file: force.csv                   # csv: columns t, F (relative to the scenario file)
+      file: force.csv                   # csv: a header naming t, F (s, N); relative to this file
     plant:                              # the simulated walker, if it differs from the model
       m: 50.0                           # kg
       I: 11.56                          # kg m^2
