@@ -13,6 +13,7 @@ import math
 import os
 import signal
 import threading
+import time
 import uuid
 from collections import Counter
 from collections.abc import Callable
@@ -24,7 +25,7 @@ import pytest
 from testkit import PROTO, ROOT, port_pair
 
 from firmware_protocol import E2ESender, FrameStatus, Receiver
-from walkerd.cli.walker_plant import main
+from walkerd.cli.walker_plant import CATCH_UP_S, main
 from walkerd.config import BrakeConfig, WalkerConfig, build
 from walkerd.control.guidance import goal_reached
 from walkerd.daemon.env import walker_params
@@ -458,6 +459,47 @@ def test_cli_realtime_run_stops_on_sigterm(capsys: pytest.CaptureFixture) -> Non
     assert rc == 0 and signal.getsignal(signal.SIGTERM) == before
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert 0.2 < out["time_s"] < 5.0
+
+
+def test_cli_realtime_on_a_cpu_too_slow_stops_at_once_and_reports_its_lag(
+    capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An emulator 4x slower than real time (each step's work made to take 4x the emulated
+    time it covers, as in a loaded emulated guest): the backlog cannot grow without bound,
+    a SIGTERM after 1 s stops the run within one catch-up chunk (not after the backlog), and
+    the summary says how far the emulation fell behind the clock."""
+    real = PlantEmulator.advance_to
+
+    def slow(self: PlantEmulator, t: float) -> None:
+        span = max(t - self.time, 0.0)
+        real(self, t)
+        time.sleep(4.0 * span)
+
+    monkeypatch.setattr(PlantEmulator, "advance_to", slow)
+    timer = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGTERM))
+    timer.start()
+    t0 = time.monotonic()
+    try:
+        rc = main(
+            [
+                "--bus-interface",
+                "virtual",
+                "--bus-channel",
+                f"cli-{uuid.uuid4().hex}",
+                "--scenario",
+                str(ROOT / "scenarios/s-shape.yaml"),
+                "--duration",
+                "60",
+            ]
+        )
+    finally:
+        timer.cancel()
+    waited = time.monotonic() - t0
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    # About a quarter of the real time emulated; behind the clock by about the rest.
+    assert 0.05 < out["time_s"] < 0.6 and out["lag_max_s"] > 0.3
+    assert waited < 1.0 + 4.0 * CATCH_UP_S + 2.0  # the stop after one chunk (a hang's bound)
 
 
 def test_cli_realtime_duration(capsys: pytest.CaptureFixture) -> None:

@@ -11,7 +11,9 @@ fast as the CPU allows (emulated time only, for smoke runs). Stops after ``--dur
 seconds (default: the scenario's ``duration_s``) or on SIGTERM / SIGINT, then prints one
 JSON line: ``final_pose`` [x m, y m, theta rad], ``reached``, ``reached_at_s`` (s after the
 start), ``time_s`` (emulated), ``brake_fallback_s`` (time in the brake node's own fallback),
-``brake_fallback_now``, ``commands_received``, ``send_errors``, ``frames_sent``.
+``brake_fallback_now``, ``commands_received``, ``send_errors``, ``frames_sent``, ``lag_max_s``
+(in real time, the most the emulation fell behind the clock: on a CPU too slow for real time
+it advances at most ``CATCH_UP_S`` per step, and a stop still lands at once).
 
 Exit codes: 0 the run ended (time or signal), 2 a bad scenario, config, bus or command line
 (one line on stderr).
@@ -37,6 +39,7 @@ from walkerd.rig.emulator import PlantEmulator
 from walkerd.sim.scenario import Scenario, load_scenario
 
 TICK_S = 1e-3
+CATCH_UP_S = 0.05  # real time: emulated time per advance_to call at most, s
 FAST_STEP_S = 0.01  # --no-realtime: emulated time per advance_to call
 
 
@@ -97,18 +100,21 @@ def run(args: argparse.Namespace) -> int:
         receive_ids=[load().message("BrakeCommand").frame_id],
     )
     duration = sc.duration_s if args.duration is None else args.duration
-    emu = emulate(CanPort(bus), sc, cfg, duration, args.realtime)
-    summary = {**emu.summary(), "frames_sent": emu.frames_sent()}
+    emu, lag = emulate(CanPort(bus), sc, cfg, duration, args.realtime)
+    summary = {**emu.summary(), "frames_sent": emu.frames_sent(), "lag_max_s": lag}
     print(json.dumps(null_nonfinite(summary), allow_nan=False))
     return EXIT_OK
 
 
 def emulate(
     port: CanPort, sc: Scenario, cfg: WalkerConfig, duration: float, realtime: bool
-) -> PlantEmulator:
+) -> tuple[PlantEmulator, float]:
     """Run the emulator for ``duration`` s (real or emulated time) or until SIGTERM /
-    SIGINT; the signal handlers are restored and the port closed after."""
+    SIGINT, whatever the CPU: a stop is seen within :data:`CATCH_UP_S` of emulation. The
+    emulator, and in real time the most its emulated time fell behind the clock (s; 0 with
+    ``--no-realtime``). The signal handlers are restored and the port closed after."""
     stop: list[int] = []
+    lag = [0.0]
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
         stop.append(signum)
@@ -121,10 +127,16 @@ def emulate(
         if realtime:
             while not stop:
                 now = time.monotonic()
-                emu.advance_to(min(now, end))
-                if now >= end:
+                # At most CATCH_UP_S at a time: on a CPU too slow for real time (a loaded
+                # emulated guest) the backlog would grow with every call, and a stop wait
+                # behind it; the emulator then runs behind the clock (``lag_max_s``).
+                target = min(now, end, emu.time + CATCH_UP_S)
+                emu.advance_to(target)
+                lag[0] = max(lag[0], now - target)
+                if target >= end:
                     break
-                time.sleep(TICK_S)
+                if target >= now:
+                    time.sleep(TICK_S)
         else:
             t = start
             while not stop and t < end:
@@ -134,7 +146,7 @@ def emulate(
         for s, handler in previous.items():
             signal.signal(s, signal.SIG_DFL if handler is None else handler)
         port.close()
-    return emu
+    return emu, lag[0]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -305,12 +305,14 @@ def increase_continues(p: Any, v: Any, w: Any, n: Any, pl: Planner) -> Any:
 
 def decrease_exits(s: CandidateStats, n: np.ndarray, pl: Planner) -> np.ndarray:
     """Where the slow-down loop stops, per candidate ``n`` (its continue test false)."""
-    return ~decrease_continues(s.p, s.v, s.w, n, pl)
+    out: np.ndarray = ~decrease_continues(s.p, s.v, s.w, n, pl)
+    return out
 
 
 def increase_exits(s: CandidateStats, n: np.ndarray, pl: Planner) -> np.ndarray:
     """Where the speed-up loop stops, per candidate ``n`` (its continue test false)."""
-    return ~increase_continues(s.p, s.v, s.w, n, pl)
+    out: np.ndarray = ~increase_continues(s.p, s.v, s.w, n, pl)
+    return out
 
 
 def warm_grid_stats(
