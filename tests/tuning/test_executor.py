@@ -247,3 +247,18 @@ def test_a_scheduler_without_workers_is_one_line_and_exit_2(
         == f"walker-tune: the Dask scheduler at {address} has no workers (none joined within 1 s)\n"
     )
     assert not (tmp_path / "t").exists()
+
+
+@pytest.mark.parametrize(
+    "address",
+    ["inproc://x", "ucx://127.0.0.1:8786", "http://127.0.0.1:8787", "host", "h:99999", ""],
+)
+def test_a_scheduler_address_of_the_wrong_form_is_refused_at_once(
+    scenarios: list[Path], tmp_path: Path, capsys: pytest.CaptureFixture[str], address: str
+) -> None:
+    code, _, err = _tune_on(address, scenarios[0], tmp_path / "t", capsys)
+    assert code == 2
+    assert err == (
+        "walker-tune: --scheduler wants HOST:PORT, or tcp:// tls:// ws:// wss:// before it, "
+        f"got {address!r}\n"
+    )

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -125,6 +126,19 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
     return p
 
 
+SCHEDULER_ADDRESS = re.compile(
+    r"(?:(?:tcp|tls|ws|wss)://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9][A-Za-z0-9._-]*):([0-9]{1,5})"
+)
+"""A Dask scheduler's address another machine can reach: HOST:PORT, with a network
+transport's scheme (``inproc://`` lives in one process, ``ucx://`` needs its own stack)."""
+
+
+def scheduler_address_ok(address: str) -> bool:
+    """Whether ``address`` has the form of :data:`SCHEDULER_ADDRESS`, its port 1-65535."""
+    m = SCHEDULER_ADDRESS.fullmatch(address)
+    return m is not None and 1 <= int(m.group(1)) <= 65535
+
+
 def inputs(
     args: argparse.Namespace,
 ) -> tuple[WalkerConfig, dict[str, Any], list[Scenario], list[dict[str, float]]]:
@@ -140,6 +154,11 @@ def inputs(
         raise CommandError("--jobs must be at least 1")
     if args.scheduler is not None and args.executor != "dask":
         raise CommandError("--scheduler is for --executor dask")
+    if args.scheduler is not None and not scheduler_address_ok(args.scheduler):
+        raise CommandError(
+            f"--scheduler wants HOST:PORT, or tcp:// tls:// ws:// wss:// before it, "
+            f"got {args.scheduler!r}"
+        )
     scenarios = [load_scenario(p, base) for p in args.scenario] or standard_suite(S_SHAPE, base)
     names = [s.name for s in scenarios]
     if len(set(names)) != len(names):
