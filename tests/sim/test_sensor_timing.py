@@ -13,4 +13,3 @@ def test_encoders_and_force_share_the_period_the_simulator_samples_at() -> None:
     # The simulator samples both nodes on one grid: the DBC must keep them equal.
     assert enc.period_s == force.period_s == simulator.SENSOR_PERIOD_S
     assert 0.0 < simulator.SENSOR_PERIOD_S <= 0.1
-
