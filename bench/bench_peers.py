@@ -17,9 +17,15 @@ Three parts, in one run (one process, except the realistic suite's workers):
    - NMPC (``bench/nmpc.py``): one solve from the same state, force and waypoint, the
      recorded replans in order, each warm-started from the last (cold at the start of a pass,
      as at the start of a walk).
-   Reported: median, p99 and max, and the ratios NMPC / walkerd of each (``nmpc.*_ratio``,
-   against the whole replan step). The NMPC's process CPU time is recorded too: it equals
-   its thread time when IPOPT runs no threads of its own.
+   Reported: median, p99 and max over the states of each state's least CPU time over the
+   passes, and the ratios NMPC / walkerd of each (``nmpc.*_ratio``, against the whole replan
+   step); beside them the same over every pass's time (``*_all_passes``,
+   ``all_passes_*_ratio``). The least is the state's own cost: on this shared VM a thread's
+   CPU time also counts the host's interruptions of it, a tenth of a millisecond or more
+   each, which weigh far more on a 0.2 ms replan than on a 50 ms solve (at p99 the raw time
+   was 1.5-2.1x the least for walkerd's step, 1.07-1.3x for the NMPC's, in two runs) and pull the
+   raw p99 ratio down; the least of the passes takes them out of both alike. The NMPC's process CPU
+   time is recorded too: it equals its thread time when IPOPT runs no threads of its own.
 2. **Closed loop, Section V.** walkerd (Algorithm 1), the path follower (``controller.kind:
    path_follower``) and the NMPC (replanning at 4 Hz, the gains held between) walk the
    Section V scenarios in the simulator (same sensors, localiser and stop criterion); per run:
@@ -273,7 +279,13 @@ def same_states(
             nmpc_us.append(sol.cpu_s * 1e6)
             iters.append(sol.iterations)
             fails += not sol.success
-    w, a, n = stats_us(step_us), stats_us(alg_us), stats_us(nmpc_us)
+
+    def least(us: list[float]) -> np.ndarray:
+        """Each state's least CPU time over the passes (the passes are the same states)."""
+        return np.asarray(us).reshape(repeat, len(replans)).min(axis=0)
+
+    w, a, n = stats_us(least(step_us)), stats_us(least(alg_us)), stats_us(least(nmpc_us))
+    w_all, n_all = stats_us(step_us), stats_us(nmpc_us)
     median_ratio, p99_ratio = n["median_us"] / w["median_us"], n["p99_us"] / w["p99_us"]
     return {
         "replans_recorded": len(replans),
@@ -281,6 +293,8 @@ def same_states(
         "walkerd_replan_step": w,
         "walkerd_algorithm1": a,
         "nmpc_solve": n,
+        "walkerd_replan_step_all_passes": w_all,
+        "nmpc_solve_all_passes": n_all,
         "nmpc_solve_process_cpu": stats_us(nmpc_proc_us),
         "nmpc_iterations_median": float(np.median(iters)),
         "nmpc_iterations_max": int(max(iters)),
@@ -288,6 +302,8 @@ def same_states(
         "median_ratio": median_ratio,
         "p99_ratio": p99_ratio,
         "max_ratio": n["max_us"] / w["max_us"],
+        "all_passes_median_ratio": n_all["median_us"] / w_all["median_us"],
+        "all_passes_p99_ratio": n_all["p99_us"] / w_all["p99_us"],
         "median_ratio_vs_algorithm1": n["median_us"] / a["median_us"],
         "p99_ratio_vs_algorithm1": n["p99_us"] / a["p99_us"],
         "issue_13_targets": {
@@ -598,20 +614,27 @@ def _clean(obj: Any) -> Any:
 def _print_same(n: dict[str, Any]) -> None:
     print(
         f"one replan on the {n['replans_recorded']} states recorded at walkerd's S-shape "
-        f"replans, {n['passes']} pass(es), CPU time per replan (us)"
+        f"replans, {n['passes']} pass(es), CPU time per replan (us): each state's least over "
+        "the passes, then every pass's time"
     )
-    print(f"{'':<34} {'median':>10} {'p99':>10} {'max':>10}")
+    print(f"{'':<40} {'median':>10} {'p99':>10} {'max':>10}")
     for label, key in (
         ("walkerd replan step (guidance)", "walkerd_replan_step"),
         ("walkerd Algorithm 1 alone", "walkerd_algorithm1"),
         ("NMPC solve (warm-started)", "nmpc_solve"),
-        ("NMPC solve, process CPU", "nmpc_solve_process_cpu"),
+        ("walkerd replan step, every pass", "walkerd_replan_step_all_passes"),
+        ("NMPC solve, every pass", "nmpc_solve_all_passes"),
+        ("NMPC solve, process CPU, every pass", "nmpc_solve_process_cpu"),
     ):
         s = n[key]
-        print(f"{label:<34} {s['median_us']:>10.0f} {s['p99_us']:>10.0f} {s['max_us']:>10.0f}")
+        print(f"{label:<40} {s['median_us']:>10.0f} {s['p99_us']:>10.0f} {s['max_us']:>10.0f}")
     print(
-        f"{'ratio NMPC / walkerd step':<34} {n['median_ratio']:>10.0f} {n['p99_ratio']:>10.0f} "
+        f"{'ratio NMPC / walkerd step':<40} {n['median_ratio']:>10.0f} {n['p99_ratio']:>10.0f} "
         f"{n['max_ratio']:>10.0f}"
+    )
+    print(
+        f"{'the same, every pass':<40} {n['all_passes_median_ratio']:>10.0f} "
+        f"{n['all_passes_p99_ratio']:>10.0f}"
     )
     tg = n["issue_13_targets"]
     print(
