@@ -161,6 +161,12 @@ class MessageDef:
         """Signals the application sets and reads (the E2E header excluded)."""
         return tuple(s for s in self.signals if s.name not in E2E_SIGNALS)
 
+    @property
+    def fault_flags(self) -> tuple[str, ...]:
+        """The node's own fault flags: the payload signals named ``fault_*``, in start-bit
+        order (any of them set: the node reports a fault)."""
+        return tuple(s.name for s in self.payload_signals if s.name.startswith("fault_"))
+
     def signal(self, name: str) -> SignalDef:
         """The signal called ``name`` (KeyError if none)."""
         return self._by_name[name]

@@ -55,6 +55,8 @@ SCENARIOS = ROOT / "scenarios"
 
 CFG: WalkerConfig = load_config()
 PROTO: Protocol = load()
+BRAKE_FAULTS = PROTO.message("BrakeStatus").fault_flags
+"""The brake node's fault flags (walker.dbc)."""
 # The walker of the paper's Section V, written out (independent of the config's loading).
 PAPER_WALKER = WalkerParams(m=50.0, I=11.56, r=0.0616, b=0.34)
 

@@ -13,7 +13,7 @@ from dataclasses import replace
 from typing import TypeVar
 
 import pytest
-from testkit import CFG, PROTO, assert_safe_tick, environment, meter
+from testkit import BRAKE_FAULTS, CFG, PROTO, assert_safe_tick, environment, meter
 
 from firmware_protocol import BrakeMode, E2ESender, FallbackReason, Frame, FrameStatus, Receiver
 from walkerd.config import WalkerConfig
@@ -53,7 +53,7 @@ FOREIGN = {  # a second controller's frames, valid
         "passive_index": 0.0,
     },
 }
-BRAKE_BITS = dict.fromkeys(tick.BRAKE_FAULT_BITS, 0)
+BRAKE_BITS = dict.fromkeys(BRAKE_FAULTS, 0)
 
 
 class Bus:

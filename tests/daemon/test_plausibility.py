@@ -18,7 +18,15 @@ import pytest
 from attacks import ATTACK_AT, REACHED_NEAR_M, SAMPLE_AT, attack
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from testkit import CFG, PROTO, assert_always_safe, assert_safe_gains, environment, meter
+from testkit import (
+    BRAKE_FAULTS,
+    CFG,
+    PROTO,
+    assert_always_safe,
+    assert_safe_gains,
+    environment,
+    meter,
+)
 
 from firmware_protocol import E2ESender, FallbackReason, Receiver
 from walkerd.config import WalkerConfig
@@ -307,7 +315,7 @@ def test_any_counts_sequence_keeps_the_estimate_finite_and_the_gains_safe(
         "torque_l": 0.0,
         "fallback_active": 0,
         "fallback_reason": "NONE",
-        **dict.fromkeys(tick.BRAKE_FAULT_BITS, 0),
+        **dict.fromkeys(BRAKE_FAULTS, 0),
     }
     mod, half = 1 << 24, 1 << 23
     for k, (a, b, absolute, lost, force) in enumerate(seq):

@@ -8,7 +8,7 @@ import math
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from testkit import CFG, PROTO, assert_safe_tick, meter, scenario, walk
+from testkit import BRAKE_FAULTS, CFG, PROTO, assert_safe_tick, meter, scenario, walk
 
 from firmware_protocol import E2ESender, Receiver
 from walkerd.config import WalkerConfig
@@ -43,19 +43,7 @@ class Nodes:
             },
         }[name]
         if name == "BrakeStatus":
-            base.update(
-                {
-                    b: 0
-                    for b in (
-                        "fault_servo_r",
-                        "fault_servo_l",
-                        "fault_overcurrent",
-                        "fault_overtemperature",
-                        "fault_undervoltage",
-                        "fault_position_sensor",
-                    )
-                }
-            )
+            base.update(dict.fromkeys(BRAKE_FAULTS, 0))
         base.update(sig)
         fr = self.tx.encode(name, base)
         return self.rx.decode(fr.arbitration_id, fr.data, timestamp=t)

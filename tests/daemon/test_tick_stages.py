@@ -7,6 +7,7 @@ import math
 from dataclasses import replace
 
 import pytest
+from testkit import BRAKE_FAULTS
 
 from firmware_protocol import (
     BrakeMode,
@@ -43,7 +44,7 @@ T = 100.0  # the tick's time in most tests, s
 BRAKE_OK = {
     "mode": BrakeMode.DAMP.raw,
     "fallback_active": 0,
-    **dict.fromkeys(tick.BRAKE_FAULT_BITS, 0),
+    **dict.fromkeys(BRAKE_FAULTS, 0),
 }
 
 
@@ -231,7 +232,7 @@ def test_an_input_never_seen_is_not_stale(env: Env) -> None:
     assert tick.check_staleness(Working(DaemonState()), TickInput(1e6), env).faults == ()
 
 
-@pytest.mark.parametrize("bit", tick.BRAKE_FAULT_BITS)
+@pytest.mark.parametrize("bit", BRAKE_FAULTS)
 def test_a_brake_fault_bit_is_a_brake_fault(env: Env, bit: str) -> None:
     s = healthy()
     assert tick.check_brake(Working(s), TickInput(T), env).faults == ()

@@ -166,6 +166,22 @@ def test_lookup(proto: Protocol) -> None:
     assert len({m.frame_id for m in proto.messages}) == len(proto.messages)
 
 
+def test_fault_flags_are_the_one_bit_fault_signals(proto: Protocol) -> None:
+    """A node's fault flags (what walkerd and the calibration read as "the node reports a
+    fault") are its one-bit unsigned ``fault_*`` signals, none of the E2E header or the other
+    signals: a flag added to the DBC is checked without another list to edit."""
+    for m in proto.messages:
+        flags = m.fault_flags
+        names = [s.name for s in m.signals]
+        assert set(flags) == {n for n in names if n.startswith("fault_")}
+        assert list(flags) == [n for n in names if n in flags]  # (start-bit order)
+        for f in flags:
+            sig = m.signal(f)
+            assert (sig.length, sig.signed, sig.minimum, sig.maximum) == (1, False, 0, 1)
+    assert len(proto.message("BrakeStatus").fault_flags) >= 2  # (servo faults, each side)
+    assert proto.message("EncoderData").fault_flags == ("fault_r", "fault_l")
+
+
 def test_data_ids_never_collide(proto: Protocol) -> None:
     # CRC is affine in the data, so distinct CRCs on zeros mean distinct CRCs for all data.
     protected = [m for m in proto.messages if m.e2e_data_id is not None]

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from testkit import CFG, call_json
+from testkit import BRAKE_FAULTS, CFG, call_json
 
 from firmware_protocol import E2ESender, load
 from walkerd.cli.walker_identify import main
@@ -190,12 +190,7 @@ def synth(
                     "torque_l": tl,
                     "fallback_active": 0,
                     "fallback_reason": "NONE",
-                    "fault_servo_r": 0,
-                    "fault_servo_l": 0,
-                    "fault_overcurrent": 0,
-                    "fault_overtemperature": 0,
-                    "fault_undervoltage": 0,
-                    "fault_position_sensor": 0,
+                    **dict.fromkeys(BRAKE_FAULTS, 0),
                 },
             )
         if gyro and ms % 10 == 6:

@@ -181,6 +181,7 @@ class Env:
     pc_sent: frozenset[str]  # messages only walkerd sends (:func:`pc_sent`): never input
     limits: SpeedLimits  # the speed monitors' (:func:`speed_limits`)
     motion: MotionLimits  # the encoder plausibility limits (:func:`motion_limits`)
+    brake_faults: tuple[str, ...]  # BrakeStatus's fault flags (MessageDef.fault_flags)
     guide: GuideFn = guidance_step
     fusion: FusionParams | None = None  # the pose estimate's (:func:`fusion_params`)
     wheels: Wheels | None = None  # the odometry's geometry (:func:`wheels_for`)
@@ -220,4 +221,5 @@ class Env:
             gyro_timeout=imu.timeout_s,
             gyro_period=imu.period_s,
             brake_gain=brake_gains(cfg),
+            brake_faults=proto.message("BrakeStatus").fault_flags,
         )

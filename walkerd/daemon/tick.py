@@ -129,14 +129,6 @@ FAULT_ORDER = (
     R.BRAKE_STATUS_TIMEOUT,
     R.BRAKE_FALLBACK,
 )
-BRAKE_FAULT_BITS = (
-    "fault_servo_r",
-    "fault_servo_l",
-    "fault_overcurrent",
-    "fault_overtemperature",
-    "fault_undervoltage",
-    "fault_position_sensor",
-)
 UNHEALTHY = frozenset({R.CONTROLLER_EXCEPTION, R.REPLAN_OVER_BUDGET, R.NUMERIC})
 """Reasons that say the controller itself failed (:attr:`TickOutput.healthy`)."""
 RESET_TARGETS = frozenset({Node.ALL.raw, Node.PC.raw})
@@ -1028,7 +1020,7 @@ def watch_gyro(w: Working, inp: TickInput, env: Env) -> Working:
 def check_brake(w: Working, inp: TickInput, env: Env) -> Working:
     """A fault bit in the brake node's last status: from it, every tick, until it clears."""
     brake = w.state.tracks["BrakeStatus"].signals
-    if brake and any(map(brake.get, BRAKE_FAULT_BITS)):
+    if brake and any(map(brake.get, env.brake_faults)):
         return w.fault(R.BRAKE_FAULT)
     return w
 

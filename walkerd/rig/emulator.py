@@ -83,6 +83,7 @@ from firmware_protocol import (
     FrameStatus,
     Node,
     NodeState,
+    Protocol,
     Receiver,
     load,
 )
@@ -91,7 +92,7 @@ from walkerd.control.route import past_line
 from walkerd.io.bus import Port
 from walkerd.rig.faults import EMULATED_NODES, ForeignSender, Transmitter, node_messages
 from walkerd.sim.plant import Plant, PlantState
-from walkerd.sim.scenario import Scenario
+from walkerd.sim.scenario import Scenario, SensorSpec
 from walkerd.sim.simulator import PLANT_COLUMNS, plant_for
 
 Pose = tuple[float, float, float]
@@ -170,6 +171,30 @@ class _User:
         return self.profile(t - self.wait)
 
 
+SENSOR_MESSAGES = ("ImuData", "PoseFix")
+"""Messages sent at the scenario's sensor periods, not the DBC's."""
+
+
+def node_schedule(proto: Protocol, sn: SensorSpec, h: float) -> list[tuple[str, int, int]]:
+    """The emulated nodes' messages as ``(name, period, phase)`` in plant steps of ``h``
+    (s): the DBC's periods, the scenario's for its sensors (:data:`SENSOR_MESSAGES`); a node
+    not fitted (its sensor null in the scenario) sends nothing."""
+    absent = {Node.IMU} if sn.gyro is None else set()
+    absent |= {Node.LOCALISER} if sn.pose_fix is None else set()
+    periods = {
+        "ImuData": sn.gyro.period_s if sn.gyro is not None else None,
+        "PoseFix": sn.pose_fix.period_s if sn.pose_fix is not None else None,
+    }
+    schedule = []
+    for name in node_messages("all", proto):
+        if proto.message(name).senders[0] in absent:
+            continue
+        period_s = periods.get(name) or proto.message(name).period_s
+        period = max(1, round(period_s / h))
+        schedule.append((name, period, PHASE_MS.get(name, 0) % period))
+    return schedule
+
+
 class PlantEmulator:
     """The walker and its encoder, force, brake, gyro and localiser nodes on ``port`` (module
     docstring).
@@ -218,6 +243,18 @@ class PlantEmulator:
         self.foreign = ForeignSender(faults, cfg.brake.torque_max_Nm, proto, self.h)
         self._loopback: list[tuple[int, bytes]] = []  # the foreign BrakeCommands, to our brake
         self._rx = Receiver(proto, node=Node.BRAKE)
+        self._read_dbc(proto)
+        self._schedule = node_schedule(proto, sn, self.h)
+        periods = {n: p * self.h for n, p, _ in self._schedule if n in SENSOR_MESSAGES}
+        self._tx = Transmitter(faults, sn.seed, proto, self.h, periods)
+        self._node_ids = {f"Heartbeat_{n}": n for n in EMULATED_NODES}
+        delay = round(sn.delay_s / self.h)
+        # The last ``delay`` ticks' samples and this tick's (None: no delay, sampled now).
+        self._delayed: deque[Sample] | None = deque(maxlen=delay + 1) if delay > 0 else None
+        self._start_state(scenario, cfg, history)
+
+    def _read_dbc(self, proto: Protocol) -> None:
+        """What the nodes take from walker.dbc: ids, timeouts, counts and ranges."""
         cmd = proto.message("BrakeCommand")
         self._cmd_id = cmd.frame_id
         self._timeout_k = round(cmd.timeout_s / self.h)
@@ -228,37 +265,15 @@ class PlantEmulator:
         self._force_range = (fsig.minimum, fsig.maximum)
         tsig = proto.message("BrakeStatus").signal("torque_r")
         self._torque_range = (tsig.minimum, tsig.maximum)
+        self._brake_faults = proto.message("BrakeStatus").fault_flags
         ysig = proto.message("ImuData").signal("yaw_rate")
         self._yaw_range = (ysig.minimum, ysig.maximum)
         fix = proto.message("PoseFix")
         self._fix_signals = {n: fix.signal(n) for n in ("x", "y", "sigma_xy", "sigma_theta")}
-        # Nodes not fitted (their sensor null in the scenario) send nothing; the sensors'
-        # periods are the scenario's, the other messages' the DBC's.
-        absent = {Node.IMU} if sn.gyro is None else set()
-        absent |= {Node.LOCALISER} if sn.pose_fix is None else set()
-        periods = {
-            "ImuData": sn.gyro.period_s if sn.gyro is not None else None,
-            "PoseFix": sn.pose_fix.period_s if sn.pose_fix is not None else None,
-        }
-        self._schedule = []
-        for name in node_messages("all", proto):
-            if proto.message(name).senders[0] in absent:
-                continue
-            period_s = periods.get(name) or proto.message(name).period_s
-            period = max(1, round(period_s / self.h))
-            self._schedule.append((name, period, PHASE_MS.get(name, 0) % period))
-        self._tx = Transmitter(
-            faults,
-            sn.seed,
-            proto,
-            self.h,
-            {n: p * self.h for n, p, _ in self._schedule if periods.get(n) is not None},
-        )
-        self._node_ids = {f"Heartbeat_{n}": n for n in EMULATED_NODES}
-        delay = round(sn.delay_s / self.h)
-        # The last ``delay`` ticks' samples and this tick's (None: no delay, sampled now).
-        self._delayed: deque[Sample] | None = deque(maxlen=delay + 1) if delay > 0 else None
 
+    def _start_state(self, scenario: Scenario, cfg: WalkerConfig, history: int | None) -> None:
+        """The walker at the scenario's start, standing; the brake node booted in its
+        fallback (Kc, the command timeout); the logs empty (``history``: their bound)."""
         self.state = PlantState(*scenario.start, 0.0, 0.0)
         self._k = 0
         self._done = False  # tick self._k processed
@@ -494,12 +509,7 @@ class PlantEmulator:
                 "torque_l": min(max(-tl, lo), hi),
                 "fallback_active": int(self.brake_fallback),
                 "fallback_reason": self.fallback_reason,
-                "fault_servo_r": 0,
-                "fault_servo_l": 0,
-                "fault_overcurrent": 0,
-                "fault_overtemperature": 0,
-                "fault_undervoltage": 0,
-                "fault_position_sensor": 0,
+                **dict.fromkeys(self._brake_faults, 0),
             }
         node = self._node_ids[name]
         return {"node_id": node, "state": NodeState.OPERATIONAL}
