@@ -64,6 +64,58 @@ def tap_can_log(
     return writer
 
 
+class _Watch:
+    """What the demo watches of the daemon's loop as it runs: each tick's output and the
+    daemon's estimated pose, the time (from the walk's start ``t0``) it first reports REACHED
+    and the pose it believed then; the run's stop test, with a status line every 0.5 s."""
+
+    def __init__(self, status: Callable[[str], Any] | None) -> None:
+        self.status = status
+        self.outputs: list[TickOutput] = []
+        self.poses: list[tuple[float, float, float]] = []  # the daemon's estimate each tick
+        self.reached: float | None = None
+        self.believed: tuple[float, float, float] | None = None  # the daemon's pose then
+        self.loop: Loop | None = None
+        self._next_line = 0.0
+
+    def watch(self, loop: Loop, emu: PlantEmulator, clock: Clock, t0: float) -> None:
+        self.loop, self.emu, self.clock, self.t0 = loop, emu, clock, t0
+
+    def on_tick(self, out: TickOutput) -> None:
+        self.outputs.append(out)
+        est = self.loop.state.estimate if self.loop is not None else None
+        x = est.state() if est is not None else None
+        self.poses.append((x.x, x.y, x.theta) if x is not None else (math.nan,) * 3)
+
+    def believe(self) -> None:
+        """The daemon's present estimate as the pose it believes it stopped at."""
+        assert self.loop is not None
+        est = self.loop.state.estimate
+        if est is not None:
+            x = est.state()
+            self.believed = (x.x, x.y, x.theta)
+
+    def stop(self) -> bool:
+        """The run ends once the daemon has reported REACHED and the true walker met the
+        stop criterion and rests."""
+        loop, emu, now = self.loop, self.emu, self.clock.now()
+        assert loop is not None
+        o = loop.last
+        if self.status is not None and now >= self._next_line:
+            self._next_line = now + 0.5
+            st = emu.state
+            if o is not None:
+                self.status(
+                    f"t={now - self.t0:6.2f} s  mode={o.mode.value:<8} "
+                    f"x={st.x:5.2f} y={st.y:5.2f} v={st.v:4.2f} K=({o.K_r:.3f}, {o.K_l:.3f})"
+                )
+        if o is not None and o.mode is Mode.REACHED and self.reached is None:
+            self.reached = o.t - self.t0
+            self.believe()
+        arrived = emu.reached_at is not None and abs(emu.state.v) < REST_SPEED
+        return self.reached is not None and arrived
+
+
 def run_demo(
     sc: Scenario,
     cfg: WalkerConfig,
@@ -79,64 +131,21 @@ def run_demo(
     ``can_log``, log the bus there, the run's start (the standing included) at
     ``log_epoch`` (s since 1970; the shell passes ``time.time()``). Raises
     :class:`~walkerd.tuning.logs.LogError` for a log that cannot be written."""
-    proto = load()
-    outputs: list[TickOutput] = []
     # The walker stands sc.stand_s before the scenario starts at t = 0 of the simulated clock.
     clock: Clock = MonotonicClock() if realtime else SimClock(-sc.stand_s)
-    poses: list[tuple[float, float, float]] = []  # the daemon's estimate at each tick
-    pair: list[Loop] = []
-
-    def on_tick(out: TickOutput) -> None:
-        outputs.append(out)
-        est = pair[0].state.estimate if pair else None
-        x = est.state() if est is not None else None
-        poses.append((x.x, x.y, x.theta) if x is not None else (math.nan,) * 3)
-
+    w = _Watch(status)
     loop, emu = build_pair(
-        sc,
-        cfg,
-        clock,
-        proto,
-        guide=guide,
-        record=record,
-        on_tick=on_tick,
-        stand_s=sc.stand_s,
+        sc, cfg, clock, load(), guide=guide, record=record, on_tick=w.on_tick, stand_s=sc.stand_s
     )
-    pair.append(loop)
     writer = None if can_log is None else tap_can_log(loop, emu, clock, can_log, log_epoch)
     t0 = emu.walk_start  # (the walker stood sc.stand_s before: the daemon learnt its gyro)
-    reached: list[float] = []
-    believed: list[tuple[float, float, float]] = []  # the daemon's pose at the stop
-
-    def done() -> bool:
-        out = loop.last
-        if out is not None and out.mode is Mode.REACHED and not reached:
-            reached.append(out.t - t0)
-            est = loop.state.estimate
-            if est is not None:
-                x = est.state()
-                believed.append((x.x, x.y, x.theta))
-        return bool(reached) and emu.reached_at is not None and abs(emu.state.v) < REST_SPEED
-
+    w.watch(loop, emu, clock, t0)
     stop_world = start_world(emu, clock) if realtime else None
     if not realtime:
         assert isinstance(clock, SimClock)
         clock.hooks.append(emu.advance_to)
-    next_line = [0.0]
-
-    def stop() -> bool:
-        if status is not None and clock.now() >= next_line[0]:
-            next_line[0] = clock.now() + 0.5
-            o, st = loop.last, emu.state
-            if o is not None:
-                status(
-                    f"t={clock.now() - t0:6.2f} s  mode={o.mode.value:<8} "
-                    f"x={st.x:5.2f} y={st.y:5.2f} v={st.v:4.2f} K=({o.K_r:.3f}, {o.K_l:.3f})"
-                )
-        return done()
-
     try:
-        loop.run(stop=stop, until=t0 + sc.duration_s, origin=None if realtime else t0)
+        loop.run(stop=w.stop, until=t0 + sc.duration_s, origin=None if realtime else t0)
     finally:
         if stop_world is not None:
             stop_world()
@@ -144,26 +153,25 @@ def run_demo(
         emu.port.close()
         if writer is not None:
             writer.close()
+    if w.believed is None:
+        w.believe()
     route = tuple(loop.state.guidance.route)
     phys = emu.trace()
     walked = phys["t"] >= t0 - 1e-9  # (the rows of the walk, not of the standing before)
-    trace = merge_trace({k: v[walked] for k, v in phys.items()}, outputs, t0, poses)
-    if not believed and loop.state.estimate is not None:
-        x = loop.state.estimate.state()
-        believed.append((x.x, x.y, x.theta))
+    trace = merge_trace({k: v[walked] for k, v in phys.items()}, w.outputs, t0, w.poses)
     summary = summarize_demo(
         trace,
         emu.state,
-        reached[0] if reached else None,
+        w.reached,
         route,
         loop,
-        outputs,
+        w.outputs,
         t0,
-        believed[0] if believed else None,
+        w.believed,
         GuidanceState.with_route(route, sc.start, cfg.path.turning_radius).line,
     )
     _, dpath = make_route(sc, cfg)
-    return DemoResult(trace, summary, route, dpath, outputs, loop)
+    return DemoResult(trace, summary, route, dpath, w.outputs, loop)
 
 
 MODE_NAMES = {Mode.GUIDING: "guide", Mode.REACHED: "reached"}

@@ -31,7 +31,7 @@ from walkerd.control.model import WalkerParams
 from walkerd.control.route import RouteLine
 from walkerd.control.shaping import sent_gains
 from walkerd.daemon.env import brake_gains, fusion_params, wheels_for
-from walkerd.sim.controllers import Controller, controller_for
+from walkerd.sim.controllers import Controller, ControllerReport, controller_for
 from walkerd.sim.plant import Plant, PlantState
 from walkerd.sim.scenario import Scenario
 
@@ -257,33 +257,61 @@ def simulate(
     if cmd is not None:
         rows.append(_row(t, ps, user(t), K, cmd, plant, loc))
     trace = {c: np.array([r[i] for r in rows]) for i, c in enumerate(TRACE_COLUMNS)}
-    if believed is None:
-        p = loc.pose
-        believed = (p.x, p.y, p.theta)
-    rep = controller.report(cs)
+    run = _Run(ps, t, ticks, fallback, reached_at, believed, fixes)
+    summary = _run_summary(trace, run, route, line, controller.report(cs), loc, cfg)
+    return SimResult(trace, summary, route, dpath)
+
+
+@dataclass(frozen=True)
+class _Run:
+    """How a simulated run ended: the true state and time (s), the ticks and those in DAMP,
+    when and where the controller first reported REACHED and the pose it believed then
+    (``None``: never), each pose fix's acceptance."""
+
+    ps: PlantState
+    t: float
+    ticks: int
+    fallback: int
+    reached_at: tuple[float, PlantState] | None
+    believed: tuple[float, float, float] | None
+    fixes: list[bool]
+
+
+def _run_summary(
+    trace: dict[str, np.ndarray],
+    run: _Run,
+    route: tuple[tuple[float, float, float], ...],
+    line: RouteLine,
+    rep: ControllerReport,
+    loc: Localiser,
+    cfg: WalkerConfig,
+) -> dict[str, Any]:
+    """:func:`summarize` of a run, with the controller's report and the localiser's pose
+    (the believed pose at the end when the controller never reported REACHED)."""
+    p = loc.pose
     summary = summarize(
         trace,
-        ps,
-        reached_at,
+        run.ps,
+        run.reached_at,
         route,
         rep.replans,
-        fallback,
-        ticks,
-        t,
+        run.fallback,
+        run.ticks,
+        run.t,
         F_min=cfg.controller.F_min,
-        believed=believed,
+        believed=run.believed if run.believed is not None else (p.x, p.y, p.theta),
         reroutes=rep.reroutes,
         line=line,
     )
     summary["arrived_uncertain"] = rep.arrived_uncertain
     if rep.arrived_uncertain:  # stopped at the goal line, the pose not known well enough
         summary["reached"] = False
-    summary["pose_sigma_m"] = loc.pose.sigma_xy
-    summary["pose_fixes_accepted"] = sum(fixes)
-    summary["pose_fixes_rejected"] = len(fixes) - sum(fixes)
+    summary["pose_sigma_m"] = p.sigma_xy
+    summary["pose_fixes_accepted"] = sum(run.fixes)
+    summary["pose_fixes_rejected"] = len(run.fixes) - sum(run.fixes)
     summary["disturbance_force_N"] = rep.disturbance_force_N
     summary["disturbance_moment_Nm"] = rep.disturbance_moment_Nm
-    return SimResult(trace, summary, route, dpath)
+    return summary
 
 
 def _row(

@@ -300,116 +300,122 @@ def _names(proto: Protocol) -> set[str]:
     return {m.name for m in proto.messages}
 
 
+Row = dict[str, float]
+"""One decoded frame's values for :class:`Series`, by column."""
+
+
+class _Readers:
+    """What calibration reads from each message's fresh frames (module docstring, *Data*):
+    ``read(name, signals, t)`` gives the frame's row of its message's columns, or ``None``
+    for a frame that is not used (an encoder or gyro fault)."""
+
+    def __init__(self, proto: Protocol, cfg: WalkerConfig, latency: float) -> None:
+        self.latency = latency
+        self.torque_max = cfg.brake.torque_max_Nm
+        self.cmd_modes = proto.enum("BrakeCommand", "mode")
+        self.st_modes = proto.enum("BrakeStatus", "mode")
+        self.brake_faults = proto.message("BrakeStatus").fault_flags
+        self.qxy = self.qth = 0.0  # the pose fix's quantisation, 1 sigma (m, rad)
+        if "PoseFix" in _names(proto):
+            pf = proto.message("PoseFix")
+            self.qxy = pf.signal("x").scale / math.sqrt(12.0)
+            self.qth = pf.signal("theta").scale / math.sqrt(12.0)
+        self.read: dict[str, Callable[[Mapping[str, Any], float], Row | None]] = {
+            "BrakeCommand": self.command,
+            "EncoderData": self.encoder,
+            "BrakeStatus": self.status,
+            "ImuData": self.gyro,
+            "PoseFix": self.fix,
+        }
+
+    def command(self, v: Mapping[str, Any], t: float) -> Row:
+        """Applied ``latency`` after it is sent; ``RELEASE`` is zero gain, ``HOLD`` unknown."""
+        mode = self.cmd_modes(int(v["mode"])).name
+        zero = mode == "RELEASE"
+        return {
+            "t": t + self.latency,
+            "kr": 0.0 if zero else float(v["K_r"]),
+            "kl": 0.0 if zero else float(v["K_l"]),
+            "mode": 1.0 if mode == "HOLD" else 0.0,
+            "lim": min(float(v["torque_limit"]), self.torque_max),
+        }
+
+    def encoder(self, v: Mapping[str, Any], t: float) -> Row | None:
+        if v["fault_r"] or v["fault_l"]:
+            return None
+        return {"t": t, "cr": int(v["counts_r"]), "cl": int(v["counts_l"])}
+
+    def status(self, v: Mapping[str, Any], t: float) -> Row:
+        """``ok``: GUIDE or DAMP, no fallback, no fault flag."""
+        mode = self.st_modes(int(v["mode"])).name
+        fb = bool(v["fallback_active"])
+        ok = mode in ("GUIDE", "DAMP") and not fb and not any(v[k] for k in self.brake_faults)
+        yr, yl = float(v["torque_r"]), float(v["torque_l"])
+        return {"t": t, "yr": yr, "yl": yl, "ok": float(ok), "fb": float(fb)}
+
+    def gyro(self, v: Mapping[str, Any], t: float) -> Row | None:
+        if not v["valid"] or v["saturated"]:
+            return None
+        return {"t": t, "z": float(v["yaw_rate"])}
+
+    def fix(self, v: Mapping[str, Any], t: float) -> Row:
+        """The stated sigmas with the DBC's quantisation."""
+        return {
+            "t": t,
+            "x": float(v["x"]),
+            "y": float(v["y"]),
+            "th": float(v["theta"]),
+            "sxy": math.hypot(float(v["sigma_xy"]), self.qxy),
+            "sth": math.hypot(float(v["sigma_theta"]), self.qth),
+        }
+
+
+def _columns(rows: list[Row], keys: str) -> list[np.ndarray]:
+    """The columns ``keys`` (space-separated) of ``rows``, as float arrays."""
+    return [np.array([r[k] for r in rows], dtype=float) for k in keys.split()]
+
+
 def decode(log: BusLog, cfg: WalkerConfig, proto: Protocol, latency: float = 1e-3) -> Series:
-    """The frames of ``log`` that calibration uses (module docstring, *Data*)."""
+    """The frames of ``log`` that calibration uses (module docstring, *Data*): each fresh
+    frame of a message :class:`_Readers` reads (BrakeCommand as the brake node receives it,
+    the others as walkerd does)."""
     names = _names(proto)
-    enc = proto.message("EncoderData")
-    sig = enc.signal("counts_r")
+    sig = proto.message("EncoderData").signal("counts_r")
     cpr = int(sig.attributes["CountsPerRev"])
-    ids = {proto.message(n).frame_id: n for n in names}
+    readers = _Readers(proto, cfg, latency)
+    ids = {proto.message(n).frame_id: n for n in names if n in readers.read}
     rx, brx = Receiver(proto, node="PC"), Receiver(proto, node="BRAKE")
-    cmd_modes = proto.enum("BrakeCommand", "mode")
-    st_modes = proto.enum("BrakeStatus", "mode")
-    te: list[float] = []
-    cr: list[int] = []
-    cl: list[int] = []
-    c: dict[str, list[float]] = {k: [] for k in ("t", "kr", "kl", "mode", "lim")}
-    s: dict[str, list[float]] = {k: [] for k in ("t", "yr", "yl", "ok", "fb")}
-    g: dict[str, list[float]] = {"t": [], "z": []}
-    p: dict[str, list[float]] = {k: [] for k in ("t", "x", "y", "th", "sxy", "sth")}
-    qxy = qth = 0.0
-    if "PoseFix" in names:
-        pf = proto.message("PoseFix")
-        qxy = pf.signal("x").scale / math.sqrt(12.0)
-        qth = pf.signal("theta").scale / math.sqrt(12.0)
-    faults = (
-        "fault_servo_r",
-        "fault_servo_l",
-        "fault_overcurrent",
-        "fault_overtemperature",
-        "fault_undervoltage",
-        "fault_position_sensor",
-    )
+    rows: dict[str, list[Row]] = {n: [] for n in readers.read}
     for f in log.frames:
         name = ids.get(f.frame_id)
         if name is None:
             continue
-        if name == "BrakeCommand":
-            fr = brx.decode(f.frame_id, f.data, timestamp=f.t)
-            if not fr.fresh:
-                continue
-            mode = cmd_modes(int(fr.signals["mode"])).name
-            c["t"].append(f.t + latency)
-            zero = mode == "RELEASE"
-            c["kr"].append(0.0 if zero else float(fr.signals["K_r"]))
-            c["kl"].append(0.0 if zero else float(fr.signals["K_l"]))
-            c["mode"].append(1.0 if mode == "HOLD" else 0.0)
-            c["lim"].append(min(float(fr.signals["torque_limit"]), cfg.brake.torque_max_Nm))
-            continue
-        if name not in ("EncoderData", "BrakeStatus", "ImuData", "PoseFix"):
-            continue
-        fr = rx.decode(f.frame_id, f.data, timestamp=f.t)
-        if not fr.fresh:
-            continue
-        v = fr.signals
-        if name == "EncoderData":
-            if not (v["fault_r"] or v["fault_l"]):
-                te.append(f.t)
-                cr.append(int(v["counts_r"]))
-                cl.append(int(v["counts_l"]))
-        elif name == "BrakeStatus":
-            mode = st_modes(int(v["mode"])).name
-            fb = bool(v["fallback_active"])
-            s["t"].append(f.t)
-            s["yr"].append(float(v["torque_r"]))
-            s["yl"].append(float(v["torque_l"]))
-            s["fb"].append(float(fb))
-            ok = mode in ("GUIDE", "DAMP") and not fb and not any(v[k] for k in faults)
-            s["ok"].append(float(ok))
-        elif name == "ImuData":
-            if v["valid"] and not v["saturated"]:
-                g["t"].append(f.t)
-                g["z"].append(float(v["yaw_rate"]))
-        else:  # PoseFix
-            p["t"].append(f.t)
-            p["x"].append(float(v["x"]))
-            p["y"].append(float(v["y"]))
-            p["th"].append(float(v["theta"]))
-            p["sxy"].append(math.hypot(float(v["sigma_xy"]), qxy))
-            p["sth"].append(math.hypot(float(v["sigma_theta"]), qth))
+        fr = (brx if name == "BrakeCommand" else rx).decode(f.frame_id, f.data, timestamp=f.t)
+        if fr.fresh and (row := readers.read[name](fr.signals, f.t)) is not None:
+            rows[name].append(row)
     q = 2 * math.pi / cpr
+    enc = rows["EncoderData"]
 
-    def unwrap(counts: list[int]) -> np.ndarray:
+    def unwrap(key: str) -> np.ndarray:
+        counts = [int(r[key]) for r in enc]
         d = [sig.delta(b, a) for a, b in itertools.pairwise(counts)]
         return np.concatenate([[0.0], np.cumsum(d, dtype=float)]) * q if counts else np.zeros(0)
 
-    def arr(d: dict[str, list[float]], k: str) -> np.ndarray:
-        return np.array(d[k], dtype=float)
-
+    ts, yr, yl, ok, fb = _columns(rows["BrakeStatus"], "t yr yl ok fb")
     return Series(
         log.path,
         cpr,
-        np.array(te),
-        unwrap(cr),
-        unwrap(cl),
-        arr(c, "t"),
-        arr(c, "kr"),
-        arr(c, "kl"),
-        arr(c, "mode"),
-        arr(c, "lim"),
-        arr(s, "t"),
-        arr(s, "yr"),
-        arr(s, "yl"),
-        arr(s, "ok").astype(bool),
-        arr(s, "fb").astype(bool),
-        arr(g, "t"),
-        arr(g, "z"),
-        arr(p, "t"),
-        arr(p, "x"),
-        arr(p, "y"),
-        arr(p, "th"),
-        arr(p, "sxy"),
-        arr(p, "sth"),
+        *_columns(enc, "t"),
+        unwrap("cr"),
+        unwrap("cl"),
+        *_columns(rows["BrakeCommand"], "t kr kl mode lim"),
+        ts,
+        yr,
+        yl,
+        ok.astype(bool),
+        fb.astype(bool),
+        *_columns(rows["ImuData"], "t z"),
+        *_columns(rows["PoseFix"], "t x y th sxy sth"),
         "ImuData" in names,
         "PoseFix" in names,
     )
@@ -501,15 +507,21 @@ def gyro_heading(s: Series, still: list[tuple[float, float]]) -> GyroHeading:
         )
     z = s.gz[sel]
     noise = float(z.std(ddof=1))
-    rho = _lag1(z - z.mean())
-    infl = (1 + rho) / (1 - rho) if 0 < rho < 1 else 1.0
+    infl = _inflation(_lag1(z - z.mean()))
     return GyroHeading(float(z.mean()), noise * math.sqrt(infl / n), noise, period, n)
 
 
 def _lag1(res: np.ndarray) -> float:
+    """The lag-1 autocorrelation of ``res`` (0 for fewer than 4 values or none varying)."""
     if res.size < 4 or res.std() == 0:
         return 0.0
     return float(np.corrcoef(res[:-1], res[1:])[0, 1])
+
+
+def _inflation(rho: float) -> float:
+    """A mean's variance inflation for residuals of lag-1 autocorrelation ``rho`` (AR(1):
+    ``(1 + rho) / (1 - rho)`` when ``0 < rho < 1``, else 1)."""
+    return (1 + rho) / (1 - rho) if 0 < rho < 1 else 1.0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -680,6 +692,47 @@ def _dead_reckon(
     return X, Y, th + (pose0[2] - th_a)
 
 
+def _fix_spans(used: Sequence[Series], r0: tuple[float, float], b0: float) -> tuple[float, float]:
+    """The most travel (m, either wheel, radii ``r0``) and heading change (rad, half track
+    ``b0``) between a log's first and last pose fix within its encoder data."""
+    travel, turn = 0.0, 0.0
+    for s in used:
+        inside = (s.tp >= s.te[0]) & (s.tp <= s.te[-1])
+        if inside.sum() < 2:
+            continue
+        tt = s.tp[inside]
+        a, b_ = tt[0], tt[-1]
+        for phi, r in ((s.phi_r, r0[0]), (s.phi_l, r0[1])):
+            travel = max(travel, r * abs(np.interp(b_, s.te, phi) - np.interp(a, s.te, phi)))
+        th = (r0[0] * s.phi_r - r0[1] * s.phi_l) / (2 * b0)
+        seg = (s.te >= a) & (s.te <= b_)
+        if seg.any():
+            turn = max(turn, float(th[seg].max() - th[seg].min()))
+    return travel, turn
+
+
+def _gauss_newton(
+    residuals: Callable[[np.ndarray], np.ndarray], z: np.ndarray, iterations: int = 30
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Least squares of ``residuals`` from ``z`` by Gauss-Newton, the Jacobian by forward
+    differences (steps ``1e-6 (|z| + 0.01)``), until a step is within ``1e-10`` of that
+    scale: the solution, its last Jacobian and its residuals."""
+    scale = np.abs(z) + 1e-2
+    for _ in range(iterations):
+        res = residuals(z)
+        J = np.empty((res.size, z.size))
+        for i in range(z.size):
+            h = 1e-6 * scale[i]
+            zp = z.copy()
+            zp[i] += h
+            J[:, i] = (residuals(zp) - res) / h
+        step, *_ = np.linalg.lstsq(J, -res, rcond=None)
+        z = z + step
+        if np.all(np.abs(step) <= 1e-10 * scale):
+            break
+    return z, J, residuals(z)
+
+
 def geometry_from_fixes(
     series: Sequence[Series],
     r0: tuple[float, float],
@@ -698,19 +751,7 @@ def geometry_from_fixes(
             raise Refused("no PoseFix frames in the log")
         raise Refused("fewer than two PoseFix frames in a log")
     refused: dict[str, str] = {}
-    travel, turn = 0.0, 0.0
-    for s in used:
-        inside = (s.tp >= s.te[0]) & (s.tp <= s.te[-1])
-        if inside.sum() < 2:
-            continue
-        tt = s.tp[inside]
-        a, b_ = tt[0], tt[-1]
-        for phi, r in ((s.phi_r, r0[0]), (s.phi_l, r0[1])):
-            travel = max(travel, r * abs(np.interp(b_, s.te, phi) - np.interp(a, s.te, phi)))
-        th = (r0[0] * s.phi_r - r0[1] * s.phi_l) / (2 * b0)
-        seg = (s.te >= a) & (s.te <= b_)
-        if seg.any():
-            turn = max(turn, float(th[seg].max() - th[seg].min()))
+    travel, turn = _fix_spans(used, r0, b0)
     fit_r = fit_radii and travel >= MIN_FIX_TRAVEL_M
     fit_b = turn >= MIN_TURN_RAD
     if fit_radii and not fit_r:
@@ -752,20 +793,7 @@ def geometry_from_fixes(
 
     z = np.array(([*r0] if fit_r else []) + ([b0] if fit_b else []), dtype=float)
     z = np.concatenate([z, np.array([v for a in anchors for v in a[1:]], dtype=float)])
-    scale = np.abs(z) + 1e-2
-    for _ in range(30):
-        res = residuals(z)
-        J = np.empty((res.size, z.size))
-        for i in range(z.size):
-            h = 1e-6 * scale[i]
-            zp = z.copy()
-            zp[i] += h
-            J[:, i] = (residuals(zp) - res) / h
-        step, *_ = np.linalg.lstsq(J, -res, rcond=None)
-        z = z + step
-        if np.all(np.abs(step) <= 1e-10 * scale):
-            break
-    res = residuals(z)
+    z, J, res = _gauss_newton(residuals, z)
     dof = max(res.size - z.size, 1)
     chi2 = float(res @ res) / dof
     cov = np.linalg.pinv(J.T @ J) * max(1.0, chi2)
@@ -948,6 +976,15 @@ class _BrakeFit:
     def residuals(self, i: int, j: int) -> np.ndarray:
         return self.y - self.g[i, j][None, :] * self.xs[i] * self.om[j]
 
+    def threshold(self, i: int, j: int) -> tuple[float, float, float]:
+        """At grid point ``(i, j)``: the profiles' threshold, ``3.84 s^2 (1 + rho) / (1 -
+        rho)`` above its residual sum of squares (module docstring), ``s^2`` and ``rho``."""
+        res = self.residuals(i, j)
+        total = float(self.rss[i, j].sum())
+        s2 = total / (2 * res.shape[0] - 4)
+        rho = max(_lag1(res[:, 0]), _lag1(res[:, 1]))
+        return total + CHI2_1_95 * s2 * _inflation(rho), s2, rho
+
 
 def _interval(
     x: np.ndarray, prof: np.ndarray, ib: int, thr: float
@@ -977,22 +1014,9 @@ def _parabola_min(x: np.ndarray, prof: np.ndarray, ib: int) -> float:
     return float(x[ib])
 
 
-def brakes(
-    series: Sequence[Series], cfg: WalkerConfig, proto: Protocol
-) -> tuple[dict[str, Estimate], dict[str, str], dict[str, Any]]:
-    """``brake_gain_r``, ``brake_gain_l``, ``brake_lag_s`` (module docstring): the estimates
-    and the refusals."""
-    if not any(s.ts.size for s in series):
-        return {}, dict.fromkeys(BRAKE_KEYS, "no BrakeStatus frames in the log"), {}
-    datas = [d for s in series if (d := _brake_data(s, cfg, proto)) is not None]
-    n = sum(d.idx.size for d in datas)
-    if n < MIN_BRAKE_SAMPLES:
-        why = (
-            f"only {n} usable BrakeStatus samples (need {MIN_BRAKE_SAMPLES}: the node in "
-            f"GUIDE or DAMP, no fallback, commands and encoders known for {HISTORY_S:g} s "
-            "before)"
-        )
-        return {}, dict.fromkeys(BRAKE_KEYS, why), {}
+def _fit_brakes(datas: Sequence[_BrakeData]) -> _BrakeFit:
+    """The brake fit over the lag's and the delay's grids, refined around the best point
+    until the lag's interval spans several grid steps (module docstring)."""
     y = np.concatenate([d.y for d in datas])
 
     def lagged(Ts: np.ndarray) -> np.ndarray:
@@ -1009,7 +1033,6 @@ def brakes(
         Ds, keep = np.unique(Ds[o], return_index=True)
         return _BrakeFit(y, Ts, Ds, xs, om[o][keep])
 
-    # The lag's and the delay's grids, refined around the best point (module docstring).
     Ts = np.array(LAG_GRID)
     Ds = np.arange(DELAY_MIN_S, DELAY_MAX_S + 1e-9, 0.005)
     F = fit(Ts, lagged(Ts), Ds, speeds(Ds))
@@ -1024,11 +1047,7 @@ def brakes(
     )
     for _ in range(4):  # refine the lag until its interval spans several grid steps
         i, j = F.best()
-        res = F.residuals(i, j)
-        s2 = float(F.rss[i, j].sum()) / (2 * res.shape[0] - 4)
-        rho = max(_lag1(res[:, 0]), _lag1(res[:, 1]))
-        infl = (1 + rho) / (1 - rho) if 0 < rho < 1 else 1.0
-        thr = float(F.rss[i, j].sum()) + CHI2_1_95 * s2 * infl
+        thr = F.threshold(i, j)[0]
         P_T = F.rss.sum(axis=2).min(axis=1)
         inside = np.flatnonzero(thr >= P_T)
         lo_T, hi_T = F.Ts[max(inside[0] - 1, 0)], F.Ts[min(inside[-1] + 1, F.Ts.size - 1)]
@@ -1036,40 +1055,46 @@ def brakes(
             break
         T3 = np.linspace(lo_T, hi_T, 21)
         F = fit(np.concatenate([F.Ts, T3]), np.concatenate([F.xs, lagged(T3)]), F.Ds, F.om)
-    i, j = F.best()
-    res = F.residuals(i, j)
-    ns = res.shape[0]
-    RT = F.rss.sum(axis=2)
-    s2 = float(RT[i, j]) / (2 * ns - 4)
-    rho = max(_lag1(res[:, 0]), _lag1(res[:, 1]))
-    infl = (1 + rho) / (1 - rho) if 0 < rho < 1 else 1.0
-    thr = float(RT[i, j]) + CHI2_1_95 * s2 * infl
-    P_T, P_D = RT.min(axis=1), RT.min(axis=0)
-    T_hat, D_hat = _parabola_min(F.Ts, P_T, i), _parabola_min(F.Ds, P_D, j)
-    est: dict[str, Estimate] = {}
-    refused: dict[str, str] = {}
+    return F
+
+
+def _lag_interval(
+    F: _BrakeFit, P_T: np.ndarray, i: int, thr: float, T_hat: float
+) -> Interval | str:
+    """The lag's estimate at ``T_hat`` with its profile's interval (``P_T`` over ``F.Ts``,
+    best at ``i``, threshold ``thr``) widened in quadrature by the timing's resolution; or
+    why it is refused (the profile stays under the threshold to the grid's end)."""
     lo, hi = _interval(F.Ts, P_T, i, thr)
-    se_T = 0.0
     if hi is None:
-        refused["brake_lag_s"] = (
+        return (
             f"not determined (the fit is as good up to {F.Ts[-1]:g} s): the commanded gains "
             "need steps while the wheels turn"
         )
-    else:
-        # The profile's interval widened, in quadrature, by the timing's resolution.
-        res_t = Z95 * DELAY_RESOLUTION_S
-        lo = max(T_hat - math.hypot(T_hat - (lo or 0.0), res_t), 0.0)
-        hi = T_hat + math.hypot(hi - T_hat, res_t)
-        se_T = (hi - lo) / (2 * Z95)  # (the profile's curvature says nothing near T = 0)
-        est["brake_lag_s"] = Interval(T_hat, se_T, lo, hi)
-    d_lo, d_hi = _interval(F.Ds, P_D, j, thr)
-    se_D = (d_hi - d_lo) / (2 * Z95) if d_lo is not None and d_hi is not None else 0.0
-    se_D = max(se_D, DELAY_RESOLUTION_S)
-    # The gains with the speeds over half the window: their difference is a systematic
-    # uncertainty of the speed's reconstruction (module docstring).
+    res_t = Z95 * DELAY_RESOLUTION_S
+    lo = max(T_hat - math.hypot(T_hat - (lo or 0.0), res_t), 0.0)
+    hi = T_hat + math.hypot(hi - T_hat, res_t)
+    se_T = (hi - lo) / (2 * Z95)  # (the profile's curvature says nothing near T = 0)
+    return Interval(T_hat, se_T, lo, hi)
+
+
+def _brake_gains(
+    F: _BrakeFit,
+    datas: Sequence[_BrakeData],
+    ij: tuple[int, int],
+    at: tuple[float, float],
+    se: tuple[float, float],
+) -> dict[str, Estimate | str]:
+    """Each wheel's gain (or why it is refused) at the lag and delay ``at`` = ``(T_hat,
+    D_hat)`` near grid point ``ij``, its interval combining the least-squares error (the
+    residuals' inflation), the change along the lag and the delay over their uncertainties
+    ``se``, and the change with the speeds over half the window (module docstring)."""
+    i, j = ij
+    (T_hat, D_hat), (se_T, se_D) = at, se
+    res = F.residuals(i, j)
+    ns = res.shape[0]
     half = np.concatenate([d.speeds(np.array([F.Ds[j]]), 0.5) for d in datas], axis=1)[0]
     Xh = F.xs[i] * half
-    g_half = (y * Xh).sum(axis=0) / np.maximum((Xh**2).sum(axis=0), 1e-300)
+    g_half = (F.y * Xh).sum(axis=0) / np.maximum((Xh**2).sum(axis=0), 1e-300)
 
     def slope(x: np.ndarray, k: int, G: np.ndarray) -> np.ndarray:  # dG/dx at grid point k
         k0, k1 = max(k - 1, 0), min(k + 1, x.size - 1)
@@ -1078,22 +1103,52 @@ def brakes(
     dg_T, dg_D = slope(F.Ts, i, F.g[:, j]), slope(F.Ds, j, F.g[i])
     X = F.xs[i] * F.om[j]
     sxx = (X**2).sum(axis=0)
+    out: dict[str, Estimate | str] = {}
     for w, key in enumerate(BRAKE_KEYS[:2]):
-        rw = res[:, w]
-        rho_w = _lag1(rw)
-        infl_w = (1 + rho_w) / (1 - rho_w) if 0 < rho_w < 1 else 1.0
-        s2w = float(rw @ rw) / max(ns - 2, 1)
         if np.abs(X[:, w]).max() < 0.05:
-            refused[key] = "the wheel hardly turned under braking (commanded torque < 0.05 N m)"
+            out[key] = "the wheel hardly turned under braking (commanded torque < 0.05 N m)"
             continue
+        rw = res[:, w]
+        s2w = float(rw @ rw) / max(ns - 2, 1)
         g = float(F.g[i, j, w] + dg_T[w] * (T_hat - F.Ts[i]) + dg_D[w] * (D_hat - F.Ds[j]))
         sys_w = float(g_half[w] - F.g[i, j, w])
-        se = math.sqrt(
-            s2w * infl_w / sxx[w] + (dg_T[w] * se_T) ** 2 + (dg_D[w] * se_D) ** 2 + sys_w**2
+        var = s2w * _inflation(_lag1(rw)) / sxx[w] + (dg_T[w] * se_T) ** 2 + (dg_D[w] * se_D) ** 2
+        out[key] = Estimate(g, math.sqrt(var + sys_w**2))
+    return out
+
+
+def brakes(
+    series: Sequence[Series], cfg: WalkerConfig, proto: Protocol
+) -> tuple[dict[str, Estimate], dict[str, str], dict[str, Any]]:
+    """``brake_gain_r``, ``brake_gain_l``, ``brake_lag_s`` (module docstring): the estimates
+    and the refusals."""
+    if not any(s.ts.size for s in series):
+        return {}, dict.fromkeys(BRAKE_KEYS, "no BrakeStatus frames in the log"), {}
+    datas = [d for s in series if (d := _brake_data(s, cfg, proto)) is not None]
+    n = sum(d.idx.size for d in datas)
+    if n < MIN_BRAKE_SAMPLES:
+        why = (
+            f"only {n} usable BrakeStatus samples (need {MIN_BRAKE_SAMPLES}: the node in "
+            f"GUIDE or DAMP, no fallback, commands and encoders known for {HISTORY_S:g} s "
+            "before)"
         )
-        est[key] = Estimate(g, se)
+        return {}, dict.fromkeys(BRAKE_KEYS, why), {}
+    F = _fit_brakes(datas)
+    i, j = F.best()
+    thr, s2, rho = F.threshold(i, j)
+    RT = F.rss.sum(axis=2)
+    P_T, P_D = RT.min(axis=1), RT.min(axis=0)
+    T_hat, D_hat = _parabola_min(F.Ts, P_T, i), _parabola_min(F.Ds, P_D, j)
+    lag = _lag_interval(F, P_T, i, thr, T_hat)
+    d_lo, d_hi = _interval(F.Ds, P_D, j, thr)
+    se_D = (d_hi - d_lo) / (2 * Z95) if d_lo is not None and d_hi is not None else 0.0
+    se_T = lag.se if isinstance(lag, Estimate) else 0.0
+    found: dict[str, Estimate | str] = {"brake_lag_s": lag}
+    found |= _brake_gains(F, datas, (i, j), (T_hat, D_hat), (se_T, max(se_D, DELAY_RESOLUTION_S)))
+    est = {k: v for k in BRAKE_KEYS if isinstance(v := found[k], Estimate)}
+    refused = {k: v for k in BRAKE_KEYS if isinstance(v := found[k], str)}
     details: dict[str, Any] = {
-        "samples": int(ns),
+        "samples": int(F.y.shape[0]),
         "residual_rms_Nm": math.sqrt(s2),
         "residual_lag1_autocorr": rho,
         "encoder_delay_s": {"value": D_hat, "ci95": [d_lo, d_hi]},
@@ -1142,6 +1197,128 @@ def calibrate_files(
     return calibrate(logs, cfg, proto, straight=push, latency=latency)
 
 
+@dataclass
+class _Findings:
+    """A calibration in the making: the estimates and how each was made, the refusals and
+    the fits' details, by key."""
+
+    est: dict[str, Estimate] = field(default_factory=dict)
+    methods: dict[str, str] = field(default_factory=dict)
+    refused: dict[str, str] = field(default_factory=dict)
+    details: dict[str, Any] = field(default_factory=dict)
+
+    def found(self, key: str, e: Estimate, method: str) -> None:
+        self.est[key], self.methods[key] = e, method
+
+    def calibration(self) -> Calibration:
+        """The estimates within the config's bounds (the others refused), the refusals in
+        the fragment's order."""
+        est, refused = dict(self.est), dict(self.refused)
+        for k in list(est):
+            why = _bounds_problem(k, est[k].value)
+            if why:
+                refused[k] = why
+                del est[k]
+        order = {k: i for i, k in enumerate(KEYS)}
+        refused = dict(sorted(refused.items(), key=lambda kv: order[kv[0]]))
+        return Calibration(est, self.methods, refused, self.details)
+
+
+@dataclass(frozen=True)
+class _Push:
+    """The straight push of measured length, decoded: its radii for a half track ``b``."""
+
+    series: Series
+    push: StraightPush
+    still_s: float
+
+    def radii(self, b: float) -> Radii:
+        """:func:`radii_from_distance` with the gyro's heading change, if the log allows.
+        Raises Refused."""
+        s = self.series
+        try:
+            gyro: GyroHeading | None = gyro_heading(s, standing(s, self.still_s))
+            why = ""
+        except Refused as exc:
+            gyro, why = None, str(exc)
+        return radii_from_distance(
+            s, self.push.length_m, self.push.length_sd_m, b, gyro, self.still_s, why
+        )
+
+
+def _radii(
+    series: Sequence[Series], push: _Push | None, cfg: WalkerConfig, f: _Findings
+) -> tuple[Radii | None, tuple[dict[str, Estimate], dict[str, str]]]:
+    """The radii: the straight push; else the pose fixes (which also give ``b``, with the
+    straight push's radii held if there are). Also the pose fixes' estimates and refusals
+    (for ``b``, :func:`_half_track`)."""
+    r0, b_cfg = cfg.robot.r, cfg.calibration.b or cfg.robot.b
+    radii: Radii | None = None
+    if push is not None:
+        try:
+            radii = push.radii(b_cfg)
+        except Refused as exc:
+            f.refused["r_r"] = f.refused["r_l"] = str(exc)
+    fix_est: dict[str, Estimate] = {}
+    fix_ref: dict[str, str] = {}
+    try:
+        r_start = (radii.r_r, radii.r_l) if radii is not None else (r0, r0)
+        fix_est, fix_ref, f.details["pose_fixes"] = geometry_from_fixes(
+            series, r_start, b_cfg, fit_radii=radii is None
+        )
+    except Refused as exc:
+        fix_ref = {"radii": str(exc), "b": str(exc)}
+    if radii is None and "r_r" in fix_est and "r_l" in fix_est:
+        cov = np.array(f.details["pose_fixes"]["cov_r"])
+        how = "pose fixes"
+        if "r_r" in f.refused:
+            how += f" (the straight push: {f.refused.pop('r_r')})"
+            f.refused.pop("r_l")
+        radii = Radii(fix_est["r_r"].value, fix_est["r_l"].value, cov, how)
+    elif radii is None and push is None:
+        why = fix_ref.get("radii", "")
+        f.refused["r_r"] = f.refused["r_l"] = (
+            "needs a straight push of known length (--distance-m) or pose fixes"
+            + (f" ({why})" if why else "")
+        )
+    return radii, (fix_est, fix_ref)
+
+
+def _half_track(
+    series: Sequence[Series],
+    radii: Radii | None,
+    fixes: tuple[dict[str, Estimate], dict[str, str]],
+    push: _Push | None,
+    cfg: WalkerConfig,
+    f: _Findings,
+) -> None:
+    """``b``: the gyro (with the calibrated radii, else the config's); else the pose fixes'
+    (``fixes``: their estimates and refusals). Then the radii, their heading correction
+    (which took the config's ``b``) made once more with the estimate."""
+    fix_est, fix_ref = fixes
+    if radii is not None:
+        rad_b = radii
+    else:
+        rr, rl = cfg.calibration.r_r or cfg.robot.r, cfg.calibration.r_l or cfg.robot.r
+        rad_b = Radii(rr, rl, np.zeros((2, 2)), f"config's ({rr:g}, {rl:g} m)")
+    try:
+        b_est, f.details["gyro"] = half_track_from_gyro(series, rad_b, cfg.estimator.still_s)
+        radii_from = "calibrated" if radii is not None else rad_b.method
+        f.found("b", b_est, f"turns measured by the gyro, with the {radii_from} radii")
+    except Refused as exc:
+        if "b" in fix_est:
+            f.found("b", fix_est["b"], "pose fixes")
+        else:
+            f.refused["b"] = f"gyro: {exc}; pose fixes: {fix_ref.get('b', 'none')}"
+    if radii is not None and radii.used_b and "b" in f.est:
+        assert push is not None  # (only the straight push's radii use b)
+        radii = push.radii(f.est["b"].value)
+    if radii is not None:
+        e_r, e_l = radii.estimates()
+        f.found("r_r", e_r, radii.method)
+        f.found("r_l", e_l, radii.method)
+
+
 def calibrate(
     logs: Sequence[BusLog],
     cfg: WalkerConfig,
@@ -1153,102 +1330,22 @@ def calibrate(
     """Every calibration estimate the logs allow (module docstring); ``straight`` is the
     straight push of measured length (its log is also used for the brakes, once)."""
     proto = proto or load()
-    still_s = cfg.estimator.still_s
     all_logs = list(logs)
     if straight is not None and not any(lg is straight.log for lg in all_logs):
         all_logs.append(straight.log)
     series = [decode(lg, cfg, proto, latency) for lg in all_logs]
-    by_log = {id(lg): s for lg, s in zip(all_logs, series, strict=True)}
-    est: dict[str, Estimate] = {}
-    methods: dict[str, str] = {}
-    refused: dict[str, str] = {}
-    details: dict[str, Any] = {}
-    cal = cfg.calibration
-    r0 = cfg.robot.r
-    b_cfg = cal.b or cfg.robot.b
-
-    def from_distance(b: float) -> Radii:
-        assert straight is not None
-        s = by_log[id(straight.log)]
-        try:
-            gyro: GyroHeading | None = gyro_heading(s, standing(s, still_s))
-            why = ""
-        except Refused as exc:
-            gyro, why = None, str(exc)
-        return radii_from_distance(
-            s, straight.length_m, straight.length_sd_m, b, gyro, still_s, why
-        )
-
-    # Radii: the straight push; else the pose fixes (which also give b, with the radii of the
-    # straight push if there is one).
-    radii: Radii | None = None
+    push = None
     if straight is not None:
-        try:
-            radii = from_distance(b_cfg)
-        except Refused as exc:
-            refused["r_r"] = refused["r_l"] = str(exc)
-    fix_est: dict[str, Estimate] = {}
-    fix_ref: dict[str, str] = {}
-    try:
-        r_start = (radii.r_r, radii.r_l) if radii is not None else (r0, r0)
-        fix_est, fix_ref, fix_det = geometry_from_fixes(
-            series, r_start, b_cfg, fit_radii=radii is None
-        )
-        details["pose_fixes"] = fix_det
-    except Refused as exc:
-        fix_ref = {"radii": str(exc), "b": str(exc)}
-    if radii is None and "r_r" in fix_est and "r_l" in fix_est:
-        cov = np.array(details["pose_fixes"]["cov_r"])
-        how = "pose fixes"
-        if "r_r" in refused:
-            how += f" (the straight push: {refused.pop('r_r')})"
-            refused.pop("r_l")
-        radii = Radii(fix_est["r_r"].value, fix_est["r_l"].value, cov, how)
-    elif radii is None and straight is None:
-        why = fix_ref.get("radii", "")
-        refused["r_r"] = refused["r_l"] = (
-            "needs a straight push of known length (--distance-m) or pose fixes"
-            + (f" ({why})" if why else "")
-        )
-
-    # Half track: the gyro; else the pose fixes. Then the radii's heading correction (which
-    # took the config's b) once more with the estimate.
-    if radii is not None:
-        rad_b = radii
-    else:
-        rr, rl = cal.r_r or r0, cal.r_l or r0
-        rad_b = Radii(rr, rl, np.zeros((2, 2)), f"config's ({rr:g}, {rl:g} m)")
-    try:
-        b_est, b_det = half_track_from_gyro(series, rad_b, still_s)
-        radii_from = "calibrated" if radii is not None else rad_b.method
-        est["b"], methods["b"] = b_est, f"turns measured by the gyro, with the {radii_from} radii"
-        details["gyro"] = b_det
-    except Refused as exc:
-        if "b" in fix_est:
-            est["b"], methods["b"] = fix_est["b"], "pose fixes"
-        else:
-            refused["b"] = f"gyro: {exc}; pose fixes: {fix_ref.get('b', 'none')}"
-    if radii is not None and radii.used_b and "b" in est:
-        radii = from_distance(est["b"].value)
-    if radii is not None:
-        est["r_r"], est["r_l"] = radii.estimates()
-        methods["r_r"] = methods["r_l"] = radii.method
-
-    # Brakes.
-    b_est_, b_ref, b_det = brakes(series, cfg, proto)
-    for k, e in b_est_.items():
-        est[k], methods[k] = e, "BrakeStatus torques against the commanded gains"
-    refused.update(b_ref)
-    details["brakes"] = b_det
-
-    for k in list(est):
-        why_b = _bounds_problem(k, est[k].value)
-        if why_b:
-            refused[k] = why_b
-            del est[k]
-    order = {k: i for i, k in enumerate(KEYS)}
-    refused = dict(sorted(refused.items(), key=lambda kv: order[kv[0]]))
-    return Calibration(est, methods, refused, details)
+        s = next(s for lg, s in zip(all_logs, series, strict=True) if lg is straight.log)
+        push = _Push(s, straight, cfg.estimator.still_s)
+    f = _Findings()
+    radii, fixes = _radii(series, push, cfg, f)
+    _half_track(series, radii, fixes, push, cfg, f)
+    b_est, b_ref, f.details["brakes"] = brakes(series, cfg, proto)
+    for k, e in b_est.items():
+        f.found(k, e, "BrakeStatus torques against the commanded gains")
+    f.refused.update(b_ref)
+    return f.calibration()
 
 
 # ---------------------------------------------------------------------------------------------
