@@ -125,6 +125,14 @@ def test_path_follower_config_cross_checks(tmp_path: Path) -> None:
     f.write_text("path_follower: {turn_radius_m: 0.3}\n")  # below the half track, 0.34 m
     with pytest.raises(ConfigError, match=r"path_follower\.turn_radius_m"):
         load_config(f)
+    # The speed brake releases below v_bar - band; guided, the walker is above v_min: a band
+    # of v_bar - v_min (0.27 m/s here) or more would hold it on for good.
+    c = WalkerConfig().controller
+    f.write_text(f"path_follower: {{speed_band_mps: {c.v_bar - c.v_min}}}\n")
+    with pytest.raises(ConfigError, match=r"path_follower\.speed_band_mps: must be below"):
+        load_config(f)
+    f.write_text(f"path_follower: {{speed_band_mps: {0.99 * (c.v_bar - c.v_min)}}}\n")
+    assert load_config(f).path_follower.speed_band_mps < c.v_bar - c.v_min
 
 
 def test_the_daemon_refuses_the_path_follower(
