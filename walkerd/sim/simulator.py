@@ -281,7 +281,7 @@ def _run_summary(
     trace: dict[str, np.ndarray],
     run: _Run,
     route: tuple[tuple[float, float, float], ...],
-    line: RouteLine,
+    line: RouteLine | None,
     rep: ControllerReport,
     loc: Localiser,
     cfg: WalkerConfig,

@@ -401,21 +401,35 @@ def decode(log: BusLog, cfg: WalkerConfig, proto: Protocol, latency: float = 1e-
         d = [sig.delta(b, a) for a, b in itertools.pairwise(counts)]
         return np.concatenate([[0.0], np.cumsum(d, dtype=float)]) * q if counts else np.zeros(0)
 
+    (te,) = _columns(enc, "t")
+    tc, kr, kl, cmode, lim = _columns(rows["BrakeCommand"], "t kr kl mode lim")
     ts, yr, yl, ok, fb = _columns(rows["BrakeStatus"], "t yr yl ok fb")
+    tg, gz = _columns(rows["ImuData"], "t z")
+    tp, px, py, pth, psxy, psth = _columns(rows["PoseFix"], "t x y th sxy sth")
     return Series(
         log.path,
         cpr,
-        *_columns(enc, "t"),
+        te,
         unwrap("cr"),
         unwrap("cl"),
-        *_columns(rows["BrakeCommand"], "t kr kl mode lim"),
+        tc,
+        kr,
+        kl,
+        cmode,
+        lim,
         ts,
         yr,
         yl,
         ok.astype(bool),
         fb.astype(bool),
-        *_columns(rows["ImuData"], "t z"),
-        *_columns(rows["PoseFix"], "t x y th sxy sth"),
+        tg,
+        gz,
+        tp,
+        px,
+        py,
+        pth,
+        psxy,
+        psth,
         "ImuData" in names,
         "PoseFix" in names,
     )
