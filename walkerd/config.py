@@ -675,21 +675,25 @@ def validate(cfg: WalkerConfig, source: str) -> WalkerConfig:
         "udp_multicast is not allowed: its traffic leaves the machine",
     )
     _validate_monitor(cfg, source)
-    _validate_path_follower(cfg, source)
+    if cfg.controller.kind == "path_follower":  # (else checked where one is built)
+        validate_path_follower(cfg, source)
     return cfg
 
 
-def _validate_path_follower(cfg: WalkerConfig, source: str) -> None:
+def validate_path_follower(cfg: WalkerConfig, source: str) -> None:
     """The path follower's phases nest (``follow_distance_m < approach_distance_m``: the phase
     switch has hysteresis), and one brake on turns the walker at ``turn_radius_m`` with a gain
     within ``brake.K_max``: ``K_brake = Kc (R + b) / (R - b)`` needs ``R > b``. The speed
     brake releases below ``v_bar - speed_band_mps``, a speed the walker must reach while guided
-    (above ``controller.v_min``): a wider band would latch it on."""
+    (above ``controller.v_min``): a wider band would latch it on. Checked on loading a config
+    whose ``controller.kind`` is the path follower, and wherever one is built (a scenario's
+    ``controller.kind``): a flatness config is not refused for a follower it does not run
+    (a sweep of ``controller.v_bar`` or ``Kc``)."""
     pf, b, c = cfg.path_follower, cfg.robot.b, cfg.controller
     _cross(
         source,
         "path_follower.speed_band_mps",
-        pf.speed_band_mps < c.v_bar - c.v_min,
+        c.v_min < c.v_bar - pf.speed_band_mps,
         f"must be below controller.v_bar - controller.v_min ({c.v_bar - c.v_min:.6g} m/s: "
         f"the speed brake releases below v_bar - this, and guides above v_min), "
         f"got {pf.speed_band_mps}",

@@ -5,6 +5,7 @@ the shared stop criterion."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from hypothesis import given
 from hypothesis import strategies as st
@@ -276,4 +277,21 @@ def test_on_an_arc_that_starts_past_the_goal_line_no_reroute() -> None:
     past = State(float(end[0]) + 1.0, float(end[1]) - 0.5, -math.pi / 2, 0.2, 0.0)
     assert past_line((past.x, past.y), route[-1]) > 0.0
     fs, cmd = pf.step(fs, 10.0, past, 10.0, PARAMS, PATH)
+    assert fs.reroutes == 1 and cmd.rerouted and fs.guide.route[-1] == route[-1]
+
+
+def test_past_the_goal_line_beside_an_earlier_leg_reroutes() -> None:
+    """Out and back: the goal lies beside the first leg. A walker past the goal line, outside
+    the gate, nearer the first leg than the last leg's end, is rerouted (the last leg's
+    progress is what counts, not the nearest point of the whole route)."""
+    route = ((4.0, 4.0, -math.pi / 2), (0.0, 1.0, math.pi / 2))
+    fs = pf.FollowerState.with_route(route, START, PATH.turning_radius)
+    fs = replace(fs, guide=replace(fs.guide, index=1))  # on the last leg
+    s = State(0.6, 1.6, math.pi / 2, 0.25, 0.0)  # 0.6 m past the goal line, 0.6 m beside it
+    assert past_line((s.x, s.y), route[-1]) > 0.0
+    line = fs.guide.line
+    assert line is not None
+    d2 = (line.xy[:, 0] - s.x) ** 2 + (line.xy[:, 1] - s.y) ** 2
+    assert int(d2.argmin()) <= line.ends[0]  # (nearest the first leg)
+    fs, cmd = pf.step(fs, 0.0, s, 10.0, PARAMS, PATH)
     assert fs.reroutes == 1 and cmd.rerouted and fs.guide.route[-1] == route[-1]

@@ -119,20 +119,38 @@ def test_a_bad_kind_is_a_clear_error(tmp_path: Path) -> None:
 
 def test_path_follower_config_cross_checks(tmp_path: Path) -> None:
     f = tmp_path / "c.yaml"
-    f.write_text("path_follower: {follow_distance_m: 0.6, approach_distance_m: 0.5}\n")
+    pf = "controller: {kind: path_follower}\npath_follower: "
+    f.write_text(pf + "{follow_distance_m: 0.6, approach_distance_m: 0.5}\n")
     with pytest.raises(ConfigError, match=r"path_follower\.follow_distance_m"):
         load_config(f)
-    f.write_text("path_follower: {turn_radius_m: 0.3}\n")  # below the half track, 0.34 m
+    f.write_text(pf + "{turn_radius_m: 0.3}\n")  # below the half track, 0.34 m
     with pytest.raises(ConfigError, match=r"path_follower\.turn_radius_m"):
         load_config(f)
     # The speed brake releases below v_bar - band; guided, the walker is above v_min: a band
     # of v_bar - v_min (0.27 m/s here) or more would hold it on for good.
     c = WalkerConfig().controller
-    f.write_text(f"path_follower: {{speed_band_mps: {c.v_bar - c.v_min}}}\n")
+    f.write_text(pf + f"{{speed_band_mps: {c.v_bar - c.v_min}}}\n")
     with pytest.raises(ConfigError, match=r"path_follower\.speed_band_mps: must be below"):
         load_config(f)
-    f.write_text(f"path_follower: {{speed_band_mps: {0.99 * (c.v_bar - c.v_min)}}}\n")
+    f.write_text(pf + f"{{speed_band_mps: {0.99 * (c.v_bar - c.v_min)}}}\n")
     assert load_config(f).path_follower.speed_band_mps < c.v_bar - c.v_min
+
+
+def test_a_flatness_config_is_not_held_to_the_follower_it_does_not_run(tmp_path: Path) -> None:
+    """A sweep of v_bar on a flatness config (0.12 m/s leaves no room for the follower's 0.1
+    m/s speed band above v_min) loads; the follower is refused where it is built, as for a
+    scenario's ``controller.kind: path_follower``."""
+    f = tmp_path / "c.yaml"
+    f.write_text("controller: {kind: flatness, v_bar: 0.12}\n")
+    cfg = load_config(f)
+    assert cfg.controller.v_bar == 0.12 and cfg.path_follower.speed_band_mps == 0.1
+    controller_for(cfg, "flatness")
+    with pytest.raises(ConfigError, match=r"path_follower\.speed_band_mps"):
+        controller_for(cfg, "path_follower")
+    sc = tmp_path / "sc.yaml"
+    sc.write_text("start: [0, 0, 0]\ngoal: [2, 0, 0]\ncontroller: {kind: path_follower}\n")
+    with pytest.raises(ConfigError, match=r"path_follower\.speed_band_mps"):
+        simulate(load_scenario(sc), cfg)
 
 
 def test_the_daemon_refuses_the_path_follower(

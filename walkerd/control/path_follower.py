@@ -201,11 +201,14 @@ def path_errors(
     return i, lat, e, c
 
 
-def nearest_sample(line: RouteLine, x: float, y: float) -> int:
-    """The sample of the whole of ``line`` nearest to ``(x, y)`` (m)."""
+def last_leg_nearest(line: RouteLine, x: float, y: float) -> int:
+    """The sample of ``line``'s last leg nearest to ``(x, y)`` (m; an earlier leg passing
+    nearer is not the last leg's progress)."""
+    lo = line.ends[-2] + 1 if len(line.ends) > 1 else 0
+    seg = line.xy[lo : line.ends[-1] + 1]
     with np.errstate(over="ignore"):  # (a pose near the float limit: any sample)
-        d2 = (line.xy[:, 0] - x) ** 2 + (line.xy[:, 1] - y) ** 2
-    return int(np.argmin(d2))
+        d2 = (seg[:, 0] - x) ** 2 + (seg[:, 1] - y) ** 2
+    return lo + int(np.argmin(d2))
 
 
 def wanted_heading_error(phase: Phase, lat: float, p: FollowerParams) -> float:
@@ -321,7 +324,7 @@ def _recover(
     goal = gs.route[-1]
     if gs.index < len(gs.route) - 1 or past_line((state.x, state.y), goal) < 0.0:
         return fs
-    if (line.ends[-1] - nearest_sample(line, state.x, state.y)) * STEP_M > path.goal_gate_m:
+    if (line.ends[-1] - last_leg_nearest(line, state.x, state.y)) * STEP_M > path.goal_gate_m:
         return fs  # (nearest the path short of its end: following it; an arc longer than pi
         # to the goal starts past the goal line)
     if max(abs(state.x - goal[0]), abs(state.y - goal[1])) > MAX_REROUTE_M:

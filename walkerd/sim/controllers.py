@@ -28,7 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Protocol, TypeVar
 
-from walkerd.config import ConfigError, WalkerConfig
+from walkerd.config import ConfigError, WalkerConfig, validate_path_follower
 from walkerd.control import guidance, path_follower
 from walkerd.control.algorithm1 import Planner
 from walkerd.control.guidance import Command, GuidanceState, RouteLimits
@@ -150,7 +150,10 @@ def controller_for(cfg: WalkerConfig, kind: str | None = None) -> Controller[Any
 def follower_params(cfg: WalkerConfig) -> path_follower.FollowerParams:
     """The path follower's parameters from ``cfg`` (its ``path_follower`` section, the
     controller's ``Kc``, ``F_min``, ``v_min``, ``v_bar`` and the brakes' ``K_max``);
-    ``K_brake`` from ``turn_radius_m`` (:func:`~walkerd.control.path_follower.brake_gain`)."""
+    ``K_brake`` from ``turn_radius_m`` (:func:`~walkerd.control.path_follower.brake_gain`).
+    A :class:`~walkerd.config.ConfigError` if they do not make a follower
+    (:func:`~walkerd.config.validate_path_follower`)."""
+    validate_path_follower(cfg, "<controller>")
     pf, c, b = cfg.path_follower, cfg.controller, cfg.robot.b
     K_max = cfg.brake.K_max
     K_brake = (
