@@ -178,7 +178,15 @@ def test_fault_flags_are_the_one_bit_fault_signals(proto: Protocol) -> None:
         for f in flags:
             sig = m.signal(f)
             assert (sig.length, sig.signed, sig.minimum, sig.maximum) == (1, False, 0, 1)
-    assert len(proto.message("BrakeStatus").fault_flags) >= 2  # (servo faults, each side)
+    # The brake node's contract (a flag renamed or dropped would go unchecked by walkerd):
+    assert proto.message("BrakeStatus").fault_flags == (
+        "fault_servo_r",
+        "fault_servo_l",
+        "fault_overcurrent",
+        "fault_overtemperature",
+        "fault_undervoltage",
+        "fault_position_sensor",
+    )
     assert proto.message("EncoderData").fault_flags == ("fault_r", "fault_l")
 
 
