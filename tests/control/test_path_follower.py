@@ -258,32 +258,9 @@ def test_past_the_end_off_the_gate_reroutes() -> None:
     assert fs.reroutes == 1 and not cmd.rerouted
 
 
-def test_on_an_arc_that_starts_past_the_goal_line_no_reroute() -> None:
-    """A Dubins path whose first arc is longer than pi starts past the goal line: a walker on
-    it, far from the path's end, follows it; it is rerouted only once past the line with the
-    path's end its nearest point (and outside the gate)."""
-    route = ((-2.0, 2.0, -math.pi / 2),)  # from (0, 0, 0): round a 2 m circle to the left
-    fs = pf.FollowerState.with_route(route, (0.0, 0.0, 0.0), PATH.turning_radius)
-    line = fs.guide.line
-    assert line is not None
-    assert past_line((0.0, 0.0), route[-1]) >= 0.0  # (the start is past the line)
-    s = State(0.0, 0.0, 0.0, 0.2, 0.0)
-    for k in range(5):  # on the path, from its start
-        i = 4 * k
-        s = s._replace(x=float(line.xy[i, 0]), y=float(line.xy[i, 1]), theta=line.heading[i])
-        fs, cmd = pf.step(fs, 0.25 * k, s, 10.0, PARAMS, PATH)
-        assert fs.reroutes == 0 and not cmd.rerouted and fs.guide.route == route
-    end = line.xy[-1]
-    past = State(float(end[0]) + 1.0, float(end[1]) - 0.5, -math.pi / 2, 0.2, 0.0)
-    assert past_line((past.x, past.y), route[-1]) > 0.0
-    fs, cmd = pf.step(fs, 10.0, past, 10.0, PARAMS, PATH)
-    assert fs.reroutes == 1 and cmd.rerouted and fs.guide.route[-1] == route[-1]
-
-
 def test_past_the_goal_line_beside_an_earlier_leg_reroutes() -> None:
-    """Out and back: the goal lies beside the first leg. A walker past the goal line, outside
-    the gate, nearer the first leg than the last leg's end, is rerouted (the last leg's
-    progress is what counts, not the nearest point of the whole route)."""
+    """Out and back: the goal lies beside the first leg. A walker on the last leg past the
+    goal line, outside the gate, nearer the first leg than the last leg's end, is rerouted."""
     route = ((4.0, 4.0, -math.pi / 2), (0.0, 1.0, math.pi / 2))
     fs = pf.FollowerState.with_route(route, START, PATH.turning_radius)
     fs = replace(fs, guide=replace(fs.guide, index=1))  # on the last leg

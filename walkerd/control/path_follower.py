@@ -75,8 +75,7 @@ modulate a gain.
 :func:`walkerd.control.guidance.advance` (waypoint switching, the goal line within
 ``path.goal_gate_m``, arrival with the pose known to ``path.arrival_sigma_m``); then ``Kc``
 for good (mode ``REACHED``). When the walker, on the last leg, has crossed the goal line
-without reaching the goal (outside the gate; past the line with its nearest point of the path
-at the path's end, not on an arc that starts past the line), the route is replanned from the pose
+without reaching the goal (outside the gate), the route is replanned from the pose
 (:func:`walkerd.control.route.replanned`, with ``path.reroute``, at most once per
 ``path.reroute_interval_s``), as the guidance's recovery does; off the path elsewhere the
 approach phase brings it back (no reroute).
@@ -201,16 +200,6 @@ def path_errors(
     return i, lat, e, c
 
 
-def last_leg_nearest(line: RouteLine, x: float, y: float) -> int:
-    """The sample of ``line``'s last leg nearest to ``(x, y)`` (m; an earlier leg passing
-    nearer is not the last leg's progress)."""
-    lo = line.ends[-2] + 1 if len(line.ends) > 1 else 0
-    seg = line.xy[lo : line.ends[-1] + 1]
-    with np.errstate(over="ignore"):  # (a pose near the float limit: any sample)
-        d2 = (seg[:, 0] - x) ** 2 + (seg[:, 1] - y) ** 2
-    return lo + int(np.argmin(d2))
-
-
 def wanted_heading_error(phase: Phase, lat: float, p: FollowerParams) -> float:
     """The heading error (rad) the walker should have at lateral error ``lat`` (m): the
     approach angle towards the path, or ``-atan(k lat)`` (at most the approach angle)."""
@@ -315,8 +304,7 @@ def _recover(
     fs: FollowerState, t: float, state: State, path: RouteLimits, sigma: float
 ) -> FollowerState:
     """The route replanned from the pose when the walker is on the last leg and past the goal
-    line, its nearest sample of the path within ``goal_gate_m`` of the path's end, without
-    having reached the goal (module docstring); else ``fs``."""
+    line without having reached the goal (module docstring); else ``fs``."""
     gs = fs.guide
     line = gs.line
     if line is None or not path.reroute or t - gs.last_reroute < path.reroute_interval_s:
@@ -324,9 +312,6 @@ def _recover(
     goal = gs.route[-1]
     if gs.index < len(gs.route) - 1 or past_line((state.x, state.y), goal) < 0.0:
         return fs
-    if (line.ends[-1] - last_leg_nearest(line, state.x, state.y)) * STEP_M > path.goal_gate_m:
-        return fs  # (nearest the path short of its end: following it; an arc longer than pi
-        # to the goal starts past the goal line)
     if max(abs(state.x - goal[0]), abs(state.y - goal[1])) > MAX_REROUTE_M:
         return fs
     pose = (state.x, state.y, state.theta)
