@@ -9,7 +9,9 @@ from __future__ import annotations
 import bisect
 import csv
 import math
-from dataclasses import dataclass
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from walkerd.io.files import MAX_CSV_BYTES, read_bounded
@@ -62,18 +64,28 @@ class PushPullPush:
 
 @dataclass(frozen=True)
 class TableForce:
-    """A time series (s, N), linearly interpolated, held at its ends (from a CSV file)."""
+    """A time series (s, N), linearly interpolated, held at its ends (from a CSV file).
+
+    ``source``: the file it was read from (for reports; not compared, not hashed)."""
 
     t: tuple[float, ...]
     F: tuple[float, ...]
+    source: str = field(default="", compare=False)
 
     @classmethod
-    def from_csv(cls, path: str | Path) -> TableForce:
+    def from_csv(
+        cls,
+        path: str | Path,
+        t_range: tuple[float, float] | None = None,
+        F_range: tuple[float, float] | None = None,
+    ) -> TableForce:
         """Read columns ``t`` (s) and ``F`` (N) (a header line naming them) from ``path``: a
         regular UTF-8 file of at most :data:`~walkerd.io.files.MAX_CSV_BYTES` (else
-        :class:`~walkerd.io.files.FileError`); a bad table is a one-line ``ValueError``
+        :class:`~walkerd.io.files.FileError`); a bad table, or a time (s) or force (N)
+        outside ``t_range`` or ``F_range`` (inclusive), is a one-line ``ValueError``
         (:func:`parse_table`)."""
-        return cls(*parse_table(read_bounded(path, MAX_CSV_BYTES, "force table (CSV)")))
+        text = read_bounded(path, MAX_CSV_BYTES, "force table (CSV)")
+        return cls(*parse_table(text, t_range, F_range), source=str(path))
 
     def __call__(self, t: float) -> float:
         """``np.interp(t, self.t, self.F)`` to the bit, in O(log n): a binary search of the
@@ -99,43 +111,191 @@ class TableForce:
         return float(f)
 
 
-def parse_table(text: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """The times (s) and forces (N) of a comma-separated table: a header naming columns ``t``
-    and ``F`` (in any order, among others, quoted or not), then one row per sample, times
-    increasing strictly, every value a finite number. A leading byte-order mark, any line
-    ending, blank lines and ``#`` comments (whole lines or a line's end) are allowed.
-    Anything else is a ``ValueError`` naming the line."""
-    rows = []
-    for no, line in enumerate(text.removeprefix("\ufeff").splitlines(), 1):
-        body = line.split("#", 1)[0]
-        if body.strip():
-            rows.append((no, next(csv.reader([body]))))
-    if not rows:
-        raise ValueError("unreadable CSV: no header line (comma-separated, naming t and F)")
-    names = [c.strip() for c in rows[0][1]]
-    if "t" not in names or "F" not in names:
-        raise ValueError("CSV needs a header with columns t and F (comma-separated)")
+DELIMITERS = (",", ";", "\t")
+"""The cell separators a table may use, tried in this order on its header line: a comma, a
+semicolon (Excel where the decimal separator is a comma), a tab."""
+
+SHOW_CHARS = 40
+"""A cell echoed in an error is cut to this many characters (an ellipsis after)."""
+
+_LINE = re.compile(r"[^\r\n]*(?:\r\n|\r|\n)|[^\r\n]+\Z")
+"""A line with its ending: only ``\\r\\n``, ``\\r`` and ``\\n`` end lines (not ``\\f``, ``\\x85``,
+``\\u2028`` and the others of ``str.splitlines``)."""
+
+
+def _show(cell: str) -> str:
+    """``repr`` of ``cell`` stripped, cut to :data:`SHOW_CHARS` characters."""
+    cell = cell.strip()
+    return repr(cell) if len(cell) <= SHOW_CHARS else repr(cell[:SHOW_CHARS]) + "..."
+
+
+def _show_cells(cells: list[str], most: int = 8) -> str:
+    """The cells, each cut (:func:`_show`), at most ``most`` of them."""
+    shown = [_show(c) for c in cells[:most]] + (["..."] if len(cells) > most else [])
+    return "[" + ", ".join(shown) + "]"
+
+
+def _records(lines: list[str], delimiter: str) -> Iterator[tuple[int, list[str]]]:
+    """``(line number from 1, cells)`` of each record of ``lines`` (each line with its ending);
+    a record spans lines where a quoted cell holds a line break. Between records, blank lines
+    and comments (lines whose first non-blank character is ``#``) are skipped; inside a quoted
+    cell every line is the cell's. A quoting error is a one-line ``ValueError``."""
+    at_start, taken, first = True, 0, 0
+
+    def feed() -> Iterator[str]:
+        nonlocal at_start, taken, first
+        while taken < len(lines):
+            line = lines[taken]
+            taken += 1
+            if at_start:
+                if _skipped(line):
+                    continue
+                at_start, first = False, taken
+            yield line
+
+    # The reader takes lines only as it needs them, so a record starts at the first line
+    # taken after the previous record.
+    reader = csv.reader(feed(), delimiter=delimiter, strict=True, skipinitialspace=True)
+    while True:
+        at_start = True
+        try:
+            cells = next(reader)
+        except StopIteration:
+            return
+        except csv.Error as exc:
+            problem = str(exc)
+            if "end of data" in problem:
+                problem = f"line {first}: a quoted cell is not closed (a '\"' is missing)"
+            elif "field limit" in problem:  # named by the line where the record starts
+                limit = csv.field_size_limit()
+                problem = f"line {first}: a cell of more than {limit:,} characters"
+            else:
+                problem = f"line {taken}: {problem}"
+            raise ValueError(f"unreadable CSV: {problem}") from None
+        yield first, cells
+
+
+def _skipped(line: str) -> bool:
+    """Whether ``line``, between records, is skipped: blank, or a comment (its first non-blank
+    character ``#``)."""
+    body = line.strip()
+    return not body or body.startswith("#")
+
+
+def _delimiters(lines: list[str]) -> list[str]:
+    """:data:`DELIMITERS` by how often each occurs outside quotes on the header line (the
+    first not skipped, to its end outside quotes), most first (a tie in their order), those
+    that do not occur left out but for the first."""
+    counts = dict.fromkeys(DELIMITERS, 0)
+    quoted = False
+    start = next((i for i, line in enumerate(lines) if not _skipped(line)), len(lines))
+    for line in lines[start:]:  # in a quoted cell, a line like a comment is the cell's
+        for c in line:
+            if c == '"':
+                quoted = not quoted  # "" in a quoted cell: out and in again
+            elif not quoted and c in counts:
+                counts[c] += 1
+        if not quoted:
+            break
+    ranked = sorted(DELIMITERS, key=lambda d: -counts[d])
+    return ranked[:1] + [d for d in ranked[1:] if counts[d]]
+
+
+def _header(lines: list[str]) -> tuple[str, int, list[str]]:
+    """The delimiter, the header's line number and its names (stripped): the delimiters of
+    :func:`_delimiters` are tried in turn, the first whose header names ``t`` and ``F`` is
+    taken; else a one-line ``ValueError``: the first delimiter's quoting error, or the
+    header's cells with it."""
+    first: ValueError | tuple[int, list[str]] | None = None
+    for delimiter in _delimiters(lines):
+        try:
+            head = next(_records(lines, delimiter), None)
+        except ValueError as exc:
+            first = first or exc
+            continue
+        if head is None:
+            raise ValueError("unreadable CSV: no header line (naming columns t and F)")
+        names = [c.strip() for c in head[1]]
+        if "t" in names and "F" in names:
+            return delimiter, head[0], names
+        first = first or head
+    if isinstance(first, ValueError):
+        raise first
+    assert first is not None  # a delimiter was tried
+    no, cells = first
+    raise ValueError(
+        f"CSV needs a header naming columns t and F (comma-, semicolon- or tab-separated): "
+        f"line {no} was taken as the header, its cells {_show_cells(cells)}"
+    )
+
+
+def _number(cell: str, decimal_comma: bool) -> float | None:
+    """The number in ``cell`` (``float``'s syntax; with ``decimal_comma``, ``0,5`` is 0.5),
+    else ``None``."""
+    s = cell.strip()
+    if decimal_comma and s.count(",") == 1 and "." not in s:
+        s = s.replace(",", ".")
+    try:
+        return float(s)
+    except ValueError:
+        return None
+
+
+def parse_table(
+    text: str,
+    t_range: tuple[float, float] | None = None,
+    F_range: tuple[float, float] | None = None,
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The times (s) and forces (N) of a CSV table: a header naming columns ``t`` and ``F``
+    (in any order, among others, quoted or not, each once), then one row per sample, times
+    increasing strictly, every value a finite number, within ``t_range`` (s) and ``F_range``
+    (N) (inclusive; ``None``: any).
+
+    Cells are separated by commas, semicolons or tabs: the one most frequent outside quotes
+    on the header line (a comma on a tie), or if its header does not name ``t`` and ``F``,
+    the next that does (:func:`_delimiters`). With semicolons or tabs a value may have a
+    decimal comma (``0,5``; unambiguous there). Quoting is CSV's (``"`` around a cell, ``""``
+    in it; a quoted cell may hold a separator, a ``#`` or a line break). A leading byte-order
+    mark, the line endings ``\\r\\n``, ``\\r`` and ``\\n``, blank lines and comment lines (whose
+    first non-blank character is ``#``) are allowed. Anything else is a one-line
+    ``ValueError`` naming the line (cells echoed in it cut to :data:`SHOW_CHARS`)."""
+    lines = _LINE.findall(text.removeprefix("\ufeff"))
+    delimiter, head_no, names = _header(lines)
+    for name in ("t", "F"):
+        if names.count(name) > 1:
+            raise ValueError(
+                f"unreadable CSV: line {head_no}: the header names column {name} "
+                f"{names.count(name)} times"
+            )
     it, iF = names.index("t"), names.index("F")
-    if len(rows) == 1:
-        raise ValueError("CSV force table is empty: a header and no rows")
+    decimal_comma = delimiter != ","
+    records = _records(lines, delimiter)
+    next(records)  # the header
     t: list[float] = []
     F: list[float] = []
-    for no, cells in rows[1:]:
+    for no, cells in records:
         if len(cells) != len(names):
             raise ValueError(
                 f"unreadable CSV: line {no} has {len(cells)} cells, the header {len(names)}"
             )
-        try:
-            tv, fv = float(cells[it]), float(cells[iF])
-        except ValueError:
+        tv, fv = _number(cells[it], decimal_comma), _number(cells[iF], decimal_comma)
+        if tv is None or fv is None:
             raise ValueError(
-                f"unreadable CSV: line {no}: t {cells[it].strip()!r}, F {cells[iF].strip()!r}"
+                f"unreadable CSV: line {no}: t {_show(cells[it])}, F {_show(cells[iF])}"
                 " (numbers wanted)"
-            ) from None
+            )
         if not (math.isfinite(tv) and math.isfinite(fv)):
             raise ValueError(f"CSV force table has non-finite values (line {no})")
+        for name, v, bounds, unit in (("t", tv, t_range, "s"), ("F", fv, F_range, "N")):
+            if bounds is not None and not bounds[0] <= v <= bounds[1]:
+                raise ValueError(
+                    f"CSV force table out of range (line {no}): {name} {v!r} {unit}, must be "
+                    f"within [{bounds[0]:g}, {bounds[1]:g}] {unit}"
+                )
         if t and tv <= t[-1]:
             raise ValueError(f"CSV times must increase strictly (line {no}: {tv} after {t[-1]})")
         t.append(tv)
         F.append(fv)
+    if not t:
+        raise ValueError("CSV force table is empty: a header and no rows")
     return tuple(t), tuple(F)

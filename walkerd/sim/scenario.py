@@ -16,7 +16,10 @@ Schema (every key optional unless said; units SI, angles in radians)::
       pause_s: 2.0                      # push-pull-push: no force after the pull, s
       times: [0.0, 10.0]                # steps: times, s ...
       levels: [10.0, 5.0]               # ... and the force from each time on, N
-      file: force.csv                   # csv: a header naming t, F (s, N); relative to this file
+      file: force.csv                   # csv: a header naming t, F (s, N); relative to this file;
+                                        # read when the scenario is loaded; comma-, semicolon-
+                                        # or tab-separated (the latter two: decimal commas
+                                        # allowed); times and forces within those of steps
     plant:                              # the simulated walker, if it differs from the model
       m: 50.0                           # kg
       I: 11.56                          # kg m^2
@@ -45,7 +48,8 @@ Schema (every key optional unless said; units SI, angles in radians)::
       pose_fix: null                    # or {period_s: 1.0, noise_m: 0.05, noise_rad: 0.02}
       delay_s: 0.0                      # transport delay of every sensor frame, s
     controller:
-      period_s: null                    # controller sample period, s (default: replan period)
+      period_s: null                    # controller sample period, s (default: replan
+                                        # period): a whole multiple of the sensors' 10 ms
       calibrate: false                  # calibrate the config on this walker first (walker-
                                         # identify on calibration walks in the rig)
       kind: null                        # flatness | path_follower (walker-sim only); null:
@@ -65,12 +69,14 @@ Schema (every key optional unless said; units SI, angles in radians)::
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from firmware_protocol import load
 from walkerd.config import ConfigError, WalkerConfig, bounded, build, read_yaml
 from walkerd.control import dubins
 from walkerd.io.files import FileError
@@ -78,6 +84,12 @@ from walkerd.rig.faults import FaultSpec
 from walkerd.sim.force import PaperForce, PushPullPush, StepForce, TableForce
 
 Pose = tuple[float, float, float]
+
+SENSOR_PERIOD_S: float = load().message("EncoderData").period_s
+"""The encoder and force nodes' period, s: walker.dbc's EncoderData, as
+:data:`walkerd.sim.simulator.SENSOR_PERIOD_S` (which samples the sensors at it)."""
+PERIOD_TOLERANCE_S = 1e-9
+"""How far ``controller.period_s`` may be from a whole multiple of the sensor period, s."""
 
 
 @dataclass(frozen=True)
@@ -103,6 +115,30 @@ class ForceSpec:
                 raise ValueError("steps 'times' must increase strictly")
         if self.profile == "csv" and not self.file:
             raise ValueError("csv needs 'file'")
+
+
+def _bounds(name: str) -> tuple[float, float]:
+    """The inclusive range of the :class:`ForceSpec` field ``name``."""
+    meta = {f.name: f.metadata for f in dataclasses.fields(ForceSpec)}[name]
+    return float(meta["lo"]), float(meta["hi"])
+
+
+CSV_T_RANGE = _bounds("times")
+"""A force table's times, s: those of the ``steps`` profile."""
+CSV_F_RANGE = _bounds("levels")
+"""A force table's forces, N: those of the ``steps`` profile."""
+
+
+def read_force_table(path: str | Path) -> TableForce:
+    """The force table (CSV) at ``path``, its times within :data:`CSV_T_RANGE` and its forces
+    within :data:`CSV_F_RANGE`; else :class:`~walkerd.config.ConfigError` naming the file
+    (and, for a bad table, the line)."""
+    try:
+        return TableForce.from_csv(path, CSV_T_RANGE, CSV_F_RANGE)
+    except FileError as exc:
+        raise ConfigError(str(path), "force.file", exc.problem) from exc
+    except (OSError, ValueError) as exc:
+        raise ConfigError(str(path), "force.file", str(exc)) from exc
 
 
 @dataclass(frozen=True)
@@ -173,21 +209,40 @@ class SensorSpec:
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """The controller's sample period (s); ``None`` takes the config's replan period.
+    """The controller's sample period (s): a whole multiple of :data:`SENSOR_PERIOD_S` (within
+    :data:`PERIOD_TOLERANCE_S`), so that every tick sees the sensors sampled every 10 ms;
+    ``None`` takes the config's replan period.
     ``calibrate``: the run's config first gets the ``calibration`` section that walker-identify
     measures on this walker (:mod:`walkerd.tuning.calibration`: calibration walks in the rig,
     with this scenario's plant and sensors), as a real walker would be calibrated once.
     ``kind``: the controller walker-sim runs (``flatness`` or ``path_follower``); ``None``
     takes the config's ``controller.kind``."""
 
-    period_s: float | None = bounded(None, 0.001, 5.0)
+    period_s: float | None = bounded(None, SENSOR_PERIOD_S, 5.0)
     calibrate: bool = bounded(False)
     kind: Literal["flatness", "path_follower"] | None = None
+
+    def __post_init__(self) -> None:
+        p = self.period_s
+        if p is None:
+            return
+        k = round(p / SENSOR_PERIOD_S) if math.isfinite(p) else 0
+        if k < 1 or abs(p - k * SENSOR_PERIOD_S) > PERIOD_TOLERANCE_S:
+            raise ValueError(
+                f"period_s must be a whole multiple of the sensor period "
+                f"({SENSOR_PERIOD_S:g} s, walker.dbc's EncoderData), got {p!r}"
+            )
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """A closed-loop run: start, route, force, plant and sensor models, time limit."""
+    """A closed-loop run: start, route, force, plant and sensor models, time limit.
+
+    A ``csv`` force's table is read once, when the scenario is made (:func:`read_force_table`
+    of ``force.file`` in ``base_dir``), and kept in ``force_table``: every run uses the table
+    checked then, whatever the file holds later, and a copy of the scenario (``replace``, a
+    pickle to a worker) keeps it. A ``force_table`` read from another file (its ``source``)
+    is read again; one with a profile other than ``csv`` is dropped."""
 
     start: Pose
     goal: Pose | None = None
@@ -201,12 +256,20 @@ class Scenario:
     stand_s: float = bounded(120.0, 0.0, 3600.0)  # the walker stands first (the gyro's bias)
     faults: tuple[FaultSpec, ...] = ()  # walker-plant's fault injection
     base_dir: str = "."  # where relative files (force CSV) are found; set by the loader
+    force_table: TableForce | None = field(default=None, repr=False)  # set here, not a key
 
     def __post_init__(self) -> None:
         if (self.goal is None) == (self.waypoints is None):
             raise ValueError("give exactly one of 'goal' and 'waypoints'")
         if self.waypoints is not None and not self.waypoints:
             raise ValueError("'waypoints' must not be empty")
+        table = None
+        if self.force.profile == "csv":
+            path = str(Path(self.base_dir) / str(self.force.file))
+            table = self.force_table
+            if table is None or table.source != path:
+                table = read_force_table(path)
+        object.__setattr__(self, "force_table", table)  # frozen: set once, here
 
     @property
     def final_goal(self) -> Pose:
@@ -217,7 +280,8 @@ class Scenario:
         return self.goal
 
     def force_profile(self) -> Callable[[float], float]:
-        """The force profile object ``F(t)``."""
+        """The force profile object ``F(t)`` (N); a ``csv`` one is the table read when the
+        scenario was made (``force_table``), not the file again."""
         f = self.force
         if f.profile == "paper":
             return PaperForce(f.f_p, f.ripple)
@@ -225,13 +289,8 @@ class Scenario:
             return PushPullPush(f.f_p, f.pull_at, f.pull_N, f.pull_s, f.pause_s)
         if f.profile == "steps":
             return StepForce(f.times, f.levels)
-        path = Path(self.base_dir) / str(f.file)
-        try:
-            return TableForce.from_csv(path)
-        except FileError as exc:
-            raise ConfigError(str(path), "force.file", exc.problem) from exc
-        except (OSError, ValueError) as exc:
-            raise ConfigError(str(path), "force.file", str(exc)) from exc
+        assert self.force_table is not None  # read by __post_init__
+        return self.force_table
 
 
 MAX_POSE_M = 1e5
@@ -272,18 +331,19 @@ def check_scenario(sc: Scenario, cfg: WalkerConfig, source: str) -> None:
 def load_scenario(path: str | Path, cfg: WalkerConfig | None = None) -> Scenario:
     """Load and validate a scenario file; raise :class:`~walkerd.config.ConfigError`.
 
-    Every pose is finite and within :data:`MAX_POSE_M`; a force table is read now, so a bad
-    one is refused before a run starts. With ``cfg``, also :func:`check_scenario`."""
+    Every pose is finite and within :data:`MAX_POSE_M`; a force table is read now, once (the
+    scenario keeps it: :class:`Scenario`), so a bad one is refused before a run starts. With
+    ``cfg``, also :func:`check_scenario`."""
     source = str(path)
     data = dict(read_yaml(path))
-    if "base_dir" in data:
-        raise ConfigError(source, "base_dir", "unknown key (set by the loader)")
+    for key in ("base_dir", "force_table"):
+        if key in data:
+            raise ConfigError(source, key, "unknown key (set by the loader)")
     data["base_dir"] = str(Path(path).resolve().parent)
     sc = build(Scenario, data, source)
     for key, pose in _poses(sc):
         if not all(math.isfinite(c) and abs(c) < MAX_POSE_M for c in pose):
             raise ConfigError(source, key, f"pose {list(pose)} out of range (|c| < {MAX_POSE_M:g})")
-    sc.force_profile()
     if cfg is not None:
         check_scenario(sc, cfg, source)
     return sc
