@@ -4,12 +4,17 @@ asked for."""
 
 from __future__ import annotations
 
+import logging
 import socket
 import subprocess
 import sys
+import threading
 import time
-from collections.abc import Iterator
+import types
+import warnings
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from testkit import call_json
@@ -17,6 +22,7 @@ from testkit import call_json
 from walkerd.cli.walker_tune import main
 from walkerd.sim import parallel
 from walkerd.tuning import sweep
+from walkerd.tuning.progress import Progress
 
 SHORT = """name: {name}
 start: [0.0, 0.0, 1.5707963267948966]
@@ -81,8 +87,8 @@ def test_dask_sweep_equals_the_local_sweep_exactly(
     for key in ("candidates", "failed", "best", "front", "runs"):
         assert dask[key] == local[key]
     assert dask["runs"] == 4 and dask["cpu_s"] > 0
-    # The same walks, so the same simulated time to the float (its order of summation aside).
-    assert dask["walk_s"] == pytest.approx(local["walk_s"], rel=1e-12)
+    # The same walks, so the same simulated time, to the bit (whatever order runs finish in).
+    assert dask["walk_s"] == local["walk_s"]
 
 
 @pytest.mark.slow  # two closed-loop walks and a cluster
@@ -188,12 +194,18 @@ def test_unreachable_scheduler_is_one_line_and_exit_2(
     assert err.count("\n") == 1 and not (tmp_path / "t").exists()
 
 
-def _tune_on(scheduler: str, scenario: Path, out: Path, capsys: pytest.CaptureFixture[str]):
+def _tune_on(
+    scheduler: str,
+    scenario: Path,
+    out: Path,
+    capsys: pytest.CaptureFixture[str],
+    v_bar: str = "0.25",
+):
     return call_json(
         main,
         capsys,
         "--param",
-        "v_bar=0.25",
+        f"v_bar={v_bar}",
         "--scenario",
         scenario,
         "--executor",
@@ -261,4 +273,170 @@ def test_a_scheduler_address_of_the_wrong_form_is_refused_at_once(
     assert err == (
         "walker-tune: --scheduler wants HOST:PORT, or tcp:// tls:// ws:// wss:// before it, "
         f"got {address!r}\n"
+    )
+
+
+@pytest.fixture
+def lone_cluster() -> Iterator[Any]:
+    """A LocalCluster of its own on loopback over TCP (one single-threaded worker in a
+    thread, no dashboard), for a test that takes its workers or its scheduler away."""
+    distributed = pytest.importorskip("distributed")
+    with warnings.catch_warnings():  # (the HTTP routes' port 8787 taken by another cluster)
+        warnings.filterwarnings("ignore", "Port .* is already in use")
+        cluster = distributed.LocalCluster(
+            host="127.0.0.1",
+            n_workers=1,
+            threads_per_worker=1,
+            processes=False,
+            protocol="tcp://",
+            dashboard_address=None,
+        )
+    with cluster:
+        yield cluster
+
+
+def _map_in_thread(
+    executor: parallel.Executor, tasks: list[float], done: Callable[[object], object]
+) -> BaseException | None:
+    """``executor.map(time.sleep, tasks, done)`` given 60 s: what it raised (None: nothing);
+    still waiting then fails the test (it would hang for ever)."""
+    raised: list[BaseException | None] = []
+
+    def go() -> None:
+        try:
+            executor.map(time.sleep, tasks, done)
+            raised.append(None)
+        except BaseException as exc:
+            raised.append(exc)
+
+    t = threading.Thread(target=go, daemon=True)
+    t.start()
+    t.join(60.0)
+    assert raised, "the executor still waits on a cluster that cannot run anything"
+    return raised[0]
+
+
+def test_workers_all_gone_mid_sweep_stop_it_in_bounded_time(
+    lone_cluster: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Every worker dies after the first run: the runs left can never start; the sweep
+    stops with one line once the cluster has had no worker for WORKERS_TIMEOUT_S."""
+    monkeypatch.setattr(parallel, "WORKERS_TIMEOUT_S", 1.0)
+    monkeypatch.setattr(parallel, "WORKERS_CHECK_S", 0.2)
+    got: list[object] = []
+
+    def done(r: object) -> None:
+        got.append(r)
+        if len(got) == 1:
+            lone_cluster.scale(0)
+
+    address = lone_cluster.scheduler_address
+    exc = _map_in_thread(parallel.DaskCluster(address), [0.2] * 4, done)
+    assert isinstance(exc, parallel.ExecutorError)
+    assert str(exc).startswith(f"the Dask scheduler at {address} has had no workers for 1 s (")
+    assert "\n" not in str(exc) and len(got) < 4
+
+
+def _dask_records(caplog: pytest.LogCaptureFixture) -> list[str]:
+    """What distributed logged (under pytest its loggers propagate to the root's capture,
+    and have no stream handler of their own)."""
+    return [
+        f"{r.name}: {r.getMessage()}" for r in caplog.records if r.name.startswith("distributed")
+    ]
+
+
+def test_a_lost_scheduler_is_one_line_and_no_dask_log(
+    lone_cluster: Any, caplog: pytest.LogCaptureFixture
+) -> None:
+    """The scheduler goes away mid-sweep: one line (Dask's message has a newline), and no
+    traceback from distributed's client logged meanwhile or while it closes."""
+    caplog.set_level(logging.WARNING)
+    got: list[object] = []
+
+    def done(r: object) -> None:
+        got.append(r)
+        if len(got) == 1:
+            lone_cluster.close()
+
+    exc = _map_in_thread(parallel.DaskCluster(lone_cluster.scheduler_address), [0.2] * 4, done)
+    assert isinstance(exc, parallel.ExecutorError), exc
+    assert str(exc).startswith("the Dask cluster failed a run: ")
+    assert "\n" not in str(exc)
+    time.sleep(0.5)  # (anything the client's loop thread still had to say)
+    assert _dask_records(caplog) == []
+
+
+@pytest.mark.slow  # closed-loop walks on a cluster
+def test_walker_tune_losing_its_scheduler_is_one_line_and_exit_2(
+    scenarios: list[Path],
+    lone_cluster: Any,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """The command's view of a scheduler dying after the first run: exit 2, one line."""
+    caplog.set_level(logging.WARNING)
+    advance = Progress.advance
+
+    def advance_then_lose_the_scheduler(bar: Progress, n: int = 1) -> None:
+        advance(bar, n)
+        if bar.done == 1:
+            lone_cluster.close()
+
+    monkeypatch.setattr(Progress, "advance", advance_then_lose_the_scheduler)
+    code, r, err = _tune_on(
+        lone_cluster.scheduler_address, scenarios[1], tmp_path / "t", capsys, "0.22,0.26,0.3"
+    )
+    assert code == 2 and r == {}
+    assert err.startswith("walker-tune: the Dask cluster failed a run: ") and err.count("\n") == 1
+    assert _dask_records(caplog) == [] and not (tmp_path / "t").exists()
+
+
+class _StartedError(Exception):
+    """What the stand-in LocalCluster raises, its arguments in hand."""
+
+
+def test_a_local_cluster_has_no_more_workers_than_runs(monkeypatch: pytest.MonkeyPatch) -> None:
+    """--jobs 500 for one run starts one worker process, not 500."""
+    asked: dict[str, Any] = {}
+
+    def local_cluster(**kw: Any) -> None:
+        asked.update(kw)
+        raise _StartedError
+
+    monkeypatch.setattr(
+        parallel, "distributed_module", lambda: types.SimpleNamespace(LocalCluster=local_cluster)
+    )
+    with pytest.raises(_StartedError):
+        parallel.DaskCluster(None, 500).map(time.sleep, [0.0], lambda _r: None)
+    assert asked["n_workers"] == 1 and asked["host"] == "127.0.0.1"
+    with pytest.raises(_StartedError):
+        parallel.DaskCluster(None, 2).map(time.sleep, [0.0] * 5, lambda _r: None)
+    assert asked["n_workers"] == 2
+
+
+def test_jobs_with_a_scheduler_is_refused(
+    scenarios: list[Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--jobs sets local workers: with --scheduler it would be silently ignored."""
+    code, _, err = call_json(
+        main,
+        capsys,
+        "--param",
+        "v_bar=0.25",
+        "--scenario",
+        scenarios[0],
+        "--executor",
+        "dask",
+        "--scheduler",
+        "tcp://127.0.0.1:8786",
+        "--jobs",
+        "3",
+        "--out",
+        tmp_path / "t",
+    )
+    assert code == 2
+    assert err == (
+        "walker-tune: --jobs is not for --scheduler: the cluster's workers do the runs\n"
     )

@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
+import itertools
+import math
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 from testkit import call_json
@@ -186,3 +191,78 @@ def test_a_candidates_failures_are_listed_in_the_scenarios_order() -> None:
         with pytest.raises(sweep.SweepError) as err:
             sweep.rank([{"candidate": 0, "ok": True}], per, names, 0.05)
         assert "a: a broke; c: c broke" in str(err.value)
+
+
+def _metrics() -> dict[str, object]:
+    return {
+        "ok": True,
+        "reached": True,
+        "goal_error_m": 0.05,
+        "heading_error_rad": 0.01,
+        "speed_error_mps": 0.02,
+        "min_passive_index": 0.2,
+        "torque_roughness_Nmps": 0.5,
+        "time_s": 10.0,
+    }
+
+
+@dataclass(frozen=True)
+class _Finishing:
+    """An executor whose runs finish in the order ``order`` (indices into the tasks), each
+    with the walk (s) its scenario's name maps to in ``walks``; nothing is simulated."""
+
+    order: list[int]
+    walks: dict[str, float]
+
+    def map(self, fn: Any, tasks: Any, done: Any) -> None:
+        for k in self.order:
+            i, _, sc, _ = tasks[k]
+            done(sweep.Run(i, sc.name, _metrics(), 0.1, self.walks[sc.name]))
+
+    def describe(self) -> str:
+        return "in a chosen order"
+
+
+def test_walk_s_is_the_same_bits_in_any_finishing_order(cfg: WalkerConfig) -> None:
+    """0.1 + 0.2 + 0.3 is not 0.3 + 0.2 + 0.1 in floats: the total must not depend on the
+    order runs finish in (an executor's, a cluster's)."""
+    walks = {"a": 0.1, "b": 0.2, "c": 0.3}
+    scs = [dataclasses.replace(sweep.S_SHAPE, name=n) for n in walks]
+    cands = [{"v_bar": 0.25}]
+    totals = set()
+    for order in itertools.permutations(range(3)):
+        s = sweep.run_sweep(
+            cfg,
+            {"v_bar": [0.25]},
+            cands,
+            scs,
+            target_speed=0.27,
+            p_floor=0.05,
+            executor=_Finishing(list(order), walks),
+        )
+        totals.add(s.walk_s)
+    assert totals == {math.fsum(walks.values())}
+
+
+def test_a_nan_passive_floor_is_refused_not_silently_no_penalty() -> None:
+    per = [{**_metrics(), "min_passive_index": 0.01}]
+    assert mt.aggregate(per, 0.05)["score"] > mt.aggregate(per, 0.0)["score"]
+    for bad in (math.nan, -0.1, math.inf):
+        with pytest.raises(ValueError, match="p_floor"):
+            mt.aggregate(per, bad)
+
+
+@pytest.mark.parametrize("target, floor", [(math.nan, 0.05), (-0.27, 0.05), (0.27, math.nan)])
+def test_the_library_refuses_a_meaningless_score_before_any_run(
+    target: float, floor: float, cfg: WalkerConfig
+) -> None:
+    with pytest.raises(sweep.SweepError, match="must be a finite"):
+        sweep.run_sweep(
+            cfg,
+            {"v_bar": [0.25]},
+            [{"v_bar": 0.25}],
+            [sweep.S_SHAPE],
+            target_speed=target,
+            p_floor=floor,
+            executor=_Finishing([], {}),
+        )

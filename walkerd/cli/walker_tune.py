@@ -12,8 +12,9 @@ best candidate as a complete config: ``walkerd check-config`` accepts it).
 Exit codes: 0 every candidate ran; 1 some candidate was invalid or failed (listed in the
 outputs; the best is the best of the rest); 2 nothing could be ranked (bad arguments, config or
 scenario, every candidate invalid, ``--executor dask`` without dask.distributed, a scheduler
-out of reach), with one line on stderr; 130 interrupted (Ctrl-C: the workers are stopped,
-one line ``walker-tune: interrupted``, nothing written).
+out of reach or lost, a cluster left without workers, an ``--out`` that cannot be written:
+checked before any run), with one line on stderr; 130 interrupted (Ctrl-C: the workers are
+stopped, one line ``walker-tune: interrupted``, nothing written).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from walkerd.cli import (
     writing,
 )
 from walkerd.config import WalkerConfig, load_config
+from walkerd.io.atomic import check_writable_dir
 from walkerd.io.files import null_nonfinite
 from walkerd.sim.parallel import DaskCluster, Executor, distributed_module, local_executor
 from walkerd.sim.scenario import Scenario, load_scenario
@@ -44,6 +46,7 @@ from walkerd.tuning.sweep import (
     EPILOG,
     S_SHAPE,
     candidates,
+    check_scoring,
     format_result,
     parse_spec,
     result,
@@ -54,6 +57,8 @@ from walkerd.tuning.sweep import (
 )
 
 PROG = "walker-tune"
+DEFAULT_JOBS = min(2, os.cpu_count() or 1)
+"""``--jobs`` when not given: 2, or fewer cores."""
 
 
 def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
@@ -89,20 +94,20 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
         "--target-speed",
         type=float,
         default=0.27,
-        help="walking speed aimed for, m/s (default 0.27, the paper's pace)",
+        help="walking speed aimed for, m/s, above 0 (default 0.27, the paper's pace)",
     )
     p.add_argument(
         "--p-floor",
         type=float,
         default=0.05,
-        help="passive index below which the score is penalised (default 0.05)",
+        help="passive index below which the score is penalised, 0 or more (default 0.05)",
     )
     p.add_argument(
         "--jobs",
         type=int,
-        default=min(2, os.cpu_count() or 1),
-        help="worker processes (default: 2, or fewer cores); with --executor dask and no "
-        "--scheduler, the local cluster's workers",
+        help=f"worker processes, no more than the runs (default: {DEFAULT_JOBS}, 2 or fewer "
+        "cores); with --executor dask and no --scheduler, the local cluster's workers (with "
+        "--scheduler, refused: the cluster's workers do the runs)",
     )
     p.add_argument(
         "--executor",
@@ -139,18 +144,44 @@ def scheduler_address_ok(address: str) -> bool:
     return m is not None and 1 <= int(m.group(1)) <= 65535
 
 
+def out_creatable(out: Path) -> None:
+    """Refuse (:class:`CommandError`, before any run) an ``--out`` that could not be made a
+    folder: a file on its path, or a nearest existing folder that is not writable."""
+    nearest = out
+    while not (nearest.exists() or nearest.is_symlink()) and nearest != nearest.parent:
+        nearest = nearest.parent
+    try:
+        check_writable_dir(nearest)
+    except OSError as exc:
+        where = "" if nearest == out else f"{nearest}: "
+        raise CommandError(f"{out}: cannot write output: {where}{exc.strerror}") from None
+
+
+def parse_specs(params: Sequence[str]) -> dict[str, Any]:
+    """The ``--param`` specs by name; a name given twice is refused."""
+    specs: dict[str, Any] = {}
+    for text in params:
+        name, spec = parse_spec(text)
+        if name in specs:
+            raise CommandError(f"--param {name} is given twice: give each parameter once")
+        specs[name] = spec
+    return specs
+
+
 def inputs(
     args: argparse.Namespace,
 ) -> tuple[WalkerConfig, dict[str, Any], list[Scenario], list[dict[str, float]]]:
     """The base config, the parameter specs, the scenarios and the candidates, checked in the
-    order the errors are reported."""
+    order the errors are reported (the arguments, then ``--out``, then the scenarios)."""
     base = load_config(args.config)
-    specs = dict(parse_spec(p) for p in args.param)
+    specs = parse_specs(args.param)
     if not specs:
         raise CommandError("nothing to sweep: give at least one --param NAME=SPEC")
     if args.random is not None and args.random < 1:
         raise CommandError("--random must be at least 1")
-    if args.jobs < 1:
+    cands = candidates(specs, args.random, args.seed)
+    check_scoring(args.target_speed, args.p_floor)
+    if args.jobs is not None and args.jobs < 1:
         raise CommandError("--jobs must be at least 1")
     if args.scheduler is not None and args.executor != "dask":
         raise CommandError("--scheduler is for --executor dask")
@@ -159,20 +190,24 @@ def inputs(
             f"--scheduler wants HOST:PORT, or tcp:// tls:// ws:// wss:// before it, "
             f"got {args.scheduler!r}"
         )
+    if args.scheduler is not None and args.jobs is not None:
+        raise CommandError("--jobs is not for --scheduler: the cluster's workers do the runs")
+    out_creatable(args.out)
     scenarios = [load_scenario(p, base) for p in args.scenario] or standard_suite(S_SHAPE, base)
     names = [s.name for s in scenarios]
     if len(set(names)) != len(names):
         raise CommandError(f"scenario names must differ: {names}")
-    return base, specs, scenarios, candidates(specs, args.random, args.seed)
+    return base, specs, scenarios, cands
 
 
 def executor_for(args: argparse.Namespace) -> Executor:
     """``--executor``: local processes, or Dask (checked to be installed now, not after the
     scenarios have been read)."""
+    jobs = args.jobs if args.jobs is not None else DEFAULT_JOBS
     if args.executor == "dask":
         distributed_module()
-        return DaskCluster(args.scheduler, args.jobs, announce=say)
-    return local_executor(args.jobs)
+        return DaskCluster(args.scheduler, jobs, announce=say)
+    return local_executor(jobs)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -18,6 +18,7 @@ import multiprocessing
 import os
 import signal
 import threading
+import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
@@ -37,7 +38,15 @@ CONNECT_TIMEOUT_S = 10.0
 CONNECT_MARGIN_S = 5.0
 """Beyond :data:`CONNECT_TIMEOUT_S`, how long the client may take to finish its handshake, s."""
 WORKERS_TIMEOUT_S = 30.0
-"""How long a scheduler without workers is given for a first one to join, s."""
+"""How long a scheduler without workers is given for a first one to join, and mid-sweep
+(every worker gone) for one to join again, s."""
+POLL_S = 0.1
+"""How often :func:`gather` looks for finished runs while none is ready, s."""
+WORKERS_CHECK_S = 1.0
+"""How often :func:`gather` asks the scheduler how many workers it has while no run
+finishes, s (also how long it waits for the answer)."""
+DASK_LOGGERS = ("distributed", "tornado", "bokeh")
+"""The loggers (with their children) of distributed and of what it runs on."""
 
 
 class ExecutorError(WalkerdError, RuntimeError):
@@ -160,26 +169,31 @@ def distributed_module() -> Any:
 class DaskCluster:
     """The runs as tasks on a Dask cluster: the scheduler at ``scheduler`` (``tcp://HOST:PORT``),
     or, without one, a ``LocalCluster`` started for the runs on 127.0.0.1 (``workers``
-    single-threaded worker processes, no dashboard; ``announce`` says so) and closed after
-    them. The workers need the same walkerd (and numpy, for the same floats) and every file
-    a scenario names (a force CSV) at the same path."""
+    single-threaded worker processes, no more than the tasks, no dashboard; ``announce``
+    says so) and closed after them. The wait is bounded (:func:`gather`) and distributed's
+    loggers are quiet meanwhile (:func:`quiet_dask_logs`). The workers need the same walkerd
+    (and numpy, for the same floats) and every file a scenario names (a force CSV) at the
+    same path."""
 
     scheduler: str | None = None
     workers: int = 2
     announce: Callable[[str], object] = lambda _msg: None
 
     def map(self, fn: Callable[[T], R], tasks: Sequence[T], done: Callable[[R], object]) -> None:
+        if not tasks:
+            return
         distributed = distributed_module()
         with contextlib.ExitStack() as stack:
             address = self.scheduler
             if address is None:
+                workers = max(1, min(self.workers, len(tasks)))
                 one_blas_thread()
                 with sigint_held(), warnings.catch_warnings():
                     # Dask's scheduler serves a few HTTP routes even without the dashboard,
                     # on 8787 or, when that is taken, another port, warning about it.
                     warnings.filterwarnings("ignore", "Port .* is already in use")
                     cluster = distributed.LocalCluster(
-                        n_workers=self.workers,
+                        n_workers=workers,
                         threads_per_worker=1,
                         processes=True,
                         host="127.0.0.1",
@@ -190,20 +204,15 @@ class DaskCluster:
                 address = cluster.scheduler_address
                 self.announce(
                     f"no --scheduler: started a local Dask cluster at {address} "
-                    f"({self.workers} worker processes)"
+                    f"({workers} worker processes)"
                 )
+            # The client logs a lost scheduler as tracebacks: the ExecutorError says it.
+            stack.enter_context(quiet_dask_logs())
             client = connect(distributed, address)
             stack.callback(client.close)
             futures = client.map(fn, list(tasks), pure=False)
             stack.callback(client.cancel, futures)  # first on the way out: nothing left running
-            for fut in distributed.as_completed(futures):
-                try:
-                    result = fut.result()
-                except Exception as exc:  # fn never raises: the cluster lost the run
-                    raise ExecutorError(
-                        f"the Dask cluster failed a run: {type(exc).__name__}: {exc}"
-                    ) from exc
-                done(result)
+            gather(distributed, client, address, futures, done)
 
     def describe(self) -> str:
         where = self.scheduler or f"a local cluster of {self.workers} processes"
@@ -250,6 +259,91 @@ def connect(distributed: Any, address: str) -> Any:
             f"{WORKERS_TIMEOUT_S:g} s)"
         ) from None
     return client
+
+
+def one_line(exc: BaseException) -> str:
+    """``Type: message`` of ``exc``, its whitespace (newlines included) collapsed."""
+    return " ".join(f"{type(exc).__name__}: {exc}".split())
+
+
+def _silent(_record: logging.LogRecord) -> bool:
+    return False
+
+
+@contextlib.contextmanager
+def quiet_dask_logs() -> Iterator[None]:
+    """Nothing from distributed's loggers in the block (what goes wrong is the
+    :class:`ExecutorError`'s one line): a filter on each of them, which drops their records
+    before they reach a handler or propagate, and on the stream handlers distributed gives
+    them (for a child logger made meanwhile). A filter, not a level: a ``LocalCluster``
+    sets and restores its handlers' levels when it starts and closes."""
+    loggers = [
+        logger
+        for name, logger in list(logging.root.manager.loggerDict.items())
+        if name.split(".")[0] in DASK_LOGGERS and isinstance(logger, logging.Logger)
+    ]
+    silenced: dict[int, logging.Logger | logging.Handler] = {}
+    for logger in loggers:
+        silenced[id(logger)] = logger
+        silenced.update((id(h), h) for h in logger.handlers)
+    for f in silenced.values():
+        f.addFilter(_silent)
+    try:
+        yield
+    finally:
+        for f in silenced.values():
+            f.removeFilter(_silent)
+
+
+def cluster_workers(client: Any) -> int | None:
+    """How many workers the client's scheduler has; None when it does not answer within
+    :data:`WORKERS_CHECK_S`."""
+    try:
+        return len(client.nthreads(callback_timeout=WORKERS_CHECK_S))
+    except Exception:  # unreachable or slow: the caller's bound still runs
+        return None
+
+
+def gather(
+    distributed: Any,
+    client: Any,
+    address: str,
+    futures: Sequence[Any],
+    done: Callable[[Any], object],
+) -> None:
+    """``done(result)`` of every future as it finishes, in bounded time: a cluster without
+    workers for :data:`WORKERS_TIMEOUT_S` (every worker died, none joined since) would keep
+    the runs waiting for ever, and is an :class:`ExecutorError`, as is a lost run (one line
+    each)."""
+    pending = distributed.as_completed(futures)
+    left = len(futures)
+    seen = time.monotonic()  # when a run last finished or a worker was last seen
+    checked = seen
+    while not pending.is_empty():
+        batch = pending.next_batch(block=False)
+        for fut in batch:
+            try:
+                result = fut.result()
+            except Exception as exc:  # fn never raises: the cluster lost the run
+                raise ExecutorError(f"the Dask cluster failed a run: {one_line(exc)}") from exc
+            done(result)
+        left -= len(batch)
+        now = time.monotonic()
+        if batch:
+            seen = checked = now
+            continue
+        if now - checked >= WORKERS_CHECK_S:
+            n = cluster_workers(client)
+            checked = time.monotonic()
+            if n:
+                seen = checked
+            elif checked - seen >= WORKERS_TIMEOUT_S:
+                state = "had no workers" if n == 0 else "not answered"
+                raise ExecutorError(
+                    f"the Dask scheduler at {address} has {state} for {WORKERS_TIMEOUT_S:g} s "
+                    f"({left} of {len(futures)} runs not done)"
+                )
+        time.sleep(POLL_S)
 
 
 def local_executor(jobs: int) -> Executor:

@@ -92,7 +92,11 @@ def scenario_metrics(
 
 
 def aggregate(per_scenario: Sequence[Mapping[str, Any]], p_floor: float = 0.05) -> dict[str, Any]:
-    """Worst case over scenarios, and the score (module docstring)."""
+    """Worst case over scenarios, and the score (module docstring); ``p_floor`` must be
+    finite and at least 0 (``max(0, floor - p)`` would make a NaN floor no penalty at all),
+    else ``ValueError``."""
+    if not (math.isfinite(p_floor) and p_floor >= 0):
+        raise ValueError(f"p_floor must be finite and at least 0, got {p_floor}")
     ps = [m["min_passive_index"] for m in per_scenario]
     min_p = min((p for p in ps if p is not None), default=None)
     agg = {

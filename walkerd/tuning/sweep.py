@@ -25,6 +25,7 @@ from walkerd.errors import WalkerdError
 from walkerd.io.atomic import write_text
 from walkerd.sim.parallel import (
     CLUSTER_EXTRA,
+    WORKERS_TIMEOUT_S,
     Executor,
     InProcess,
 )
@@ -47,6 +48,11 @@ PARAMS = {
 }
 """Sweepable parameters and their config keys (``Kc`` sets both wheels)."""
 
+MAX_CANDIDATES = 100_000
+"""The most candidates one sweep may have (a grid's product, ``--random N``, a ``LO:HI:N``):
+beyond, the candidates alone would fill the memory long before the runs end."""
+
+
 Task = tuple[int, WalkerConfig, Scenario, float]
 """One run: candidate index, its config, a scenario, the target speed."""
 
@@ -60,7 +66,10 @@ class SweepError(WalkerdError, ValueError):
 
 EPILOG = f"""parameters (--param NAME=SPEC, repeatable): {", ".join(PARAMS)}
   SPEC is a list V1,V2,... (grid and random: chosen from), LO:HI (random: uniform), or
-  LO:HI:N (N evenly spaced values). Parameters not given keep the --config value.
+  LO:HI:N (N evenly spaced values). The numbers must be finite, a parameter given once and
+  its values differ (LO:HI:N with LO = HI is refused for N > 1; N = 1 is the value LO).
+  Parameters not given keep the --config value. A sweep has at most {MAX_CANDIDATES:,}
+  candidates (the grid's product, --random N).
 
 scenarios: --scenario FILE (repeatable, walker-sim scenarios), default the built-in suite on
   the Section V S-shape: force 2, 10 and 20 N, push-pull-push, plant m and I
@@ -71,18 +80,22 @@ metrics (worst case over the scenarios): goal_error_m, heading_error_rad, speed_
   torque_roughness_Nmps (total variation of the brake torques per second), time_s; reached
   (scenarios that met the stop criterion). score = sum of metric / scale (scales:
   {", ".join(f"{k} {v:g}" for k, v in mt.SCALES.items())}), the passive index counting only
-  below --p-floor, + {mt.MISS_PENALTY:g} per scenario not reached. Ranked by score; the Pareto
+  below --p-floor (finite, 0 or more), + {mt.MISS_PENALTY:g} per scenario not reached
+  (--target-speed: finite, above 0 m/s). Ranked by score; the Pareto
   front is the set no candidate beats on every metric.
 
 executors (--executor): local (default) runs --jobs spawned processes on this machine (1:
   in this process); dask runs every run as a task on the Dask scheduler at --scheduler
   ADDRESS (tcp://HOST:PORT; its workers need the same walkerd and numpy, and the files
-  the scenarios name, at the same paths), or without --scheduler on a local cluster started
-  for the sweep on 127.0.0.1 with --jobs worker processes. Either gives the same tables.
+  the scenarios name, at the same paths; --jobs is refused: the cluster's workers do the
+  runs), or without --scheduler on a local cluster started for the sweep on 127.0.0.1 with
+  --jobs worker processes (no more than the runs). Either gives the same tables. A cluster
+  left without workers for {WORKERS_TIMEOUT_S:g} s mid-sweep stops the sweep (exit 2).
   dask needs the extra: {CLUSTER_EXTRA}.
 
 --json prints {{candidates, failed, best: {{candidate, params, score, ...}}, front, files,
-  runs, cpu_s (the runs' CPU time summed over the workers), walk_s (simulated time walked)}}.
+  runs, cpu_s (the runs' CPU time summed over the workers), walk_s (simulated time walked,
+  summed exactly: the same for any executor)}}.
 """
 
 
@@ -111,39 +124,50 @@ S_SHAPE = Scenario(
 
 
 def parse_spec(text: str) -> tuple[str, list[float] | tuple[float, float]]:
-    """``NAME=V1,V2`` -> list; ``NAME=LO:HI`` -> range; ``NAME=LO:HI:N`` -> list."""
+    """``NAME=V1,V2`` -> list; ``NAME=LO:HI`` -> range; ``NAME=LO:HI:N`` -> list. The
+    numbers must be finite and a list's values differ (so ``LO:HI:N`` with ``LO == HI``
+    is refused for ``N > 1``, and is ``[LO]`` for ``N == 1``); raises :class:`SweepError`."""
     name, sep, spec = text.partition("=")
     name = name.strip()
     if not sep or name not in PARAMS:
         raise SweepError(
             f"--param {text!r}: expected NAME=SPEC with NAME one of {', '.join(PARAMS)}"
         )
+    bad = SweepError(f"--param {text!r}: SPEC must be V1,V2,... or LO:HI (LO < HI) or LO:HI:N")
+    ranged = ":" in spec
     try:
-        if ":" in spec:
-            parts = [float(p) for p in spec.split(":")]
-            if len(parts) == 2 and parts[0] < parts[1]:
-                return name, (parts[0], parts[1])
-            if (
-                len(parts) == 3
-                and parts[0] <= parts[1]
-                and parts[2] >= 1
-                and parts[2] == int(parts[2])
-            ):
-                return name, [float(x) for x in np.linspace(parts[0], parts[1], int(parts[2]))]
-            raise ValueError
-        values = [float(p) for p in spec.split(",") if p.strip()]
-        if not values:
-            raise ValueError
-        return name, values
+        numbers = [float(p) for p in (spec.split(":") if ranged else spec.split(",")) if p.strip()]
     except ValueError:
+        raise bad from None
+    if not numbers:
+        raise bad
+    if not all(math.isfinite(x) for x in numbers):
+        raise SweepError(f"--param {text!r}: every number must be finite")
+    if not ranged:
+        values = numbers
+    elif len(numbers) == 2 and numbers[0] < numbers[1]:
+        return name, (numbers[0], numbers[1])
+    elif len(numbers) == 3 and numbers[0] <= numbers[1] and numbers[2].is_integer():
+        lo, hi, n = numbers[0], numbers[1], int(numbers[2])
+        if not 1 <= n <= MAX_CANDIDATES:
+            raise SweepError(f"--param {text!r}: N must be 1 to {MAX_CANDIDATES:,}")
+        values = [float(x) for x in np.linspace(lo, hi, n)]
+    else:
+        raise bad
+    if len(set(values)) != len(values):
         raise SweepError(
-            f"--param {text!r}: SPEC must be V1,V2,... or LO:HI (LO < HI) or LO:HI:N"
-        ) from None
+            f"--param {text!r}: the values must differ"
+            + (" (LO:HI:N with N > 1 needs LO < HI)" if ranged else "")
+        )
+    return name, values
 
 
 def candidates(specs: dict[str, Any], random_n: int | None, seed: int) -> list[dict[str, float]]:
     """Every combination of the value lists (``random_n`` None), or ``random_n`` samples
-    (seeded): uniform in a range, a random choice from a list."""
+    (seeded, ``seed >= 0``): uniform in a range, a random choice from a list; at most
+    :data:`MAX_CANDIDATES`, else :class:`SweepError`."""
+    if seed < 0:
+        raise SweepError(f"--seed must be at least 0, got {seed}")
     if random_n is None:
         ranges = [k for k, s in specs.items() if isinstance(s, tuple)]
         if ranges:
@@ -152,10 +176,18 @@ def candidates(specs: dict[str, Any], random_n: int | None, seed: int) -> list[d
                 "use LO:HI:N, or --random N"
             )
         names = list(specs)
+        count = math.prod(len(specs[n]) for n in names)
+        if count > MAX_CANDIDATES:
+            raise SweepError(
+                f"the grid has {count:,} candidates, more than the {MAX_CANDIDATES:,} a sweep "
+                "may have: fewer values, or --random N"
+            )
         return [
             dict(zip(names, combo, strict=True))
             for combo in itertools.product(*(specs[n] for n in names))
         ]
+    if not 1 <= random_n <= MAX_CANDIDATES:
+        raise SweepError(f"--random must be 1 to {MAX_CANDIDATES:,}, got {random_n}")
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(random_n):
@@ -164,6 +196,16 @@ def candidates(specs: dict[str, Any], random_n: int | None, seed: int) -> list[d
             c[n] = float(rng.uniform(*s)) if isinstance(s, tuple) else float(rng.choice(s))
         out.append(c)
     return out
+
+
+def check_scoring(target_speed: float, p_floor: float) -> None:
+    """Refuse a target speed (m/s) that is not finite and positive, or a passive-index floor
+    that is not finite and at least 0 (:class:`SweepError`): every score would be NaN, or
+    the penalty silently nothing."""
+    if not (math.isfinite(target_speed) and target_speed > 0):
+        raise SweepError(f"--target-speed must be a finite speed above 0 m/s, got {target_speed}")
+    if not (math.isfinite(p_floor) and p_floor >= 0):
+        raise SweepError(f"--p-floor must be a finite passive index of 0 or more, got {p_floor}")
 
 
 def candidate_config(base: WalkerConfig, params: dict[str, float]) -> WalkerConfig:
@@ -217,7 +259,7 @@ class Sweep:
     cpu_s: float = 0.0
     walk_s: float = 0.0
     """The runs done, their CPU time summed over the workers (s) and the simulated time
-    walked (s)."""
+    walked (s), both summed exactly (``math.fsum``: the same whatever order runs finish in)."""
 
     @property
     def failed(self) -> list[dict[str, Any]]:
@@ -298,11 +340,12 @@ def run_sweep(
 ) -> Sweep:
     """Every candidate on every scenario with ``executor`` (default this process), ranked
     (``progress``: the bar's ``enabled``)."""
+    check_scoring(target_speed, p_floor)
     executor = executor if executor is not None else InProcess()
     names = [s.name for s in scenarios]
     rows, configs, tasks = plan(base, cands, scenarios, target_speed)
     per: dict[int, dict[str, Metrics]] = {i: {} for i in configs}
-    totals = [0.0, 0.0]
+    costs: dict[tuple[int, str], tuple[float, float]] = {}
     with Progress(
         len(tasks),
         f"runs ({len(configs)} candidates x {len(scenarios)} scenarios)",
@@ -311,11 +354,12 @@ def run_sweep(
 
         def done(r: Run) -> None:
             per[r.candidate][r.scenario] = r.metrics
-            totals[0] += r.cpu_s
-            totals[1] += r.walk_s
+            costs[r.candidate, r.scenario] = (r.cpu_s, r.walk_s)
             bar.advance()
 
         executor.map(evaluate, tasks, done)
+    # Summed in the tasks' order, exactly rounded: the same bits whatever order runs finish in.
+    in_order = [costs[i, sc.name] for i, _, sc, _ in tasks]
     ok = rank(rows, per, names, p_floor)
     return Sweep(
         rows,
@@ -328,8 +372,8 @@ def run_sweep(
         target_speed,
         p_floor,
         runs=len(tasks),
-        cpu_s=totals[0],
-        walk_s=totals[1],
+        cpu_s=math.fsum(c for c, _ in in_order),
+        walk_s=math.fsum(w for _, w in in_order),
     )
 
 
