@@ -232,9 +232,11 @@ def peer_config(cfg: WalkerConfig, peer: str) -> WalkerConfig:
 def run_peer(
     sc: Scenario, cfg: WalkerConfig, peer: str, nmpc: NmpcControl | None, record: bool = False
 ) -> tuple[SimResult, Timed]:
-    """One closed-loop run of ``peer`` on ``sc``, timed."""
+    """One closed-loop run of ``peer`` on ``sc``, timed (the NMPC's prediction holding the
+    gains for the scenario's step period)."""
     if peer == "nmpc":
         assert nmpc is not None
+        nmpc.expect_period(sc.controller.period_s)  # its prediction holds the gains as long
         inner: Controller[Any] = nmpc
     else:
         inner = controller_for(peer_config(cfg, peer), "flatness" if peer == "walkerd" else peer)
@@ -553,6 +555,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         figures = [_rel(p) for p in plot_peers(runs["s-shape"], args.figures, "s-shape")]
     prm = dataclasses.asdict(nmpc.nmpc.prm)
     prm["walker"] = dataclasses.asdict(nmpc.nmpc.prm.walker)
+    prm["intervals_s"] = nmpc.nmpc.steps.tolist()  # derived: the hold's, then dt's
+    prm["substeps"] = nmpc.nmpc.substeps  # derived: RK4 steps of each interval
     result = {
         "machine": platform.platform(),
         "python": platform.python_version(),
