@@ -353,6 +353,22 @@ def test_guide_replans_once_a_replan_period_has_passed(env: Env, cfg: WalkerConf
     assert w.attempt.why is R.NONE and w.decision is None
 
 
+@pytest.mark.parametrize("early", [0.0, 0.1, 0.49, 0.51, 0.9])
+def test_a_replan_falls_on_the_tick_nearest_its_due_time(cfg: WalkerConfig, early: float) -> None:
+    """A tick that runs ``early`` ticks before a replan is due (its clock reading jitters
+    about its deadline) replans if that is under half a tick: the next tick would be later
+    than due by more; with a replan every tick, every tick replans while the ticks' jitter
+    stays within a quarter of a tick (two ticks then at least half a tick apart)."""
+    tick_s, period = cfg.daemon.tick_period_s, cfg.controller.replan_period_s
+    assert tick.replan_due(T - period + early * tick_s, T, cfg) is (early < 0.5)
+    every = replace(cfg, controller=replace(cfg.controller, replan_period_s=tick_s))
+    last = T
+    for k, jitter in enumerate([0.0, -0.25, 0.25, -0.2, 0.1, -0.25]):  # (fractions of a tick)
+        t = T + (k + 1 + jitter) * tick_s
+        assert tick.replan_due(last, t, every)
+        last = t
+
+
 def test_guide_gives_kc_on_an_exception(env: Env, cfg: WalkerConfig) -> None:
     def broken(*a):
         raise ZeroDivisionError("boom")

@@ -1182,10 +1182,19 @@ def _attempt(
         return w.decide(Mode.STANDBY, R.CONTROLLER_EXCEPTION, env.planner.Kc)
 
 
+def replan_due(last: float, t: float, cfg: WalkerConfig) -> bool:
+    """Whether the tick at ``t`` (s) replans: a replan period (``controller.replan_period_s``)
+    since the ``last`` replan, to within half a tick (``daemon.tick_period_s``). A tick's time
+    is the clock's reading when it runs, which jitters about its deadline: the replan falls
+    on the tick nearest its due time, not on the one after whenever a tick runs a little
+    early (with a replan every tick, a third of the ticks had not replanned)."""
+    return t - last >= cfg.controller.replan_period_s - 0.5 * cfg.daemon.tick_period_s
+
+
 def guide(w: Working, inp: TickInput, env: Env, meter: Meter) -> Working:
-    """The guidance step (Algorithm 1) on the estimate, replanning once a replan period
-    (``controller.replan_period_s``) has passed since the last replan."""
-    replan = inp.t - w.state.last_replan >= env.cfg.controller.replan_period_s - 1e-9
+    """The guidance step (Algorithm 1) on the estimate, replanning when one is due
+    (:func:`replan_due`)."""
+    replan = replan_due(w.state.last_replan, inp.t, env.cfg)
     return _attempt(w, inp, env, meter, replan, explain=True)
 
 
