@@ -265,7 +265,7 @@ class PlantEmulator:
         self._force_range = (fsig.minimum, fsig.maximum)
         tsig = proto.message("BrakeStatus").signal("torque_r")
         self._torque_range = (tsig.minimum, tsig.maximum)
-        self._brake_faults = proto.message("BrakeStatus").fault_flags
+        self._no_faults = dict.fromkeys(proto.message("BrakeStatus").fault_flags, 0)
         ysig = proto.message("ImuData").signal("yaw_rate")
         self._yaw_range = (ysig.minimum, ysig.maximum)
         fix = proto.message("PoseFix")
@@ -509,7 +509,7 @@ class PlantEmulator:
                 "torque_l": min(max(-tl, lo), hi),
                 "fallback_active": int(self.brake_fallback),
                 "fallback_reason": self.fallback_reason,
-                **dict.fromkeys(self._brake_faults, 0),
+                **self._no_faults,
             }
         node = self._node_ids[name]
         return {"node_id": node, "state": NodeState.OPERATIONAL}

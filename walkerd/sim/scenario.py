@@ -86,8 +86,9 @@ from walkerd.sim.force import PaperForce, PushPullPush, StepForce, TableForce
 Pose = tuple[float, float, float]
 
 SENSOR_PERIOD_S: float = load().message("EncoderData").period_s
-"""The encoder and force nodes' period, s: walker.dbc's EncoderData, as
-:data:`walkerd.sim.simulator.SENSOR_PERIOD_S` (which samples the sensors at it)."""
+"""The encoder and force nodes' period (walker.dbc's EncoderData; HandleForce has the same,
+tests/sim hold them equal), s: a scenario's controller period is a multiple of it, and the
+simulator samples the sensors at it."""
 PERIOD_TOLERANCE_S = 1e-9
 """How far ``controller.period_s`` may be from a whole multiple of the sensor period, s."""
 

@@ -33,7 +33,7 @@ from walkerd.control.shaping import sent_gains
 from walkerd.daemon.env import brake_gains, fusion_params, wheels_for
 from walkerd.sim.controllers import Controller, ControllerReport, controller_for
 from walkerd.sim.plant import Plant, PlantState
-from walkerd.sim.scenario import Scenario
+from walkerd.sim.scenario import SENSOR_PERIOD_S, Scenario
 
 PLANT_COLUMNS = ("t", "x", "y", "theta", "v", "w", "F", "K_r", "K_l", "tau_r", "tau_l")
 """The physical trace columns: time (s), pose (m, rad), speeds (m/s, rad/s), push (N), applied
@@ -83,9 +83,6 @@ class _User:
         return 0.0 if self.stopped else self.profile(t)
 
 
-SENSOR_PERIOD_S = load().message("EncoderData").period_s
-"""The encoder and force nodes' period (walker.dbc's EncoderData; HandleForce has the same,
-tests/sim hold them equal), s."""
 GYRO_TIMEOUT_S = load().message("ImuData").timeout_s
 """A gyro sample older than this is not fresh (walker.dbc's ImuData timeout), s."""
 

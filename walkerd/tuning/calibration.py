@@ -747,6 +747,28 @@ def _gauss_newton(
     return z, J, residuals(z)
 
 
+def _determined(
+    names: Sequence[str], z: np.ndarray, cov: np.ndarray, refused: dict[str, str]
+) -> dict[str, Estimate]:
+    """The fitted parameters ``names`` (the first of ``z``, covariance ``cov``) determined to
+    :data:`MAX_FIX_REL_SE`; the others refused into ``refused`` (the radii as one: both or
+    neither)."""
+    est: dict[str, Estimate] = {}
+    for i, nm in enumerate(names):
+        v, se = float(z[i]), math.sqrt(max(float(cov[i, i]), 0.0))
+        if not (v > 0 and se <= MAX_FIX_REL_SE * v):
+            refused["radii" if nm != "b" else "b"] = (
+                f"the pose fixes determine {nm} only to {100 * se / abs(v):.1f} % "
+                f"(need {100 * MAX_FIX_REL_SE:g} %)"
+            )
+            continue
+        est[nm] = Estimate(v, se)
+    if "radii" in refused:
+        est.pop("r_r", None)
+        est.pop("r_l", None)
+    return est
+
+
 def geometry_from_fixes(
     series: Sequence[Series],
     r0: tuple[float, float],
@@ -811,25 +833,13 @@ def geometry_from_fixes(
     dof = max(res.size - z.size, 1)
     chi2 = float(res @ res) / dof
     cov = np.linalg.pinv(J.T @ J) * max(1.0, chi2)
-    est: dict[str, Estimate] = {}
-    for i, nm in enumerate(names):
-        v, se = float(z[i]), math.sqrt(max(float(cov[i, i]), 0.0))
-        if not (v > 0 and se <= MAX_FIX_REL_SE * v):
-            refused["radii" if nm != "b" else "b"] = (
-                f"the pose fixes determine {nm} only to {100 * se / abs(v):.1f} % "
-                f"(need {100 * MAX_FIX_REL_SE:g} %)"
-            )
-            continue
-        est[nm] = Estimate(v, se)
-    if "radii" in refused:
-        est.pop("r_r", None)
-        est.pop("r_l", None)
+    est = _determined(names, z, cov, refused)
     details = {
         "fixes": int(sum(s.tp.size for s in used)),
         "reduced_chi2": chi2,
         "cov_r": cov[:2, :2].tolist() if fit_r else None,
     }
-    return est, {k: v for k, v in refused.items()}, details
+    return est, dict(refused), details
 
 
 # ---------------------------------------------------------------------------------------------
