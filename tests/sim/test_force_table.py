@@ -185,7 +185,13 @@ def test_dialects_and_quoting(text: str, expected: tuple) -> None:
         ("t,F\n0,1\n\n1,\n", "line 4: t '1', F ''"),
         ("t,F\n0,1\n1,0,5\n", "line 3 has 3 cells"),  # no decimal comma with commas
         ("t;F\n0;1.234,5\n", "line 2: t '0', F '1.234,5'"),  # a thousands separator is not
+        # float() alone takes these; a CSV number is ASCII digits, sign, point, exponent
+        ("t,F\n0,1\n1,1_000\n", "line 3: t '1', F '1_000'"),
+        ("t,F\n0,1\n\u0661,2\n", "line 3: t '\u0661', F '2'"),  # an Arabic-Indic digit
+        ("t,F\n0,1\n1,\uff12\n", "line 3: t '1', F '\uff12'"),  # a full-width digit
+        ("t,F\n0,1\n1,0x1p3\n", "line 3: t '1', F '0x1p3'"),
         ("t,F\n0,1\n1,nan\n", "non-finite values (line 3)"),
+        ("t,F\n0,1\n1,-Infinity\n", "non-finite values (line 3)"),
         ("t,F\n0,1\n1,inf\n", "non-finite values (line 3)"),
         ("t,F\n0,1\n0,2\n", "increase strictly (line 3"),
         ("t,F\n1,1\n0,2\n", "increase strictly (line 3"),

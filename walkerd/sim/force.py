@@ -119,6 +119,12 @@ SHOW_CHARS = 40
 """A cell echoed in an error is cut to this many characters (an ellipsis after)."""
 
 _LINE = re.compile(r"[^\r\n]*(?:\r\n|\r|\n)|[^\r\n]+\Z")
+_NUMBER = re.compile(
+    r"[+-]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|inf(?:inity)?|nan)", re.IGNORECASE
+)
+"""A number as a CSV cell may write it: ASCII digits, an optional sign, point and exponent
+(``inf`` and ``nan`` read, then refused as not finite). ``float`` alone would also take
+``1_000``, non-ASCII digits (``\u0661``) and inner spaces."""
 """A line with its ending: only ``\\r\\n``, ``\\r`` and ``\\n`` end lines (not ``\\f``, ``\\x85``,
 ``\\u2028`` and the others of ``str.splitlines``)."""
 
@@ -230,15 +236,12 @@ def _header(lines: list[str]) -> tuple[str, int, list[str]]:
 
 
 def _number(cell: str, decimal_comma: bool) -> float | None:
-    """The number in ``cell`` (``float``'s syntax; with ``decimal_comma``, ``0,5`` is 0.5),
+    """The number in ``cell`` (:data:`_NUMBER`; with ``decimal_comma``, ``0,5`` is 0.5),
     else ``None``."""
     s = cell.strip()
     if decimal_comma and s.count(",") == 1 and "." not in s:
         s = s.replace(",", ".")
-    try:
-        return float(s)
-    except ValueError:
-        return None
+    return float(s) if _NUMBER.fullmatch(s) else None
 
 
 def parse_table(
