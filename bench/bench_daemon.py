@@ -304,6 +304,37 @@ def restore() -> None:
         setattr(loop_mod, k, v)
 
 
+def _fixed_work(n: int) -> float:
+    """A fixed piece of plain Python (no walkerd code): float arithmetic, calls, a dict."""
+    acc, d = 0.0, {"a": 1.0}
+    for i in range(n):
+        acc += math.sin(i * 1e-3) * d["a"] + abs(-acc) * 1e-9
+    return acc
+
+
+def wake_penalty(rest_s: float, rounds: int = 6, per_round: int = 50) -> dict[str, Any]:
+    """The machine's own cost of waking: a fixed piece of plain Python (:func:`_fixed_work`,
+    no walkerd code, about as long as a hot tick) run back to back and right after the thread
+    slept ``rest_s`` (s), interleaved in ``rounds`` blocks: the CPU time of each (s), and the
+    ratios asleep / hot. What it shows, any code pays after a sleep on this machine (its
+    caches cooled, other processes ran on its core): the real-time tick's CPU is the hot
+    tick's times about this factor."""
+    n = 1200  # (about 0.3 ms here, back to back)
+    times: dict[str, list[float]] = {"hot": [], "asleep": []}
+    for _ in range(rounds):
+        for name in ("hot", "asleep"):
+            for _ in range(per_round):
+                if name == "asleep":
+                    time.sleep(rest_s)
+                c0 = time.thread_time_ns()
+                _fixed_work(n)
+                times[name].append((time.thread_time_ns() - c0) / 1e9)
+    out: dict[str, Any] = {k: pct(v) for k, v in times.items()}
+    out["ratio"] = {q: out["asleep"][q] / out["hot"][q] for q in ("p50", "p99")}
+    out["rest_s"] = rest_s
+    return out
+
+
 def simulated_loop(
     seconds: float, cfg, sc, profile: bool, keep_cpu: bool = False, rest_s: float = 0.0
 ) -> dict[str, object]:
@@ -567,6 +598,7 @@ def main() -> None:
     sim_prof = simulated_loop(args.profile_seconds, cfg, sc, profile=True)
     rest = PERIOD - 0.001  # (about what a tick leaves of its period)
     sim_rest = simulated_loop(args.profile_seconds, cfg, sc, profile=False, rest_s=rest)
+    wake = wake_penalty(rest)
     ab = warm_start_ab(args.profile_seconds, cfg, sc, args.ab_runs)
     tick_p99, tick_median = wd["cpu_s"]["p99"], wd["cpu_s"]["p50"]
     gc_cmp = {
@@ -592,6 +624,7 @@ def main() -> None:
         "simulated": sim,
         "simulated_profiled": sim_prof,
         "simulated_resting": {**sim_rest, "rest_s": rest},
+        "wake_penalty": wake,
         "warm_start_ab": ab,
         "tick_sim_median_ms": sim["cpu_s"]["p50"] * 1e3,
         "tick_sim_p99_ms": sim["cpu_s"]["p99"] * 1e3,
@@ -678,6 +711,13 @@ def main() -> None:
         f"the same, asleep {rest * 1e3:g} ms before each tick (as between real ticks): median "
         f"{sr['p50'] * 1e3:.3f} ms, p99 {sr['p99'] * 1e3:.3f} ms, max {sr['max'] * 1e3:.3f} ms "
         f"({sr['p50'] / sc_['p50']:.2f}x, {sr['p99'] / sc_['p99']:.2f}x the hot ticks)"
+    )
+    wh, wa = wake["hot"], wake["asleep"]
+    print(
+        f"plain Python, no walkerd code (the machine's own cost of waking): back to back "
+        f"median {wh['p50'] * 1e3:.3f} ms, p99 {wh['p99'] * 1e3:.3f} ms; asleep "
+        f"{rest * 1e3:g} ms before each: median {wa['p50'] * 1e3:.3f} ms, p99 "
+        f"{wa['p99'] * 1e3:.3f} ms ({wake['ratio']['p50']:.2f}x, {wake['ratio']['p99']:.2f}x)"
     )
     for title, p in (
         (f"profile, real time ({args.profile_seconds:g} s, {prof['ticks']} ticks", prof),
