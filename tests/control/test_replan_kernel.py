@@ -302,3 +302,102 @@ def test_a_held_plan_sampled_long_before_its_start_gives_non_finite_gains_not_an
     )
     K_r, K_l, _ = plan.gains_at(-800.0 * planner.alpha, planner)
     assert not (math.isfinite(K_r) and math.isfinite(K_l))
+
+
+# -- nearest: the route line's nearest sample (walkerd.control.route.RouteLine.errors) -------
+
+
+def reference_nearest(xs: np.ndarray, ys: np.ndarray, lo: int, hi: int, x: float, y: float):
+    d2 = (xs[lo:hi] - x) ** 2 + (ys[lo:hi] - y) ** 2
+    i = int(d2.argmin())
+    return i, float(d2[i])
+
+
+coordinate = st.one_of(
+    st.floats(-20.0, 20.0),
+    st.sampled_from([0.0, -0.0, 1.0, math.nan, math.inf, -math.inf]),
+)
+
+
+@settings(max_examples=300)
+@given(
+    st.lists(st.tuples(coordinate, coordinate), min_size=1, max_size=40),
+    st.integers(0, 45),
+    st.integers(1, 50),
+    coordinate,
+    coordinate,
+)
+def test_nearest_is_numpys_argmin_bit_for_bit(
+    pts: list[tuple[float, float]], lo: int, span: int, x: float, y: float
+) -> None:
+    """The index and squared distance of numpy's argmin of the slice's squared distances:
+    the first of equals, the first NaN if any, ``hi`` past the end the end; an empty slice a
+    ValueError, as numpy's argmin of an empty array."""
+    xs = np.array([p[0] for p in pts])
+    ys = np.array([p[1] for p in pts])
+    hi = lo + span
+    with np.errstate(all="ignore"):
+        if lo >= len(pts):
+            with pytest.raises(ValueError):
+                reference_nearest(xs, ys, lo, hi, x, y)
+            with pytest.raises(ValueError):
+                _replan.nearest(xs, ys, lo, hi, x, y)
+            return
+        i, d2 = reference_nearest(xs, ys, lo, hi, x, y)
+    got_i, got_d2 = _replan.nearest(xs, ys, lo, hi, x, y)
+    assert got_i == i
+    assert np.array_equal(np.float64(got_d2), np.float64(d2), equal_nan=True)
+    assert math.copysign(1.0, got_d2) == math.copysign(1.0, d2)
+
+
+def test_nearest_refuses_what_is_not_two_equal_float64_buffers() -> None:
+    xs = np.zeros(4)
+    with pytest.raises(ValueError):
+        _replan.nearest(xs, np.zeros(3), 0, 4, 0.0, 0.0)
+    with pytest.raises(TypeError):
+        _replan.nearest(np.zeros(4, dtype=np.float32), np.zeros(4, dtype=np.float32), 0, 4, 0, 0)
+    with pytest.raises((TypeError, ValueError)):  # (a strided view: numpy's buffer refuses)
+        _replan.nearest(np.zeros((4, 2))[:, 0], xs, 0, 4, 0.0, 0.0)
+    with pytest.raises(ValueError):
+        _replan.nearest(xs, xs, -1, 4, 0.0, 0.0)
+
+
+# -- warm_tf: the warm start of (16)'s search in one call ------------------------------------
+
+
+@settings(max_examples=200)
+@given(
+    plan_situations(0.05),
+    st.one_of(st.floats(0.01, 50.0), st.sampled_from([1e300, 1e-300])),
+    st.integers(3, 40),
+)
+def test_warm_tf_is_speed_quartic_then_tf_costs_of_the_products_bit_for_bit(
+    planner: Planner, sit: tuple[float, ...], hint: float, grid: int
+) -> None:
+    """The quartic of :func:`speed_quartic` and the least cost's index of ``tf_costs`` on
+    numpy's ``hint * ratios``, to the bit (also where a cost is not finite: -1)."""
+    bc, v = boundary(sit)
+    rule = planner.rule
+    q = rule.nodes.size
+    ratios = np.exp(np.linspace(-0.2, 0.2, grid))
+    with np.errstate(all="ignore"):
+        tfs = hint * ratios
+        want_quartic = speed_quartic(bc, rule)
+        want = _replan.tf_costs(want_quartic, rule.weights, tfs, v, np.empty(grid), q, grid)
+    quartic = np.empty((5, q))
+    got = _replan.warm_tf(bc.rows, rule.gram, rule.weights, ratios, hint, v, quartic, q, grid)
+    assert got == want
+    assert quartic.tobytes() == want_quartic.tobytes()
+
+
+def test_warm_tf_refuses_buffers_of_the_wrong_size(planner: Planner) -> None:
+    rule = planner.rule
+    q = rule.nodes.size
+    bc, v = boundary((0.1, 0.5, 0.1, 2.0, 0.2, 0.1))
+    ratios = np.ones(5)
+    with pytest.raises(ValueError):
+        _replan.warm_tf(bc.rows, rule.gram, rule.weights, ratios, 1.0, v, np.empty(3), q, 5)
+    with pytest.raises(ValueError):
+        _replan.warm_tf(bc.rows, rule.gram, rule.weights, ratios, 1.0, v, np.empty((5, q)), q, 6)
+    with pytest.raises(ValueError):
+        _replan.warm_tf(bc.rows, rule.gram, rule.weights, ratios, 1.0, v, np.empty((5, q)), 0, 5)

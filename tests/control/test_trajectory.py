@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from walkerd.control.flatness import flat_to_state
+from walkerd.control.flatness import flat_to_state, state_to_flat
 from walkerd.control.trajectory import (
     Boundary,
     FlatTrajectory,
@@ -17,6 +17,7 @@ from walkerd.control.trajectory import (
     TimeTransform,
     optimal_tf,
     scale_derivatives,
+    solve_tf,
 )
 
 boundaries = st.tuples(
@@ -162,3 +163,53 @@ def test_eq20_chain_rule_against_finite_differences(b: tuple, s: float) -> None:
     dm = scale_derivatives(traj.derivatives(um), u1m, u2m, u3m)
     np.testing.assert_allclose((dp[1] - dm[1]) / (2 * h), d[2], atol=1e-6)
     np.testing.assert_allclose((dp[4] - dm[4]) / (2 * h), d[5], atol=1e-6)
+
+
+# -- the replan's fast paths: the same numbers as the general ones, to the bit ---------------
+
+any_float = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.floats(-10.0, 10.0),
+    st.sampled_from([0.0, -0.0]),
+)
+
+
+@settings(max_examples=500)
+@given(st.floats(-1e6, 1e6), any_float, any_float)
+def test_boundary_is_eq14_of_both_headings(th: float, v: float, w: float) -> None:
+    """The boundary's rows are eq. (14)'s numbers (:func:`state_to_flat`) at both ends, to
+    the bit, for any speeds (nan and infinities too)."""
+    bc = Boundary.from_states(0.5, -1.0, th, v, w, 2.0, 3.0, th + 0.5)
+    assert bc.rows.shape == (6, 2) and bc.rows.flags.c_contiguous and bc.rows.dtype == float
+    d1, dd1, d2, dd2 = state_to_flat(th, v, w)
+    e1, ee1, e2, ee2 = state_to_flat(th + 0.5, v, 0.0)
+    ref = np.array(((0.5, -1.0), (d1, d2), (dd1, dd2), (2.0, 3.0), (e1, e2), (ee1, ee2)))
+    assert bc.rows.tobytes() == ref.tobytes()
+
+
+def test_boundary_with_a_non_finite_heading_is_numpys_nan() -> None:
+    with np.errstate(all="ignore"):
+        bc = Boundary.from_states(0.0, 0.0, math.inf, 0.3, 0.1, 1.0, 1.0, 0.0)
+    assert np.isnan(bc.rows[1]).all() and np.isfinite(bc.rows[4]).all()
+
+
+@settings(max_examples=100)
+@given(
+    st.floats(-3.0, 3.0),
+    st.floats(0.05, 1.5),
+    st.floats(0.2, 5.0),
+    st.floats(-1.0, 1.0),
+    st.one_of(st.none(), st.floats(0.1, 20.0)),
+)
+def test_solve_tf_given_the_chord_is_optimal_tf(
+    th: float, v: float, d: float, brg: float, hint: float | None
+) -> None:
+    """Given the chord as :func:`~walkerd.control.algorithm1.fit_to_target` has it (from the
+    pose and the target), the same ``t_f`` as :func:`optimal_tf` (from the boundary)."""
+    x, y = 1.3, -0.7
+    tx, ty = x + d * math.cos(th + brg), y + d * math.sin(th + brg)
+    bc = Boundary.from_states(x, y, th, v, 0.0, tx, ty, th)
+    rule = TfRule.gauss_legendre(8)
+    want = optimal_tf(bc, v, 25, rule, hint=hint)
+    got = solve_tf(bc, math.hypot(tx - x, ty - y), v, 25, rule, hint=hint)
+    assert np.float64(got).tobytes() == np.float64(want).tobytes()

@@ -26,10 +26,14 @@ from walkerd.control.model import State
 from walkerd.control.reference import algorithm1_plain
 from walkerd.control.trajectory import (
     Boundary,
+    FlatTrajectory,
     TfRule,
     cost_tf,
     optimal_tf,
+    solve_tf,
     speed_quartic,
+    warm_fit,
+    warm_ratios,
     warm_tolerance,
     warm_width,
 )
@@ -211,3 +215,67 @@ def test_warm_grid_row_zero_is_the_unscaled_trajectory(
     st0 = unscaled_stats(plan.trajectory, F, planner)
     for a, b in zip(st0, stw, strict=True):
         np.testing.assert_allclose(b[:1], a, rtol=1e-12, atol=1e-15)
+
+
+# -- the compiled warm path: the same trajectory as the boundary, the search and the fit -----
+
+
+def _pose_target(a: tuple[float, ...]) -> tuple[tuple[float, ...], tuple[float, float, float]]:
+    x, y, th, v, w, d, brg, dth = a
+    return (x, y, th, v, w), (x + d * math.cos(th + brg), y + d * math.sin(th + brg), th + dth)
+
+
+@settings(max_examples=300)
+@given(
+    st.tuples(
+        st.floats(-50.0, 50.0),
+        st.floats(-50.0, 50.0),
+        st.floats(-math.pi, math.pi),
+        st.floats(0.03, 0.6),
+        st.floats(-0.25, 0.25),
+        st.floats(0.3, 8.0),
+        st.floats(-1.3, 1.3),
+        st.floats(-1.6, 1.6),
+    ),
+    st.one_of(st.none(), st.floats(-8.0, 8.0), st.sampled_from([math.inf, -1.0, 0.0])),
+)
+def test_warm_fit_is_the_boundary_the_search_and_the_fit_bit_for_bit(
+    a: tuple[float, ...], steps: float | None
+) -> None:
+    """:func:`~walkerd.control.trajectory.warm_fit` gives the very trajectory of
+    ``FlatTrajectory.fit(bc, solve_tf(bc, ...))`` when it gives one; ``None`` only when the
+    warm start of :func:`solve_tf` does not settle (its candidates leave the full search's
+    range, or their least cost is at an end or not finite)."""
+    (x, y, th, v, w), target = _pose_target(a)
+    chord = math.hypot(target[0] - x, target[1] - y)
+    bc = Boundary.from_states(x, y, th, v, w, *target)
+    full = solve_tf(bc, chord, v, GRID, RULE, PASSES)
+    assume(math.isfinite(full))
+    if steps is None:
+        hint = None
+    elif steps in (math.inf, -1.0, 0.0):
+        hint = steps
+    else:
+        hint = full * math.exp(steps * warm_width(GRID, PASSES) / (GRID - 1))
+    got = warm_fit(x, y, th, v, w, target, chord, hint, GRID, RULE, PASSES)
+    tf = solve_tf(bc, chord, v, GRID, RULE, PASSES, hint)
+    if got is None:
+        if hint is None or not (hint > 0.0 and math.isfinite(hint)):
+            return
+        tfs = hint * warm_ratios(GRID, PASSES)
+        lo, hi = math.log(0.5 * chord / v), math.log(4.0 * chord / v)
+        if math.exp(lo) <= tfs[0] and tfs[-1] <= math.exp(hi):
+            j = cost_tf(speed_quartic(bc, RULE), tfs, RULE, v)
+            assert not np.isfinite(j).all() or int(np.argmin(j)) in (0, GRID - 1)
+        return
+    want = FlatTrajectory.fit(bc, tf)
+    assert np.float64(got.tf).tobytes() == np.float64(want.tf).tobytes()
+    assert got.coeffs.tobytes() == want.coeffs.tobytes()
+    assert got.deriv.tobytes() == want.deriv.tobytes()
+    assert got.coeffs.shape == (2, 6) and got.deriv.shape == (6, 5)
+
+
+def test_warm_fit_leaves_a_non_finite_heading_to_the_full_procedure() -> None:
+    target = (2.0, 1.0, math.nan)
+    chord = math.hypot(2.0, 1.0)
+    assert warm_fit(0.0, 0.0, 0.2, 0.4, 0.0, target, chord, 5.0, GRID, RULE) is None

@@ -84,6 +84,32 @@ static int quadrature_nodes(Py_ssize_t q) {
     return 1;
 }
 
+/* The fit of fit() on plain arrays: bc (6, 2), H (6, 6), c (2, 6), d (6, 5). */
+static void fit_of(const double *bc, const double *H, double tf, double *c, double *d) {
+    /* the weight of each condition in tau units: positions as they are, velocities
+     * times tf, accelerations times tf^2 */
+    const double scale[6] = {1.0, tf, tf * tf, 1.0, tf, tf * tf};
+    const double inv = 1.0 / tf;
+    for (int j = 0; j < 2; j++) {
+        double inv_k = 1.0; /* tf^-k */
+        for (int k = 0; k < 6; k++) {
+            double acc = 0.0;
+            for (int h = 0; h < 6; h++) acc += H[6 * h + k] * (bc[2 * h + j] * scale[h]);
+            c[6 * j + k] = acc * inv_k;
+            inv_k *= inv;
+        }
+        for (int order = 1; order <= 3; order++) {
+            double *row = d + 5 * (3 * j + order - 1);
+            for (int k = 0; k < 5; k++) {
+                const int power = k + order; /* d^order/dt^order of t^power: t^k */
+                double factor = 1.0;
+                for (int f = 0; f < order; f++) factor *= (double)(power - f);
+                row[k] = power <= 5 ? factor * c[6 * j + power] : 0.0;
+            }
+        }
+    }
+}
+
 /* fit(rows, hermite, tf, coeffs, deriv): eq. (15) in closed form, the quintic through the
  * boundary conditions rows (6, 2) = (p_0, d_0, a_0, p_f, d_f, a_f) in time tf (s), by the
  * quintic Hermite basis hermite (6, 6) on tau = t / tf (row h: the coefficients of tau^0..5
@@ -98,30 +124,7 @@ static PyObject *fit(PyObject *self, PyObject *args) {
     PyObject *result = NULL;
     if (doubles(&rows, 12, 1, "rows") && doubles(&hermite, 36, 1, "hermite") &&
         doubles(&coeffs, 12, 1, "coeffs") && doubles(&deriv, 30, 1, "deriv")) {
-        const double *bc = rows.buf, *H = hermite.buf;
-        double *c = coeffs.buf, *d = deriv.buf;
-        /* the weight of each condition in tau units: positions as they are, velocities
-         * times tf, accelerations times tf^2 */
-        const double scale[6] = {1.0, tf, tf * tf, 1.0, tf, tf * tf};
-        const double inv = 1.0 / tf;
-        for (int j = 0; j < 2; j++) {
-            double inv_k = 1.0; /* tf^-k */
-            for (int k = 0; k < 6; k++) {
-                double acc = 0.0;
-                for (int h = 0; h < 6; h++) acc += H[6 * h + k] * (bc[2 * h + j] * scale[h]);
-                c[6 * j + k] = acc * inv_k;
-                inv_k *= inv;
-            }
-            for (int order = 1; order <= 3; order++) {
-                double *row = d + 5 * (3 * j + order - 1);
-                for (int k = 0; k < 5; k++) {
-                    const int power = k + order; /* d^order/dt^order of t^power: t^k */
-                    double factor = 1.0;
-                    for (int f = 0; f < order; f++) factor *= (double)(power - f);
-                    row[k] = power <= 5 ? factor * c[6 * j + power] : 0.0;
-                }
-            }
-        }
+        fit_of(rows.buf, hermite.buf, tf, coeffs.buf, deriv.buf);
         Py_INCREF(Py_None);
         result = Py_None;
     }
@@ -130,6 +133,42 @@ static PyObject *fit(PyObject *self, PyObject *args) {
     PyBuffer_Release(&coeffs);
     PyBuffer_Release(&deriv);
     return result;
+}
+
+/* The quartics of speed_quartic: out (5 q) = gram (5 q, 25) @ vec(B B^T), B (5, 2) the
+ * boundary vectors (p_f - p_0, d_0, d_f, a_0, a_f) of the conditions bc (6, 2). */
+static void quartic_of(const double *bc, const double *g, double *o, Py_ssize_t q) {
+    const double b[10] = {bc[6] - bc[0], bc[7] - bc[1], bc[2], bc[3], bc[8],
+                          bc[9], bc[4], bc[5], bc[10], bc[11]};
+    double bb[25];
+    for (int i = 0; i < 5; i++)
+        for (int j = 0; j < 5; j++) bb[5 * i + j] = b[2 * i] * b[2 * j] + b[2 * i + 1] * b[2 * j + 1];
+    for (Py_ssize_t row = 0; row < 5 * q; row++) {
+        const double *gr = g + 25 * row;
+        double acc = 0.0;
+        for (int k = 0; k < 25; k++) acc += gr[k] * bb[k];
+        o[row] = acc;
+    }
+}
+
+/* Eq. (16)'s cost of one duration tf (s): sum_i w_i (sqrt(max(P_i(tf), 0)) / tf - v0)^2 over
+ * the q quadrature nodes, P_i the quartic of node i (c: 5 rows of q). */
+static double tf_cost(const double *c, const double *w, Py_ssize_t q, double tf, double v0) {
+    double acc = 0.0;
+    for (Py_ssize_t i = 0; i < q; i++) {
+        double sq = tf * c[4 * q + i]; /* Horner: q0 + tf (q1 + tf (q2 + ...)) */
+        sq += c[3 * q + i];
+        sq *= tf;
+        sq += c[2 * q + i];
+        sq *= tf;
+        sq += c[q + i];
+        sq *= tf;
+        sq += c[i];
+        if (sq < 0.0) sq = 0.0;
+        double e = sqrt(sq) / tf - v0;
+        acc += (e * e) * w[i];
+    }
+    return acc;
 }
 
 /* speed_quartic(rows, gram, out, q): eq. (16)'s |dP/dtau|^2 at each of q quadrature nodes
@@ -143,19 +182,7 @@ static PyObject *speed_quartic(PyObject *self, PyObject *args) {
     PyObject *result = NULL;
     if (quadrature_nodes(q) && doubles(&rows, 12, 1, "rows") && doubles(&gram, q, 125, "gram") &&
         doubles(&out, q, 5, "out")) {
-        const double *bc = rows.buf, *g = gram.buf;
-        /* the boundary vectors (p_f - p_0, d_0, d_f, a_0, a_f) */
-        const double b[10] = {bc[6] - bc[0], bc[7] - bc[1], bc[2], bc[3], bc[8],
-                              bc[9], bc[4], bc[5], bc[10], bc[11]};
-        double *o = out.buf, bb[25];
-        for (int i = 0; i < 5; i++)
-            for (int j = 0; j < 5; j++) bb[5 * i + j] = b[2 * i] * b[2 * j] + b[2 * i + 1] * b[2 * j + 1];
-        for (Py_ssize_t row = 0; row < 5 * q; row++) {
-            const double *gr = g + 25 * row;
-            double acc = 0.0;
-            for (int k = 0; k < 25; k++) acc += gr[k] * bb[k];
-            o[row] = acc;
-        }
+        quartic_of(rows.buf, gram.buf, out.buf, q);
         Py_INCREF(Py_None);
         result = Py_None;
     }
@@ -184,21 +211,7 @@ static PyObject *tf_costs(PyObject *self, PyObject *args) {
         Py_ssize_t best = -1;
         int finite = 1;
         for (Py_ssize_t k = 0; k < n; k++) {
-            const double tf = t[k];
-            double acc = 0.0;
-            for (Py_ssize_t i = 0; i < q; i++) {
-                double sq = tf * c[4 * q + i];  /* Horner: q0 + tf (q1 + tf (q2 + ...)) */
-                sq += c[3 * q + i];
-                sq *= tf;
-                sq += c[2 * q + i];
-                sq *= tf;
-                sq += c[q + i];
-                sq *= tf;
-                sq += c[i];
-                if (sq < 0.0) sq = 0.0;
-                double e = sqrt(sq) / tf - v0;
-                acc += (e * e) * w[i];
-            }
+            const double acc = tf_cost(c, w, q, t[k], v0);
             j[k] = acc;
             if (!isfinite(acc)) finite = 0;
             else if (best < 0 || acc < j[best]) best = k;
@@ -209,6 +222,112 @@ static PyObject *tf_costs(PyObject *self, PyObject *args) {
     PyBuffer_Release(&weights);
     PyBuffer_Release(&tfs);
     PyBuffer_Release(&out);
+    return result;
+}
+
+/* warm_tf(rows, gram, weights, ratios, hint, v0, quartic, q, n) -> int: the warm start of
+ * (16)'s search in one call: speed_quartic of the conditions rows (6, 2) into quartic (5, q),
+ * then tf_costs of the n durations hint * ratios[k] (s), each the product as numpy's
+ * hint * ratios has it. Returns the index of the least cost (the first of equals), or -1 if
+ * a cost is not finite. */
+static PyObject *warm_tf(PyObject *self, PyObject *args) {
+    Py_buffer rows, gram, weights, ratios, quartic;
+    double hint, v0;
+    Py_ssize_t q, n;
+    if (!PyArg_ParseTuple(args, "O&O&O&O&ddO&nn", doubles_in, &rows, doubles_in, &gram,
+                          doubles_in, &weights, doubles_in, &ratios, &hint, &v0, doubles_out,
+                          &quartic, &q, &n))
+        return NULL;
+    PyObject *result = NULL;
+    if (quadrature_nodes(q) && doubles(&rows, 12, 1, "rows") && doubles(&gram, q, 125, "gram") &&
+        doubles(&weights, q, 1, "weights") && doubles(&ratios, n, 1, "ratios") &&
+        doubles(&quartic, q, 5, "quartic")) {
+        const double *c = quartic.buf, *w = weights.buf, *r = ratios.buf;
+        quartic_of(rows.buf, gram.buf, quartic.buf, q);
+        Py_ssize_t best = -1;
+        double least = 0.0;
+        int finite = 1;
+        for (Py_ssize_t k = 0; k < n; k++) {
+            const double acc = tf_cost(c, w, q, hint * r[k], v0);
+            if (!isfinite(acc)) finite = 0;
+            else if (best < 0 || acc < least) {
+                best = k;
+                least = acc;
+            }
+        }
+        result = PyLong_FromSsize_t(finite ? best : -1);
+    }
+    PyBuffer_Release(&rows);
+    PyBuffer_Release(&gram);
+    PyBuffer_Release(&weights);
+    PyBuffer_Release(&ratios);
+    PyBuffer_Release(&quartic);
+    return result;
+}
+
+/* warm_fit(x0, y0, v0, w0, xf, yf, c0, s0, cf, sf, hint, hermite, gram, weights, ratios,
+ * scratch, coeffs, deriv, q, n) -> int: a replan's trajectory when the warm start of (16)'s
+ * search settles, in one call. From the start (x0, y0) (m), speeds v0 (m/s), w0 (rad/s), the
+ * end (xf, yf) and the cos and sin of the start and end headings (c0, s0, cf, sf): the
+ * boundary conditions (14) as Boundary.from_states makes them (written to scratch[0:12], the
+ * same products in the same order); warm_tf on them (the quartic in scratch[12:12 + 5 q]);
+ * when the least cost's index k lies inside (0 < k < n - 1), the fit (15) in
+ * t_f = hint * ratios[k] (s) into coeffs (2, 6) and deriv (6, 5). Returns k, or -1 if a cost
+ * is not finite (coeffs and deriv are written only for an inside k). */
+static PyObject *warm_fit(PyObject *self, PyObject *args) {
+    Py_buffer hermite, gram, weights, ratios, scratch, coeffs, deriv;
+    double x0, y0, v, wz, xf, yf, c0, s0, cf, sf, hint;
+    Py_ssize_t q, n;
+    if (!PyArg_ParseTuple(args, "dddddddddddO&O&O&O&O&O&O&nn", &x0, &y0, &v, &wz, &xf, &yf,
+                          &c0, &s0, &cf, &sf, &hint, doubles_in, &hermite, doubles_in, &gram,
+                          doubles_in, &weights, doubles_in, &ratios, doubles_out, &scratch,
+                          doubles_out, &coeffs, doubles_out, &deriv, &q, &n))
+        return NULL;
+    PyObject *result = NULL;
+    if (quadrature_nodes(q) && doubles(&hermite, 36, 1, "hermite") &&
+        doubles(&gram, q, 125, "gram") && doubles(&weights, q, 1, "weights") &&
+        doubles(&ratios, n, 1, "ratios") && doubles(&scratch, 5 * q + 12, 1, "scratch") &&
+        doubles(&coeffs, 12, 1, "coeffs") && doubles(&deriv, 30, 1, "deriv")) {
+        const double *w = weights.buf, *r = ratios.buf;
+        double *bc = scratch.buf, *c = bc + 12;
+        /* flatness.state_to_flat(theta, v, w, 0.0) = (v c, 0 c - v s w, v s, 0 s + v c w) at
+         * both ends (the end at the start's speed, not turning), in the rows
+         * (p_0, d_0, a_0, p_f, d_f, a_f) of (x, y) */
+        bc[0] = x0;
+        bc[1] = y0;
+        bc[2] = v * c0;
+        bc[3] = v * s0;
+        bc[4] = 0.0 * c0 - v * s0 * wz;
+        bc[5] = 0.0 * s0 + v * c0 * wz;
+        bc[6] = xf;
+        bc[7] = yf;
+        bc[8] = v * cf;
+        bc[9] = v * sf;
+        bc[10] = 0.0 * cf - v * sf * 0.0;
+        bc[11] = 0.0 * sf + v * cf * 0.0;
+        quartic_of(bc, gram.buf, c, q);
+        Py_ssize_t best = -1;
+        double least = 0.0;
+        int finite = 1;
+        for (Py_ssize_t k = 0; k < n; k++) {
+            const double acc = tf_cost(c, w, q, hint * r[k], v);
+            if (!isfinite(acc)) finite = 0;
+            else if (best < 0 || acc < least) {
+                best = k;
+                least = acc;
+            }
+        }
+        if (!finite) best = -1;
+        if (0 < best && best < n - 1) fit_of(bc, hermite.buf, hint * r[best], coeffs.buf, deriv.buf);
+        result = PyLong_FromSsize_t(best);
+    }
+    PyBuffer_Release(&hermite);
+    PyBuffer_Release(&gram);
+    PyBuffer_Release(&weights);
+    PyBuffer_Release(&ratios);
+    PyBuffer_Release(&scratch);
+    PyBuffer_Release(&coeffs);
+    PyBuffer_Release(&deriv);
     return result;
 }
 
@@ -304,6 +423,48 @@ static PyObject *candidate_stats(PyObject *self, PyObject *args) {
     return result;
 }
 
+/* nearest(xs, ys, lo, hi, x, y) -> (i, d2): the sample of xs[lo:hi], ys[lo:hi] (the route
+ * line's coordinates, m) nearest the point (x, y): its index i in the slice and its squared
+ * distance d2 = (xs - x)^2 + (ys - y)^2 (m^2), as numpy's argmin of that array has them: the
+ * first of equals, and the first NaN if there is one. hi past the end is the end (a slice);
+ * an empty slice is a ValueError (as numpy's argmin of an empty array). */
+static PyObject *nearest(PyObject *self, PyObject *args) {
+    Py_buffer xb, yb;
+    Py_ssize_t lo, hi;
+    double x, y;
+    if (!PyArg_ParseTuple(args, "O&O&nndd", doubles_in, &xb, doubles_in, &yb, &lo, &hi, &x, &y))
+        return NULL;
+    PyObject *result = NULL;
+    const Py_ssize_t n = xb.len / (Py_ssize_t)sizeof(double);
+    if (hi > n) hi = n;
+    if (yb.len != xb.len) {
+        PyErr_SetString(PyExc_ValueError, "xs and ys: as many doubles expected");
+    } else if (lo < 0 || lo >= hi) {
+        PyErr_Format(PyExc_ValueError, "nearest: empty slice %zd:%zd of %zd samples", lo, hi, n);
+    } else {
+        const double *xs = xb.buf, *ys = yb.buf;
+        Py_ssize_t best = 0;
+        double best_d2 = 0.0;
+        for (Py_ssize_t k = lo; k < hi; k++) {
+            const double dx = xs[k] - x, dy = ys[k] - y;
+            const double d2 = dx * dx + dy * dy;
+            if (d2 != d2) { /* numpy's argmin: the first NaN */
+                best = k - lo;
+                best_d2 = d2;
+                break;
+            }
+            if (k == lo || d2 < best_d2) {
+                best = k - lo;
+                best_d2 = d2;
+            }
+        }
+        result = Py_BuildValue("nd", best, best_d2);
+    }
+    PyBuffer_Release(&xb);
+    PyBuffer_Release(&yb);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"fit", fit, METH_VARARGS,
      "fit(rows, hermite, tf, coeffs, deriv): eq. (15), written to coeffs and deriv."},
@@ -311,8 +472,15 @@ static PyMethodDef methods[] = {
      "speed_quartic(rows, gram, out, q): eq. (16)'s speed quartics, written to out."},
     {"tf_costs", tf_costs, METH_VARARGS,
      "tf_costs(quartic, weights, tfs, v0, out, q, n) -> index of the least cost, or -1."},
+    {"warm_tf", warm_tf, METH_VARARGS,
+     "warm_tf(rows, gram, weights, ratios, hint, v0, quartic, q, n) -> index, or -1."},
+    {"warm_fit", warm_fit, METH_VARARGS,
+     "warm_fit(x0, y0, v0, w0, xf, yf, c0, s0, cf, sf, hint, hermite, gram, weights, ratios,"
+     " scratch, coeffs, deriv, q, n) -> index, or -1."},
     {"candidate_stats", candidate_stats, METH_VARARGS,
      "candidate_stats(deriv, u, u1, u2, out, N, S, clip, tf, F, M, m, I, b, r)."},
+    {"nearest", nearest, METH_VARARGS,
+     "nearest(xs, ys, lo, hi, x, y) -> (index in xs[lo:hi], squared distance)."},
     {NULL, NULL, 0, NULL},
 };
 

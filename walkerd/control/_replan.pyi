@@ -13,6 +13,41 @@ def speed_quartic(rows: _Doubles, gram: _Doubles, out: _Doubles, q: int, /) -> N
 def tf_costs(
     quartic: _Doubles, weights: _Doubles, tfs: _Doubles, v0: float, out: _Doubles, q: int, n: int, /
 ) -> int: ...
+def warm_tf(
+    rows: _Doubles,
+    gram: _Doubles,
+    weights: _Doubles,
+    ratios: _Doubles,
+    hint: float,
+    v0: float,
+    quartic: _Doubles,
+    q: int,
+    n: int,
+    /,
+) -> int: ...
+def warm_fit(
+    x0: float,
+    y0: float,
+    v0: float,
+    w0: float,
+    xf: float,
+    yf: float,
+    c0: float,
+    s0: float,
+    cf: float,
+    sf: float,
+    hint: float,
+    hermite: _Doubles,
+    gram: _Doubles,
+    weights: _Doubles,
+    ratios: _Doubles,
+    scratch: _Doubles,
+    coeffs: _Doubles,
+    deriv: _Doubles,
+    q: int,
+    n: int,
+    /,
+) -> int: ...
 def candidate_stats(
     deriv: _Doubles,
     u: _Doubles,
@@ -31,3 +66,6 @@ def candidate_stats(
     r: float,
     /,
 ) -> None: ...
+def nearest(
+    xs: _Doubles, ys: _Doubles, lo: int, hi: int, x: float, y: float, /
+) -> tuple[int, float]: ...

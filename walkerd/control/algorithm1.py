@@ -40,9 +40,10 @@ from walkerd.control.trajectory import (
     FlatTrajectory,
     TfRule,
     TimeTransform,
-    optimal_tf,
     scale_derivatives,
+    solve_tf,
     time_transform,
+    warm_fit,
 )
 
 Pose = tuple[float, float, float]
@@ -215,7 +216,8 @@ class CandidateGrid:
 
     @classmethod
     def build(cls, s: np.ndarray, pl: Planner) -> CandidateGrid:
-        u, u1, u2, _ = time_transform(s[:, None], pl.alpha, pl.window, pl.window_e)
+        with np.errstate(all="ignore"):  # (a non-finite number is caught by Algorithm 1)
+            u, u1, u2, _ = time_transform(s[:, None], pl.alpha, pl.window, pl.window_e)
         u, u1, u2 = (np.ascontiguousarray(a, dtype=float) for a in (u, u1, u2))
         for a in (u, u1, u2):
             a.setflags(write=False)
@@ -326,11 +328,17 @@ def warm_grid_stats(
     """The statistics of :meth:`Planner.warm_grid` for the ``previous`` plan's branch and
     ``n`` (row 0 the unscaled trajectory, then the candidates of :func:`warm_window`) in one
     array pass, when that plan went to the same ``target`` with a scaling; else ``None``."""
+    grid = _warm_grid(previous, target, pl)
+    return None if grid is None else grid_stats(traj, grid, F, pl, M)
+
+
+def _warm_grid(previous: Plan | None, target: Pose, pl: Planner) -> CandidateGrid | None:
+    """:func:`warm_grid_stats`'s grid (:meth:`Planner.warm_grid`), or ``None``."""
     if previous is None or previous.direction is Direction.KEEP or previous.target != target:
         return None
     if not 1 <= previous.n <= pl.n_max:
         return None
-    return grid_stats(traj, pl.warm_grid(previous.direction, previous.n), F, pl, M)
+    return pl.warm_grid(previous.direction, previous.n)
 
 
 def warm_accept(
@@ -349,13 +357,21 @@ def warm_accept(
     test quantities are monotone in ``s`` (a slower plan brakes less hard and turns slower, a
     faster one the reverse). ``None``: the full loop decides (the exit may lie below the
     window, or beyond it)."""
+    exit_ = _warm_exit(stw.p.tolist(), stw.v.tolist(), stw.w.tolist(), previous, pl)
+    return None if exit_ is None else (stw, *exit_)
+
+
+def _warm_exit(
+    p: list[float], v: list[float], w: list[float], previous: Plan, pl: Planner
+) -> tuple[int, int] | None:
+    """:func:`warm_accept` on the window's ``p``, ``v``, ``|w|`` (floats, row 0 the
+    unscaled trajectory): the exit's row and its ``n``, or ``None``."""
     first, last = warm_window(previous.n, pl.n_max)
     go = decrease_continues if previous.direction is Direction.DECREASE else increase_continues
-    p, v, w = stw.p.tolist(), stw.v.tolist(), stw.w.tolist()
     for row in range(1, last - first + 2):
         n = first + row - 1
         if not go(p[row], v[row], w[row], n, pl):
-            return None if row == 1 and first > 1 else (stw, row, n)
+            return None if row == 1 and first > 1 else (row, n)
     return None
 
 
@@ -397,6 +413,20 @@ def _stats(
     its arithmetic, and this is a replan's hot path); tests/control/test_replan_kernel.py
     holds it to the composition of those functions. ``fmin``/``fmax`` over the window skip a
     NaN sample (a sample exactly at ``v = 0``), as the paper's scalar loop does."""
+    return CandidateStats(*_kernel(u, u1, u2, u_max, traj, F, pl, M))
+
+
+def _kernel(
+    u: np.ndarray,
+    u1: np.ndarray,
+    u2: np.ndarray,
+    u_max: float,
+    traj: FlatTrajectory,
+    F: float,
+    pl: Planner,
+    M: float,
+) -> np.ndarray:
+    """:func:`_stats` as one array (6, N): its fields' rows, in their order."""
     n, samples = u.shape
     out = np.empty((6, n))
     prm = pl.params
@@ -417,7 +447,7 @@ def _stats(
         prm.b,
         prm.r,
     )
-    return CandidateStats(*out)
+    return out
 
 
 def decrease_needed(p: float, v: float, w: float, pl: Planner) -> bool:
@@ -504,7 +534,9 @@ def fit_to_target(
     from its ``t_f`` rescaled to the new chord and speed (``tf_unit x chord / v(0)``: the
     full search's grid is in these units, so between replans a few centimetres apart the
     optimum moves by a grid step or less): :func:`~walkerd.control.trajectory.optimal_tf`,
-    docs/paper-notes.md item 15.
+    docs/paper-notes.md item 15. When that warm start settles, the boundary, the search and
+    the fit are one compiled call (:func:`~walkerd.control.trajectory.warm_fit`, the same
+    numbers).
     """
     x, y, th, v, w = state
     dx, dy = target[0] - x, target[1] - y
@@ -512,11 +544,14 @@ def fit_to_target(
     chord = math.hypot(dx, dy)
     if chord < 1e-3 or dx * math.cos(th) + dy * math.sin(th) <= 0.0:
         return None
-    bc = Boundary.from_states(x, y, th, v, w, *target)
     hint = None
     if previous is not None and previous.target == target and v > 0.0:
         hint = previous.tf_unit * chord / v
-    tf = optimal_tf(bc, v, pl.tf_grid, pl.rule, hint=hint)
+    warm = warm_fit(x, y, th, v, w, target, chord, hint, pl.tf_grid, pl.rule)  # (compiled)
+    if warm is not None:  # (its t_f is finite and positive)
+        return warm
+    bc = Boundary.from_states(x, y, th, v, w, *target)
+    tf = solve_tf(bc, chord, v, pl.tf_grid, pl.rule, hint=hint)  # (bc.chord is chord)
     if not (math.isfinite(tf) and tf > 0):
         return None
     return FlatTrajectory.fit(bc, tf)
@@ -561,32 +596,53 @@ def algorithm1(
     b = pl.params.b
     if state.v - b * abs(state.w) <= 0.0:
         return constant(pl, Reason.WHEEL_SPEED)
-    with np.errstate(all="ignore"):  # non-finite intermediate values are caught below
-        traj = fit_to_target(state, target, pl, previous)
-        if traj is None:
-            return constant(pl, Reason.DEGENERATE_PATH)
-        # Warm start: the unscaled trajectory and the last plan's candidates in one pass.
-        stw = warm_grid_stats(traj, previous, target, F, pl, M)
-        st0 = unscaled_stats(traj, F, pl, M) if stw is None else stw  # (its row 0)
-        fitted = (state, target)
-        p0, v0, w0 = float(st0.p[0]), float(st0.v[0]), float(st0.w[0])
-        if decrease_needed(p0, v0, w0, pl):
-            direction, chunks, exits = Direction.DECREASE, pl.decrease_chunks, decrease_exits
-        elif increase_wanted(p0, v0, w0, pl):
-            direction, chunks, exits = Direction.INCREASE, pl.increase_chunks, increase_exits
-        else:
-            return _decide(st0, 0, traj, 1.0, Direction.KEEP, 0, F, M, pl, fitted)
-        warm = None
-        if stw is not None and previous is not None and previous.direction is direction:
-            warm = warm_accept(stw, previous, pl)
-        st, i, n = warm if warm is not None else scaled_choice(traj, chunks, exits, F, pl, M)
-        s_n = pl.s_decrease if direction is Direction.DECREASE else pl.s_increase
-        return _decide(st, i, traj, float(s_n[n - 1]), direction, n, F, M, pl, fitted)
+    # Non-finite intermediate values are caught below (Decision's gate, ``checked``). The
+    # warm path's numbers are compiled or floats; numpy's arithmetic, in the full t_f search
+    # (:func:`~walkerd.control.trajectory.solve_tf`), the grids' first build and the
+    # scaling loop's chunks, runs under ``np.errstate(all="ignore")``.
+    traj = fit_to_target(state, target, pl, previous)
+    if traj is None:
+        return constant(pl, Reason.DEGENERATE_PATH)
+    # Warm start: the unscaled trajectory and the last plan's candidates in one pass
+    # (warm_grid_stats, unscaled_stats), read as floats: rows p, v, w, K_r, K_l, p_now.
+    warm_grid = _warm_grid(previous, target, pl)
+    g = pl.unscaled_grid if warm_grid is None else warm_grid  # (its row 0: s = 1)
+    rows = _kernel(g.u, g.u1, g.u2, g.u_max, traj, F, pl, M).tolist()
+    fitted = (state, target)
+    p0, v0, w0 = rows[0][0], rows[1][0], rows[2][0]
+    if decrease_needed(p0, v0, w0, pl):
+        direction, exits = Direction.DECREASE, decrease_exits
+    elif increase_wanted(p0, v0, w0, pl):
+        direction, exits = Direction.INCREASE, increase_exits
+    else:
+        return _decide(_row(rows, 0), traj, 1.0, Direction.KEEP, 0, F, M, pl, fitted)
+    warm = None
+    if warm_grid is not None and previous is not None and previous.direction is direction:
+        warm = _warm_exit(rows[0], rows[1], rows[2], previous, pl)  # (warm_accept)
+    if warm is not None:
+        i, n = warm
+        values = _row(rows, i)
+    else:
+        chunks = pl.decrease_chunks if direction is Direction.DECREASE else pl.increase_chunks
+        with np.errstate(all="ignore"):
+            st, i, n = scaled_choice(traj, chunks, exits, F, pl, M)
+        values = _row([a.tolist() for a in st], i)
+    s_n = pl.s_decrease if direction is Direction.DECREASE else pl.s_increase
+    return _decide(values, traj, float(s_n[n - 1]), direction, n, F, M, pl, fitted)
+
+
+_Row = tuple[float, float, float, float, float, float]
+"""One candidate's :class:`CandidateStats`, as floats: ``p, v, w, K_r, K_l, p_now``."""
+
+
+def _row(rows: list[list[float]], i: int) -> _Row:
+    """Candidate ``i``'s statistics from their rows (floats)."""
+    p, v, w, K_r, K_l, p_now = rows
+    return p[i], v[i], w[i], K_r[i], K_l[i], p_now[i]
 
 
 def _decide(
-    st: CandidateStats,
-    i: int,
+    values: _Row,
     traj: FlatTrajectory,
     s: float,
     direction: Direction,
@@ -598,20 +654,10 @@ def _decide(
 ) -> Decision:
     state, target = fitted
     chord = math.hypot(target[0] - state.x, target[1] - state.y)
-    plan = Plan(
-        traj,
-        TimeTransform(s, pl.alpha),
-        F,
-        n,
-        direction,
-        float(st.p[i]),
-        float(st.v[i]),
-        float(st.w[i]),
-        M,
-        target,
-        traj.tf * state.v / chord,
-    )
-    return checked(float(st.K_r[i]), float(st.K_l[i]), float(st.p_now[i]), plan, pl, Reason.GUIDING)
+    p, v, w, K_r, K_l, p_now = values
+    tf_unit = traj.tf * state.v / chord
+    plan = Plan(traj, TimeTransform(s, pl.alpha), F, n, direction, p, v, w, M, target, tf_unit)
+    return checked(K_r, K_l, p_now, plan, pl, Reason.GUIDING)
 
 
 def checked(

@@ -8,6 +8,7 @@ in one pass.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple, cast
 
 import numpy as np
@@ -125,6 +126,12 @@ def evaluate(
 def state_to_flat(
     theta: float, v: float, w: float, v_dot: float = 0.0
 ) -> tuple[float, float, float, float]:
-    """Eq. (14): ``(y1', y1'', y2', y2'')`` from heading, speeds and forward acceleration."""
-    c, s = np.cos(theta), np.sin(theta)
+    """Eq. (14): ``(y1', y1'', y2', y2'')`` from heading, speeds and forward acceleration.
+    The cosine and sine are the C library's (``math``), as the compiled replan's
+    (:mod:`walkerd.control._replan`) are: the same bits on either path; a non-finite heading
+    gives nan."""
+    if math.isfinite(theta):
+        c, s = math.cos(theta), math.sin(theta)
+    else:
+        c = s = math.nan
     return (v * c, v_dot * c - v * s * w, v * s, v_dot * s + v * c * w)

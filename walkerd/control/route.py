@@ -20,7 +20,7 @@ from functools import cached_property
 
 import numpy as np
 
-from walkerd.control import dubins
+from walkerd.control import _replan, dubins
 
 Pose = tuple[float, float, float]
 
@@ -33,9 +33,9 @@ class RouteLine:
     each waypoint the index of its sample (``ends``, increasing).
 
     :meth:`errors` runs on every replan: it reads the samples' ``x`` and ``y`` as contiguous
-    arrays and the headings as floats, made on first use (the same numbers as ``xy`` and
-    ``heading``; ``cached_property`` writes the instance's ``__dict__``, which a frozen
-    dataclass allows)."""
+    arrays (compiled: :func:`walkerd.control._replan.nearest`) and the headings as floats,
+    made on first use (the same numbers as ``xy`` and ``heading``; ``cached_property``
+    writes the instance's ``__dict__``, which a frozen dataclass allows)."""
 
     xy: np.ndarray
     heading: np.ndarray
@@ -78,10 +78,11 @@ class RouteLine:
         ends = self.ends
         lo = ends[leg - 1] if leg > 0 else 0
         hi = ends[min(leg, len(ends) - 1)] + 1
-        d2 = (self._x[lo:hi] - x) ** 2 + (self._y[lo:hi] - y) ** 2
-        i = int(d2.argmin())
+        # the nearest sample of the leg, as numpy's argmin of ``(x_k - x)**2 + (y_k - y)**2``
+        # over it has it (compiled: :mod:`walkerd.control._replan`)
+        i, d2 = _replan.nearest(self._x, self._y, lo, hi, x, y)
         dh = theta - self._headings[lo + i]
-        return math.sqrt(float(d2[i])), abs(math.atan2(math.sin(dh), math.cos(dh)))
+        return math.sqrt(d2), abs(math.atan2(math.sin(dh), math.cos(dh)))
 
     def deviation(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Distance (m) of each point ``(x[k], y[k])`` from the whole line (its nearest

@@ -62,7 +62,9 @@ class Boundary:
         """Eq. (14) with ``v'(0) = v'(t_f) = 0``, ``v(t_f) = v(0)``, ``w(t_f) = 0``."""
         d1, dd1, d2, dd2 = state_to_flat(theta0, v0, w0)
         e1, ee1, e2, ee2 = state_to_flat(thetaf, v0, 0.0)
-        return cls(np.array(((x0, y0), (d1, d2), (dd1, dd2), (xf, yf), (e1, e2), (ee1, ee2))))
+        # (one flat sequence is cheaper for numpy to read than nested rows: the same array)
+        flat = (x0, y0, d1, d2, dd1, dd2, xf, yf, e1, e2, ee1, ee2)
+        return cls(np.array(flat).reshape(6, 2))
 
     @property
     def p0(self) -> np.ndarray:
@@ -226,17 +228,112 @@ def optimal_tf(
     algorithm1.fit_to_target`), both give ``t_f`` within two final grid steps
     (:func:`warm_tolerance`) where ``J`` has one minimum near the hint.
     """
-    chord = bc.chord
+    return solve_tf(bc, bc.chord, v0, grid, rule, passes, hint)
+
+
+def solve_tf(
+    bc: Boundary,
+    chord: float,
+    v0: float,
+    grid: int,
+    rule: TfRule,
+    passes: int = 3,
+    hint: float | None = None,
+) -> float:
+    """:func:`optimal_tf` given ``bc``'s :attr:`~Boundary.chord` (m), as a replan has it
+    already (:func:`walkerd.control.algorithm1.fit_to_target`)."""
     if not (v0 > 0 and chord > 0 and math.isfinite(chord)):
         return float("nan")
     lo, hi = math.log(0.5 * chord / v0), math.log(4.0 * chord / v0)
-    quartic = speed_quartic(bc, rule)
+    quartic = None
     if hint is not None and passes >= 2 and hint > 0.0 and math.isfinite(hint):
-        tfs = hint * warm_ratios(grid, passes)
-        if math.exp(lo) <= tfs[0] and tfs[-1] <= math.exp(hi):
-            i = _costs(quartic, tfs, rule, v0)[1]  # (-1: a cost not finite)
+        # The candidates are ``hint * warm_ratios`` (the products as floats: the same as
+        # numpy's); their costs and the quartic in one compiled call.
+        ratios = warm_ratios(grid, passes)
+        first, last = _warm_ends(grid, passes)
+        if math.exp(lo) <= hint * first and hint * last <= math.exp(hi):
+            q = rule.nodes.size
+            quartic = np.empty((5, q))
+            i = _replan.warm_tf(
+                bc.rows, rule.gram, rule.weights, ratios, hint, v0, quartic, q, grid
+            )  # (-1: a cost not finite)
             if 0 < i < grid - 1:
-                return float(tfs[i])
+                return hint * float(ratios[i])
+    with np.errstate(all="ignore"):  # (the full search: non-finite values give nan)
+        return _full_search(
+            speed_quartic(bc, rule) if quartic is None else quartic, lo, hi, v0, grid, rule, passes
+        )
+
+
+def warm_fit(
+    x: float,
+    y: float,
+    theta: float,
+    v: float,
+    w: float,
+    target: tuple[float, float, float],
+    chord: float,
+    hint: float | None,
+    grid: int,
+    rule: TfRule,
+    passes: int = 3,
+) -> FlatTrajectory | None:
+    """A replan's trajectory from the pose ``(x, y, theta)`` (m, rad) at speeds ``v`` (m/s),
+    ``w`` (rad/s) to ``target`` (``chord`` m away) when :func:`solve_tf`'s warm start from
+    ``hint`` (s) settles: ``FlatTrajectory.fit(bc, solve_tf(bc, chord, v, grid, rule,
+    passes, hint))`` for ``bc = Boundary.from_states(x, y, theta, v, w, *target)``, the same
+    numbers, the boundary, the quartic, the costs and the fit compiled in one call
+    (:func:`walkerd.control._replan.warm_fit`). ``None`` when the warm start does not settle
+    or does not apply (no hint, a non-finite heading): the full procedure decides."""
+    xf, yf, thf = target
+    if hint is None or not (passes >= 2 and hint > 0.0 and math.isfinite(hint)):
+        return None
+    if not (v > 0 and chord > 0 and math.isfinite(chord)):
+        return None  # (solve_tf: nan)
+    if not (math.isfinite(theta) and math.isfinite(thf)):
+        return None  # (Boundary.from_states: numpy's nan)
+    lo, hi = math.log(0.5 * chord / v), math.log(4.0 * chord / v)
+    first, last = _warm_ends(grid, passes)
+    if not (math.exp(lo) <= hint * first and hint * last <= math.exp(hi)):
+        return None
+    q = rule.nodes.size
+    ratios = warm_ratios(grid, passes)
+    coeffs, deriv = np.empty((2, 6)), np.empty((6, 5))
+    c0, s0, cf, sf = math.cos(theta), math.sin(theta), math.cos(thf), math.sin(thf)
+    scratch = np.empty(5 * q + 12)  # (the boundary and the quartic)
+    k = _replan.warm_fit(
+        x,
+        y,
+        v,
+        w,
+        xf,
+        yf,
+        c0,
+        s0,
+        cf,
+        sf,
+        hint,
+        HERMITE,
+        rule.gram,
+        rule.weights,
+        ratios,
+        scratch,
+        coeffs,
+        deriv,
+        q,
+        grid,
+    )  # (-1: a cost not finite)
+    tf = hint * float(ratios[k])
+    if not (0 < k < grid - 1 and math.isfinite(tf) and tf > 0):
+        return None  # (a t_f that is not finite and positive: the full procedure says so)
+    return FlatTrajectory(coeffs=coeffs, tf=tf, deriv=deriv)
+
+
+def _full_search(
+    quartic: np.ndarray, lo: float, hi: float, v0: float, grid: int, rule: TfRule, passes: int
+) -> float:
+    """:func:`optimal_tf`'s search without a hint: ``passes`` log grids from ``[lo, hi]``
+    (``log t_f``), each around the last's best; ``nan`` when degenerate."""
     best_log = None
     for _ in range(passes):
         logs = _linspace(lo, hi, grid)
@@ -267,6 +364,13 @@ def warm_ratios(grid: int, passes: int) -> np.ndarray:
     ratios: np.ndarray = np.exp(_linspace(-half, half, grid))
     ratios.setflags(write=False)
     return ratios
+
+
+@functools.cache
+def _warm_ends(grid: int, passes: int) -> tuple[float, float]:
+    """The first and last of :func:`warm_ratios`, as floats (cached)."""
+    ratios = warm_ratios(grid, passes)
+    return float(ratios[0]), float(ratios[-1])
 
 
 def warm_tolerance(grid: int, passes: int) -> float:
