@@ -9,12 +9,23 @@ import math
 from collections.abc import Callable
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from walkerd.config import WalkerConfig
-from walkerd.control.estimator import Estimate
+from walkerd.control.estimator import (
+    Advance,
+    Encoders,
+    Estimate,
+    MotionLimits,
+    StuckWatch,
+    advance,
+    implausible,
+)
 from walkerd.control.localiser import Localiser, Wheels
+from walkerd.control.model import WalkerParams, body_speeds
+from walkerd.control.odometry import Odometry
+from walkerd.control.records import evolve
 from walkerd.daemon.env import fusion_params
 
 FP = fusion_params(WalkerConfig())
@@ -225,3 +236,228 @@ def test_a_known_bias_corrects_the_gyro_rate_at_once() -> None:
     assert loc.speeds(gyro_fresh=True)[1] == pytest.approx(0.10, rel=1e-12)
     assert loc.pose.theta == pytest.approx(0.3 + 0.10 * 1.0, rel=1e-12)
     assert loc.with_bias(math.nan, 0.001).pose == loc.pose
+
+
+# -- the hot path's written-out steps against the plain ones they replace ---------------------
+
+_COUNTS = st.integers(0, (1 << 24) - 1)
+
+
+def _delta(new: int, old: int) -> int:
+    """A 24-bit wrapping counter's signed difference (the DBC's ``Signal.delta``)."""
+    d = (new - old) % (1 << 24)
+    return d - (1 << 24) if d >= 1 << 23 else d
+
+
+ENC = Encoders(4096, 0.01, 4, _delta, scale=(GEO.r_r / 0.0616, GEO.r_l / 0.0616))
+WP = WalkerParams(m=50.0, I=11.56, r=0.0616, b=0.347)
+LIM = MotionLimits.at_ground(3.0, 5.0, 0.6, 0.0616, 0.347)
+
+
+def plain_update(
+    est: Estimate, counts: tuple[int, int], periods: int, t: float, gyro_fresh: bool
+) -> Estimate:
+    """:meth:`Estimate.update` as it was: through the records' ``__init__`` and the model's
+    :func:`body_speeds`."""
+    k = 2.0 * math.pi / ENC.counts_per_rev
+    wr = est.odometry.wheel_r + ENC.delta(counts[0], est.counts[0]) * k * ENC.scale[0]
+    wl = est.odometry.wheel_l + ENC.delta(counts[1], est.counts[1]) * k * ENC.scale[1]
+    seq = est.seq + periods
+    history = (*est.history, (seq, wr, wl))[-(ENC.window + 1) :]
+    s0, r0, l0 = history[0]
+    dt = (seq - s0) * ENC.period
+    v, w = body_speeds((wr - r0) / dt, (wl - l0) / dt, WP) if dt > 0 else (0.0, 0.0)
+    o = est.odometry
+    dr, dl = wr - o.wheel_r, wl - o.wheel_l
+    ds = 0.5 * WP.r * (dr + dl)
+    dth = 0.5 * WP.r * (dr - dl) / WP.b
+    mid = o.theta + 0.5 * dth
+    odo = Odometry(o.x + ds * math.cos(mid), o.y + ds * math.sin(mid), o.theta + dth, v, w, wr, wl)
+    fused = est.fused
+    if fused is not None:
+        fused = plain_wheels(fused, t, wr, wl, gyro_fresh)
+    return Estimate(odo, counts, seq, history, fused)
+
+
+def plain_wheels(
+    loc: Localiser, t: float, angle_r: float, angle_l: float, fresh: bool
+) -> Localiser:
+    """:meth:`Localiser.wheels` as it was (:meth:`Wheels.step`, :func:`evolve`)."""
+    seen = (*loc.wheels_seen, (t, angle_r, angle_l))[-(loc.window + 1) :]
+    if not loc.wheels_seen:
+        return evolve(loc, wheels_seen=seen, theta_wheels=loc.pose.theta)
+    _, r0, l0 = loc.wheels_seen[-1]
+    ds, dth = loc.geometry.step(angle_r - r0, angle_l - l0)
+    turned = loc.pose.theta - loc.theta_wheels
+    est = loc.pose.odometry(ds, dth, t, fresh, loc.params, turned)
+    return evolve(loc, pose=est, wheels_seen=seen, theta_wheels=est.theta)
+
+
+def plain_implausible(est: Estimate, counts: tuple[int, int], periods: int) -> str | None:
+    """:func:`implausible` as it was (through :meth:`Estimate.last_step`)."""
+    n = max(periods, 1)
+    dt = n * ENC.period
+    dr, dl = est.step_angles(counts, ENC)
+    rates = (dr / dt, dl / dt)
+    q = ENC.quantum
+    if max(map(abs, rates)) > LIM.max_rate + q / dt:
+        return "speed"
+    last = est.last_step(ENC)
+    if last is None:
+        return None
+    (pr, pl), pn = last
+    allow = LIM.max_accel * 0.5 * (n + pn) * ENC.period + q / dt + q / (pn * ENC.period)
+    if max(abs(rates[0] - pr), abs(rates[1] - pl)) > allow:
+        return "acceleration"
+    return None
+
+
+def same(a: object, b: object) -> bool:
+    """The same record, field by field and type by type (floats bit for bit)."""
+    if type(a) is not type(b):
+        return False
+    if hasattr(a, "__dataclass_fields__"):
+        return a.__dict__.keys() == b.__dict__.keys() and all(
+            same(a.__dict__[k], b.__dict__[k]) for k in a.__dict__
+        )
+    if isinstance(a, tuple):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))  # type: ignore[arg-type]
+    if isinstance(a, float):
+        return math.copysign(1.0, a) == math.copysign(1.0, b) and (  # type: ignore[arg-type]
+            a == b or (math.isnan(a) and math.isnan(b))  # type: ignore[arg-type]
+        )
+    return a == b
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.integers(-40, 40), st.integers(-40, 40), st.integers(1, 20), st.booleans()),
+        min_size=1,
+        max_size=12,
+    ),
+    st.tuples(_COUNTS, _COUNTS),
+    st.booleans(),
+    st.booleans(),
+)
+def test_the_written_out_steps_are_the_plain_ones(
+    steps: list[tuple[int, int, int, bool]],
+    start: tuple[int, int],
+    fused: bool,
+    pushed: bool,
+) -> None:
+    """Estimate.update, implausible, StuckWatch.update (with and without what the caller
+    has already computed) give what the plain code gave, bit for bit, step after step."""
+    loc = Localiser.start((1.0, -2.0, 0.4), GEO, FP, 4).wheels(0.0, 0.0, 0.0, False)
+    est = Estimate.start((1.0, -2.0, 0.4), start, loc if fused else None)
+    ref = est
+    watch = StuckWatch.start(start)
+    counts = start
+    t = 0.0
+    for dr, dl, periods, fresh in steps:
+        counts = ((counts[0] + dr * periods) % (1 << 24), (counts[1] + dl * periods) % (1 << 24))
+        t += periods * ENC.period
+        angles = est.step_angles(counts, ENC)
+        assert implausible(est, counts, periods, ENC, LIM) == plain_implausible(
+            est, counts, periods
+        )
+        assert implausible(est, counts, periods, ENC, LIM, angles) == plain_implausible(
+            est, counts, periods
+        )
+        moved = watch.moved(counts, ENC)
+        after = watch.update(counts, angles, pushed, ENC)
+        assert same(watch.update(counts, angles, pushed, ENC, moved), after)
+        mr, ml = moved
+        plain = StuckWatch(
+            (counts[0] if mr else watch.anchor[0], counts[1] if ml else watch.anchor[1]),
+            (
+                0.0 if mr else watch.travel[0] + (abs(angles[1]) if pushed else 0.0),
+                0.0 if ml else watch.travel[1] + (abs(angles[0]) if pushed else 0.0),
+            ),
+        )
+        assert same(after, plain)
+        watch = after
+        new = est.update(counts, periods, ENC, WP, t, fresh)
+        assert same(new, plain_update(ref, counts, periods, t, fresh))
+        assert same(est.update(counts, periods, ENC, WP, t, fresh, angles), new)
+        if new.fused is not None:
+            g = new.fused.gyro(t, 0.01 * dr, periods * ENC.period)
+            seen = (*new.fused.gyro_seen, (t, 0.01 * dr))[-new.fused.window :]
+            pose = new.fused.pose.gyro(0.01 * dr, periods * ENC.period, t, FP)
+            assert same(g, evolve(new.fused, pose=pose, gyro_seen=seen))
+            new = new.with_fused(g)
+            assert same(new, Estimate(new.odometry, new.counts, new.seq, new.history, g))
+        est = ref = new
+
+
+def tick_sequence(
+    est: Estimate,
+    watch: StuckWatch,
+    counts: tuple[int, int],
+    periods: int,
+    lim: MotionLimits,
+    pushed: bool,
+    t: float,
+    fresh: bool,
+) -> Advance:
+    """The calls :func:`walkerd.daemon.tick.estimate` made one by one, as :class:`Advance`."""
+    moved = watch.moved(counts, ENC)
+    if any(s and not m for s, m in zip(watch.stuck(lim), moved, strict=True)):
+        return Advance(moved, True, None, None, (False, False), None)
+    why = implausible(est, counts, periods, ENC, lim)
+    if why is not None:
+        return Advance(moved, False, why, None, (False, False), None)
+    after = watch.update(counts, est.step_angles(counts, ENC), pushed, ENC)
+    if any(stuck := after.stuck(lim)):
+        return Advance(moved, False, None, after, stuck, None)
+    return Advance(moved, False, None, after, stuck, est.update(counts, periods, ENC, WP, t, fresh))
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.integers(-8, 8),
+            st.sampled_from((0, 0, 1, -1, 3, 30, 400)),
+            st.integers(1, 4),
+            st.booleans(),
+            st.booleans(),
+        ),
+        min_size=1,
+        max_size=24,
+    ),
+    st.tuples(_COUNTS, _COUNTS),
+    st.booleans(),
+    st.floats(0.01, 0.5),
+    st.sampled_from((LIM.max_accel, 1e5)),
+)
+def test_advance_is_the_tick_s_sequence_of_calls(
+    steps: list[tuple[int, int, int, bool, bool]],
+    start: tuple[int, int],
+    fused: bool,
+    travel: float,
+    accel: float,
+) -> None:
+    """:func:`advance` gives what the tick's calls gave one by one, bit for bit, through
+    standing stuck wheels, implausible steps and wheels found stuck (the right wheel's rate
+    changes by a few counts per period, the left one's stands, twitches or jumps)."""
+    lim = MotionLimits(LIM.max_rate, accel, travel)
+    loc = Localiser.start((0.5, 0.2, -1.0), GEO, FP, 4).wheels(0.0, 0.0, 0.0, False)
+    est = Estimate.start((0.5, 0.2, -1.0), start, loc if fused else None)
+    watch = StuckWatch.start(start)
+    counts = start
+    t = 0.0
+    rate = 0  # the right wheel's counts per period
+    for dd, other, periods, pushed, fresh in steps:
+        rate += dd
+        counts = (
+            (counts[0] + rate * periods) % (1 << 24),
+            (counts[1] + other * periods) % (1 << 24),
+        )
+        t += periods * ENC.period
+        got = advance(est, watch, counts, periods, ENC, lim, pushed, WP, t, fresh)
+        assert same(got, tick_sequence(est, watch, counts, periods, lim, pushed, t, fresh))
+        if got.after is not None:
+            watch = got.after
+        if got.est is not None:
+            est = got.est

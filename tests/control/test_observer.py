@@ -25,6 +25,8 @@ from walkerd.control.algorithm1 import Planner, Reason, algorithm1
 from walkerd.control.flatness import contact_forces
 from walkerd.control.model import State, WalkerParams
 from walkerd.control.observer import Disturbance, ObserverParams
+from walkerd.control.records import evolve
+from walkerd.control.shaping import clamp, elapsed
 
 WP = WalkerParams(m=50.0, I=11.56, r=0.0616, b=0.34)  # Section V
 OP = ObserverParams(tau=1.5, max_force=60.0, max_moment=15.0)  # the config's defaults
@@ -388,3 +390,36 @@ def test_a_sample_within_the_window_integrates_and_keeps_the_rest() -> None:
     angular = WP.b * (T_l - T_r) * dt
     assert nxt == Disturbance(1.5, -0.25, 3.0, 0.5, 0.1, impulse, angular, 3.01, 0.52, 0.12, 2)
     assert nxt.update(3.01, 9.0, 9.0, 99.0, True, K, WP, OP) is nxt  # the same instant again
+
+
+@given(
+    st.floats(-3.0, 3.0),
+    st.floats(-2.0, 2.0),
+    st.floats(-200.0, 200.0),
+    st.tuples(st.floats(0.0, 80.0), st.floats(0.0, 80.0)),
+    st.sampled_from((math.inf, 5.0, 0.5)),
+)
+def test_an_open_window_step_is_the_plain_one(
+    v: float, w: float, F: float, K: tuple[float, float], torque_max: float
+) -> None:
+    """A sample that keeps the window open (the torques clamped and the record copied,
+    written out) is what :func:`clamp` and :func:`evolve` made, bit for bit."""
+    op = ObserverParams(1.5, 60.0, 15.0, torque_max=torque_max)
+    d = Disturbance(1.0, -0.5, 0.0, 0.4, 0.1, 2.0, -1.0, 0.05, 0.5, 0.2, 3)
+    got = d.update(0.06, v, w, F, True, K, WP, op)
+    r, b = WP.r, WP.b
+    vm, wm = 0.5 * (v + d.v), 0.5 * (w + d.w)
+    wr, wl = (vm + b * wm) / r, (vm - b * wm) / r
+    T_r = clamp(K[0] * wr, -torque_max, torque_max) / r
+    T_l = clamp(K[1] * wl, -torque_max, torque_max) / r
+    dt = elapsed(0.06, 0.05)
+    want = evolve(
+        d,
+        impulse=d.impulse + (F - T_r - T_l) * dt,
+        angular=d.angular + b * (T_l - T_r) * dt,
+        t=0.06,
+        v=v,
+        w=w,
+    )
+    assert type(got) is Disturbance and got.__dict__ == want.__dict__
+    assert list(got.__dict__) == list(want.__dict__)

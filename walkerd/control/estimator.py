@@ -15,6 +15,8 @@ Plausibility (the daemon decides what to do: :func:`walkerd.daemon.tick.estimate
 - :class:`StuckWatch`: one wheel standing (within :data:`STILL_COUNTS`) while the other
   turns, with force on the handle, through more than a pivot about the standing wheel can
   explain.
+- :func:`advance`: the tick's sequence of these checks and the step, in one call (each
+  wheel's angle and whether it left its anchor made once).
 
 The gyro cross-check (issue 10: odometry's yaw rate against the gyro's, beyond their
 bounds) belongs here too, as a pure function of an :class:`Estimate` step and a gyro
@@ -27,10 +29,10 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 from walkerd.control.localiser import Localiser
-from walkerd.control.model import State, WalkerParams, body_speeds
+from walkerd.control.model import State, WalkerParams
 from walkerd.control.odometry import Odometry
 
 
@@ -94,26 +96,35 @@ class Estimate:
         p: WalkerParams,
         t: float = 0.0,
         gyro_fresh: bool = False,
+        angles: tuple[float, float] | None = None,
     ) -> Estimate:
         """Add one fresh frame, ``periods`` node periods after the previous one (>= 1), at
-        time ``t`` (s; the fused pose's clock), the heading from the gyro if ``gyro_fresh``."""
-        k = 2.0 * math.pi / enc.counts_per_rev
-        wr = self.odometry.wheel_r + enc.delta(counts[0], self.counts[0]) * k * enc.scale[0]
-        wl = self.odometry.wheel_l + enc.delta(counts[1], self.counts[1]) * k * enc.scale[1]
+        time ``t`` (s; the fused pose's clock), the heading from the gyro if ``gyro_fresh``.
+        ``angles``: :meth:`step_angles` of ``counts`` if the caller has it (the same values)."""
+        dr, dl = self.step_angles(counts, enc) if angles is None else angles
+        odo = self.odometry
+        scale = enc.scale
+        wr = odo.wheel_r + dr * scale[0]
+        wl = odo.wheel_l + dl * scale[1]
         seq = self.seq + periods
+        period = enc.period
         history = (*self.history, (seq, wr, wl))[-(enc.window + 1) :]
         s0, r0, l0 = history[0]
-        dt = (seq - s0) * enc.period
-        v, w = body_speeds((wr - r0) / dt, (wl - l0) / dt, p) if dt > 0 else (0.0, 0.0)
-        odo = self.odometry.update(wr, wl, periods * enc.period, p, (float(v), float(w)))
+        dt = (seq - s0) * period
+        if dt > 0:  # (body_speeds, written out)
+            vr, vl = (wr - r0) / dt, (wl - l0) / dt
+            v, w = float(p.r * (vr + vl) / 2.0), float(p.r * (vr - vl) / (2.0 * p.b))
+        else:
+            v = w = 0.0
+        odo = odo.update(wr, wl, periods * period, p, (v, w))
         fused = self.fused
         if fused is not None:
             fused = fused.wheels(t, wr, wl, gyro_fresh)
-        return Estimate(odo, counts, seq, history, fused)
+        return _estimate(odo, counts, seq, history, fused)
 
     def with_fused(self, fused: Localiser) -> Estimate:
         """The same odometry with ``fused`` as the fused pose."""
-        return Estimate(self.odometry, self.counts, self.seq, self.history, fused)
+        return _estimate(self.odometry, self.counts, self.seq, self.history, fused)
 
     def state(self, gyro_fresh: bool = False) -> State:
         """The state for the guidance: the fused pose if there is one, with the odometry's
@@ -146,8 +157,28 @@ class Estimate:
 
     def step_angles(self, counts: tuple[int, int], enc: Encoders) -> tuple[float, float]:
         """The wheel angles (rad) turned from the last counts to ``counts``."""
-        q = enc.quantum
-        return enc.delta(counts[0], self.counts[0]) * q, enc.delta(counts[1], self.counts[1]) * q
+        q = 2.0 * math.pi / enc.counts_per_rev  # (enc.quantum)
+        delta, last = enc.delta, self.counts
+        return delta(counts[0], last[0]) * q, delta(counts[1], last[1]) * q
+
+
+_new = object.__new__
+
+
+def _estimate(
+    odometry: Odometry,
+    counts: tuple[int, int],
+    seq: int,
+    history: tuple[tuple[int, float, float], ...],
+    fused: Localiser | None,
+) -> Estimate:
+    """``Estimate(odometry, counts, seq, history, fused)`` without the frozen ``__init__``
+    (as :func:`~walkerd.control.records.evolve`: every field set)."""
+    new = _new(Estimate)
+    d = new.__dict__
+    d["odometry"], d["counts"], d["seq"] = odometry, counts, seq
+    d["history"], d["fused"] = history, fused
+    return new
 
 
 # -- plausibility -----------------------------------------------------------------------------
@@ -196,26 +227,38 @@ def periods_between(
 
 
 def implausible(
-    est: Estimate, counts: tuple[int, int], periods: int, enc: Encoders, lim: MotionLimits
+    est: Estimate,
+    counts: tuple[int, int],
+    periods: int,
+    enc: Encoders,
+    lim: MotionLimits,
+    angles: tuple[float, float] | None = None,
 ) -> Implausibility | None:
     """Whether the step from ``est``'s counts to ``counts`` over ``periods`` node periods is
     one no walker makes: a wheel faster than ``max_rate`` (``"speed"``), or whose speed
     changed from the last step's by more than ``max_accel`` over the time between the two
     steps' midpoints (``"acceleration"``; not checked without a last step). Each step's
-    speed is allowed one count of quantisation. ``None``: plausible."""
+    speed is allowed one count of quantisation. ``None``: plausible. ``angles``:
+    :meth:`Estimate.step_angles` of ``counts`` if the caller has it (the same values)."""
     n = max(periods, 1)
-    dt = n * enc.period
-    dr, dl = est.step_angles(counts, enc)
-    rates = (dr / dt, dl / dt)
-    q = enc.quantum
-    if max(map(abs, rates)) > lim.max_rate + q / dt:
+    period = enc.period
+    dt = n * period
+    dr, dl = est.step_angles(counts, enc) if angles is None else angles
+    rate_r, rate_l = dr / dt, dl / dt
+    q = 2.0 * math.pi / enc.counts_per_rev  # (enc.quantum)
+    if max(abs(rate_r), abs(rate_l)) > lim.max_rate + q / dt:
         return "speed"
-    last = est.last_step(enc)
-    if last is None:
+    history = est.history  # (est.last_step, written out)
+    if len(history) < 2:
         return None
-    (pr, pl), pn = last
-    allow = lim.max_accel * 0.5 * (n + pn) * enc.period + q / dt + q / (pn * enc.period)
-    if max(abs(rates[0] - pr), abs(rates[1] - pl)) > allow:
+    (s0, r0, l0), (s1, r1, l1) = history[-2:]
+    pn = s1 - s0
+    if pn <= 0:
+        return None
+    pdt = pn * period
+    pr, pl = (r1 - r0) / pdt, (l1 - l0) / pdt
+    allow = lim.max_accel * 0.5 * (n + pn) * period + q / dt + q / (pn * period)
+    if max(abs(rate_r - pr), abs(rate_l - pl)) > allow:
         return "acceleration"
     return None
 
@@ -234,23 +277,86 @@ class StuckWatch:
 
     def moved(self, counts: tuple[int, int], enc: Encoders) -> tuple[bool, bool]:
         """Whether each wheel has left its anchor by more than :data:`STILL_COUNTS`."""
+        delta, anchor = enc.delta, self.anchor
         return (
-            abs(enc.delta(counts[0], self.anchor[0])) > STILL_COUNTS,
-            abs(enc.delta(counts[1], self.anchor[1])) > STILL_COUNTS,
+            abs(delta(counts[0], anchor[0])) > STILL_COUNTS,
+            abs(delta(counts[1], anchor[1])) > STILL_COUNTS,
         )
 
     def update(
-        self, counts: tuple[int, int], angles: tuple[float, float], pushed: bool, enc: Encoders
+        self,
+        counts: tuple[int, int],
+        angles: tuple[float, float],
+        pushed: bool,
+        enc: Encoders,
+        moved: tuple[bool, bool] | None = None,
     ) -> StuckWatch:
         """After a step to ``counts`` that turned the wheels ``angles`` (rad): a wheel that
-        moved is re-anchored; a standing one adds the other's turn if ``pushed``."""
-        mr, ml = self.moved(counts, enc)
-        anchor = (counts[0] if mr else self.anchor[0], counts[1] if ml else self.anchor[1])
+        moved is re-anchored; a standing one adds the other's turn if ``pushed``.
+        ``moved``: :meth:`moved` of ``counts`` if the caller has it (the same values)."""
+        mr, ml = self.moved(counts, enc) if moved is None else moved
+        anchor, travel = self.anchor, self.travel
+        anchor = (counts[0] if mr else anchor[0], counts[1] if ml else anchor[1])
         add_r = abs(angles[1]) if pushed else 0.0  # a standing right wheel: the left turns
         add_l = abs(angles[0]) if pushed else 0.0
-        travel = (0.0 if mr else self.travel[0] + add_r, 0.0 if ml else self.travel[1] + add_l)
-        return StuckWatch(anchor, travel)
+        travel = (0.0 if mr else travel[0] + add_r, 0.0 if ml else travel[1] + add_l)
+        new = _new(StuckWatch)  # (StuckWatch(anchor, travel) without the frozen __init__)
+        d = new.__dict__
+        d["anchor"], d["travel"] = anchor, travel
+        return new
 
     def stuck(self, lim: MotionLimits) -> tuple[bool, bool]:
         """Each wheel: stood while the other turned more than ``lim.stuck_travel``."""
         return (self.travel[0] > lim.stuck_travel, self.travel[1] > lim.stuck_travel)
+
+
+class Advance(NamedTuple):
+    """One encoder frame through the checks of :func:`walkerd.daemon.tick.estimate`, in its
+    order, as far as it goes (:func:`advance`).
+
+    ``moved``: :meth:`StuckWatch.moved` of the frame's counts; ``standing``: a wheel found
+    stuck still stands (not integrated, nothing after it checked); ``why``:
+    :func:`implausible` (not integrated); ``after``: the watch after the step (``None``
+    before it); ``stuck``: ``after``'s :meth:`StuckWatch.stuck` (a wheel found stuck: not
+    integrated); ``est``: the estimate after the step (``None``: not integrated)."""
+
+    moved: tuple[bool, bool]
+    standing: bool
+    why: Implausibility | None
+    after: StuckWatch | None
+    stuck: tuple[bool, bool]
+    est: Estimate | None
+
+
+def advance(
+    est: Estimate,
+    watch: StuckWatch,
+    counts: tuple[int, int],
+    periods: int,
+    enc: Encoders,
+    lim: MotionLimits,
+    pushed: bool,
+    p: WalkerParams,
+    t: float = 0.0,
+    gyro_fresh: bool = False,
+) -> Advance:
+    """The step from ``est`` to ``counts`` over ``periods`` node periods, checked as the
+    daemon's tick checks it, in one call (the wheel angles and the watch's ``moved`` made
+    once): a wheel of ``watch`` found stuck that still stands, then :func:`implausible`,
+    then the watch after the step (``pushed``: force on the handle) finding a wheel stuck;
+    past them all, :meth:`Estimate.update` at ``t`` (s) with ``gyro_fresh``. The same
+    values as those calls one by one."""
+    moved = watch.moved(counts, enc)
+    sr, sl = watch.stuck(lim)
+    if (sr and not moved[0]) or (sl and not moved[1]):
+        return Advance(moved, True, None, None, (False, False), None)
+    angles = est.step_angles(counts, enc)
+    why = implausible(est, counts, periods, enc, lim, angles)
+    if why is not None:
+        return Advance(moved, False, why, None, (False, False), None)
+    after = watch.update(counts, angles, pushed, enc, moved)
+    stuck = after.stuck(lim)
+    if stuck[0] or stuck[1]:
+        return Advance(moved, False, None, after, stuck, None)
+    new = est.update(counts, periods, enc, p, t, gyro_fresh, angles)
+    return Advance(moved, False, None, after, stuck, new)

@@ -508,25 +508,14 @@ class PoseEstimate:
         """The estimate with the state ``st`` (x, y, theta, bias, scale, yaw), covariance
         ``cov``, ``still_since``, ``rate_var`` and ``rate_n``; ``self`` if any of it is
         non-finite (an inf, a nan, or the sum of all of it overflows)."""
-        r0, r1, r2, r3, r4, r5 = cov
-        if not isfinite(sum(st) + (sum(r0) + sum(r1) + sum(r2) + sum(r3) + sum(r4) + sum(r5))):
+        # The rows' sums added in row order: ``sum(r0) + sum(r1) + ...`` (the same sum, but
+        # for the sign of a zero).
+        if not isfinite(sum(st) + sum(map(sum, cov))):
             return self
-        x, y, theta, bias, scale, yaw = st
         new = _new(PoseEstimate)  # (as records.evolve: every field set, without __init__)
-        new.__dict__.update(
-            {
-                "x": x,
-                "y": y,
-                "theta": theta,
-                "bias": bias,
-                "scale": scale,
-                "yaw": yaw,
-                "cov": cov,
-                "still_since": still_since,
-                "rate_var": rate_var,
-                "rate_n": rate_n,
-            }
-        )
+        d = new.__dict__
+        d["x"], d["y"], d["theta"], d["bias"], d["scale"], d["yaw"] = st
+        d["cov"], d["still_since"], d["rate_var"], d["rate_n"] = cov, still_since, rate_var, rate_n
         return new
 
 

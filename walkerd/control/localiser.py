@@ -82,14 +82,22 @@ class Localiser:
     def wheels(self, t: float, angle_r: float, angle_l: float, gyro_fresh: bool) -> Localiser:
         """A wheel sample at ``t`` (s): accumulated angles (rad); the heading from the gyro
         (``gyro_fresh``) or from this step."""
-        seen = (*self.wheels_seen, (t, angle_r, angle_l))[-(self.window + 1) :]
-        if not self.wheels_seen:
-            return evolve(self, wheels_seen=seen, theta_wheels=self.pose.theta)
-        _, r0, l0 = self.wheels_seen[-1]
-        ds, dth = self.geometry.step(angle_r - r0, angle_l - l0)
-        turned = self.pose.theta - self.theta_wheels  # the gyro's, since the last sample
-        est = self.pose.odometry(ds, dth, t, gyro_fresh, self.params, turned)
-        return evolve(self, pose=est, wheels_seen=seen, theta_wheels=est.theta)
+        last = self.wheels_seen
+        seen = (*last, (t, angle_r, angle_l))[-(self.window + 1) :]
+        pose = self.pose
+        if not last:
+            return evolve(self, wheels_seen=seen, theta_wheels=pose.theta)
+        _, r0, l0 = last[-1]
+        g = self.geometry  # (Wheels.step, written out)
+        gr, gl = g.r_r * (angle_r - r0), g.r_l * (angle_l - l0)
+        ds, dth = 0.5 * (gr + gl), 0.5 * (gr - gl) / g.b
+        turned = pose.theta - self.theta_wheels  # the gyro's, since the last sample
+        est = pose.odometry(ds, dth, t, gyro_fresh, self.params, turned)
+        new = _new(Localiser)  # (evolve, written out)
+        d = new.__dict__
+        d.update(self.__dict__)
+        d["pose"], d["wheels_seen"], d["theta_wheels"] = est, seen, est.theta
+        return new
 
     def rewound(self, to: Localiser) -> Localiser:
         """Back to ``to`` (an earlier copy of this estimate: the wheel steps since are doubted)
@@ -107,7 +115,11 @@ class Localiser:
         """A gyro sample at ``t`` (s): the mean yaw rate (rad/s) over the ``dt`` (s) before."""
         est = self.pose.gyro(rate, dt, t, self.params)
         seen = (*self.gyro_seen, (t, rate))[-self.window :]
-        return evolve(self, pose=est, gyro_seen=seen)
+        new = _new(Localiser)  # (evolve, written out)
+        d = new.__dict__
+        d.update(self.__dict__)
+        d["pose"], d["gyro_seen"] = est, seen
+        return new
 
     def fix(
         self, x: float, y: float, theta: float, sigma_xy: float, sigma_theta: float
@@ -139,3 +151,6 @@ class Localiser:
         v, w = self.speeds(gyro_fresh)
         p = self.pose
         return State(p.x, p.y, p.theta, v, w)
+
+
+_new = object.__new__

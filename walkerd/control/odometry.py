@@ -7,8 +7,8 @@ frame loses no distance: the next frame carries it.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from math import cos, sin
 
 from walkerd.control.model import State, WalkerParams
 
@@ -44,22 +44,23 @@ class Odometry:
         mean speeds over ``dt`` (inverse of eq. (8)).
         """
         dr, dl = wheel_r - self.wheel_r, wheel_l - self.wheel_l
-        ds = 0.5 * p.r * (dr + dl)
-        dth = 0.5 * p.r * (dr - dl) / p.b
-        mid = self.theta + 0.5 * dth
+        hr = 0.5 * p.r
+        ds = hr * (dr + dl)
+        dth = hr * (dr - dl) / p.b
+        theta = self.theta
+        mid = theta + 0.5 * dth
         if speeds is not None:
             v, w = speeds
         else:
             v, w = (ds / dt, dth / dt) if dt > 0 else (self.v, self.w)
-        return Odometry(
-            self.x + ds * math.cos(mid),
-            self.y + ds * math.sin(mid),
-            self.theta + dth,
-            v,
-            w,
-            wheel_r,
-            wheel_l,
-        )
+        new = _new(Odometry)  # (as records.evolve: every field set, without __init__)
+        d = new.__dict__
+        d["x"], d["y"], d["theta"] = self.x + ds * cos(mid), self.y + ds * sin(mid), theta + dth
+        d["v"], d["w"], d["wheel_r"], d["wheel_l"] = v, w, wheel_r, wheel_l
+        return new
 
     def state(self) -> State:
         return State(self.x, self.y, self.theta, self.v, self.w)
+
+
+_new = object.__new__

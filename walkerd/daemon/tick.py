@@ -88,6 +88,7 @@ from walkerd.control.estimator import (
     Estimate,
     Implausibility,
     StuckWatch,
+    advance,
     implausible,
     periods_between,
 )
@@ -714,12 +715,6 @@ def pushed(w: Working, env: Env) -> bool:
     return abs(float(sig.get("force", 0.0))) >= env.cfg.controller.F_min
 
 
-def standing_stuck(watch: StuckWatch, moved: tuple[bool, bool], env: Env) -> bool:
-    """A wheel found stuck that still stands (``moved``: :meth:`StuckWatch.moved` at the
-    frame's counts)."""
-    return any(st and not mv for st, mv in zip(watch.stuck(env.motion), moved, strict=True))
-
-
 def estimate(
     w: Working,
     fr: Frame,
@@ -750,17 +745,29 @@ def estimate(
         return track(w, "EncoderData", t, fr.signals, senders)
     chk = s.encoder
     watch = chk.stuck or StuckWatch.start(est.counts)
-    moved = watch.moved(counts, enc)  # (each wheel off its anchor: used twice)
-    if standing_stuck(watch, moved, env):
-        return with_senders(w, senders).fault(R.WHEEL_STUCK)
     periods = frame_periods(chk.counter, chk.t, fr, t, enc)
-    why = implausible(est, counts, periods, enc, env.motion)
-    if why is not None:
-        return confirm_baseline(with_senders(w, senders), fr, t, counts, why, env)
-    after = watch.update(counts, est.step_angles(counts, enc), pushed(w, env), enc)
-    if any(stuck := after.stuck(env.motion)):
-        return found_stuck(with_senders(w, senders), after, stuck)
-    new = est.update(counts, periods, enc, odometry_params(env), t, gyro_fresh(s, t, env))
+    # (the checks and the step in one call: a wheel stuck and standing, an implausible step,
+    # a wheel found stuck after it; each wheel off its anchor, ``moved``, used below too)
+    a = advance(
+        est,
+        watch,
+        counts,
+        periods,
+        enc,
+        env.motion,
+        pushed(w, env),
+        odometry_params(env),
+        t,
+        gyro_fresh(s, t, env),
+    )
+    if a.standing:
+        return with_senders(w, senders).fault(R.WHEEL_STUCK)
+    if a.why is not None:
+        return confirm_baseline(with_senders(w, senders), fr, t, counts, a.why, env)
+    new, after, moved = a.est, a.after, a.moved
+    if new is None:
+        assert after is not None  # (past the implausible check: the watch after the step)
+        return found_stuck(with_senders(w, senders), after, a.stuck)
     # The check after this frame without its snapshots (what :meth:`EncoderCheck.snapshot`
     # of it holds), then with them.
     bare = evolve(
