@@ -1,8 +1,9 @@
 """Per-message bit-field codecs, precomputed from the DBC at load time.
 
 A codec packs / unpacks the whole frame as one little-endian integer with shifts and
-masks taken from the cantools signal definitions; it never restates a layout (its decoder is
-straight-line code generated from them at load time). It is
+masks taken from the cantools signal definitions; it never restates a layout (its decoder and
+its encoder are straight-line code generated from them at load time; the receiver's frame
+decoders reuse the decoder's code). It is
 several times faster than ``cantools`` ``Message.decode`` (see ``bench/``), and the
 tests check it against cantools bit for bit. A ``Log2Coded`` signal (DBC value = log2 of
 the physical value) is decoded to, and encoded from, its physical value.
@@ -49,18 +50,23 @@ it is valid when in ``bounds`` (``(lo, hi)``, inclusive) or in ``allowed`` (a VA
 neither is set when every raw value of the width is valid."""
 
 
-def _compile_decoder(message: str, fields: tuple[_Field, ...]) -> Decoder:
-    """The decoder of one message's ``fields``, as straight-line Python compiled once.
+def _decode_lines(
+    fields: tuple[_Field, ...], env: dict[str, object], reject: str
+) -> tuple[list[str], str]:
+    """Straight-line code decoding ``fields`` from the payload integer ``v`` (the caller's
+    ``v = from_bytes(data, 'little')``), and the expression of the valid frame's dict; the
+    constants (``from_bytes`` too) go into ``env``.
 
-    For each field in DBC start-bit order: extract the raw value, return ``({}, name)`` if it
-    is invalid, else convert it (``raw``, ``raw * scale + offset`` or ``2.0 ** (raw * scale +
-    offset)``); the valid frame's dict is built in the same order. It is the loop over
-    ``fields`` unrolled (the layout still comes from the DBC only): no per-field tuple
-    unpacking or branching on the kind at run time. Constants other than ints are passed
-    as names, never as ``repr`` text; the generated source is kept in ``__doc__``.
+    For each field in DBC start-bit order: extract the raw value into ``r0``, ``r1``, ...,
+    run ``reject`` (a statement; ``{name}`` in it is the variable holding the field's name)
+    if it is invalid. The dict converts each (``raw``, ``raw * scale + offset`` or ``2.0 **
+    (raw * scale + offset)``), in the same order. It is the loop over ``fields`` unrolled
+    (the layout still comes from the DBC only): no per-field tuple unpacking or branching
+    on the kind at run time. Constants other than ints are passed as names, never as
+    ``repr`` text. Shared by :func:`_compile_decoder` and the receiver's frame decoders.
     """
-    env: dict[str, object] = {}
-    body = ["    v = int.from_bytes(data, 'little')"]
+    env["from_bytes"] = int.from_bytes  # a global: int.from_bytes is an attribute lookup
+    body = []
     items = []
     for k, (name, shift, mask, sign, wrap, scale, offset, kind, bounds, allowed) in enumerate(
         fields
@@ -73,19 +79,35 @@ def _compile_decoder(message: str, fields: tuple[_Field, ...]) -> Decoder:
             body.append(f"        {r} -= {wrap:d}")
         if bounds is not None:
             body.append(f"    if not {bounds[0]:d} <= {r} <= {bounds[1]:d}:")
-            body.append(f"        return {{}}, name{k}")
+            body.append("        " + reject.format(name=f"name{k}"))
         elif allowed is not None:
             env[f"allowed{k}"] = allowed
             body.append(f"    if {r} not in allowed{k}:")
-            body.append(f"        return {{}}, name{k}")
+            body.append("        " + reject.format(name=f"name{k}"))
         if kind == _INTEGER:
             items.append(f"name{k}: {r}")
         elif kind == _LINEAR:
             items.append(f"name{k}: {r} * scale{k} + offset{k}")
         else:
             items.append(f"name{k}: 2.0 ** ({r} * scale{k} + offset{k})")
-    body.append(f"    return {{{', '.join(items)}}}, None")
-    source = "\n".join(["def decode(data):", *body])
+    return body, f"{{{', '.join(items)}}}"
+
+
+def _compile_decoder(message: str, fields: tuple[_Field, ...]) -> Decoder:
+    """The decoder of one message's ``fields``, as straight-line Python compiled once
+    (:func:`_decode_lines`): ``({}, name)`` for the first invalid field, else the dict and
+    None. The generated source is kept in ``__doc__``.
+    """
+    env: dict[str, object] = {}
+    body, signals = _decode_lines(fields, env, "return {{}}, {name}")
+    source = "\n".join(
+        [
+            "def decode(data):",
+            "    v = from_bytes(data, 'little')",
+            *body,
+            f"    return {signals}, None",
+        ]
+    )
     exec(compile(source, f"<decoder of {message}>", "exec"), env)
     fn = cast(Decoder, env["decode"])
     fn.__doc__ = source
@@ -112,6 +134,109 @@ class _Encoder(NamedTuple):
     """For the error messages, and for values that are neither ``float`` nor ``int``."""
 
 
+Encoder = Callable[[Mapping[str, Value | str], int | None], bytes]
+"""A message's frame encoder (:meth:`MessageCodec.encode`)."""
+
+_STR_EQ, _STR_HASH = str.__eq__, str.__hash__
+
+
+def _label_raw(labels: Mapping[str, int], value: object) -> int | None:
+    """The raw value of label ``value`` in ``labels`` (VAL_ label -> its first raw value),
+    for a ``str`` whose equality and hash are ``str``'s own (a plain label, a
+    :class:`~firmware_protocol.values.ValueTable` member): what :func:`_raw`'s search of the
+    VAL_ table finds. None otherwise (not a label, or another type): :func:`_raw` decides."""
+    t = type(value)
+    if isinstance(value, str) and (t is str or (t.__eq__ is _STR_EQ and t.__hash__ is _STR_HASH)):
+        return labels.get(value)
+    return None
+
+
+def _wrong_names(message: str, names: frozenset[str], signals: Mapping[str, object]) -> EncodeError:
+    """The error for ``signals`` that are not exactly the message's payload signals."""
+    missing = sorted(names - signals.keys())
+    unknown = sorted(set(signals) - names)
+    return EncodeError(f"{message}: missing signals {missing}, unknown {unknown}")
+
+
+def _not_one_of(message: str, name: str, value: object, choices: Mapping[int, str]) -> EncodeError:
+    """The error for a number whose raw value is not in the signal's VAL_ table."""
+    return EncodeError(f"{message}.{name}: {value!r} is not one of {dict(choices)}")
+
+
+def _raw_lines(message: str, encoders: tuple[_Encoder, ...], env: dict[str, object]) -> list[str]:
+    """Straight-line code giving ``r0``, ``r1``, ... (the raw value of each encoder's signal,
+    from ``signals``) as :func:`_raw` would, or raising its error; the constants go into
+    ``env``. It is :func:`_raw` with its arithmetic inlined for a plain ``float`` or ``int``
+    in range; any other value (out of range, non-finite, a label, an enum, a bool, a numpy
+    number, not a number) goes to :func:`_raw` itself, but a label first to
+    :func:`_label_raw` (the same raw value, without the search of the VAL_ table)."""
+    env.update(
+        _raw=_raw,
+        _label_raw=_label_raw,
+        _wrong_names=_wrong_names,
+        _not_one_of=_not_one_of,
+        floor=math.floor,
+        log2=math.log2,
+        nan=math.nan,
+        message=message,
+        names=frozenset(e.name for e in encoders),
+    )
+    body = [
+        f"    if len(signals) != {len(encoders):d} or not names.issuperset(signals):",
+        "        raise _wrong_names(message, names, signals)",
+    ]
+    for k, e in enumerate(encoders):
+        env[f"name{k}"], env[f"lo{k}"], env[f"hi{k}"] = e.name, e.lo, e.hi
+        env[f"offset{k}"], env[f"scale{k}"], env[f"sig{k}"] = e.offset, e.scale, e.signal
+        r = f"r{k}"
+        body += [
+            f"    value = signals[name{k}]",
+            "    if type(value) is float:",
+            "        x = value",
+            "    elif type(value) is int:",
+            "        x = float(value)  # as _raw (an OverflowError alike)",
+            "    else:",
+            "        x = nan  # not a plain number: _raw below",
+            f"    if lo{k} <= x <= hi{k}:  # NaN and infinities fail: _raw raises as it should",
+        ]
+        if e.log2:
+            body.append("        x = log2(x)")
+        body += [
+            f"        y = (x - offset{k}) / scale{k}",
+            f"        {r} = floor(y + 0.5) if y >= 0 else -floor(0.5 - y)  # round_half_away",
+            f"        if {r} < {e.raw_min:d}:",
+            f"            {r} = {e.raw_min:d}",
+            f"        elif {r} > {e.raw_max:d}:",
+            f"            {r} = {e.raw_max:d}",
+        ]
+        if e.choices is not None:
+            labels: dict[str, int] = {}
+            for raw, label in e.choices.items():
+                labels.setdefault(label, raw)
+            env[f"choices{k}"], env[f"labels{k}"] = e.choices, labels
+            body += [
+                f"        if {r} not in choices{k}:",
+                f"            raise _not_one_of(message, name{k}, value, choices{k})",
+                "    else:",
+                f"        {r} = _label_raw(labels{k}, value)",
+                f"        if {r} is None:",
+                f"            {r} = _raw(sig{k}, value, message)",
+            ]
+        else:
+            body += ["    else:", f"        {r} = _raw(sig{k}, value, message)"]
+    return body
+
+
+def _compile(name: str, source: str, env: dict[str, object]) -> Callable[..., object]:
+    """The one function ``source`` defines (``def f(...):`` on its first line), compiled
+    with globals ``env``; the source in its ``__doc__``."""
+    exec(compile(source, f"<{name}>", "exec"), env)
+    fn = cast(Callable[..., object], env[source[len("def ") : source.index("(")]])
+    fn.__doc__ = source
+    fn.__qualname__ = name.replace(" ", "_")
+    return fn
+
+
 class MessageCodec:
     """Encoder / decoder of one message's payload signals (the E2E header excluded)."""
 
@@ -120,11 +245,13 @@ class MessageCodec:
         "_fields",
         "_names",
         "_packing",
+        "_raws_fn",
         "_seed",
         "_signals",
         "data_id",
         "decode_fn",
         "definition",
+        "encode_fn",
         "frame_id",
         "length",
         "name",
@@ -188,6 +315,54 @@ class MessageCodec:
             )
             for s in self._signals
         )
+        env: dict[str, object] = {}
+        lines = _raw_lines(self.name, self._encoders, env)
+        rs = [f"r{k}" for k in range(len(self._encoders))]
+        self._raws_fn = cast(
+            Callable[[Mapping[str, Value | str]], list[int]],
+            _compile(
+                f"raws of {self.name}",
+                "\n".join(["def raws(signals):", *lines, f"    return [{', '.join(rs)}]"]),
+                env,
+            ),
+        )
+        """:meth:`_raws`, compiled: straight-line code from the encoders at load time."""
+        self.encode_fn: Encoder = self._compile_encoder()
+        """:meth:`encode` itself: straight-line code compiled from the DBC at load time."""
+
+    def _compile_encoder(self) -> Encoder:
+        """:meth:`encode` as straight-line code: the raw values (:func:`_raw_lines`), packed
+        with the shifts and masks of :attr:`_packing`, then the E2E header as :meth:`_frame`
+        fills it (its CRC loop unrolled over the frame's length)."""
+        env: dict[str, object] = {"EncodeError": EncodeError, "T": _CRC_TABLE}
+        body = _raw_lines(self.name, self._encoders, env)
+        packed = [f"((r{k} & {m:d}) << {sh:d})" for k, (_, sh, m) in enumerate(self._packing)]
+        body.append(f"    v = {' | '.join(packed) or '0'}")
+        env["counter_error"] = f"{self.name}: E2E counter must be in 0..{MAX_COUNTER}"
+        if self.data_id is None:
+            env["no_counter"] = f"{self.name} carries no E2E counter"
+            body += [
+                "    if counter is not None:",
+                "        raise EncodeError(no_counter)",
+                f"    return v.to_bytes({self.length:d}, 'little')",
+            ]
+        elif self._seed is None:  # a DataID data_id_seed rejects: _frame raises as before
+            env["frame"] = self._frame
+            body.append("    return frame(v, counter)")
+        else:
+            crc = f"{self._seed:d}"
+            for i in range(self.length - 1):
+                crc = f"T[{crc} ^ tail[{i:d}]]"
+            body += [
+                f"    if counter is None or not 0 <= counter <= {MAX_COUNTER:d}:",
+                "        raise EncodeError(counter_error)",
+                "    t = (v >> 8) & ~0x0F | counter  # bytes 1.., the counter in byte 1",
+                f"    tail = t.to_bytes({self.length - 1:d}, 'little')",
+                f"    crc = {crc}  # crc8_update(seed, tail), unrolled",
+                f"    return (t << 8 | crc).to_bytes({self.length:d}, 'little')",
+            ]
+        source = "\n".join(["def encode(signals, counter=None):", *body])
+        return cast(Encoder, _compile(f"encoder of {self.name}", source, env))
 
     def decode(self, data: bytes | bytearray | memoryview) -> tuple[dict[str, Value], str | None]:
         """Physical values of the payload signals of a frame of the right length.
@@ -208,38 +383,9 @@ class MessageCodec:
 
     def _raws(self, signals: Mapping[str, Value | str]) -> list[int]:
         """:meth:`raw`'s values in payload-signal order: :func:`_raw` of each signal, with
-        its arithmetic inlined for a plain ``float`` or ``int`` (the hot path)."""
-        if len(signals) != len(self._names) or not self._names.issuperset(signals):
-            missing = sorted(self._names - signals.keys())
-            unknown = sorted(set(signals) - self._names)
-            raise EncodeError(f"{self.name}: missing signals {missing}, unknown {unknown}")
-        out = []
-        floor = math.floor
-        for name, lo, hi, log2, offset, scale, raw_min, raw_max, choices, s in self._encoders:
-            value = signals[name]
-            x: float
-            if type(value) is float:
-                x = value
-            elif type(value) is int:
-                x = float(value)  # as _raw (an OverflowError alike)
-            else:  # a label, an enum, a bool, a numpy number, not a number: as is
-                out.append(_raw(s, value, self.name))
-                continue
-            if not lo <= x <= hi:  # NaN and infinities included: _raw raises as it should
-                out.append(_raw(s, value, self.name))
-                continue
-            if log2:
-                x = math.log2(x)
-            y = (x - offset) / scale
-            raw = floor(y + 0.5) if y >= 0 else -floor(0.5 - y)  # round_half_away
-            if raw < raw_min:
-                raw = raw_min
-            elif raw > raw_max:
-                raw = raw_max
-            if choices is not None and raw not in choices:
-                raise EncodeError(f"{self.name}.{name}: {value!r} is not one of {dict(choices)}")
-            out.append(raw)
-        return out
+        its arithmetic inlined for a plain ``float`` or ``int`` (the hot path; compiled at
+        load time, :func:`_raw_lines`)."""
+        return self._raws_fn(signals)
 
     def pack(self, raw: Mapping[str, int], counter: int | None = None) -> bytes:
         """Frame bytes from raw values; a protected message gets counter and CRC."""
@@ -267,11 +413,9 @@ class MessageCodec:
         return v.to_bytes(self.length, "little")
 
     def encode(self, signals: Mapping[str, Value | str], counter: int | None = None) -> bytes:
-        """Frame bytes of physical ``signals`` (SI units of the DBC), E2E header filled."""
-        v = 0
-        for (_, shift, mask), r in zip(self._packing, self._raws(signals), strict=True):
-            v |= (r & mask) << shift
-        return self._frame(v, counter)
+        """Frame bytes of physical ``signals`` (SI units of the DBC), E2E header filled.
+        (:attr:`encode_fn`, the compiled encoder, is this method without its call.)"""
+        return self.encode_fn(signals, counter)
 
 
 def _raw(s: SignalDef, value: Value | str, message: str) -> int:

@@ -10,11 +10,11 @@ a bad frame: ``signals`` is empty unless the frame is fresh (``OK`` or ``SKIPPED
 from __future__ import annotations
 
 import enum
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
-from .codec import MessageCodec, Value
+from .codec import MessageCodec, Value, _decode_lines
 from .crc import TABLE as _TABLE
 from .database import MessageDef, Protocol, load
 from .e2e import COUNTER_MODULUS, MAX_COUNTER, data_id_seed
@@ -92,17 +92,22 @@ class MessageStats:
     lost: int
 
 
+_Receive = Callable[["_State", int, bytes, "float | None"], Frame]
+"""A message's frame decoder: ``(state, arbitration id, data, timestamp)`` -> the classified
+frame."""
+
+
 class _State:
     __slots__ = (
         "codec",
         "counts",
-        "decode",
         "last_counter",
         "last_fresh",
         "length",
         "lost",
         "message",
         "name",
+        "receive",
         "seed",
     )
 
@@ -110,7 +115,6 @@ class _State:
         self.message = message
         self.name = message.name
         self.codec = MessageCodec(message)
-        self.decode = self.codec.decode_fn
         self.length = message.length
         data_id = message.e2e_data_id  # not None exactly when the message is protected
         self.seed = data_id_seed(data_id) if data_id is not None else None
@@ -118,6 +122,76 @@ class _State:
         self.last_counter: int | None = None
         self.last_fresh: float | None = None
         self.lost = 0
+        self.receive: _Receive = _compile_receive(self)
+        """:meth:`Receiver.decode` of this message's frames, from the length check on."""
+
+
+def _compile_receive(st: _State) -> _Receive:
+    """The classification of one message's frames (bytes of a known, standard id) as
+    straight-line code compiled once: the checks of :meth:`Receiver.decode` in its order,
+    with this message's length and DataID seed as constants, the CRC loop unrolled over
+    the frame's bytes and the payload decoded in place (:func:`~.codec._decode_lines`, the
+    codec's own decoder code). The generated source is kept in ``__doc__``.
+    """
+    env: dict[str, object] = {
+        "T": _TABLE,
+        "count": Receiver._count,
+        "new": _tuple_new,
+        "Frame": Frame,
+        "OK": _OK,
+        "SKIPPED": _SKIPPED,
+        "REPEATED": _REPEATED,
+        "CRC_ERROR": _CRC_ERROR,
+        "WRONG_LENGTH": _WRONG_LENGTH,
+        "OUT_OF_RANGE": _OUT_OF_RANGE,
+        "NAME": st.name,
+    }
+    body = [
+        f"    if len(raw) != {st.length:d}:",
+        "        return count(st, WRONG_LENGTH, fid, None, '', raw)",
+    ]
+    if st.seed is not None:
+        crc = f"{st.seed:d}"  # crc8_update(seed, raw[1:]), unrolled
+        for i in range(1, st.length):
+            crc = f"T[{crc} ^ raw[{i:d}]]"
+        body += [
+            f"    if {crc} != raw[0]:",
+            "        return count(st, CRC_ERROR, fid, None, '', raw)",
+            "    counter = raw[1] & 0x0F",
+            f"    if counter > {MAX_COUNTER:d}:",
+            "        return count(st, OUT_OF_RANGE, fid, counter, 'e2e_counter', raw)",
+        ]
+    else:
+        body.append("    counter = None")
+    fields, signals = _decode_lines(
+        st.codec._fields, env, "return count(st, OUT_OF_RANGE, fid, counter, {name}, raw)"
+    )
+    body += ["    v = from_bytes(raw, 'little')", *fields, "    lost = 0", "    status = OK"]
+    if st.seed is not None:
+        body += [
+            "    last = st.last_counter",
+            "    st.last_counter = counter",
+            "    if last is not None:",
+            f"        delta = (counter - last) % {COUNTER_MODULUS:d}",
+            "        if delta == 0:",
+            "            return count(st, REPEATED, fid, counter, '', raw)",
+            "        if delta > 1:",
+            "            status = SKIPPED",
+            "            lost = delta - 1",
+            "            st.lost += lost",
+        ]
+    body += [
+        "    st.counts[status] += 1",
+        "    if timestamp is not None:",
+        "        st.last_fresh = timestamp",
+        f"    return new(Frame, (status, fid, NAME, {signals}, counter, lost, '', raw))",
+    ]
+    source = "\n".join(["def receive(st, fid, raw, timestamp):", *body])
+    exec(compile(source, f"<receiver of {st.name}>", "exec"), env)
+    fn = cast(_Receive, env["receive"])
+    fn.__doc__ = source
+    fn.__qualname__ = f"receive_{st.name}"
+    return fn
 
 
 class Receiver:
@@ -157,39 +231,8 @@ class Receiver:
             raw = bytes(data)
             return _tuple_new(Frame, (_UNKNOWN_ID, arbitration_id, None, _EMPTY, None, 0, "", raw))
         raw = data if type(data) is bytes else bytes(data)  # bytes(b) would be b itself
-        if len(raw) != st.length:
-            return self._count(st, _WRONG_LENGTH, arbitration_id, None, "", raw)
-        seed = st.seed
-        counter = None
-        if seed is not None:
-            crc = seed  # crc8_update(seed, raw[1:]), inlined
-            for byte in raw[1:]:
-                crc = _TABLE[crc ^ byte]
-            if crc != raw[0]:
-                return self._count(st, _CRC_ERROR, arbitration_id, None, "", raw)
-            counter = raw[1] & 0x0F
-            if counter > MAX_COUNTER:
-                return self._count(st, _OUT_OF_RANGE, arbitration_id, counter, "e2e_counter", raw)
-        signals, bad = st.decode(raw)
-        if bad is not None:
-            return self._count(st, _OUT_OF_RANGE, arbitration_id, counter, bad, raw)
-        lost = 0
-        status = _OK
-        if counter is not None:
-            last = st.last_counter
-            st.last_counter = counter
-            if last is not None:
-                delta = (counter - last) % COUNTER_MODULUS
-                if delta == 0:
-                    return self._count(st, _REPEATED, arbitration_id, counter, "", raw)
-                if delta > 1:
-                    status = _SKIPPED
-                    lost = delta - 1
-                    st.lost += lost
-        st.counts[status] += 1
-        if timestamp is not None:
-            st.last_fresh = timestamp
-        return _tuple_new(Frame, (status, arbitration_id, st.name, signals, counter, lost, "", raw))
+        # length, E2E CRC and counter, values, then the alive counter (_compile_receive)
+        return st.receive(st, arbitration_id, raw, timestamp)
 
     @staticmethod
     def _count(

@@ -36,11 +36,12 @@ class E2ESender:
     def encode(self, name: str, signals: Mapping[str, Value | str]) -> OutFrame:
         """Frame of message ``name`` from physical ``signals`` (DBC SI units)."""
         codec = self._codecs[name]
-        # _tuple_new(OutFrame, ...) is OutFrame(...) without the Python-level __new__
+        # _tuple_new(OutFrame, ...) is OutFrame(...) without the Python-level __new__;
+        # codec.encode_fn is codec.encode without its call
         if codec.data_id is None:
-            return _tuple_new(OutFrame, (codec.frame_id, codec.encode(signals)))
+            return _tuple_new(OutFrame, (codec.frame_id, codec.encode_fn(signals, None)))
         counter = self._counters[name]
-        data = codec.encode(signals, counter)
+        data = codec.encode_fn(signals, counter)
         self._counters[name] = 0 if counter >= MAX_COUNTER else counter + 1  # next_counter
         return _tuple_new(OutFrame, (codec.frame_id, data))
 

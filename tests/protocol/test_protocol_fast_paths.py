@@ -17,10 +17,11 @@ from collections.abc import Mapping
 import pytest
 from testkit import PROTO
 
-from firmware_protocol import EncodeError, Frame, MessageCodec, Receiver
+from firmware_protocol import EncodeError, Frame, FrameStatus, MessageCodec, Receiver
 from firmware_protocol.codec import Value, _raw
 from firmware_protocol.database import MessageDef
-from firmware_protocol.e2e import MAX_COUNTER, p11_protect
+from firmware_protocol.e2e import COUNTER_MODULUS, MAX_COUNTER, p11_crc, p11_protect
+from firmware_protocol.values import BrakeMode, FallbackReason, Node, NodeState
 from walkerd.io.bus import CanPort, RxFrame, open_bus
 
 MESSAGES = [m.name for m in PROTO.messages]
@@ -67,6 +68,22 @@ class _Small(enum.IntEnum):
     ONE = 1
 
 
+class _Sticky(str):
+    """A string equal to every string (its own equality, str's hash): no label fast path."""
+
+    def __eq__(self, other: object) -> bool:
+        return True
+
+    __hash__ = str.__hash__
+
+
+class _Rehashed(str):
+    """A string with its own hash (str's equality): no label fast path."""
+
+    def __hash__(self) -> int:
+        return 7
+
+
 def candidate_values(m: MessageDef, rng: random.Random) -> list[object]:
     """Values of every kind for one signal: in range, edges, out of range, non-finite,
     ints, bools, enums, labels, strings, numbers of other types, non-numbers."""
@@ -77,8 +94,11 @@ def candidate_values(m: MessageDef, rng: random.Random) -> list[object]:
         out += [math.nextafter(lo, -math.inf), math.nextafter(hi, math.inf)]
         out += [int(lo), int(hi), int(hi) + 1, int(lo) - 1, rng.randint(int(lo), int(hi))]
         out += [*s.choices.values(), *s.choices]
+        out += [_Sticky(label) for label in s.choices.values()]  # _raw: the first raw
     out += [math.nan, math.inf, -math.inf, True, False, _Small.ONE, 10**400, -(10**400)]
     out += ["1", "bogus", None, b"1", 1 + 0j, [1]]
+    out += [BrakeMode.GUIDE, BrakeMode.HOLD, FallbackReason.POSE_UNKNOWN, Node.PC]
+    out += [NodeState.OPERATIONAL, _Sticky("x"), _Rehashed("GUIDE"), _Rehashed("PC")]
     return out
 
 
@@ -117,6 +137,37 @@ def test_raw_fast_path_matches_raw_of_each_signal(name: str) -> None:
                 }
             )
             assert outcome(codec.raw, signals) == expected, (s.name, value)
+
+
+@pytest.mark.parametrize("name", MESSAGES)
+def test_compiled_encoder_matches_raw_then_pack(name: str) -> None:
+    """Each signal in turn takes every candidate value (the others a valid one): the bytes
+    of :meth:`MessageCodec.encode`, or its error's type and message, are those of
+    :func:`_raw` signal by signal, then the reference packing. Missing and unknown signals
+    too."""
+    m = PROTO.message(name)
+    codec = MessageCodec(m)
+    rng = random.Random(name)
+    counter = 7 if m.e2e_data_id is not None else None
+    valid = {s.name: s.physical(s.raw_min) for s in m.payload_signals}
+
+    def reference(sig: Mapping[str, object]) -> bytes:
+        if set(sig) != set(valid):
+            return codec.raw(sig)  # type: ignore[arg-type,return-value]  # raises
+        raws = {t.name: _raw(t, sig[t.name], m.name) for t in m.payload_signals}  # type: ignore[arg-type]
+        return reference_pack(m, raws, counter)
+
+    for s in m.payload_signals:
+        for value in candidate_values(m, rng):
+            signals = {**valid, s.name: value}
+            assert outcome(codec.encode, signals, counter) == outcome(reference, signals), (
+                s.name,
+                value,
+            )
+    first = m.payload_signals[0].name
+    for signals in ({}, {**valid, "bogus": 1}, {k: v for k, v in valid.items() if k != first}):
+        assert outcome(codec.encode, signals, counter) == outcome(codec.raw, signals)
+        assert outcome(codec.encode, signals, counter)[0] == "EncodeError"
 
 
 @pytest.mark.parametrize("name", MESSAGES)
@@ -213,3 +264,104 @@ def test_drain_frames_equal_constructed_ones() -> None:
     finally:
         a.close()
         b.close()
+
+
+class ReferenceReceiver:
+    """:meth:`Receiver.decode` as the plain algorithm (before its compiled frame decoders):
+    length, :func:`p11_crc`, counter range, :func:`reference_decode`, alive counter."""
+
+    def __init__(self) -> None:
+        self.last: dict[int, int | None] = {}
+        self.counts: dict[str, dict[FrameStatus, int]] = {}
+        self.lost: dict[str, int] = {}
+        self.unknown = 0
+
+    def decode(self, fid: int, data: bytes, extended: bool) -> Frame:
+        m = None if extended else PROTO.get(fid)
+        raw = bytes(data)
+        if m is None:
+            self.unknown += 1
+            return Frame(FrameStatus.UNKNOWN_ID, fid, None, {}, None, 0, "", raw)
+        counts = self.counts.setdefault(m.name, dict.fromkeys(FrameStatus, 0))
+
+        def done(status: FrameStatus, counter: int | None = None, detail: str = "") -> Frame:
+            counts[status] += 1
+            return Frame(status, fid, m.name, {}, counter, 0, detail, raw)
+
+        if len(raw) != m.length:
+            return done(FrameStatus.WRONG_LENGTH)
+        counter = None
+        if m.e2e_data_id is not None:
+            if p11_crc(raw, m.e2e_data_id) != raw[0]:
+                return done(FrameStatus.CRC_ERROR)
+            counter = raw[1] & 0x0F
+            if counter > MAX_COUNTER:
+                return done(FrameStatus.OUT_OF_RANGE, counter, "e2e_counter")
+        signals, bad = reference_decode(m, raw)
+        if bad is not None:
+            return done(FrameStatus.OUT_OF_RANGE, counter, bad)
+        status, lost = FrameStatus.OK, 0
+        if counter is not None:
+            last = self.last.get(m.frame_id)
+            self.last[m.frame_id] = counter
+            if last is not None:
+                delta = (counter - last) % COUNTER_MODULUS
+                if delta == 0:
+                    return done(FrameStatus.REPEATED, counter)
+                if delta > 1:
+                    status, lost = FrameStatus.SKIPPED, delta - 1
+                    self.lost[m.name] = self.lost.get(m.name, 0) + lost
+        counts[status] += 1
+        return Frame(status, fid, m.name, signals, counter, lost, "", raw)
+
+
+class _Id(enum.IntEnum):
+    HANDLE_FORCE = 0x120
+
+
+def test_compiled_receiver_matches_the_reference() -> None:
+    """Good frames (every counter step, repeats, skips), bit flips, other lengths, foreign
+    and extended ids, ids of other int types: the same frames (values of the same types),
+    counts and losses as the plain algorithm."""
+    rng = random.Random(0xFA57)
+    rx, ref = Receiver(PROTO), ReferenceReceiver()
+    codecs = [MessageCodec(m) for m in PROTO.messages]
+    for n in range(20_000):
+        codec = rng.choice(codecs)
+        m = codec.definition
+        values = {
+            s.name: s.physical(rng.choice(list(s.choices) or [rng.randint(s.raw_min, s.raw_max)]))
+            for s in m.payload_signals
+        }
+        counter = rng.choice([0, 1, 2, 7, MAX_COUNTER]) if m.e2e_data_id is not None else None
+        data = bytearray(codec.encode(values, counter))
+        fid: int = m.frame_id
+        extended = False
+        kind = rng.random()
+        if kind < 0.2:
+            data[rng.randrange(len(data))] ^= 1 << rng.randrange(8)
+        elif kind < 0.25:
+            data = data[: rng.randrange(len(data))] + bytes(rng.randrange(3))
+        elif kind < 0.3:
+            data = bytearray(rng.randbytes(len(data)))
+        elif kind < 0.33:
+            fid = rng.randrange(1 << 11)
+        elif kind < 0.35:
+            extended = True
+        elif kind < 0.37 and fid == _Id.HANDLE_FORCE:
+            fid = _Id.HANDLE_FORCE
+        if rng.random() < 0.01:
+            rx.reset()
+            ref.last.clear()
+        payload = bytes(data) if rng.random() < 0.5 else data
+        got = rx.decode(fid, payload, n * 1e-3, extended)
+        want = ref.decode(fid, bytes(data), extended)
+        assert got == want, (m.name, bytes(data).hex())
+        assert type(got.frame_id) is type(fid) and got.status is want.status
+        assert [type(v) for v in got.signals.values()] == [type(v) for v in want.signals.values()]
+        assert list(got.signals) == list(want.signals)
+    stats = rx.stats()
+    for name, counts in ref.counts.items():
+        assert stats[name].counts == counts, name
+        assert stats[name].lost == ref.lost.get(name, 0), name
+    assert rx.unknown == ref.unknown
