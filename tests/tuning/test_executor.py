@@ -375,7 +375,8 @@ def test_walker_tune_losing_its_scheduler_is_one_line_and_exit_2(
     monkeypatch: pytest.MonkeyPatch,
     caplog: pytest.LogCaptureFixture,
 ) -> None:
-    """The command's view of a scheduler dying after the first run: exit 2, one line."""
+    """The command's view of a scheduler dying after the first run: exit 2, one line, which
+    says how many runs the journal keeps (the outputs are not written)."""
     caplog.set_level(logging.WARNING)
     advance = Progress.advance
 
@@ -390,7 +391,14 @@ def test_walker_tune_losing_its_scheduler_is_one_line_and_exit_2(
     )
     assert code == 2 and r == {}
     assert err.startswith("walker-tune: the Dask cluster failed a run: ") and err.count("\n") == 1
-    assert _dask_records(caplog) == [] and not (tmp_path / "t").exists()
+    journal = tmp_path / "t" / sweep.JOURNAL
+    kept = len(journal.read_text().splitlines()) - 1  # (the sweep's identity first)
+    assert kept >= 1 and err.endswith(
+        f": {kept} of 3 runs kept in {journal}: run the same command with --resume to go on\n"
+    )
+    assert _dask_records(caplog) == [] and [p.name for p in journal.parent.iterdir()] == [
+        sweep.JOURNAL
+    ]
 
 
 class _StartedError(Exception):

@@ -1,5 +1,6 @@
-"""Ctrl-C during a sweep: one line ``walker-tune: interrupted``, exit 130, no traceback, no
-output written, and every worker process gone. Ctrl-C is SIGINT to the whole foreground
+"""Ctrl-C during a sweep: one line ``walker-tune: interrupted`` (with the runs kept in the
+journal and ``--resume``, once some have finished), exit 130, no traceback, no output written
+but the journal, and every worker process gone. Ctrl-C is SIGINT to the whole foreground
 process group, so the test runs walker-tune in a process group of its own and signals it."""
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+from walkerd.tuning.sweep import JOURNAL
 
 SHORT = """name: straight
 start: [0.0, 0.0, 1.5707963267948966]
@@ -73,14 +76,29 @@ def interrupt_sweep(tmp_path: Path, *extra: str) -> tuple[int, str, str, list[in
             os.killpg(proc.pid, signal.SIGKILL)
             proc.communicate()
     wait_for(lambda: not group(proc.pid), 10)
-    assert not out.exists()
     return proc.returncode, stdout, stderr, group(proc.pid)
+
+
+def interrupted_line(tmp_path: Path) -> str:
+    """The line a sweep interrupted in ``tmp_path / "out"`` says: how many runs its journal
+    keeps, the one file written (none: nothing written)."""
+    out = tmp_path / "out"
+    journal = out / JOURNAL
+    if not out.exists():
+        return "walker-tune: interrupted\n"
+    assert sorted(p.name for p in out.iterdir()) == [JOURNAL]
+    kept = len(journal.read_text().splitlines()) - 1  # (the sweep's identity first)
+    assert kept >= 1
+    return (
+        f"walker-tune: interrupted: {kept} of 40 runs kept in {journal}: run the same command "
+        "with --resume to go on\n"
+    )
 
 
 @pytest.mark.slow  # worker processes start, walk, and are stopped
 def test_ctrl_c_in_a_local_sweep(tmp_path: Path) -> None:
     code, stdout, stderr, left = interrupt_sweep(tmp_path)
-    assert (code, stdout, stderr) == (130, "", "walker-tune: interrupted\n")
+    assert (code, stdout, stderr) == (130, "", interrupted_line(tmp_path))
     assert left == []
 
 
@@ -90,7 +108,7 @@ def test_ctrl_c_in_a_dask_sweep(tmp_path: Path) -> None:
     code, stdout, stderr, left = interrupt_sweep(tmp_path, "--executor", "dask")
     lines = stderr.splitlines()
     assert code == 130 and stdout == "", stderr
-    assert lines[-1] == "walker-tune: interrupted", stderr
+    assert lines[-1] + "\n" == interrupted_line(tmp_path), stderr
     # Before it, at most the note that a local cluster was started: no traceback.
     assert len(lines) <= 2 and all(line.startswith("walker-tune: ") for line in lines), stderr
     assert left == []

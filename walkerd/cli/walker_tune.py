@@ -9,12 +9,23 @@ in walkerd/tuning/metrics.py and docs/tuning.md. ``--out DIR`` receives ``result
 row per candidate), ``per_scenario.csv``, ``summary.md``, ``front.png`` and ``best.yaml`` (the
 best candidate as a complete config: ``walkerd check-config`` accepts it).
 
+Nothing finished is lost: each run is appended to the journal ``--out/runs.jsonl`` as it
+finishes (its first line the sweep's fingerprint: base config, parameter specs, candidates,
+scenarios, target speed, passive floor, walkerd's version). A sweep that stopped part-way
+(Ctrl-C, a lost cluster, a kill) goes on with the same command and ``--resume``: only the
+runs not in the journal are done, and the outputs are those of a sweep never stopped (a
+journal of another sweep, or unreadable, is refused). Without ``--resume``, an ``--out``
+holding the journal of an unfinished sweep is refused (remove the journal, or give another
+``--out``); a finished sweep's journal is replaced.
+
 Exit codes: 0 every candidate ran; 1 some candidate was invalid or failed (listed in the
 outputs; the best is the best of the rest); 2 nothing could be ranked (bad arguments, config or
 scenario, every candidate invalid, ``--executor dask`` without dask.distributed, a scheduler
-out of reach or lost, a cluster left without workers, an ``--out`` that cannot be written:
-checked before any run), with one line on stderr; 130 interrupted (Ctrl-C: the workers are
-stopped, one line ``walker-tune: interrupted``, nothing written).
+out of reach or lost, a cluster left without workers, an ``--out`` that cannot be written, a
+journal that cannot be resumed: checked before any run), with one line on stderr (once runs
+are kept: how many, and ``--resume``); 130 interrupted (Ctrl-C: the workers are stopped, one
+line ``walker-tune: interrupted``, with the runs kept in the journal and ``--resume``; nothing
+else written).
 """
 
 from __future__ import annotations
@@ -29,10 +40,12 @@ from pathlib import Path
 from typing import Any
 
 from walkerd.cli import (
+    EXIT_INTERRUPTED,
     EXIT_NOT_CLEAN,
     EXIT_OK,
     CommandError,
     Subparsers,
+    fail,
     plots_wanted,
     run_script,
     writing,
@@ -40,11 +53,19 @@ from walkerd.cli import (
 from walkerd.config import WalkerConfig, load_config
 from walkerd.io.atomic import check_writable_dir
 from walkerd.io.files import null_nonfinite
-from walkerd.sim.parallel import DaskCluster, Executor, distributed_module, local_executor
+from walkerd.sim.parallel import (
+    DaskCluster,
+    Executor,
+    ExecutorError,
+    distributed_module,
+    local_executor,
+)
 from walkerd.sim.scenario import Scenario, load_scenario
 from walkerd.tuning.sweep import (
     EPILOG,
+    JOURNAL,
     S_SHAPE,
+    Journal,
     candidates,
     check_scoring,
     format_result,
@@ -123,6 +144,14 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--out", type=Path, default=Path("out/tune"), help="output directory (default out/tune)"
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help=f"go on with the sweep whose journal (--out/{JOURNAL}) is there: its runs are not "
+        "done again (give the same arguments: a journal of another sweep is refused); "
+        "without a journal, the whole sweep. Without --resume, an --out holding an "
+        "unfinished sweep's journal is refused",
     )
     p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
@@ -210,22 +239,40 @@ def executor_for(args: argparse.Namespace) -> Executor:
     return local_executor(jobs)
 
 
+def with_note(message: object, journal: Journal) -> str:
+    """``message``, and when the journal holds runs, how many and ``--resume``."""
+    note = journal.note()
+    return f"{message}: {note}" if note else str(message)
+
+
 def run(args: argparse.Namespace) -> int:
     """Sweep, rank, write the outputs, print the result; 1 when some candidate failed."""
     base, specs, scenarios, cands = inputs(args)
     executor = executor_for(args)
-    sweep = run_sweep(
-        base,
-        specs,
-        cands,
-        scenarios,
-        target_speed=args.target_speed,
-        p_floor=args.p_floor,
-        executor=executor,
-        progress=False if args.quiet or args.json else None,
-    )
-    with writing(args.out):
-        files = write_outputs(sweep, args.out, plots_wanted(PROG, args.no_plots))
+    journal = Journal(args.out / JOURNAL, resume=args.resume)
+    try:
+        sweep = run_sweep(
+            base,
+            specs,
+            cands,
+            scenarios,
+            target_speed=args.target_speed,
+            p_floor=args.p_floor,
+            executor=executor,
+            progress=False if args.quiet or args.json else None,
+            journal=journal,
+        )
+        try:
+            with writing(args.out):
+                files = write_outputs(sweep, args.out, plots_wanted(PROG, args.no_plots))
+                journal.finish()
+        except CommandError as exc:
+            raise CommandError(with_note(exc, journal)) from exc
+    except ExecutorError as exc:  # the machinery failed part-way: say what is kept
+        raise ExecutorError(with_note(exc, journal)) from exc
+    except KeyboardInterrupt:
+        fail(PROG, with_note("interrupted", journal))
+        return EXIT_INTERRUPTED
     if args.json:
         print(json.dumps(null_nonfinite(result(sweep, files)), allow_nan=False))
     else:

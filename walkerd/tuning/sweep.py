@@ -3,15 +3,31 @@ closed-loop simulator (:mod:`walkerd.sim.simulator`, deterministic), in parallel
 ranked with :mod:`walkerd.tuning.metrics`, and the outputs (``results.csv``,
 ``per_scenario.csv``, ``summary.md``, ``best.yaml``, the front plots) written. The command is
 :mod:`walkerd.cli.walker_tune`.
+
+**The journal** (:class:`Journal`, ``OUT/runs.jsonl``): each run is appended as it finishes,
+one JSON line written at once (one ``write``: a killed process loses nothing written;
+``fsync`` at most every :data:`FSYNC_S`), so that a sweep that fails part-way (a lost cluster,
+Ctrl-C, a kill) keeps its finished runs and ``--resume`` runs only the rest. The first line
+is the sweep's identity (:func:`identity`: digests of the base config, the parameter specs,
+the candidates and the scenarios, the target speed, the passive floor and walkerd's version)
+and its fingerprint; then one line per run; after the outputs are written, a last line says
+the sweep finished. Strict JSON: a float is its ``repr`` (exact), a NaN or infinity is
+``{"$float": "nan"}`` (``"inf"``, ``"-inf"``). A last line without its newline (cut short by
+a kill) is ignored, and cut off before the next append. Kept runs and new ones fill the same
+tables, so a resumed sweep's outputs are the bytes of an uninterrupted one's.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
+import hashlib
 import io
 import itertools
+import json
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -20,9 +36,10 @@ from typing import Any, cast
 
 import numpy as np
 
-from walkerd.config import ConfigError, WalkerConfig, override, to_yaml
+from walkerd.config import ConfigError, WalkerConfig, as_dict, override, to_yaml
 from walkerd.errors import WalkerdError
 from walkerd.io.atomic import write_text
+from walkerd.io.files import MAX_JSON_LINE_BYTES, FileError, loads_json, open_regular
 from walkerd.sim.parallel import (
     CLUSTER_EXTRA,
     WORKERS_TIMEOUT_S,
@@ -33,6 +50,7 @@ from walkerd.sim.scenario import ForceSpec, PlantSpec, Scenario, SensorSpec
 from walkerd.sim.simulator import simulate
 from walkerd.tuning import metrics as mt
 from walkerd.tuning.progress import Progress
+from walkerd.version import version
 
 PARAMS = {
     "v_bar": "controller.v_bar",
@@ -240,6 +258,358 @@ def evaluate(task: Task) -> Run:
     return Run(i, sc.name, m, time.thread_time() - c0, walk)
 
 
+# -- the journal ------------------------------------------------------------------------------
+
+JOURNAL = "runs.jsonl"
+"""The journal's name in the output folder (``--out``)."""
+JOURNAL_FORMAT = 1
+"""The journal's format: its first line's ``walker_tune_journal``."""
+FSYNC_S = 1.0
+"""The journal is fsync'ed at most this often while runs finish (s), and when closed: a killed
+process loses nothing written (every line is written at once), a power cut this much at most."""
+NONFINITE = "$float"
+"""The key of a NaN or an infinity in the journal, ``{"$float": "nan"}`` (``"inf"``, ``"-inf"``):
+strict JSON has no such numbers."""
+IDENTITY_LABELS = {
+    "config": "the base config (--config)",
+    "params": "the --param specs",
+    "candidates": "the candidates (--param, --random, --seed)",
+    "scenarios": "the scenarios (--scenario)",
+    "target_speed": "--target-speed",
+    "p_floor": "--p-floor",
+    "walkerd": "walkerd's version",
+}
+"""The parts of a sweep's :func:`identity`, as a refusal names them."""
+
+RunKey = tuple[int, str]
+"""A run's candidate index and scenario name."""
+
+
+def to_json(v: Any) -> Any:
+    """``v`` as strict JSON data: tuples as lists, a NaN or an infinity as
+    ``{"$float": "nan"}`` (:data:`NONFINITE`); finite floats are kept (JSON writes their
+    ``repr``: they read back to the bit)."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return {NONFINITE: repr(float(v))}
+    if not isinstance(v, float) and hasattr(v, "item") and getattr(v, "ndim", None) == 0:
+        return to_json(v.item())  # a numpy scalar (numpy.float64 is a float)
+    if isinstance(v, dict):
+        return {str(k): to_json(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [to_json(x) for x in v]
+    return v
+
+
+def from_json(v: Any) -> Any:
+    """The data :func:`to_json` made, back (tuples as lists)."""
+    if isinstance(v, dict):
+        if v.keys() == {NONFINITE} and v[NONFINITE] in ("nan", "inf", "-inf"):
+            return float(v[NONFINITE])
+        return {k: from_json(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [from_json(x) for x in v]
+    return v
+
+
+def _digest(v: Any) -> str:
+    text = json.dumps(to_json(v), sort_keys=True, allow_nan=False, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _scenario_basis(sc: Scenario) -> dict[str, Any]:
+    """What of a scenario determines its runs: every field but where its files were found (a
+    force table counts by its content, read when the scenario was loaded)."""
+    d = dataclasses.asdict(sc)
+    d.pop("base_dir", None)
+    if isinstance(d.get("force_table"), dict):
+        d["force_table"].pop("source", None)
+    return d
+
+
+def identity(
+    base: WalkerConfig,
+    specs: dict[str, Any],
+    cands: list[dict[str, float]],
+    scenarios: list[Scenario],
+    target_speed: float,
+    p_floor: float,
+) -> dict[str, Any]:
+    """What determines a sweep's outputs (:data:`IDENTITY_LABELS`): digests (SHA-256) of the
+    base config, the parameter specs in their order, the candidates and the scenarios; the
+    target speed, the passive floor and walkerd's version as they are. Not the executor: every
+    executor gives the same runs."""
+    spec_list = [
+        [k, {"range": list(v)} if isinstance(v, tuple) else {"values": list(v)}]
+        for k, v in specs.items()
+    ]
+    return {
+        "config": _digest(as_dict(base)),
+        "params": _digest(spec_list),
+        "candidates": _digest(cands),
+        "scenarios": _digest([_scenario_basis(s) for s in scenarios]),
+        "target_speed": target_speed,
+        "p_floor": p_floor,
+        "walkerd": version(),
+    }
+
+
+def differences(theirs: dict[str, Any], ours: dict[str, Any]) -> str:
+    """What differs between two identities, in words (``--target-speed 0.27 there, 0.3 here``)."""
+    out = []
+    for k in [*ours, *(k for k in theirs if k not in ours)]:
+        a, b = theirs.get(k), ours.get(k)
+        if a == b:
+            continue
+        label = IDENTITY_LABELS.get(k, k)
+        if k in ("target_speed", "p_floor"):
+            out.append(f"{label} {a!r} there, {b!r} here")
+        elif k == "walkerd":
+            out.append(f"{label} {a} there, {b} here")
+        else:
+            out.append(label)
+    return ", ".join(out) or "its fingerprint"
+
+
+@dataclass
+class JournalContents:
+    """A journal read back (:func:`read_journal`): its sweep's identity and fingerprint
+    (``None``: not even its first line is whole: nothing kept), its number of runs, the runs
+    kept, the bytes of its whole lines and whether its sweep finished (outputs written)."""
+
+    identity: dict[str, Any] | None
+    fingerprint: str | None
+    total: int
+    runs: dict[RunKey, Run]
+    size: int
+    finished: bool
+
+
+def _refused(path: Path, line: int, problem: str) -> SweepError:
+    return SweepError(
+        f"{path}: line {line}: {problem}: not a walker-tune journal that can be resumed "
+        "(remove it, or give another --out)"
+    )
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _metrics_whole(m: Any) -> bool:
+    """Whether ``m`` has what ranking a run needs: ``ok``, then the metrics or the error."""
+    if not isinstance(m, dict) or not isinstance(m.get("ok"), bool):
+        return False
+    if m["ok"]:
+        return all(k in m for k in ("reached", *mt.RANKED))
+    return isinstance(m.get("error"), str)
+
+
+def _run_record(rec: Any) -> Run | None:
+    """The run of a journal line, None if it is not one."""
+    if not isinstance(rec, dict) or not isinstance(rec.get("run"), list) or len(rec["run"]) != 2:
+        return None
+    (i, name), metrics = rec["run"], from_json(rec.get("metrics"))
+    cpu, walk = from_json(rec.get("cpu_s")), from_json(rec.get("walk_s"))
+    if not (isinstance(i, int) and not isinstance(i, bool) and i >= 0 and isinstance(name, str)):
+        return None
+    if not (_metrics_whole(metrics) and _number(cpu) and _number(walk)):
+        return None
+    return Run(i, name, metrics, float(cpu), float(walk))
+
+
+def read_journal(path: Path) -> JournalContents:
+    """The journal at ``path``, a last line without its newline (cut short) ignored; a file
+    that is not a regular file is a :class:`~walkerd.io.files.FileError`, a line that is not
+    a journal's a :class:`SweepError` (one line each)."""
+    header: dict[str, Any] | None = None
+    runs: dict[RunKey, Run] = {}
+    size, n, finished = 0, 0, False
+    with open_regular(path, "sweep journal") as fh:
+        while True:
+            try:
+                raw = fh.readline(MAX_JSON_LINE_BYTES + 1)
+            except OSError as exc:
+                raise FileError(path, f"cannot read file: {exc.strerror or exc}") from exc
+            n += 1
+            if len(raw) > MAX_JSON_LINE_BYTES:
+                raise _refused(path, n, f"longer than {MAX_JSON_LINE_BYTES} bytes")
+            if not raw.endswith(b"\n"):
+                break  # the end, or a line cut short by a kill: ignored
+            try:
+                rec = loads_json(raw.decode("utf-8"), path)
+            except (UnicodeDecodeError, FileError):
+                raise _refused(path, n, "not a JSON line") from None
+            if header is None:
+                if not isinstance(rec, dict) or "walker_tune_journal" not in rec:
+                    raise _refused(path, n, "not a walker-tune journal's first line")
+                if rec["walker_tune_journal"] != JOURNAL_FORMAT:
+                    raise _refused(
+                        path,
+                        n,
+                        f"journal format {rec['walker_tune_journal']!r} "
+                        f"(this walker-tune reads {JOURNAL_FORMAT})",
+                    )
+                ok = (
+                    isinstance(rec.get("fingerprint"), str)
+                    and isinstance(rec.get("identity"), dict)
+                    and isinstance(rec.get("runs"), int)
+                )
+                if not ok:
+                    raise _refused(path, n, "a first line without the sweep's identity")
+                header = rec
+            elif isinstance(rec, dict) and rec.get("finished") is True:
+                finished = True
+            else:
+                run = _run_record(rec)
+                if run is None:
+                    raise _refused(path, n, "not a run")
+                if (run.candidate, run.scenario) in runs:
+                    raise _refused(path, n, f"candidate {run.candidate} on {run.scenario} twice")
+                runs[run.candidate, run.scenario] = run
+            size += len(raw)
+    if header is None:
+        return JournalContents(None, None, 0, {}, 0, False)
+    return JournalContents(
+        from_json(header["identity"]), header["fingerprint"], header["runs"], runs, size, finished
+    )
+
+
+class Journal:
+    """A sweep's journal at ``path`` (``OUT/runs.jsonl``, module docstring). :meth:`start`
+    reads what an earlier sweep kept (``resume``), or checks there is nothing it would lose;
+    :meth:`record` appends each run as it finishes (the file is made at the first);
+    :meth:`finish` marks the sweep finished once its outputs are written; :meth:`note` says
+    what is kept, for a failure's one line."""
+
+    def __init__(self, path: Path, *, resume: bool = False) -> None:
+        self.path = Path(path)
+        self.resume = resume
+        self.total = 0
+        """The sweep's runs."""
+        self.count = 0
+        """The runs the journal holds (kept from before, and recorded since)."""
+        self._header = ""
+        self._size = 0  # the bytes of the whole lines kept: the rest is cut off at the first write
+        self._fd: int | None = None
+        self._synced = 0.0
+        self._finished = False
+
+    def start(self, ident: dict[str, Any], total: int) -> dict[RunKey, Run]:
+        """Begin the sweep of identity ``ident`` (:func:`identity`) and ``total`` runs: the
+        runs kept (with ``resume``: those of the journal there, whose fingerprint must be
+        ``ident``'s; none when there is no journal). Without ``resume``, a journal holding
+        runs of a sweep not finished (outputs not written) is refused; a finished sweep's is
+        replaced at the first run. Raises :class:`SweepError` (or
+        :class:`~walkerd.io.files.FileError`), one line."""
+        fingerprint = _digest(ident)
+        self.total = total
+        header = {
+            "walker_tune_journal": JOURNAL_FORMAT,
+            "fingerprint": fingerprint,
+            "runs": total,
+            "identity": to_json(ident),
+        }
+        self._header = json.dumps(header, allow_nan=False) + "\n"
+        old = read_journal(self.path) if os.path.lexists(self.path) else None
+        kept: dict[RunKey, Run] = {}
+        if old is None or old.identity is None:
+            if self.resume:
+                say(f"--resume: no journal in {self.path.parent}: every run is to be done")
+        elif not self.resume:
+            if old.runs and not old.finished:  # (else nothing to lose: replaced at the first run)
+                n, total = len(old.runs), old.total
+                what = (
+                    f"{n} of {total} runs of an unfinished sweep: go on with it"
+                    if n < total
+                    else f"all {total} runs of a sweep whose outputs were not written: write them"
+                )
+                raise SweepError(
+                    f"{self.path} holds {what} with --resume (and its arguments), or remove the "
+                    "journal, or give another --out"
+                )
+        elif old.fingerprint != fingerprint:
+            raise SweepError(
+                f"{self.path}: --resume: the journal is of another sweep (differing: "
+                f"{differences(old.identity, ident)}): give the arguments it was started "
+                "with, or another --out"
+            )
+        else:
+            kept, self._size, self._finished = old.runs, old.size, old.finished
+        self.count = len(kept)
+        return kept
+
+    def _append(self, text: str) -> None:
+        """Append ``text`` (whole lines) in one write; raises OSError (nothing of it kept)."""
+        if self._fd is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            flags = os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_CLOEXEC
+            self._fd = os.open(self.path, flags, 0o644)
+            os.ftruncate(self._fd, self._size)  # a line cut short; a finished sweep's journal
+            if self._size == 0:
+                text = self._header + text
+        data = memoryview(text.encode())
+        try:
+            while data:
+                data = data[os.write(self._fd, data) :]
+        except BaseException:  # (a full disk, a Ctrl-C between two parts): no half line
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._fd, self._size)
+            raise
+        self._size += len(text.encode())
+        now = time.monotonic()
+        if now - self._synced >= FSYNC_S:
+            os.fsync(self._fd)
+            self._synced = now
+
+    def record(self, run: Run) -> None:
+        """Append ``run`` (one line, written at once); :class:`SweepError` if it cannot be."""
+        line = {
+            "run": [run.candidate, run.scenario],
+            "metrics": to_json(run.metrics),
+            "cpu_s": to_json(run.cpu_s),
+            "walk_s": to_json(run.walk_s),
+        }
+        try:
+            self._append(json.dumps(line, allow_nan=False) + "\n")
+        except OSError as exc:
+            kept = self.note() or "no run kept"
+            raise SweepError(
+                f"{self.path}: cannot write the journal: {exc.strerror or exc}; {kept}"
+            ) from exc
+        self.count += 1
+
+    def close(self) -> None:
+        """Flush the journal to the disk and close it (it stays)."""
+        if self._fd is not None:
+            fd, self._fd = self._fd, None
+            try:
+                with contextlib.suppress(OSError):  # (written: only a power cut could lose it)
+                    os.fsync(fd)
+            finally:
+                os.close(fd)
+
+    def finish(self) -> None:
+        """Mark the sweep finished (call once its outputs are written): a sweep without
+        ``--resume`` may then replace the journal. Raises OSError."""
+        if self._finished or not self.count:
+            return
+        try:
+            self._append(json.dumps({"finished": True, "runs": self.count}, allow_nan=False) + "\n")
+        finally:
+            self.close()
+        self._finished = True
+
+    def note(self) -> str | None:
+        """``K of N runs kept in PATH: ...--resume...``, for a failure's one line; None when
+        the journal holds no run."""
+        if not self.count:
+            return None
+        return (
+            f"{self.count} of {self.total} runs kept in {self.path}: run the same command "
+            "with --resume to go on"
+        )
+
+
 @dataclass
 class Sweep:
     """A finished sweep: one row per candidate (``ok``, the parameters, the aggregates or
@@ -337,27 +707,53 @@ def run_sweep(
     p_floor: float,
     executor: Executor | None = None,
     progress: bool | None = None,
+    journal: Journal | None = None,
 ) -> Sweep:
     """Every candidate on every scenario with ``executor`` (default this process), ranked
-    (``progress``: the bar's ``enabled``)."""
+    (``progress``: the bar's ``enabled``). With ``journal``, each run is appended to it as it
+    finishes, and the runs it kept (:meth:`Journal.start`) are not run again: the same
+    :class:`Sweep` to the bit. The journal is closed on the way out, whatever happens."""
     check_scoring(target_speed, p_floor)
     executor = executor if executor is not None else InProcess()
     names = [s.name for s in scenarios]
     rows, configs, tasks = plan(base, cands, scenarios, target_speed)
     per: dict[int, dict[str, Metrics]] = {i: {} for i in configs}
-    costs: dict[tuple[int, str], tuple[float, float]] = {}
-    with Progress(
-        len(tasks),
-        f"runs ({len(configs)} candidates x {len(scenarios)} scenarios)",
-        enabled=progress,
-    ) as bar:
+    costs: dict[RunKey, tuple[float, float]] = {}
+    kept: dict[RunKey, Run] = {}
+    if journal is not None:
+        ident = identity(base, specs, cands, scenarios, target_speed, p_floor)
+        kept = journal.start(ident, len(tasks))
+        planned = {(i, sc.name) for i, _, sc, _ in tasks}
+        stray = next((k for k in kept if k not in planned), None)
+        if stray is not None:
+            raise SweepError(
+                f"{journal.path}: holds a run this sweep does not have (candidate {stray[0]} "
+                f"on {stray[1]}): remove it, or give another --out"
+            )
 
-        def done(r: Run) -> None:
-            per[r.candidate][r.scenario] = r.metrics
-            costs[r.candidate, r.scenario] = (r.cpu_s, r.walk_s)
-            bar.advance()
+    def keep(r: Run) -> None:
+        per[r.candidate][r.scenario] = r.metrics
+        costs[r.candidate, r.scenario] = (r.cpu_s, r.walk_s)
 
-        executor.map(evaluate, tasks, done)
+    for r in kept.values():
+        keep(r)
+    todo = [t for t in tasks if (t[0], t[2].name) not in kept]
+    label = f"runs ({len(configs)} candidates x {len(scenarios)} scenarios"
+    label += f"; {len(kept)} more kept in the journal)" if kept else ")"
+    try:
+        with Progress(len(todo), label, enabled=progress) as bar:
+
+            def done(r: Run) -> None:
+                if journal is not None:
+                    journal.record(r)  # first: what is counted as done is on the disk
+                keep(r)
+                bar.advance()
+
+            if todo:
+                executor.map(evaluate, todo, done)
+    finally:
+        if journal is not None:
+            journal.close()
     # Summed in the tasks' order, exactly rounded: the same bits whatever order runs finish in.
     in_order = [costs[i, sc.name] for i, _, sc, _ in tasks]
     ok = rank(rows, per, names, p_floor)
