@@ -9,10 +9,13 @@ up from its candidate and scenario, NaN and infinities among them, nothing simul
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import itertools
 import json
 import math
+import os
 import shutil
 import struct
 from collections.abc import Callable, Iterator, Sequence
@@ -322,7 +325,7 @@ def test_resume_without_a_journal_runs_the_whole_sweep(
     fake = Fake()
     code, out, err = tune(fake, "--resume")
     assert fake.calls == [RUNS]
-    assert err == f"walker-tune: --resume: no journal in {tune.out}: every run is to be done\n"
+    assert err == f"walker-tune: --resume: no runs kept in {tune.out}: every run is to be done\n"
     assert (code, out) == uninterrupted[:2] and tune.outputs() == uninterrupted[2]
 
 
@@ -377,6 +380,86 @@ def test_another_walkerd_version_is_another_sweep(
     monkeypatch.setattr(sweep, "version", lambda: "99.0")
     code, _, err = tune(Fake(), "--resume")
     assert code == 2 and f"(differing: walkerd's version {version()} there, 99.0 here)" in err
+
+
+def test_edited_code_is_another_sweep(tune: Tune, monkeypatch: pytest.MonkeyPatch) -> None:
+    """walkerd's version is the same for every commit: the code's own digest tells them apart."""
+    assert tune(Fake(stop_after=3))[0] == 130
+    monkeypatch.setattr(sweep, "code_digest", lambda: "0" * 64)
+    code, _, err = tune(Fake(), "--resume")
+    assert code == 2 and "(differing: walkerd's code (its sources))" in err
+
+
+def test_the_code_digest_follows_every_source_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    pkg = tmp_path / "pkg_for_digest"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "kernel.c").write_text("int f(void) { return 1; }\n")
+    (pkg / "walker.dbc").write_text('VERSION "1"\n')
+    (pkg / "notes.txt").write_text("not code")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(sweep, "CODE_PACKAGES", ("pkg_for_digest",))
+    first = sweep.code_digest()
+    assert sweep.code_digest() == first
+    (pkg / "notes.txt").write_text("still not code")
+    assert sweep.code_digest() == first
+    seen = {first}
+    for name, text in (
+        ("sub/kernel.c", "int f(void) { return 2; }\n"),
+        ("walker.dbc", 'VERSION "2"\n'),
+        ("__init__.py", "X = 1\n"),
+        ("sub/new.py", ""),
+    ):
+        (pkg / name).write_text(text)
+        seen.add(sweep.code_digest())
+    assert len(seen) == 5  # each edit another digest
+
+
+def held(path: Path) -> Iterator[None]:
+    """``path`` locked as another walker-tune holds its journal (another open file: flock
+    locks of two opens conflict, in one process too)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        yield
+    finally:
+        os.close(fd)
+
+
+def test_a_second_walker_tune_on_a_held_journal_is_refused_and_the_runs_kept(tune: Tune) -> None:
+    assert tune(Fake(stop_after=5))[0] == 130
+    before = tune.journal.read_bytes()
+    with contextlib.contextmanager(held)(tune.journal):
+        fake = Fake()
+        code, out, err = tune(fake, "--resume")
+        assert (code, out, fake.calls) == (2, "", [])
+        assert err == (
+            f"walker-tune: {tune.journal}: another walker-tune is writing this journal: wait for "
+            "it to end, or give another --out\n"
+        )
+    assert tune.journal.read_bytes() == before
+    assert tune(Fake(), "--resume")[0] == 1  # once it is free
+
+
+def test_two_sweeps_into_one_new_journal_do_not_mix(tmp_path: Path) -> None:
+    """Two sweeps started on an --out with no journal yet: the first to finish a run makes the
+    journal and holds it; the other, at its first run, is refused and writes nothing."""
+    path = tmp_path / sweep.JOURNAL
+    run = sweep.Run(0, "a", {"ok": False, "error": "E"}, 0.0, 0.0)
+    first, second, third = sweep.Journal(path), sweep.Journal(path), sweep.Journal(path)
+    first.start({"sweep": 1}, 2)
+    second.start({"sweep": 2}, 2)
+    third.start({"sweep": 3}, 2)
+    first.record(run)
+    with pytest.raises(sweep.SweepError, match="another walker-tune is writing this journal"):
+        second.record(dataclasses.replace(run, candidate=1))
+    first.close()  # (its process ended: the lock is free, the journal stays)
+    with pytest.raises(sweep.SweepError, match="wrote this journal while this sweep ran"):
+        third.record(dataclasses.replace(run, candidate=1))
+    kept = sweep.read_journal(path)
+    assert kept.identity == {"sweep": 1} and list(kept.runs) == [(0, "a")]
 
 
 def test_without_resume_an_unfinished_sweeps_journal_is_refused_and_kept(tune: Tune) -> None:

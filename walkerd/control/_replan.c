@@ -426,8 +426,8 @@ static PyObject *candidate_stats(PyObject *self, PyObject *args) {
 /* nearest(xs, ys, lo, hi, x, y) -> (i, d2): the sample of xs[lo:hi], ys[lo:hi] (the route
  * line's coordinates, m) nearest the point (x, y): its index i in the slice and its squared
  * distance d2 = (xs - x)^2 + (ys - y)^2 (m^2), as numpy's argmin of that array has them: the
- * first of equals, and the first NaN if there is one. hi past the end is the end (a slice);
- * an empty slice is a ValueError (as numpy's argmin of an empty array). */
+ * first of equals, and the first NaN if there is one. hi past the end is the end (as a
+ * slice's); a negative lo or an empty range (lo >= hi, a negative hi too) is a ValueError. */
 static PyObject *nearest(PyObject *self, PyObject *args) {
     Py_buffer xb, yb;
     Py_ssize_t lo, hi;

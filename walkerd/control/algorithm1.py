@@ -13,7 +13,8 @@ Deviation from the paper, on purpose: the slow-down loop also stops at ``n_max``
 current speed itself is above ``v_bar``, since ``u'(0) = 1`` for every ``s``). And a replan
 given the last plan to the same target is warm-started from it (docs/paper-notes.md item
 15): the ``t_f`` search around its ``t_f`` (:func:`fit_to_target`), the scaling loop at its
-``n`` (:func:`warm_accept`), each falling back to the full procedure when the warm one does
+``n`` (:func:`warm_accept`; on the replan's path its float transcription, :func:`_warm_exit`),
+each falling back to the full procedure when the warm one does
 not settle.
 """
 
@@ -410,7 +411,7 @@ def _stats(
     speeds`), (20) (:func:`~walkerd.control.trajectory.scale_speeds`), (9) (:func:`~walkerd.
     control.flatness.contact_forces`) and (21); the gains (12)-(13) at ``t = 0``. Compiled
     (:mod:`walkerd.control._replan`: on these small arrays each numpy call costs more than
-    its arithmetic, and this is a replan's hot path); tests/control/test_replan_kernel.py
+    its arithmetic); tests/control/test_replan_kernel.py
     holds it to the composition of those functions. ``fmin``/``fmax`` over the window skip a
     NaN sample (a sample exactly at ``v = 0``), as the paper's scalar loop does."""
     return CandidateStats(*_kernel(u, u1, u2, u_max, traj, F, pl, M))

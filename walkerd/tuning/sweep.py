@@ -22,12 +22,15 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
+import fcntl
 import hashlib
+import importlib
 import io
 import itertools
 import json
 import math
 import os
+import stat
 import sys
 import time
 from dataclasses import dataclass
@@ -278,6 +281,8 @@ IDENTITY_LABELS = {
     "target_speed": "--target-speed",
     "p_floor": "--p-floor",
     "walkerd": "walkerd's version",
+    "code": "walkerd's code (its sources)",
+    "numpy": "numpy's version",
 }
 """The parts of a sweep's :func:`identity`, as a refusal names them."""
 
@@ -326,6 +331,26 @@ def _scenario_basis(sc: Scenario) -> dict[str, Any]:
     return d
 
 
+CODE_PACKAGES = ("walkerd", "firmware_protocol")
+"""The packages whose sources a sweep's runs execute (:func:`code_digest`)."""
+CODE_SUFFIXES = (".py", ".c", ".dbc")
+
+
+def code_digest() -> str:
+    """SHA-256 of the sources of :data:`CODE_PACKAGES` as imported (every ``.py``, ``.c`` and
+    ``.dbc`` file, by its path in its package and its bytes): walkerd's version alone is the
+    same for every commit and for an edited checkout, whose runs a resumed sweep must not mix."""
+    h = hashlib.sha256()
+    for name in CODE_PACKAGES:
+        top = Path(importlib.import_module(name).__file__ or "").parent
+        for f in sorted(p for p in top.rglob("*") if p.suffix in CODE_SUFFIXES and p.is_file()):
+            rel = f"{name}/{f.relative_to(top).as_posix()}".encode()
+            h.update(len(rel).to_bytes(4, "little") + rel)
+            data = f.read_bytes()
+            h.update(len(data).to_bytes(8, "little") + data)
+    return h.hexdigest()
+
+
 def identity(
     base: WalkerConfig,
     specs: dict[str, Any],
@@ -335,9 +360,9 @@ def identity(
     p_floor: float,
 ) -> dict[str, Any]:
     """What determines a sweep's outputs (:data:`IDENTITY_LABELS`): digests (SHA-256) of the
-    base config, the parameter specs in their order, the candidates and the scenarios; the
-    target speed, the passive floor and walkerd's version as they are. Not the executor: every
-    executor gives the same runs."""
+    base config, the parameter specs in their order, the candidates, the scenarios and the
+    code that runs them (:func:`code_digest`); the target speed, the passive floor, walkerd's
+    and numpy's versions as they are. Not the executor: every executor gives the same runs."""
     spec_list = [
         [k, {"range": list(v)} if isinstance(v, tuple) else {"values": list(v)}]
         for k, v in specs.items()
@@ -350,6 +375,8 @@ def identity(
         "target_speed": target_speed,
         "p_floor": p_floor,
         "walkerd": version(),
+        "code": code_digest(),
+        "numpy": np.__version__,
     }
 
 
@@ -363,7 +390,7 @@ def differences(theirs: dict[str, Any], ours: dict[str, Any]) -> str:
         label = IDENTITY_LABELS.get(k, k)
         if k in ("target_speed", "p_floor"):
             out.append(f"{label} {a!r} there, {b!r} here")
-        elif k == "walkerd":
+        elif k in ("walkerd", "numpy"):
             out.append(f"{label} {a} there, {b} here")
         else:
             out.append(label)
@@ -474,6 +501,16 @@ def read_journal(path: Path) -> JournalContents:
     )
 
 
+def _sync_folder(folder: Path) -> None:
+    """``fsync`` of ``folder`` (its entries on the disk), where the system allows it."""
+    with contextlib.suppress(OSError):
+        fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
 class Journal:
     """A sweep's journal at ``path`` (``OUT/runs.jsonl``, module docstring). :meth:`start`
     reads what an earlier sweep kept (``resume``), or checks there is nothing it would lose;
@@ -490,9 +527,25 @@ class Journal:
         """The runs the journal holds (kept from before, and recorded since)."""
         self._header = ""
         self._size = 0  # the bytes of the whole lines kept: the rest is cut off at the first write
-        self._fd: int | None = None
+        self._fd: int | None = None  # open, and locked (:meth:`_lock`), from the first hold
+        self._written = False  # whether this sweep has written to the journal yet
         self._synced = 0.0
         self._finished = False
+
+    def _lock(self, fd: int) -> None:
+        """Hold the journal ``fd`` for this sweep alone (``flock``, exclusive; released when
+        the file is closed or the process ends): a second walker-tune on the same ``--out``
+        would cut the file back to what it saw and write its runs among ours. Refused in one
+        line (:class:`SweepError`) while another holds it."""
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise SweepError(
+                f"{self.path}: another walker-tune is writing this journal: wait for it to end, "
+                "or give another --out"
+            ) from None
+        self._fd = fd
 
     def start(self, ident: dict[str, Any], total: int) -> dict[RunKey, Run]:
         """Begin the sweep of identity ``ident`` (:func:`identity`) and ``total`` runs: the
@@ -510,11 +563,23 @@ class Journal:
             "identity": to_json(ident),
         }
         self._header = json.dumps(header, allow_nan=False) + "\n"
+        try:
+            return self._start(fingerprint, ident)
+        except BaseException:
+            self.close()
+            raise
+
+    def _start(self, fingerprint: str, ident: dict[str, Any]) -> dict[RunKey, Run]:
+        """:meth:`start`'s checks, the journal held (:meth:`_lock`) while it is read."""
+        with contextlib.suppress(OSError):  # (a regular file is held; anything else is
+            if stat.S_ISREG(os.lstat(self.path).st_mode):  # refused by read_journal)
+                flags = os.O_WRONLY | os.O_APPEND | os.O_CLOEXEC | os.O_NOFOLLOW
+                self._lock(os.open(self.path, flags))
         old = read_journal(self.path) if os.path.lexists(self.path) else None
         kept: dict[RunKey, Run] = {}
         if old is None or old.identity is None:
             if self.resume:
-                say(f"--resume: no journal in {self.path.parent}: every run is to be done")
+                say(f"--resume: no runs kept in {self.path.parent}: every run is to be done")
         elif not self.resume:
             if old.runs and not old.finished:  # (else nothing to lose: replaced at the first run)
                 n, total = len(old.runs), old.total
@@ -540,13 +605,23 @@ class Journal:
 
     def _append(self, text: str) -> None:
         """Append ``text`` (whole lines) in one write; raises OSError (nothing of it kept)."""
-        if self._fd is None:
+        if self._fd is None:  # (no journal when the sweep started, or closed since: held now)
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            flags = os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_CLOEXEC
-            self._fd = os.open(self.path, flags, 0o644)
+            flags = os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_CLOEXEC | os.O_NOFOLLOW
+            self._lock(os.open(self.path, flags, 0o644))
+            assert self._fd is not None
+            _sync_folder(self.path.parent)  # (the journal's name too survives a power cut)
+            if os.fstat(self._fd).st_size != self._size:  # another sweep wrote it meanwhile
+                self.close()
+                raise SweepError(
+                    f"{self.path}: another walker-tune wrote this journal while this sweep "
+                    "ran: give another --out"
+                )
+        if not self._written:
             os.ftruncate(self._fd, self._size)  # a line cut short; a finished sweep's journal
             if self._size == 0:
                 text = self._header + text
+            self._written = True
         data = memoryview(text.encode())
         try:
             while data:
