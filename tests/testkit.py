@@ -52,6 +52,15 @@ from walkerd.sim.simulator import REST_SPEED
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
+SHORT_WALK = """name: {name}
+start: [0.0, 0.0, 1.5707963267948966]
+goal: [0.0, {length}, 1.5707963267948966]
+force: {{profile: paper, f_p: {f}}}
+duration_s: 30
+stand_s: 0
+"""
+"""A short straight walk's scenario (``.format(name=, f=N, length=m)``): a push of ``f`` N,
+``length`` m ahead."""
 
 CFG: WalkerConfig = load_config()
 PROTO: Protocol = load()

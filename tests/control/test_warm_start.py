@@ -42,18 +42,23 @@ RULE = TfRule.gauss_legendre(16)
 GRID, PASSES = 24, 3
 
 
+WALK_POSES = st.tuples(
+    st.floats(-50.0, 50.0),
+    st.floats(-50.0, 50.0),
+    st.floats(-math.pi, math.pi),
+    st.floats(0.03, 0.6),
+    st.floats(-0.25, 0.25),
+    st.floats(0.3, 8.0),
+    st.floats(-1.3, 1.3),
+    st.floats(-1.6, 1.6),
+)
+"""A pose, speeds and a target ahead as in a walk: ``(x, y, theta, v, w, distance, bearing,
+heading change)`` (m, rad, m/s, rad/s)."""
+
+
 def boundaries() -> st.SearchStrategy[tuple[Boundary, float]]:
     """A boundary (14) to a target ahead, and the speed: as in a walk (any pose)."""
-    return st.tuples(
-        st.floats(-50.0, 50.0),
-        st.floats(-50.0, 50.0),
-        st.floats(-math.pi, math.pi),
-        st.floats(0.03, 0.6),
-        st.floats(-0.25, 0.25),
-        st.floats(0.3, 8.0),
-        st.floats(-1.3, 1.3),
-        st.floats(-1.6, 1.6),
-    ).map(_boundary)
+    return WALK_POSES.map(_boundary)
 
 
 def _boundary(a: tuple[float, ...]) -> tuple[Boundary, float]:
@@ -227,16 +232,7 @@ def _pose_target(a: tuple[float, ...]) -> tuple[tuple[float, ...], tuple[float, 
 
 @settings(max_examples=300)
 @given(
-    st.tuples(
-        st.floats(-50.0, 50.0),
-        st.floats(-50.0, 50.0),
-        st.floats(-math.pi, math.pi),
-        st.floats(0.03, 0.6),
-        st.floats(-0.25, 0.25),
-        st.floats(0.3, 8.0),
-        st.floats(-1.3, 1.3),
-        st.floats(-1.6, 1.6),
-    ),
+    WALK_POSES,
     st.one_of(st.none(), st.floats(-8.0, 8.0), st.sampled_from([math.inf, -1.0, 0.0])),
 )
 def test_warm_fit_is_the_boundary_the_search_and_the_fit_bit_for_bit(

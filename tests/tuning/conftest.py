@@ -6,11 +6,12 @@ offset and noise, so that walker-identify has something to find."""
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from testkit import SCENARIOS, scenario
+from testkit import SCENARIOS, SHORT_WALK, scenario
 
 from walkerd.config import WalkerConfig
 from walkerd.io.logsetup import silence
@@ -107,3 +108,31 @@ def drop_commands(src: Path, dst: Path) -> None:
     dst.write_text(
         "".join(l for l in src.read_text().splitlines(keepends=True) if " 100#" not in l)
     )
+
+
+@pytest.fixture
+def walks(tmp_path: Path) -> list[Path]:
+    """Two short straight walks (about 0.3 s of CPU each)."""
+    out = []
+    for name, f, length in (("straight-10N", 10.0, 1.5), ("straight-5N", 5.0, 1.2)):
+        p = tmp_path / f"{name}.yaml"
+        p.write_text(SHORT_WALK.format(name=name, f=f, length=length))
+        out.append(p)
+    return out
+
+
+@pytest.fixture(scope="module")
+def scheduler() -> Iterator[str]:
+    """A Dask LocalCluster bound to loopback over TCP: two single-threaded workers in
+    threads, no dashboard; its scheduler's address."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        host="127.0.0.1",
+        n_workers=2,
+        threads_per_worker=1,
+        processes=False,
+        protocol="tcp://",  # (threads default to the in-process transport)
+        dashboard_address=None,
+    ) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        yield cluster.scheduler_address

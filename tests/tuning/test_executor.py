@@ -24,41 +24,11 @@ from walkerd.sim import parallel
 from walkerd.tuning import sweep
 from walkerd.tuning.progress import Progress
 
-SHORT = """name: {name}
-start: [0.0, 0.0, 1.5707963267948966]
-goal: [0.0, {length}, 1.5707963267948966]
-force: {{profile: paper, f_p: {f}}}
-duration_s: 30
-stand_s: 0
-"""
-
 
 @pytest.fixture
-def scenarios(tmp_path: Path) -> list[Path]:
-    """Two short straight walks (about 0.3 s of CPU each)."""
-    out = []
-    for name, f, length in (("straight-10N", 10.0, 1.5), ("straight-5N", 5.0, 1.2)):
-        p = tmp_path / f"{name}.yaml"
-        p.write_text(SHORT.format(name=name, f=f, length=length))
-        out.append(p)
-    return out
-
-
-@pytest.fixture(scope="module")
-def scheduler() -> Iterator[str]:
-    """A Dask LocalCluster bound to loopback over TCP: two single-threaded workers in
-    threads, no dashboard; its scheduler's address."""
-    distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(
-        host="127.0.0.1",
-        n_workers=2,
-        threads_per_worker=1,
-        processes=False,
-        protocol="tcp://",  # (threads default to the in-process transport)
-        dashboard_address=None,
-    ) as cluster:
-        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
-        yield cluster.scheduler_address
+def scenarios(walks: list[Path]) -> list[Path]:
+    """This module's scenarios: the two short walks (conftest)."""
+    return walks
 
 
 @pytest.mark.slow  # 2 x 4 closed-loop walks, and local worker processes

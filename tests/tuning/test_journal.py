@@ -26,6 +26,7 @@ from typing import Any
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from testkit import SHORT_WALK
 
 from walkerd.cli import walker_tune
 from walkerd.config import WalkerConfig
@@ -34,13 +35,6 @@ from walkerd.tuning import sweep
 from walkerd.tuning.progress import Progress
 from walkerd.version import version
 
-SCENARIO = """name: {name}
-start: [0.0, 0.0, 1.5707963267948966]
-goal: [0.0, {length}, 1.5707963267948966]
-force: {{profile: paper, f_p: {f}}}
-duration_s: 30
-stand_s: 0
-"""
 OUTPUTS = ("results.csv", "per_scenario.csv", "summary.md", "best.yaml")
 V_BARS = "v_bar=0.22,0.25,0.28,0.31"
 RUNS = 4 * 3  # the Fake sweep's: 4 candidates x 3 scenarios
@@ -98,7 +92,7 @@ def scenarios(tmp_path: Path) -> list[Path]:
     out = []
     for name, f, length in (("a", 10.0, 1.5), ("b", 5.0, 1.2), ("c", 8.0, 1.0)):
         p = tmp_path / f"{name}.yaml"
-        p.write_text(SCENARIO.format(name=name, f=f, length=length))
+        p.write_text(SHORT_WALK.format(name=name, f=f, length=length))
         out.append(p)
     return out
 
@@ -362,10 +356,10 @@ def test_other_scenarios_or_config_are_another_sweep(
     tune: Tune, scenarios: list[Path], tmp_path: Path
 ) -> None:
     assert tune(Fake(stop_after=3))[0] == 130
-    scenarios[2].write_text(SCENARIO.format(name="c", f=8.0, length=1.1))  # another goal
+    scenarios[2].write_text(SHORT_WALK.format(name="c", f=8.0, length=1.1))  # another goal
     code, _, err = tune(Fake(), "--resume")
     assert code == 2 and "(differing: the scenarios (--scenario))" in err
-    scenarios[2].write_text(SCENARIO.format(name="c", f=8.0, length=1.0))
+    scenarios[2].write_text(SHORT_WALK.format(name="c", f=8.0, length=1.0))
     config = tmp_path / "walkerd.yaml"
     config.write_text("controller: {alpha: 1.2}\n")
     code, _, err = tune(Fake(), "--resume", "--config", str(config))
@@ -610,32 +604,6 @@ def test_the_sums_are_the_same_bits_whatever_order_and_whatever_was_kept(
 
 
 # -- for real: closed-loop walks, local processes and a Dask cluster ------------------------------
-
-
-@pytest.fixture
-def walks(tmp_path: Path) -> list[Path]:
-    """Two short straight walks (about 0.3 s of CPU each)."""
-    out = []
-    for name, f, length in (("straight-10N", 10.0, 1.5), ("straight-5N", 5.0, 1.2)):
-        p = tmp_path / f"{name}.yaml"
-        p.write_text(SCENARIO.format(name=name, f=f, length=length))
-        out.append(p)
-    return out
-
-
-@pytest.fixture(scope="module")
-def scheduler() -> Iterator[str]:
-    """A Dask LocalCluster on loopback over TCP: two single-threaded workers in threads."""
-    distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(
-        host="127.0.0.1",
-        n_workers=2,
-        threads_per_worker=1,
-        processes=False,
-        protocol="tcp://",
-        dashboard_address=None,
-    ) as cluster:
-        yield cluster.scheduler_address
 
 
 def _stop_at(monkeypatch: pytest.MonkeyPatch, k: int) -> None:

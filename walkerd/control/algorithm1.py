@@ -411,8 +411,8 @@ def _stats(
     speeds`), (20) (:func:`~walkerd.control.trajectory.scale_speeds`), (9) (:func:`~walkerd.
     control.flatness.contact_forces`) and (21); the gains (12)-(13) at ``t = 0``. Compiled
     (:mod:`walkerd.control._replan`: on these small arrays each numpy call costs more than
-    its arithmetic); tests/control/test_replan_kernel.py
-    holds it to the composition of those functions. ``fmin``/``fmax`` over the window skip a
+    its arithmetic); tests/control/test_replan_kernel.py holds it to the composition of
+    those functions. ``fmin``/``fmax`` over the window skip a
     NaN sample (a sample exactly at ``v = 0``), as the paper's scalar loop does."""
     return CandidateStats(*_kernel(u, u1, u2, u_max, traj, F, pl, M))
 

@@ -32,8 +32,9 @@ from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
 from walkerd.control.localiser import Localiser
-from walkerd.control.model import State, WalkerParams
+from walkerd.control.model import State, WalkerParams, body_speeds
 from walkerd.control.odometry import Odometry
+from walkerd.control.records import make
 
 
 @dataclass(frozen=True)
@@ -111,20 +112,23 @@ class Estimate:
         history = (*self.history, (seq, wr, wl))[-(enc.window + 1) :]
         s0, r0, l0 = history[0]
         dt = (seq - s0) * period
-        if dt > 0:  # (body_speeds, written out)
-            vr, vl = (wr - r0) / dt, (wl - l0) / dt
-            v, w = float(p.r * (vr + vl) / 2.0), float(p.r * (vr - vl) / (2.0 * p.b))
-        else:
-            v = w = 0.0
-        odo = odo.update(wr, wl, periods * period, p, (v, w))
+        v, w = body_speeds((wr - r0) / dt, (wl - l0) / dt, p) if dt > 0 else (0.0, 0.0)
+        odo = odo.update(wr, wl, periods * period, p, (float(v), float(w)))
         fused = self.fused
         if fused is not None:
             fused = fused.wheels(t, wr, wl, gyro_fresh)
-        return _estimate(odo, counts, seq, history, fused)
+        return make(Estimate, odometry=odo, counts=counts, seq=seq, history=history, fused=fused)
 
     def with_fused(self, fused: Localiser) -> Estimate:
         """The same odometry with ``fused`` as the fused pose."""
-        return _estimate(self.odometry, self.counts, self.seq, self.history, fused)
+        return make(
+            Estimate,
+            odometry=self.odometry,
+            counts=self.counts,
+            seq=self.seq,
+            history=self.history,
+            fused=fused,
+        )
 
     def state(self, gyro_fresh: bool = False) -> State:
         """The state for the guidance: the fused pose if there is one, with the odometry's
@@ -157,28 +161,9 @@ class Estimate:
 
     def step_angles(self, counts: tuple[int, int], enc: Encoders) -> tuple[float, float]:
         """The wheel angles (rad) turned from the last counts to ``counts``."""
-        q = 2.0 * math.pi / enc.counts_per_rev  # (enc.quantum)
+        q = enc.quantum
         delta, last = enc.delta, self.counts
         return delta(counts[0], last[0]) * q, delta(counts[1], last[1]) * q
-
-
-_new = object.__new__
-
-
-def _estimate(
-    odometry: Odometry,
-    counts: tuple[int, int],
-    seq: int,
-    history: tuple[tuple[int, float, float], ...],
-    fused: Localiser | None,
-) -> Estimate:
-    """``Estimate(odometry, counts, seq, history, fused)`` without the frozen ``__init__``
-    (as :func:`~walkerd.control.records.evolve`: every field set)."""
-    new = _new(Estimate)
-    d = new.__dict__
-    d["odometry"], d["counts"], d["seq"] = odometry, counts, seq
-    d["history"], d["fused"] = history, fused
-    return new
 
 
 # -- plausibility -----------------------------------------------------------------------------
@@ -245,18 +230,13 @@ def implausible(
     dt = n * period
     dr, dl = est.step_angles(counts, enc) if angles is None else angles
     rate_r, rate_l = dr / dt, dl / dt
-    q = 2.0 * math.pi / enc.counts_per_rev  # (enc.quantum)
+    q = enc.quantum
     if max(abs(rate_r), abs(rate_l)) > lim.max_rate + q / dt:
         return "speed"
-    history = est.history  # (est.last_step, written out)
-    if len(history) < 2:
+    last = est.last_step(enc)
+    if last is None:
         return None
-    (s0, r0, l0), (s1, r1, l1) = history[-2:]
-    pn = s1 - s0
-    if pn <= 0:
-        return None
-    pdt = pn * period
-    pr, pl = (r1 - r0) / pdt, (l1 - l0) / pdt
+    (pr, pl), pn = last
     allow = lim.max_accel * 0.5 * (n + pn) * period + q / dt + q / (pn * period)
     if max(abs(rate_r - pr), abs(rate_l - pl)) > allow:
         return "acceleration"
@@ -300,10 +280,7 @@ class StuckWatch:
         add_r = abs(angles[1]) if pushed else 0.0  # a standing right wheel: the left turns
         add_l = abs(angles[0]) if pushed else 0.0
         travel = (0.0 if mr else travel[0] + add_r, 0.0 if ml else travel[1] + add_l)
-        new = _new(StuckWatch)  # (StuckWatch(anchor, travel) without the frozen __init__)
-        d = new.__dict__
-        d["anchor"], d["travel"] = anchor, travel
-        return new
+        return make(StuckWatch, anchor=anchor, travel=travel)
 
     def stuck(self, lim: MotionLimits) -> tuple[bool, bool]:
         """Each wheel: stood while the other turned more than ``lim.stuck_travel``."""

@@ -88,16 +88,10 @@ class Localiser:
         if not last:
             return evolve(self, wheels_seen=seen, theta_wheels=pose.theta)
         _, r0, l0 = last[-1]
-        g = self.geometry  # (Wheels.step, written out)
-        gr, gl = g.r_r * (angle_r - r0), g.r_l * (angle_l - l0)
-        ds, dth = 0.5 * (gr + gl), 0.5 * (gr - gl) / g.b
+        ds, dth = self.geometry.step(angle_r - r0, angle_l - l0)
         turned = pose.theta - self.theta_wheels  # the gyro's, since the last sample
         est = pose.odometry(ds, dth, t, gyro_fresh, self.params, turned)
-        new = _new(Localiser)  # (evolve, written out)
-        d = new.__dict__
-        d.update(self.__dict__)
-        d["pose"], d["wheels_seen"], d["theta_wheels"] = est, seen, est.theta
-        return new
+        return evolve(self, pose=est, wheels_seen=seen, theta_wheels=est.theta)
 
     def rewound(self, to: Localiser) -> Localiser:
         """Back to ``to`` (an earlier copy of this estimate: the wheel steps since are doubted)
@@ -115,11 +109,7 @@ class Localiser:
         """A gyro sample at ``t`` (s): the mean yaw rate (rad/s) over the ``dt`` (s) before."""
         est = self.pose.gyro(rate, dt, t, self.params)
         seen = (*self.gyro_seen, (t, rate))[-self.window :]
-        new = _new(Localiser)  # (evolve, written out)
-        d = new.__dict__
-        d.update(self.__dict__)
-        d["pose"], d["gyro_seen"] = est, seen
-        return new
+        return evolve(self, pose=est, gyro_seen=seen)
 
     def fix(
         self, x: float, y: float, theta: float, sigma_xy: float, sigma_theta: float
@@ -151,6 +141,3 @@ class Localiser:
         v, w = self.speeds(gyro_fresh)
         p = self.pose
         return State(p.x, p.y, p.theta, v, w)
-
-
-_new = object.__new__

@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass
 
 from walkerd.control.model import WalkerParams
+from walkerd.control.records import evolve
 from walkerd.control.shaping import clamp, elapsed
 
 
@@ -90,21 +91,13 @@ class Disturbance:
         vm, wm = 0.5 * (v + self.v), 0.5 * (w + self.w)  # the step's mean speeds
         wr, wl = (vm + b * wm) / r, (vm - b * wm) / r
         lim = op.torque_max  # eq. (7), saturated as the brake does, at the ground: N
-        nlim = -lim
-        tr, tl = K[0] * wr, K[1] * wl  # (clamp, written out: the very same values)
-        tr = nlim if nlim > tr else tr
-        tl = nlim if nlim > tl else tl
-        T_r = (lim if lim < tr else tr) / r
-        T_l = (lim if lim < tl else tl) / r
+        T_r = clamp(K[0] * wr, -lim, lim) / r
+        T_l = clamp(K[1] * wl, -lim, lim) / r
         impulse = self.impulse + (F - T_r - T_l) * dt
         angular = self.angular + b * (T_l - T_r) * dt
         span = elapsed(t, t0)
-        if span < op.window_s:  # the window stays open (evolve, written out)
-            new = _new(Disturbance)
-            d = new.__dict__
-            d.update(self.__dict__)
-            d.update({"impulse": impulse, "angular": angular, "t": t, "v": v, "w": w})
-            return new
+        if span < op.window_s:  # the window stays open
+            return evolve(self, impulse=impulse, angular=angular, t=t, v=v, w=w)
         d_F = (p.m * (v - self.v0) - impulse) / span
         d_M = (p.I * (w - self.w0) - angular) / span
         a = 1.0 - math.exp(-span / op.tau)
@@ -117,6 +110,3 @@ class Disturbance:
     def _opened(self, t: float, v: float, w: float) -> Disturbance:
         """A new window from the sample at ``t`` (s; speeds ``v``, ``w``), the estimate kept."""
         return Disturbance(self.force, self.moment, t, v, w, 0.0, 0.0, t, v, w, self.windows)
-
-
-_new = object.__new__

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from math import cos, sin
 
 from walkerd.control.model import State, WalkerParams
+from walkerd.control.records import make
 
 
 @dataclass(frozen=True)
@@ -53,14 +54,16 @@ class Odometry:
             v, w = speeds
         else:
             v, w = (ds / dt, dth / dt) if dt > 0 else (self.v, self.w)
-        new = _new(Odometry)  # (as records.evolve: every field set, without __init__)
-        d = new.__dict__
-        d["x"], d["y"], d["theta"] = self.x + ds * cos(mid), self.y + ds * sin(mid), theta + dth
-        d["v"], d["w"], d["wheel_r"], d["wheel_l"] = v, w, wheel_r, wheel_l
-        return new
+        return make(
+            Odometry,
+            x=self.x + ds * cos(mid),
+            y=self.y + ds * sin(mid),
+            theta=theta + dth,
+            v=v,
+            w=w,
+            wheel_r=wheel_r,
+            wheel_l=wheel_l,
+        )
 
     def state(self) -> State:
         return State(self.x, self.y, self.theta, self.v, self.w)
-
-
-_new = object.__new__

@@ -1,4 +1,4 @@
-"""Copies of frozen records with some fields changed, cheaply.
+"""Frozen records made, and copied with some fields changed, cheaply.
 
 The pure cores hand immutable dataclasses from step to step; ``dataclasses.replace`` makes
 each copy through the generated ``__init__`` (every field passed by keyword, defaults and
@@ -13,6 +13,15 @@ from typing import Any, TypeVar
 _Record = TypeVar("_Record")
 
 _new = object.__new__
+
+
+def make(cls: type[_Record], **fields: Any) -> _Record:
+    """``cls(**fields)`` for a frozen dataclass of the same kind as :func:`evolve`'s, every
+    field given: the instance without the generated ``__init__`` (which sets each field
+    through ``object.__setattr__``). For the records the hot path makes anew each step."""
+    new = _new(cls)
+    new.__dict__.update(fields)
+    return new
 
 
 def evolve(obj: _Record, **changes: Any) -> _Record:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import TypeGuard, TypeVar
 
 import numpy as np
 
@@ -246,23 +246,33 @@ def solve_tf(
         return float("nan")
     lo, hi = math.log(0.5 * chord / v0), math.log(4.0 * chord / v0)
     quartic = None
-    if hint is not None and passes >= 2 and hint > 0.0 and math.isfinite(hint):
+    if _warm_applies(hint, lo, hi, grid, passes):
         # The candidates are ``hint * warm_ratios`` (the products as floats: the same as
         # numpy's); their costs and the quartic in one compiled call.
         ratios = warm_ratios(grid, passes)
-        first, last = _warm_ends(grid, passes)
-        if math.exp(lo) <= hint * first and hint * last <= math.exp(hi):
-            q = rule.nodes.size
-            quartic = np.empty((5, q))
-            i = _replan.warm_tf(
-                bc.rows, rule.gram, rule.weights, ratios, hint, v0, quartic, q, grid
-            )  # (-1: a cost not finite)
-            if 0 < i < grid - 1:
-                return hint * float(ratios[i])
+        q = rule.nodes.size
+        quartic = np.empty((5, q))
+        i = _replan.warm_tf(
+            bc.rows, rule.gram, rule.weights, ratios, hint, v0, quartic, q, grid
+        )  # (-1: a cost not finite)
+        if 0 < i < grid - 1:
+            return hint * float(ratios[i])
     with np.errstate(all="ignore"):  # (the full search: non-finite values give nan)
         return _full_search(
             speed_quartic(bc, rule) if quartic is None else quartic, lo, hi, v0, grid, rule, passes
         )
+
+
+def _warm_applies(
+    hint: float | None, lo: float, hi: float, grid: int, passes: int
+) -> TypeGuard[float]:
+    """Whether :func:`solve_tf`'s warm start from ``hint`` (s) applies: a finite positive
+    hint, two passes or more, and its bracket (:func:`warm_ratios`) within the full search's
+    range ``[exp(lo), exp(hi)]`` (s)."""
+    if hint is None or not (passes >= 2 and hint > 0.0 and math.isfinite(hint)):
+        return False
+    first, last = _warm_ends(grid, passes)
+    return math.exp(lo) <= hint * first and hint * last <= math.exp(hi)
 
 
 def warm_fit(
@@ -286,15 +296,12 @@ def warm_fit(
     (:func:`walkerd.control._replan.warm_fit`). ``None`` when the warm start does not settle
     or does not apply (no hint, a non-finite heading): the full procedure decides."""
     xf, yf, thf = target
-    if hint is None or not (passes >= 2 and hint > 0.0 and math.isfinite(hint)):
-        return None
     if not (v > 0 and chord > 0 and math.isfinite(chord)):
         return None  # (solve_tf: nan)
     if not (math.isfinite(theta) and math.isfinite(thf)):
-        return None  # (Boundary.from_states: numpy's nan)
+        return None  # (Boundary.from_states: nan)
     lo, hi = math.log(0.5 * chord / v), math.log(4.0 * chord / v)
-    first, last = _warm_ends(grid, passes)
-    if not (math.exp(lo) <= hint * first and hint * last <= math.exp(hi)):
+    if not _warm_applies(hint, lo, hi, grid, passes):
         return None
     q = rule.nodes.size
     ratios = warm_ratios(grid, passes)

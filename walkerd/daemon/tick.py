@@ -98,7 +98,7 @@ from walkerd.control.guidance import Mode as GuidanceMode
 from walkerd.control.localiser import Localiser
 from walkerd.control.model import WalkerParams, wheel_speeds
 from walkerd.control.odometry import Odometry
-from walkerd.control.records import evolve
+from walkerd.control.records import evolve, make
 from walkerd.control.shaping import sent_gains
 from walkerd.daemon.env import INPUTS, Env, SpeedLimits
 
@@ -1393,10 +1393,8 @@ def finish(w: Working, inp: TickInput) -> tuple[DaemonState, TickOutput]:
     guiding = d.mode is Mode.GUIDING
     brake_mode = BrakeMode.GUIDE if guiding else BrakeMode.DAMP
     K_r, K_l = d.K
-    # (a TickOutput made as its ``__init__`` would, field by field, without its cost: a
-    # frozen dataclass's ``__init__`` sets each of its 14 fields through object.__setattr__)
-    out = _new(TickOutput)
-    out.__dict__.update(
+    out = make(  # (every field: without the frozen __init__'s 14 object.__setattr__)
+        TickOutput,
         t=inp.t,
         mode=d.mode,
         reason=d.reason,
