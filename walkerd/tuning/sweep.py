@@ -30,6 +30,7 @@ import itertools
 import json
 import math
 import os
+import signal
 import stat
 import sys
 import time
@@ -604,7 +605,17 @@ class Journal:
         return kept
 
     def _append(self, text: str) -> None:
-        """Append ``text`` (whole lines) in one write; raises OSError (nothing of it kept)."""
+        """Append ``text`` (whole lines) in one write; raises OSError (nothing of it kept). A
+        Ctrl-C meanwhile waits for it (SIGINT blocked in this thread, delivered after): the
+        journal, made at the first run, is never left without its first lines."""
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            self._write(text)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+    def _write(self, text: str) -> None:
+        """:meth:`_append`'s work."""
         if self._fd is None:  # (no journal when the sweep started, or closed since: held now)
             self.path.parent.mkdir(parents=True, exist_ok=True)
             flags = os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_CLOEXEC | os.O_NOFOLLOW
