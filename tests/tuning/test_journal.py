@@ -17,7 +17,10 @@ import json
 import math
 import os
 import shutil
+import signal
 import struct
+import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -454,6 +457,47 @@ def test_two_sweeps_into_one_new_journal_do_not_mix(tmp_path: Path) -> None:
         third.record(dataclasses.replace(run, candidate=1))
     kept = sweep.read_journal(path)
     assert kept.identity == {"sweep": 1} and list(kept.runs) == [(0, "a")]
+
+
+@pytest.mark.parametrize("to", ["main thread", "other thread"])
+def test_a_ctrl_c_amid_a_write_comes_after_it_and_the_count_is_the_disks(
+    to: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """SIGINT amid the first run's line (the journal made, its parts written one by one),
+    delivered to the main thread or to another (the kernel gives a process's signal to any
+    thread not blocking it; Python acts on it in the main thread): KeyboardInterrupt once the
+    line is whole on the disk, and the count of runs kept is the journal's."""
+    path = tmp_path / sweep.JOURNAL
+    journal = sweep.Journal(path)
+    journal.start({"sweep": 1}, 2)
+    idle = threading.Event()
+    other = threading.Thread(target=idle.wait)
+    other.start()
+    real_write, sent = os.write, []
+
+    def write(fd: int, data: bytes) -> int:
+        if os.readlink(f"/proc/self/fd/{fd}") == str(path) and not sent:
+            sent.append(fd)
+            signal.pthread_kill(
+                threading.main_thread().ident if to == "main thread" else other.ident,  # type: ignore[arg-type]
+                signal.SIGINT,
+            )
+            time.sleep(0.05)  # (taken by now, by whichever thread)
+        return real_write(fd, data[:7])  # (7 bytes at a time: the rest in more writes)
+
+    monkeypatch.setattr(os, "write", write)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            journal.record(sweep.Run(0, "a", {"ok": False, "error": "E"}, 0.0, 0.0))
+    finally:
+        monkeypatch.undo()
+        idle.set()
+        other.join()
+    assert sent and journal.count == 1
+    journal.close()
+    kept = sweep.read_journal(path)
+    assert kept.identity == {"sweep": 1} and list(kept.runs) == [(0, "a")]
+    assert len(path.read_text().splitlines()) == 1 + journal.count
 
 
 def test_without_resume_an_unfinished_sweeps_journal_is_refused_and_kept(tune: Tune) -> None:

@@ -33,7 +33,9 @@ import os
 import signal
 import stat
 import sys
+import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
@@ -398,6 +400,29 @@ def differences(theirs: dict[str, Any], ours: dict[str, Any]) -> str:
     return ", ".join(out) or "its fingerprint"
 
 
+@contextlib.contextmanager
+def interrupt_deferred() -> Iterator[None]:
+    """Run the block whole: a Ctrl-C (SIGINT) meanwhile is held and acted on (the handler in
+    place before, for walker-tune a KeyboardInterrupt) once it ends. Python runs signal
+    handlers in the main thread, whichever thread the signal was delivered to (blocking it
+    in this thread alone would not hold it: another thread takes it), so the handler is
+    swapped; in any other thread the block cannot be interrupted and simply runs."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+    before = signal.signal(signal.SIGINT, lambda signum, _frame: held.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_DFL if before is None else before)
+        if held:
+            if callable(before):
+                before(signal.SIGINT, None)
+            elif before in (None, signal.SIG_DFL):
+                signal.raise_signal(signal.SIGINT)
+
+
 @dataclass
 class JournalContents:
     """A journal read back (:func:`read_journal`): its sweep's identity and fingerprint
@@ -604,15 +629,14 @@ class Journal:
         self.count = len(kept)
         return kept
 
-    def _append(self, text: str) -> None:
-        """Append ``text`` (whole lines) in one write; raises OSError (nothing of it kept). A
-        Ctrl-C meanwhile waits for it (SIGINT blocked in this thread, delivered after): the
-        journal, made at the first run, is never left without its first lines."""
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        try:
+    def _append(self, text: str, runs: int = 0) -> None:
+        """Append ``text`` (whole lines, ``runs`` of them runs) in one write and count them;
+        raises OSError (nothing of it kept). A Ctrl-C meanwhile waits for it
+        (:func:`interrupt_deferred`): the journal, made at the first run, is never left
+        without its first lines, and :attr:`count` is always the runs on the disk."""
+        with interrupt_deferred():
             self._write(text)
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+            self.count += runs
 
     def _write(self, text: str) -> None:
         """:meth:`_append`'s work."""
@@ -656,13 +680,12 @@ class Journal:
             "walk_s": to_json(run.walk_s),
         }
         try:
-            self._append(json.dumps(line, allow_nan=False) + "\n")
+            self._append(json.dumps(line, allow_nan=False) + "\n", runs=1)
         except OSError as exc:
             kept = self.note() or "no run kept"
             raise SweepError(
                 f"{self.path}: cannot write the journal: {exc.strerror or exc}; {kept}"
             ) from exc
-        self.count += 1
 
     def close(self) -> None:
         """Flush the journal to the disk and close it (it stays)."""
