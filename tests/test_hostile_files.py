@@ -151,6 +151,40 @@ def test_a_few_aliases_are_still_yaml(tmp_path: Path) -> None:
     assert read_yaml(f)["controller"]["Kc"] == [0.08, 0.08]
 
 
+@pytest.mark.parametrize(
+    ("text", "line", "key", "first"),
+    [
+        ("brake:\n  torque_max_Nm: 4.0\n  torque_max_Nm: 40.0\n", 3, "torque_max_Nm", 2),
+        ("controller:\n  K_max: 5\nbrake: {}\ncontroller:\n  K_max: 9\n", 4, "controller", 1),
+        ("path: {turning_radius: 2, turning_radius: 3}\n", 1, "turning_radius", 1),
+    ],
+)
+def test_a_key_given_twice_is_refused(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    text: str,
+    line: int,
+    key: str,
+    first: int,
+) -> None:
+    """PyYAML keeps a repeated key's last value: a second safety limit further down a file
+    would silently win. Refused in a config and in a scenario, naming both lines."""
+    f = tmp_path / "c.yaml"
+    f.write_text(text)
+    check_config(capsys, f, f"line {line}: key {key!r} given twice", f"first at line {first}")
+    sc = tmp_path / "s.yaml"
+    sc.write_text(f"{S_SHAPE}duration_s: 10\nduration_s: 20\n")
+    with pytest.raises(ConfigError, match="line 4: key 'duration_s' given twice"):
+        load_scenario(sc)
+
+
+def test_a_merged_key_may_be_overridden(tmp_path: Path) -> None:
+    """YAML's merge (``<<``) brings keys in that the mapping itself may override."""
+    f = tmp_path / "c.yaml"
+    f.write_text("x: &base {v_bar: 0.2, F_min: 2.0}\ncontroller:\n  <<: *base\n  v_bar: 0.25\n")
+    assert read_yaml(f)["controller"] == {"v_bar": 0.25, "F_min": 2.0}
+
+
 def test_a_fifo_as_config_does_not_hang(fifo: Path) -> None:
     """The real command: it hung in ``open`` before; now one line, exit 2."""
     r = subprocess.run(

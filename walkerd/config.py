@@ -236,6 +236,26 @@ class BoundedLoader(yaml.SafeLoader):
             )
         return int(self.construct_yaml_int(node))
 
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        """PyYAML's, but a key given twice in one mapping is refused (PyYAML keeps the last:
+        a second ``K_max`` further down a file would silently win). Keys a merge (``<<``)
+        brings in may be overridden, as YAML defines."""
+        seen: dict[Any, tuple[int, yaml.Mark]] = {}
+        for i, (key_node, _) in enumerate(node.value):
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue
+            key = self.construct_object(key_node, deep=True)
+            try:
+                j, first = seen.setdefault(key, (i, key_node.start_mark))
+            except TypeError:  # (unhashable: PyYAML refuses it below)
+                continue
+            if j != i:
+                self._refuse(
+                    f"key {key!r} given twice in one mapping (first at line {first.line + 1})",
+                    key_node.start_mark,
+                )
+        return super().construct_mapping(node, deep=deep)
+
 
 BoundedLoader.add_constructor("tag:yaml.org,2002:int", BoundedLoader.construct_bounded_int)
 

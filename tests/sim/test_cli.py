@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import subprocess
@@ -10,9 +11,15 @@ import sys
 from pathlib import Path
 
 import pytest
-from testkit import ROOT
+from testkit import CFG, ROOT, SHORT_WALK
 
 from walkerd.cli.walker_sim import main
+from walkerd.io.files import null_nonfinite
+from walkerd.rig.demo import run_demo
+from walkerd.sim.report import SUMMARY_HELP
+from walkerd.sim.scenario import ControllerSpec, load_scenario
+from walkerd.sim.simulator import simulate
+from walkerd.sim.suite import run_one
 
 SUMMARY_KEYS = {
     "reached",
@@ -186,3 +193,47 @@ def test_a_bad_scenario_in_a_suite_is_one_clear_line(
     assert main(["--suite", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "a.yaml: plant.m: " in err
+
+
+def documented_keys() -> set[str]:
+    """The summary keys ``walker-sim --help`` documents (its epilog's first column)."""
+    keys: set[str] = set()
+    for line in SUMMARY_HELP.splitlines():
+        if line.startswith("  ") and line[2:3].isalpha():
+            keys.update(line[2:].split("  ")[0].split(", "))
+    return keys
+
+
+def test_help_documents_every_summary_key(tmp_path: Path) -> None:
+    """``walker-sim --help`` lists every key a summary has (of either controller, and of
+    walkerd demo: its ``faults`` too), and no other."""
+    sc = tmp_path / "walk.yaml"
+    sc.write_text(SHORT_WALK.format(name="walk", f=10.0, length=1.0))
+    scenario = load_scenario(sc)
+    flat = simulate(scenario, CFG).summary
+    follower = simulate(
+        dataclasses.replace(scenario, controller=ControllerSpec(kind="path_follower")), CFG
+    ).summary
+    demo = run_demo(scenario, CFG).summary
+    assert set(flat) == set(follower)
+    assert set(demo) == set(flat) | {"faults"}
+    assert documented_keys() == set(demo)
+    # The path follower estimates no disturbance and has no passive index: null, not 0.
+    assert follower["disturbance_force_N"] is None and follower["min_passive_index"] is None
+    assert isinstance(flat["disturbance_force_N"], float)
+
+
+@pytest.mark.slow  # the walker's calibration walks in the rig, and the walk
+def test_a_calibrated_scenario_is_calibrated_in_a_single_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``controller: {calibrate: true}`` calibrates the walker first in a single run too, as
+    in ``--suite``: the same summary as the suite's run of it, not the uncalibrated one."""
+    path = ROOT / "scenarios/realistic/real-walker-calibrated-seed1.yaml"
+    assert main([str(path), "--json"]) == 0
+    single = json.loads(capsys.readouterr().out)
+    sc = load_scenario(path, CFG)
+    suite_run = run_one(sc, CFG)
+    assert suite_run["calibrated"] and single == null_nonfinite(suite_run["summary"])
+    plain = simulate(dataclasses.replace(sc, controller=ControllerSpec()), CFG).summary
+    assert single["goal_error_m"] < 0.1 < plain["goal_error_m"]

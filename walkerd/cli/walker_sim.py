@@ -31,6 +31,7 @@ from walkerd.cli import (
     writing,
 )
 from walkerd.config import load_config
+from walkerd.errors import WalkerdError
 from walkerd.io.atomic import write_text
 from walkerd.io.files import null_nonfinite
 from walkerd.sim.report import SUMMARY_HELP, report, write_outputs
@@ -108,6 +109,13 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     sc = load_scenario(args.scenario, cfg)
     plots = args.out is not None and plots_wanted(PROG, args.no_plots)
+    if sc.controller.calibrate:  # the walker calibrated first, as in --suite
+        from walkerd.sim.suite import calibrated
+
+        try:
+            cfg = calibrated(sc, cfg)
+        except WalkerdError as exc:
+            raise CommandError(f"{args.scenario}: calibration failed: {exc}") from exc
     res = simulate(sc, cfg)
     if args.out is not None:
         with writing(args.out):

@@ -46,13 +46,13 @@ class ControllerReport:
     """What a run's summary says of its controller: plans made (``replans``), routes
     replanned from the pose (``reroutes``), whether it stopped at the goal line with the pose
     not known to ``path.arrival_sigma_m`` (``arrived_uncertain``), and the disturbance it
-    estimated at the end (N, N m; 0 when it estimates none)."""
+    estimated at the end (N, N m; ``None`` for a controller that estimates none)."""
 
     replans: int = 0
     reroutes: int = 0
     arrived_uncertain: bool = False
-    disturbance_force_N: float = 0.0
-    disturbance_moment_Nm: float = 0.0
+    disturbance_force_N: float | None = None
+    disturbance_moment_Nm: float | None = None
 
 
 class Controller(Protocol[S]):

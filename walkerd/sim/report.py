@@ -10,30 +10,51 @@ from pathlib import Path
 from walkerd.io.files import null_nonfinite
 from walkerd.sim.simulator import TRACE_COLUMNS, SimResult
 
-SUMMARY_HELP = """summary keys (printed, and with --json one JSON object on stdout):
-  reached                bool: the stop criterion (goal line crossed, or within tolerance)
-  final_pose             [x m, y m, theta rad] when the stop criterion was met
+SUMMARY_HELP = """summary keys (printed, and with --json one JSON object on stdout; null in
+JSON where a value does not apply or is not finite):
+  reached                bool: the stop criterion (goal line crossed within path.goal_gate_m
+                         of the goal, or within path.goal_tolerance_m) with the pose known to
+                         path.arrival_sigma_m, by the controller's estimate
+  final_pose             [x m, y m, theta rad], true, when the stop criterion was met (else at
+                         the time limit)
   goal_error_m           distance from final_pose to the goal, m
   heading_error_rad      |final heading - goal heading|, rad
+  believed_final_pose    the controller's estimate of final_pose then
+  believed_goal_error_m  distance from believed_final_pose to the goal, m
+  lateral_error_m        final_pose's signed offset along the goal line (+ left of the goal
+                         heading), m
+  path_deviation_max_m   largest distance of the true path from the route planned at the
+                         start, up to the stop, m
+  reroutes               routes replanned from the pose (the walker far off its route)
+  arrived_uncertain      stopped at the goal line with the pose not known to
+                         path.arrival_sigma_m (reached is then false)
   time_s                 time the stop criterion was met (or the time limit), s
-  rest_pose, rest_time_s where the walker came to rest after the user stopped pushing
-  mean_speed_mps         mean speed while guiding (Algorithm 1's gains), m/s
+  rest_pose, rest_time_s  where the walker came to rest after the user stopped pushing
+  mean_speed_mps         mean speed while guiding (the controller's GUIDE samples), m/s
   max_abs_w_radps        largest |w| up to the stop, rad/s
   max_speed_mps          largest speed, m/s
   min_gain               smallest commanded gain, N m s/rad (never below 0)
-  max_forward_torque_Nm  largest brake torque while that wheel turns forward (<= 0)
+  max_forward_torque_Nm  largest brake torque while that wheel turns forward (<= 0; -inf,
+                         null in JSON, if no wheel ever turned forward)
   max_brake_power_W      largest tau * wheel speed (<= 0: the brakes only dissipate)
-  min_passive_index      smallest passive index (21) while guiding
+  min_passive_index      smallest passive index (21) while guiding (null: never guided, or a
+                         controller without one: the path follower)
   waypoints              number of waypoints before the goal
-  replans                plans made
+  replans                plans made (0 for the path follower: it plans nothing)
   controller_ticks       controller samples
   fallback_ticks         controller samples on Kc (damping) before the goal
-  faults                 demo only: [{reason, first_s, count}], in order of first occurrence:
-                         each fault reason the daemon raised, its first tick (s after the
-                         start) and the ticks it was active in (ControllerStatus reasons)
   max_speed_after_release_mps  largest true |v| after the user's push ended for good (after
                          the last time |F| >= controller.F_min: the stop criterion, or
                          letting go; all of the run if never pushed), m/s
+  pose_sigma_m           the pose estimate's 1-sigma position uncertainty at the end, m
+  pose_fixes_accepted, pose_fixes_rejected  external pose fixes fused, and refused
+  disturbance_force_N, disturbance_moment_Nm  the disturbance observer's estimate at the end
+                         (N, N m; null for the path follower, which has none)
+  faults                 demo only: [{reason, first_s, count}], in order of first occurrence:
+                         each fault reason the daemon raised, its first tick (s after the
+                         start) and the ticks it was active in (ControllerStatus reasons)
+The controller is the scenario's controller.kind, else the config's: flatness (Algorithm 1,
+the default) or path_follower (the hybrid bang-bang peer; walker-sim only).
 """
 
 
