@@ -703,7 +703,8 @@ def validate(cfg: WalkerConfig, source: str) -> WalkerConfig:
 def validate_path_follower(cfg: WalkerConfig, source: str) -> None:
     """The path follower's phases nest (``follow_distance_m < approach_distance_m``: the phase
     switch has hysteresis), and one brake on turns the walker at ``turn_radius_m`` with a gain
-    within ``brake.K_max``: ``K_brake = Kc (R + b) / (R - b)`` needs ``R > b``. The speed
+    within ``brake.K_max``: ``K_brake = Kc (R + b) / (R - b)`` needs ``R > b``, and ``R`` at
+    most the route's ``path.turning_radius`` (else it cannot follow its arcs). The speed
     brake releases below ``v_bar - speed_band_mps``, a speed the walker must reach while guided
     (above ``controller.v_min``): a wider band would latch it on. Checked on loading a config
     whose ``controller.kind`` is the path follower, and wherever one is built (a scenario's
@@ -729,6 +730,14 @@ def validate_path_follower(cfg: WalkerConfig, source: str) -> None:
         "path_follower.turn_radius_m",
         pf.turn_radius_m > b,
         f"must exceed the half track robot.b ({b} m), got {pf.turn_radius_m}",
+    )
+    _cross(
+        source,
+        "path_follower.turn_radius_m",
+        pf.turn_radius_m <= cfg.path.turning_radius,
+        f"must be at most path.turning_radius ({cfg.path.turning_radius} m: the follower turns "
+        f"no tighter than this with one brake on, and could not follow the route's arcs), "
+        f"got {pf.turn_radius_m}",
     )
     if pf.turn_radius_m > b:
         k = max(cfg.controller.Kc) * (pf.turn_radius_m + b) / (pf.turn_radius_m - b)

@@ -5,13 +5,16 @@ of anything but Algorithm 1, and the path follower's closed loop on Section V's 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from testkit import SHORT_WALK
 
+from walkerd.cli.walker_sim import main as walker_sim_main
 from walkerd.cli.walkerd import main as walkerd_main
 from walkerd.config import ConfigError, WalkerConfig, build, load_config
 from walkerd.control.guidance import Mode
@@ -126,6 +129,12 @@ def test_path_follower_config_cross_checks(tmp_path: Path) -> None:
     f.write_text(pf + "{turn_radius_m: 0.3}\n")  # below the half track, 0.34 m
     with pytest.raises(ConfigError, match=r"path_follower\.turn_radius_m"):
         load_config(f)
+    # No tighter turn than the route's arcs (2 m): it could not follow them.
+    f.write_text(pf + "{turn_radius_m: 2.5}\n")
+    with pytest.raises(ConfigError, match=r"turn_radius_m: must be at most path\.turning_r"):
+        load_config(f)
+    f.write_text(pf + "{turn_radius_m: 2.5}\npath: {turning_radius: 2.5}\n")
+    assert load_config(f).path_follower.turn_radius_m == 2.5
     # The speed brake releases below v_bar - band; guided, the walker is above v_min: a band
     # of v_bar - v_min (0.27 m/s here) or more would hold it on for good.
     c = WalkerConfig().controller
@@ -136,7 +145,9 @@ def test_path_follower_config_cross_checks(tmp_path: Path) -> None:
     assert load_config(f).path_follower.speed_band_mps < c.v_bar - c.v_min
 
 
-def test_a_flatness_config_is_not_held_to_the_follower_it_does_not_run(tmp_path: Path) -> None:
+def test_a_flatness_config_is_not_held_to_the_follower_it_does_not_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """A sweep of v_bar on a flatness config (0.12 m/s leaves no room for the follower's 0.1
     m/s speed band above v_min) loads; the follower is refused where it is built, as for a
     scenario's ``controller.kind: path_follower``."""
@@ -151,6 +162,18 @@ def test_a_flatness_config_is_not_held_to_the_follower_it_does_not_run(tmp_path:
     sc.write_text("start: [0, 0, 0]\ngoal: [2, 0, 0]\ncontroller: {kind: path_follower}\n")
     with pytest.raises(ConfigError, match=r"path_follower\.speed_band_mps"):
         simulate(load_scenario(sc), cfg)
+    # Loaded with the config (walker-sim, --suite): refused then, naming the scenario.
+    with pytest.raises(ConfigError) as exc:
+        load_scenario(sc, cfg)
+    assert str(exc.value).startswith(f"{sc}: controller.kind: path_follower: the config's ")
+    assert "path_follower.speed_band_mps must be below" in str(exc.value)
+    conf = tmp_path / "c.yaml"
+    (tmp_path / "suite").mkdir()
+    (tmp_path / "suite" / "sc.yaml").write_text(sc.read_text())
+    for argv in ([str(sc)], ["--suite", str(tmp_path / "suite")]):
+        assert walker_sim_main([*argv, "--config", str(conf), "--json"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "sc.yaml: controller.kind: path_follower:" in err
 
 
 def test_the_daemon_refuses_the_path_follower(
@@ -163,6 +186,7 @@ def test_the_daemon_refuses_the_path_follower(
     for argv in (
         ["demo", "--config", str(conf), "--no-plots", "--out", str(tmp_path / "o")],
         ["run", "--config", str(conf), "--bus-interface", "virtual", "--bus-channel", "pf-t"],
+        ["check-config", str(conf)],  # (what the installer checks before the service starts)
     ):
         assert walkerd_main(argv) == 2
         err = capsys.readouterr().err
@@ -220,3 +244,21 @@ def test_path_follower_holds_the_path_against_a_yaw_moment(cfg: WalkerConfig) ->
     )
     lost: dict[str, Any] = simulate(dataclasses.replace(sc, duration_s=60.0), soft).summary
     assert not lost["reached"] and lost["path_deviation_max_m"] > 1.0  # (lost by 60 s)
+
+
+def test_a_suite_of_the_follower_compares_it_with_the_paper_s_walker(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--suite`` with a path-follower config: walkerd's runs are the follower's, the
+    baseline is the paper's walker (Algorithm 1) still, and each summary says which ran."""
+    d = tmp_path / "suite"
+    d.mkdir()
+    (d / "walk.yaml").write_text(SHORT_WALK.format(name="walk", f=10.0, length=1.0))
+    conf = tmp_path / "pf.yaml"
+    conf.write_text("controller: {kind: path_follower}\n")
+    walker_sim_main(["--suite", str(d), "--config", str(conf), "--json", "--jobs", "1"])
+    (run,) = json.loads(capsys.readouterr().out)["scenarios"]
+    assert run["walkerd"]["summary"]["controller"] == "path_follower"
+    assert run["walkerd"]["summary"]["replans"] == 0  # (the follower plans nothing)
+    assert run["baseline"]["summary"]["controller"] == "flatness"
+    assert run["baseline"]["summary"]["replans"] > 0

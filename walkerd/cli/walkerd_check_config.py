@@ -1,4 +1,8 @@
-"""``walkerd check-config FILE``: validate a configuration file and print its summary."""
+"""``walkerd check-config FILE``: validate a configuration file and print its summary.
+
+The file is checked as ``walkerd run`` would load it (the installer checks a config so before
+the service starts on it): a config whose ``controller.kind`` is the path follower, which
+walker-sim runs and the daemon refuses, is refused here too."""
 
 from __future__ import annotations
 
@@ -9,6 +13,7 @@ from pathlib import Path
 
 from walkerd.cli import EXIT_OK, Subparsers
 from walkerd.config import load_config
+from walkerd.daemon.env import require_flatness
 
 
 def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
@@ -25,6 +30,7 @@ def add_subparser(subparsers: Subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """Load and validate ``args.file``; print the config (``--json``) or a one-line summary."""
     cfg = load_config(args.file)
+    require_flatness(cfg.controller.kind, str(args.file))  # (as walkerd run)
     if args.json:
         print(json.dumps(dataclasses.asdict(cfg), allow_nan=False))
     else:

@@ -265,7 +265,7 @@ def summarize_demo(
         "disturbance_force_N": gs.disturbance.force,
         "disturbance_moment_Nm": gs.disturbance.moment,
     }
-    return {**summary, **extra, "faults": fault_summary(outputs, t0)}
+    return {"controller": "flatness", **summary, **extra, "faults": fault_summary(outputs, t0)}
 
 
 def fault_summary(outputs: list[TickOutput], t0: float) -> list[dict[str, object]]:

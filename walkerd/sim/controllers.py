@@ -26,7 +26,7 @@ config's); ``simulate(sc, cfg, controller=obj)`` runs ``obj`` whatever ``kind`` 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol, TypeVar
+from typing import Any, ClassVar, Protocol, TypeVar
 
 from walkerd.config import ConfigError, WalkerConfig, validate_path_follower
 from walkerd.control import guidance, path_follower
@@ -77,6 +77,7 @@ class Controller(Protocol[S]):
 class FlatnessGuidance:
     """Algorithm 1 with the route guidance (:func:`walkerd.control.guidance.step`)."""
 
+    kind: ClassVar[str] = "flatness"
     planner: Planner
     path: RouteLimits
 
@@ -108,6 +109,7 @@ class FlatnessGuidance:
 class PathFollowerControl:
     """The hybrid bang-bang path follower (:mod:`walkerd.control.path_follower`)."""
 
+    kind: ClassVar[str] = "path_follower"
     params: path_follower.FollowerParams
     path: RouteLimits
 

@@ -12,6 +12,9 @@ from walkerd.sim.simulator import TRACE_COLUMNS, SimResult
 
 SUMMARY_HELP = """summary keys (printed, and with --json one JSON object on stdout; null in
 JSON where a value does not apply or is not finite):
+  controller             the controller that ran: flatness (Algorithm 1, the default) or
+                         path_follower (the hybrid bang-bang peer, walker-sim only): the
+                         scenario's controller.kind, else the config's
   reached                bool: the stop criterion (goal line crossed within path.goal_gate_m
                          of the goal, or within path.goal_tolerance_m) with the pose known to
                          path.arrival_sigma_m, by the controller's estimate
@@ -53,8 +56,6 @@ JSON where a value does not apply or is not finite):
   faults                 demo only: [{reason, first_s, count}], in order of first occurrence:
                          each fault reason the daemon raised, its first tick (s after the
                          start) and the ticks it was active in (ControllerStatus reasons)
-The controller is the scenario's controller.kind, else the config's: flatness (Algorithm 1,
-the default) or path_follower (the hybrid bang-bang peer; walker-sim only).
 """
 
 

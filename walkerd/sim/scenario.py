@@ -77,7 +77,14 @@ from pathlib import Path
 from typing import Literal
 
 from firmware_protocol import load
-from walkerd.config import ConfigError, WalkerConfig, bounded, build, read_yaml
+from walkerd.config import (
+    ConfigError,
+    WalkerConfig,
+    bounded,
+    build,
+    read_yaml,
+    validate_path_follower,
+)
 from walkerd.control import dubins
 from walkerd.io.files import FileError
 from walkerd.rig.faults import FaultSpec
@@ -312,7 +319,9 @@ def check_scenario(sc: Scenario, cfg: WalkerConfig, source: str) -> None:
     """What a run of ``sc`` with ``cfg`` needs, checked before it starts: every pose within
     ``path.workspace_m`` (the daemon rejects a goal beyond it), the route from ``start`` to
     ``goal`` planned (a :class:`~walkerd.control.dubins.DubinsError` names the key), the
-    force table read. Raise :class:`~walkerd.config.ConfigError`."""
+    force table read, and the config's path follower
+    (:func:`~walkerd.config.validate_path_follower`) if the scenario runs it. Raise
+    :class:`~walkerd.config.ConfigError`."""
     ws = cfg.path.workspace_m
     for key, pose in _poses(sc):
         if max(abs(pose[0]), abs(pose[1])) > ws:
@@ -327,6 +336,15 @@ def check_scenario(sc: Scenario, cfg: WalkerConfig, source: str) -> None:
             dubins.waypoints(sc.start, sc.goal, cfg.path.turning_radius, cfg.path.max_leg_m)
         except dubins.DubinsError as exc:
             raise ConfigError(source, "goal", f"no route from start: {exc}") from exc
+    if sc.controller.kind == "path_follower" and cfg.controller.kind != "path_follower":
+        try:  # (a follower config was checked as it loaded)
+            validate_path_follower(cfg, source)
+        except ConfigError as exc:
+            raise ConfigError(
+                source,
+                "controller.kind",
+                f"path_follower: the config's {exc.key} {exc.problem}",
+            ) from exc
 
 
 def load_scenario(path: str | Path, cfg: WalkerConfig | None = None) -> Scenario:

@@ -193,8 +193,11 @@ def simulate(
     ``controller`` if given, else the one of ``kind``: the scenario's ``controller.kind``,
     else the config's (:func:`walkerd.sim.controllers.controller_for`)."""
     route, dpath = make_route(sc, cfg)
+    kind: str = sc.controller.kind or cfg.controller.kind
     if controller is None:
-        controller = controller_for(cfg, sc.controller.kind or cfg.controller.kind)
+        controller = controller_for(cfg, kind)
+    else:  # (one given: its kind, else its class's name)
+        kind = getattr(controller, "kind", type(controller).__name__)
     K_max = cfg.brake.K_max
     plant = plant_for(sc, cfg)
     period = sc.controller.period_s or cfg.controller.replan_period_s
@@ -255,7 +258,10 @@ def simulate(
         rows.append(_row(t, ps, user(t), K, cmd, plant, loc))
     trace = {c: np.array([r[i] for r in rows]) for i, c in enumerate(TRACE_COLUMNS)}
     run = _Run(ps, t, ticks, fallback, reached_at, believed, fixes)
-    summary = _run_summary(trace, run, route, line, controller.report(cs), loc, cfg)
+    summary = {
+        "controller": kind,
+        **_run_summary(trace, run, route, line, controller.report(cs), loc, cfg),
+    }
     return SimResult(trace, summary, route, dpath)
 
 

@@ -246,12 +246,13 @@ def load_suite(directory: str | Path, cfg: WalkerConfig) -> list[Case]:
 
 
 def baseline(sc: Scenario, cfg: WalkerConfig) -> tuple[Scenario, WalkerConfig]:
-    """The paper's walker on ``sc``: no gyro, no pose fixes, no calibration (neither the
-    scenario's ``calibrate`` nor a ``calibration`` section), and :data:`BASELINE_CONFIG`."""
+    """The paper's walker on ``sc``: Algorithm 1 (whatever ``controller.kind`` walkerd's run
+    has), no gyro, no pose fixes, no calibration (neither the scenario's ``calibrate`` nor a
+    ``calibration`` section), and :data:`BASELINE_CONFIG`."""
     bsc = dataclasses.replace(
         sc,
         sensors=dataclasses.replace(sc.sensors, gyro=None, pose_fix=None),
-        controller=dataclasses.replace(sc.controller, calibrate=False),
+        controller=dataclasses.replace(sc.controller, calibrate=False, kind="flatness"),
     )
     bcfg = dataclasses.replace(cfg, calibration=CalibrationConfig())
     return bsc, override(bcfg, BASELINE_CONFIG, "<baseline>")
