@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
 import fcntl
 import itertools
 import json
@@ -303,6 +304,38 @@ def test_outputs_that_cannot_be_written_keep_the_runs_for_resume(
     code, out, err = tune(fake, "--resume")
     assert fake.calls == []  # nothing to run: the outputs are written
     assert (code, out) == uninterrupted[:2] and tune.outputs() == uninterrupted[2]
+
+
+def test_outputs_are_replaced_all_or_none(tune: Tune, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A sweep that cannot write its third output (the disk full by then) into the folder of
+    a finished sweep leaves that sweep's outputs there, every one as it was (the first two
+    were new and the rest old), and no temporary file."""
+    assert tune(Fake())[0] == 1
+    before = tune.outputs()
+
+    def disk_full(_sweep: sweep.Sweep) -> str:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(sweep, "summary_md", disk_full)
+    code, out, err = tune(Fake(), param="v_bar=0.2,0.3")
+    assert (code, out) == (2, "") and "No space left on device" in err
+    assert tune.outputs() == before
+    assert sorted(p.name for p in tune.out.iterdir()) == sorted([*OUTPUTS, sweep.JOURNAL])
+
+
+@pytest.mark.parametrize("resume", [[], ["--resume"]])
+def test_a_journal_that_is_a_symbolic_link_is_refused_before_any_run(
+    tune: Tune, resume: list[str]
+) -> None:
+    """The journal is written without following a link: refused at the start, not after
+    the runs (whose result it then could not keep)."""
+    tune.out.mkdir()
+    (tune.out / "real").touch()
+    tune.journal.symlink_to("real")
+    fake = Fake()
+    code, out, err = tune(fake, *resume)
+    assert (code, out, fake.calls) == (2, "", [])
+    assert err == f"walker-tune: {tune.journal}: is a symbolic link: give another --out\n"
 
 
 def test_resuming_a_finished_sweep_runs_nothing(

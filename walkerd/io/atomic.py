@@ -14,7 +14,7 @@ import errno
 import os
 import tempfile
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import structlog
@@ -27,6 +27,34 @@ log = structlog.get_logger("walkerd")
 def write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` atomically."""
     return write_with(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+
+
+@contextlib.contextmanager
+def written_together() -> Iterator[Callable[[str | Path, str], Path]]:
+    """A set of files replaced together: ``stage(path, text)`` in the block writes ``text``
+    to a temporary file beside ``path``; when the block ends without an error every one is
+    renamed into place, and on any error (a full disk at the third file, a Ctrl-C) none is
+    and the temporary files are removed: the files are all old or all new, never some of
+    each (a rename, which needs no space, fails only with the folder gone)."""
+    staged: list[tuple[str, Path]] = []
+
+    def stage(path: str | Path, text: str) -> Path:
+        path = Path(path)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+        os.close(fd)
+        staged.append((tmp, path))
+        Path(tmp).write_text(text, encoding="utf-8")
+        return path
+
+    try:
+        yield stage
+        for tmp, path in staged:
+            os.replace(tmp, path)
+    except BaseException:
+        for tmp, _ in staged:
+            with contextlib.suppress(OSError):  # (renamed already: gone)
+                os.unlink(tmp)
+        raise
 
 
 def write_with(path: str | Path, writer: Callable[[str], object]) -> Path:

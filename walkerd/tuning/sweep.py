@@ -44,7 +44,7 @@ import numpy as np
 
 from walkerd.config import ConfigError, WalkerConfig, as_dict, override, to_yaml
 from walkerd.errors import WalkerdError
-from walkerd.io.atomic import write_text
+from walkerd.io.atomic import written_together
 from walkerd.io.files import MAX_JSON_LINE_BYTES, FileError, loads_json, open_regular
 from walkerd.sim.parallel import (
     CLUSTER_EXTRA,
@@ -580,6 +580,8 @@ class Journal:
         runs of a sweep not finished (outputs not written) is refused; a finished sweep's is
         replaced at the first run. Raises :class:`SweepError` (or
         :class:`~walkerd.io.files.FileError`), one line."""
+        if self.path.is_symlink():  # (written with O_NOFOLLOW: refused now, not after runs)
+            raise SweepError(f"{self.path}: is a symbolic link: give another --out")
         fingerprint = _digest(ident)
         self.total = total
         header = {
@@ -970,22 +972,25 @@ def summary_md(sweep: Sweep) -> str:
 
 def write_outputs(sweep: Sweep, out: Path, plots: bool) -> list[str]:
     """Write the tables, ``summary.md``, ``best.yaml`` and (``plots``) ``front.png`` into
-    ``out``; the files written. Raises ``OSError``."""
+    ``out``, together (:func:`~walkerd.io.atomic.written_together`: on a failure, a full disk,
+    the files there stay those of the sweep before, all of them); the files written. Raises
+    ``OSError``."""
     out.mkdir(parents=True, exist_ok=True)
     best = sweep.best
-    files = [str(write_text(out / "results.csv", results_csv(sweep)))]
-    files.append(str(write_text(out / "per_scenario.csv", per_scenario_csv(sweep))))
-    files.append(str(write_text(out / "summary.md", summary_md(sweep))))
-    header = (
-        f"walker-tune best candidate #{best['candidate']}, score {best['score']:.4f}\n"
-        + ", ".join(f"{p} = {best[p]:g}" for p in sweep.params)
-    )
-    best_cfg = sweep.configs[best["candidate"]]
-    files.append(str(write_text(out / "best.yaml", to_yaml(best_cfg, header))))
-    if plots:
-        from walkerd.tuning.plots import front_plot
+    with written_together() as stage:
+        files = [str(stage(out / "results.csv", results_csv(sweep)))]
+        files.append(str(stage(out / "per_scenario.csv", per_scenario_csv(sweep))))
+        files.append(str(stage(out / "summary.md", summary_md(sweep))))
+        header = (
+            f"walker-tune best candidate #{best['candidate']}, score {best['score']:.4f}\n"
+            + ", ".join(f"{p} = {best[p]:g}" for p in sweep.params)
+        )
+        best_cfg = sweep.configs[best["candidate"]]
+        files.append(str(stage(out / "best.yaml", to_yaml(best_cfg, header))))
+        if plots:  # (replaced first, whole: on its failure the tables are not)
+            from walkerd.tuning.plots import front_plot
 
-        files.append(str(front_plot(sweep.ranked, out, sweep.front, best["candidate"])))
+            files.append(str(front_plot(sweep.ranked, out, sweep.front, best["candidate"])))
     return files
 
 
