@@ -403,6 +403,27 @@ def test_other_scenarios_or_config_are_another_sweep(
     assert tune(Fake(), "--resume")[0] == 1  # the sweep it was
 
 
+def test_a_force_table_counts_by_its_content_not_its_name(
+    tune: Tune, scenarios: list[Path], tmp_path: Path
+) -> None:
+    """A scenario's CSV force table renamed (the same bytes) is the same sweep; other
+    content is another."""
+    walk = SHORT_WALK.format(name="c", f=8.0, length=1.0)
+    csv_walk = walk.replace("{profile: paper, f_p: 8.0}", "{profile: csv, file: %s}")
+    assert csv_walk != walk
+    (tmp_path / "push.csv").write_text("t,F\n0,8\n10,9\n")
+    scenarios[2].write_text(csv_walk % "push.csv")
+    assert tune(Fake(stop_after=3))[0] == 130
+    (tmp_path / "push.csv").rename(tmp_path / "renamed.csv")
+    scenarios[2].write_text(csv_walk % "renamed.csv")
+    (tmp_path / "other.csv").write_text("t,F\n0,8\n10,9.5\n")
+    scenarios[2].write_text(csv_walk % "other.csv")
+    code, _, err = tune(Fake(), "--resume")
+    assert code == 2 and "(differing: the scenarios (--scenario))" in err
+    scenarios[2].write_text(csv_walk % "renamed.csv")
+    assert tune(Fake(), "--resume")[0] == 1
+
+
 def test_another_walkerd_version_is_another_sweep(
     tune: Tune, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -557,6 +578,23 @@ def test_without_resume_a_finished_sweeps_journal_is_replaced(tune: Tune) -> Non
     assert back.total == 6 and len(back.runs) == 6 and back.finished
 
 
+OK_RUN = (
+    '{"run": [0, "a"], "metrics": {"ok": true, "reached": true, "goal_error_m": 0.125, '
+    '"heading_error_rad": 0.25, "speed_error_mps": 0.0625, "min_passive_index": null, '
+    '"torque_roughness_Nmps": 1.5, "time_s": 12.0}, "cpu_s": 0.5, "walk_s": 12.0}'
+)
+"""A journal line of a run that reached, as the journal writes it."""
+
+
+def test_a_whole_run_line_is_read(tune: Tune) -> None:
+    """:data:`OK_RUN`, the line the cases below spoil, is a run (kept: not run again)."""
+    assert tune(Fake(stop_after=1))[0] == 130
+    header = tune.journal_lines()[0]
+    tune.journal.write_text(f"{header}\n{OK_RUN}\n")
+    fake = Fake()
+    assert tune(fake, "--resume")[0] == 1 and fake.calls == [RUNS - 1]
+
+
 @pytest.mark.parametrize(
     "text, problem",
     [
@@ -567,6 +605,15 @@ def test_without_resume_a_finished_sweeps_journal_is_replaced(tune: Tune) -> Non
         ('HEADER\n{"run": [0, "a"], "metrics": {"ok": true}}\n', "line 2: not a run"),
         ("HEADER\nRUN\nRUN\n", "line 3: candidate 3 on c twice"),
         ("HEADER\n" + "[" * 100 + "]" * 100 + "\n", "line 2: not a JSON line"),
+        # Strict: the journal writes {"$float": "nan"}, never a bare NaN.
+        ("HEADER\n" + OK_RUN.replace("0.125", "NaN") + "\n", "line 2: not a JSON line"),
+        ("HEADER\n" + OK_RUN.replace("true", '"yes"', 2) + "\n", "line 2: not a run"),
+        ("HEADER\n" + OK_RUN.replace("0.125", '"0.125"') + "\n", "line 2: not a run"),
+        ("HEADER\n" + OK_RUN.replace('"cpu_s": 0.5', '"cpu_s": -0.5') + "\n", "line 2: not a run"),
+        (
+            'HEADER\n{"finished": true, "runs": 1}\nRUN\n',
+            "line 3: a line after the line that ends the sweep",
+        ),
     ],
 )
 def test_an_unreadable_journal_is_refused_in_one_line(text: str, problem: str, tune: Tune) -> None:

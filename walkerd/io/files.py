@@ -162,17 +162,27 @@ def json_depth_exceeds(text: str, max_depth: int) -> bool:
     return False
 
 
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not JSON")
+
+
 def loads_json(
-    text: str, path: str | Path, line: int | None = None, max_depth: int = MAX_JSON_DEPTH
+    text: str,
+    path: str | Path,
+    line: int | None = None,
+    max_depth: int = MAX_JSON_DEPTH,
+    *,
+    strict: bool = False,
 ) -> Any:
     """One JSON text (line ``line`` of ``path``, for the message), nested at most
     ``max_depth`` deep; else :class:`FileError`. ``NaN`` and ``Infinity`` are read (a
-    recording may hold them); output is strict (``allow_nan=False``)."""
+    recording may hold them) unless ``strict`` (a file walkerd writes strict JSON to);
+    output is strict (``allow_nan=False``)."""
     prefix = f"line {line}: " if line is not None else ""
     if json_depth_exceeds(text, max_depth):
         raise FileError(path, f"{prefix}JSON nested deeper than {max_depth}")
     try:
-        return json.loads(text)
+        return json.loads(text, parse_constant=_no_constant) if strict else json.loads(text)
     except ValueError as exc:  # JSONDecodeError, and the int digit limit
         raise FileError(path, f"{prefix}invalid JSON: {exc}") from exc
 

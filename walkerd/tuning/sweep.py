@@ -325,12 +325,14 @@ def _digest(v: Any) -> str:
 
 
 def _scenario_basis(sc: Scenario) -> dict[str, Any]:
-    """What of a scenario determines its runs: every field but where its files were found (a
-    force table counts by its content, read when the scenario was loaded)."""
+    """What of a scenario determines its runs: every field but where its files were found
+    and what they are called (a force table counts by its content, read when the scenario
+    was loaded)."""
     d = dataclasses.asdict(sc)
     d.pop("base_dir", None)
     if isinstance(d.get("force_table"), dict):
         d["force_table"].pop("source", None)
+        d["force"].pop("file", None)
     return d
 
 
@@ -449,11 +451,16 @@ def _number(v: Any) -> bool:
 
 
 def _metrics_whole(m: Any) -> bool:
-    """Whether ``m`` has what ranking a run needs: ``ok``, then the metrics or the error."""
+    """Whether ``m`` has what ranking a run needs: ``ok``, then the metrics (``reached`` a
+    bool, each ranked metric a number; ``min_passive_index`` may be null: never guided) or
+    the error."""
     if not isinstance(m, dict) or not isinstance(m.get("ok"), bool):
         return False
     if m["ok"]:
-        return all(k in m for k in ("reached", *mt.RANKED))
+        return isinstance(m.get("reached"), bool) and all(
+            _number(m.get(k)) or (k == "min_passive_index" and k in m and m[k] is None)
+            for k in mt.RANKED
+        )
     return isinstance(m.get("error"), str)
 
 
@@ -466,6 +473,8 @@ def _run_record(rec: Any) -> Run | None:
     if not (isinstance(i, int) and not isinstance(i, bool) and i >= 0 and isinstance(name, str)):
         return None
     if not (_metrics_whole(metrics) and _number(cpu) and _number(walk)):
+        return None
+    if cpu < 0.0 or walk < 0.0:  # (NaN: a time not measured)
         return None
     return Run(i, name, metrics, float(cpu), float(walk))
 
@@ -488,10 +497,12 @@ def read_journal(path: Path) -> JournalContents:
                 raise _refused(path, n, f"longer than {MAX_JSON_LINE_BYTES} bytes")
             if not raw.endswith(b"\n"):
                 break  # the end, or a line cut short by a kill: ignored
-            try:
-                rec = loads_json(raw.decode("utf-8"), path)
+            try:  # (strict: the journal writes a non-finite float {"$float": "nan"})
+                rec = loads_json(raw.decode("utf-8"), path, strict=True)
             except (UnicodeDecodeError, FileError):
                 raise _refused(path, n, "not a JSON line") from None
+            if finished:
+                raise _refused(path, n, "a line after the line that ends the sweep")
             if header is None:
                 if not isinstance(rec, dict) or "walker_tune_journal" not in rec:
                     raise _refused(path, n, "not a walker-tune journal's first line")
