@@ -4,6 +4,7 @@ asked for."""
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import socket
 import subprocess
@@ -208,6 +209,34 @@ def test_a_silent_listener_is_one_line_and_exit_2_not_a_hang(
     assert err.startswith(f"walker-tune: cannot reach the Dask scheduler at {address}: ")
     assert err.count("\n") == 1 and not (tmp_path / "t").exists()
     assert waited < 60.0  # (a bound on a hang, not a timing measurement)
+
+
+def test_another_service_on_the_port_is_named_as_not_a_scheduler(
+    scenarios: list[Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A web server on the port (a dashboard's, any HTTP service): its answer, read as a
+    Dask message, gave an error as odd as a 3 EiB allocation; now one line saying that
+    what answers is not a Dask scheduler."""
+    pytest.importorskip("distributed")
+    with socket.create_server(("127.0.0.1", 0)) as web:
+        address = f"tcp://127.0.0.1:{web.getsockname()[1]}"
+
+        def answer() -> None:
+            with contextlib.suppress(OSError):
+                while True:
+                    conn, _ = web.accept()
+                    with conn:
+                        conn.recv(100)
+                        conn.sendall(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n")
+
+        threading.Thread(target=answer, daemon=True).start()
+        code, _, err = _tune_on(address, scenarios[0], tmp_path / "t", capsys)
+    assert code == 2, err
+    assert err.startswith(
+        f"walker-tune: cannot reach the Dask scheduler at {address}: what answers there is "
+        "not a Dask scheduler"
+    ), err
+    assert err.count("\n") == 1 and not (tmp_path / "t").exists()
 
 
 def test_a_scheduler_without_workers_is_one_line_and_exit_2(

@@ -88,7 +88,7 @@ class Fake:
 
 
 def lost_worker() -> BaseException:
-    return parallel.ExecutorError("a worker process failed: BrokenProcessPool: gone")
+    return parallel.ExecutorError("a worker process failed: BrokenProcessPool: gone.")
 
 
 @pytest.fixture
@@ -207,7 +207,7 @@ def test_nothing_is_written_before_the_first_run_finishes(tune: Tune) -> None:
     assert not tune.out.exists()
     code, out, err = tune(Fake(stop_after=0, error=lost_worker))
     assert (code, out) == (2, "")
-    assert err == "walker-tune: a worker process failed: BrokenProcessPool: gone\n"
+    assert err == "walker-tune: a worker process failed: BrokenProcessPool: gone.\n"
     assert not tune.out.exists()
 
 
@@ -238,6 +238,7 @@ def test_a_lost_worker_says_what_is_kept_and_resume_finishes(
     code, out, err = tune(Fake(stop_after=4, error=lost_worker))
     assert (code, out) == (2, "")
     assert err == (
+        # (the note after the message's own full stop)
         f"walker-tune: a worker process failed: BrokenProcessPool: gone: {kept_line(4, tune.out)}\n"
     )
     assert len(tune.journal_lines()) == 1 + 4

@@ -240,9 +240,10 @@ def executor_for(args: argparse.Namespace) -> Executor:
 
 
 def with_note(message: object, journal: Journal) -> str:
-    """``message``, and when the journal holds runs, how many and ``--resume``."""
+    """``message``, and when the journal holds runs, how many and ``--resume`` (after the
+    message's own full stop, if it has one: ``pending.: 3 of`` read badly)."""
     note = journal.note()
-    return f"{message}: {note}" if note else str(message)
+    return f"{str(message).rstrip('.')}: {note}" if note else str(message)
 
 
 def run(args: argparse.Namespace) -> int:

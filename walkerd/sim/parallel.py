@@ -240,9 +240,9 @@ def connect(distributed: Any, address: str) -> Any:
     worker.start()
     worker.join(CONNECT_TIMEOUT_S + CONNECT_MARGIN_S)
     if failed:
-        exc = failed[0]
-        why = " ".join(str(exc).split()) or type(exc).__name__
-        raise ExecutorError(f"cannot reach the Dask scheduler at {address}: {why}") from None
+        raise ExecutorError(
+            f"cannot reach the Dask scheduler at {address}: {connect_failure(failed[0], address)}"
+        ) from None
     if not made:
         raise ExecutorError(
             f"cannot reach the Dask scheduler at {address}: no answer within "
@@ -259,6 +259,25 @@ def connect(distributed: Any, address: str) -> Any:
             f"{WORKERS_TIMEOUT_S:g} s)"
         ) from None
     return client
+
+
+def connect_failure(exc: BaseException, address: str) -> str:
+    """Why a client could not be made, in words: a secure scheme without Dask's TLS
+    configuration, the network's own error (refused, timed out, closed), or an answer that is
+    not a Dask scheduler's (another service on that port: its bytes read as a Dask message
+    give errors as odd as a 3 EiB allocation)."""
+    why = " ".join(str(exc).split()) or type(exc).__name__
+    if address.startswith(("tls://", "wss://")) and "ssl_context" in why:
+        return (
+            "a tls:// or wss:// scheduler needs the TLS certificates set in Dask's "
+            "configuration (distributed.comm.tls)"
+        )
+    if isinstance(exc, OSError | TimeoutError) or type(exc).__name__ == "CommClosedError":
+        return why
+    return (
+        "what answers there is not a Dask scheduler (another service on that port, or "
+        f"another protocol?): {one_line(exc)}"
+    )
 
 
 def one_line(exc: BaseException) -> str:
