@@ -50,9 +50,13 @@ def wait_for(cond: object, timeout: float) -> bool:
     return False
 
 
-def interrupt_sweep(tmp_path: Path, *extra: str) -> tuple[int, str, str, list[int]]:
-    """Start a 40-run sweep, wait until its two workers run, Ctrl-C it; its exit code,
-    stdout, stderr and the processes of its group still alive 10 s after it exited."""
+def interrupt_sweep(
+    tmp_path: Path, *extra: str, sig: signal.Signals = signal.SIGINT, to_group: bool = True
+) -> tuple[int, str, str, list[int]]:
+    """Start a 40-run sweep, wait until its two workers run, send it ``sig`` (to its process
+    group, as a terminal's Ctrl-C; or to the command alone, as ``kill`` and ``timeout`` do);
+    its exit code, stdout, stderr and the processes of its group still alive 10 s after it
+    exited."""
     sc = tmp_path / "straight.yaml"
     sc.write_text(SHORT)
     out = tmp_path / "out"
@@ -69,7 +73,10 @@ def interrupt_sweep(tmp_path: Path, *extra: str) -> tuple[int, str, str, list[in
         assert wait_for(lambda: len(group(proc.pid)) >= 4, 60), group(proc.pid)
         time.sleep(1.0)  # the workers importing walkerd, or in their first walks
         assert proc.poll() is None, "the sweep ended before it could be interrupted"
-        os.killpg(proc.pid, signal.SIGINT)
+        if to_group:
+            os.killpg(proc.pid, sig)
+        else:
+            os.kill(proc.pid, sig)
         stdout, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -79,18 +86,18 @@ def interrupt_sweep(tmp_path: Path, *extra: str) -> tuple[int, str, str, list[in
     return proc.returncode, stdout, stderr, group(proc.pid)
 
 
-def interrupted_line(tmp_path: Path) -> str:
-    """The line a sweep interrupted in ``tmp_path / "out"`` says: how many runs its journal
-    keeps, the one file written (none: nothing written)."""
+def interrupted_line(tmp_path: Path, word: str = "interrupted") -> str:
+    """The line a sweep stopped (``word``) in ``tmp_path / "out"`` says: how many runs its
+    journal keeps, the one file written (none: nothing written)."""
     out = tmp_path / "out"
     journal = out / JOURNAL
     if not out.exists():
-        return "walker-tune: interrupted\n"
+        return f"walker-tune: {word}\n"
     assert sorted(p.name for p in out.iterdir()) == [JOURNAL]
     kept = len(journal.read_text().splitlines()) - 1  # (the sweep's identity first)
     assert kept >= 1
     return (
-        f"walker-tune: interrupted: {kept} of 40 runs kept in {journal}: run the same command "
+        f"walker-tune: {word}: {kept} of 40 runs kept in {journal}: run the same command "
         "with --resume to go on\n"
     )
 
@@ -111,4 +118,22 @@ def test_ctrl_c_in_a_dask_sweep(tmp_path: Path) -> None:
     assert lines[-1] + "\n" == interrupted_line(tmp_path), stderr
     # Before it, at most the note that a local cluster was started: no traceback.
     assert len(lines) <= 2 and all(line.startswith("walker-tune: ") for line in lines), stderr
+    assert left == []
+
+
+@pytest.mark.slow  # worker processes start, walk, and are stopped
+def test_sigterm_stops_a_sweep_as_ctrl_c_does(tmp_path: Path) -> None:
+    """SIGTERM to walker-tune alone (``kill``, ``timeout``): its workers stopped, the runs
+    kept, one line, exit 143 (it had died at once, its workers left behind for good)."""
+    code, stdout, stderr, left = interrupt_sweep(tmp_path, sig=signal.SIGTERM, to_group=False)
+    assert (code, stdout, stderr) == (143, "", interrupted_line(tmp_path, "terminated"))
+    assert left == []
+
+
+@pytest.mark.slow  # worker processes start, walk, and are killed
+def test_a_killed_sweep_takes_its_workers_with_it(tmp_path: Path) -> None:
+    """SIGKILL to walker-tune alone: nothing of it can run, but its workers end with it
+    (``PR_SET_PDEATHSIG``)."""
+    code, _, _, left = interrupt_sweep(tmp_path, sig=signal.SIGKILL, to_group=False)
+    assert code == -signal.SIGKILL
     assert left == []

@@ -34,6 +34,7 @@ from testkit import SHORT_WALK
 
 from walkerd.cli import walker_tune
 from walkerd.config import WalkerConfig
+from walkerd.io.interrupts import Terminated, sigterm_raises
 from walkerd.sim import parallel
 from walkerd.tuning import sweep
 from walkerd.tuning.progress import Progress
@@ -514,14 +515,16 @@ def test_two_sweeps_into_one_new_journal_do_not_mix(tmp_path: Path) -> None:
     assert kept.identity == {"sweep": 1} and list(kept.runs) == [(0, "a")]
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 @pytest.mark.parametrize("to", ["main thread", "other thread"])
 def test_a_ctrl_c_amid_a_write_comes_after_it_and_the_count_is_the_disks(
-    to: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    to: str, sig: signal.Signals, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """SIGINT amid the first run's line (the journal made, its parts written one by one),
-    delivered to the main thread or to another (the kernel gives a process's signal to any
-    thread not blocking it; Python acts on it in the main thread): KeyboardInterrupt once the
-    line is whole on the disk, and the count of runs kept is the journal's."""
+    """SIGINT (or SIGTERM, as the commands take it: :class:`Terminated`) amid the first run's
+    line (the journal made, its parts written one by one), delivered to the main thread or to
+    another (the kernel gives a process's signal to any thread not blocking it; Python acts on
+    it in the main thread): KeyboardInterrupt once the line is whole on the disk, and the
+    count of runs kept is the journal's."""
     path = tmp_path / sweep.JOURNAL
     journal = sweep.Journal(path)
     journal.start({"sweep": 1}, 2)
@@ -535,14 +538,15 @@ def test_a_ctrl_c_amid_a_write_comes_after_it_and_the_count_is_the_disks(
             sent.append(fd)
             signal.pthread_kill(
                 threading.main_thread().ident if to == "main thread" else other.ident,  # type: ignore[arg-type]
-                signal.SIGINT,
+                sig,
             )
             time.sleep(0.05)  # (taken by now, by whichever thread)
         return real_write(fd, data[:7])  # (7 bytes at a time: the rest in more writes)
 
     monkeypatch.setattr(os, "write", write)
+    stop = Terminated if sig == signal.SIGTERM else KeyboardInterrupt
     try:
-        with pytest.raises(KeyboardInterrupt):
+        with sigterm_raises(), pytest.raises(stop):
             journal.record(sweep.Run(0, "a", {"ok": False, "error": "E"}, 0.0, 0.0))
     finally:
         monkeypatch.undo()

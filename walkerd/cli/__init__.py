@@ -41,6 +41,9 @@ Command modules parse, wire and print; the work is in the library named in the t
 - 130: interrupted (Ctrl-C): one line ``PROG: interrupted`` on stderr. (For ``walkerd run``
   and ``walker-plant``, SIGINT is a stop like SIGTERM, and Ctrl-C ends ``walker-monitor``'s
   watch: those end normally.)
+- 143: terminated (SIGTERM: ``kill``, ``timeout``, a cancelled job): stopped as on a Ctrl-C
+  (:mod:`walkerd.io.interrupts`: worker processes stopped, runs kept), one line
+  ``PROG: terminated``. (``walkerd run`` and ``walker-plant`` stop on it as ever.)
 
 :func:`execute` handles errors in one place: a :class:`~walkerd.errors.WalkerdError` (every
 walkerd error derives from it, :class:`CommandError` included) or firmware_protocol's
@@ -70,12 +73,14 @@ from typing import Any, NoReturn, TypeAlias
 
 from firmware_protocol import EncodeError, ProtocolError
 from walkerd.errors import WalkerdError
+from walkerd.io.interrupts import Terminated, sigterm_raises
 from walkerd.version import version_line
 
 EXIT_OK = 0
 EXIT_NOT_CLEAN = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143  # (128 + SIGTERM, as a shell reports a process SIGTERM ended)
 
 ERRORS = (WalkerdError, ProtocolError, EncodeError)
 """What :func:`execute` reports as one line and exit code 2."""
@@ -209,14 +214,26 @@ def execute(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) 
     """Parse ``argv``, run ``args.func(args)`` and return its exit code; errors and Ctrl-C
     as in the module docstring."""
     try:
-        args = parser.parse_args(argv)
-        return int(args.func(args))
+        with sigterm_raises():
+            args = parser.parse_args(argv)
+            return int(args.func(args))
     except ERRORS as exc:
         fail(parser.prog, exc)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        fail(parser.prog, "interrupted")
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as exc:
+        fail(parser.prog, stopped(exc))
+        return stop_code(exc)
+
+
+def stopped(exc: KeyboardInterrupt) -> str:
+    """What stopped the command, for its one line: ``terminated`` (SIGTERM) or
+    ``interrupted`` (Ctrl-C)."""
+    return "terminated" if isinstance(exc, Terminated) else "interrupted"
+
+
+def stop_code(exc: KeyboardInterrupt) -> int:
+    """The exit code of a command stopped by ``exc``: 143 (SIGTERM) or 130 (Ctrl-C)."""
+    return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
 
 
 def run_script(

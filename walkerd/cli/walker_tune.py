@@ -25,7 +25,7 @@ out of reach or lost, a cluster left without workers, an ``--out`` that cannot b
 journal that cannot be resumed: checked before any run), with one line on stderr (once runs
 are kept: how many, and ``--resume``); 130 interrupted (Ctrl-C: the workers are stopped, one
 line ``walker-tune: interrupted``, with the runs kept in the journal and ``--resume``; nothing
-else written).
+else written); 143 terminated (SIGTERM: the same, ``walker-tune: terminated``).
 """
 
 from __future__ import annotations
@@ -40,7 +40,6 @@ from pathlib import Path
 from typing import Any
 
 from walkerd.cli import (
-    EXIT_INTERRUPTED,
     EXIT_NOT_CLEAN,
     EXIT_OK,
     CommandError,
@@ -48,6 +47,8 @@ from walkerd.cli import (
     fail,
     plots_wanted,
     run_script,
+    stop_code,
+    stopped,
     writing,
 )
 from walkerd.config import WalkerConfig, load_config
@@ -271,9 +272,9 @@ def run(args: argparse.Namespace) -> int:
             raise CommandError(with_note(exc, journal)) from exc
     except ExecutorError as exc:  # the machinery failed part-way: say what is kept
         raise ExecutorError(with_note(exc, journal)) from exc
-    except KeyboardInterrupt:
-        fail(PROG, with_note("interrupted", journal))
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as exc:  # (a Ctrl-C, or SIGTERM: Terminated)
+        fail(PROG, with_note(stopped(exc), journal))
+        return stop_code(exc)
     if args.json:
         print(json.dumps(null_nonfinite(result(sweep, files)), allow_nan=False))
     else:

@@ -7,12 +7,14 @@ them. Ctrl-C is handled here, once: the terminal sends SIGINT to the whole foreg
 group, so the workers are started with SIGINT blocked and only this process sees it; it then
 cancels what has not started and stops its workers before the ``KeyboardInterrupt``
 propagates (one line and exit 130 in the command, no traceback from each worker, no worker
-left behind).
+left behind). SIGTERM is the same stop (:mod:`walkerd.io.interrupts`); a local worker whose
+sweep was killed outright (SIGKILL) ends with it (:func:`die_with_parent`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import logging
 import multiprocessing
 import os
@@ -93,6 +95,21 @@ def sigint_held() -> Iterator[None]:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
+PR_SET_PDEATHSIG = 1
+"""Linux's ``prctl`` option: a signal to this process when its parent dies (``prctl(2)``)."""
+
+
+def die_with_parent(parent: int) -> None:
+    """A local worker's initializer: SIGTERM to the worker when the process ``parent`` that
+    started it dies, by SIGKILL too (``PR_SET_PDEATHSIG``; where there is none, nothing), and
+    out at once if it has died already. A killed sweep had left its idle workers behind for
+    good."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    if os.getppid() != parent:
+        os._exit(0)
+
+
 @dataclass(frozen=True)
 class InProcess:
     """Every run in this process, one after the other (``--jobs 1``)."""
@@ -117,6 +134,8 @@ class LocalProcesses:
         pool = ProcessPoolExecutor(
             max_workers=max(1, min(self.jobs, len(tasks))),
             mp_context=multiprocessing.get_context("spawn"),
+            initializer=die_with_parent,
+            initargs=(os.getpid(),),
         )
         try:
             with sigint_held():  # the workers start as tasks are submitted

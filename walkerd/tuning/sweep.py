@@ -30,12 +30,9 @@ import itertools
 import json
 import math
 import os
-import signal
 import stat
 import sys
-import threading
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
@@ -46,6 +43,7 @@ from walkerd.config import ConfigError, WalkerConfig, as_dict, override, to_yaml
 from walkerd.errors import WalkerdError
 from walkerd.io.atomic import written_together
 from walkerd.io.files import MAX_JSON_LINE_BYTES, FileError, loads_json, open_regular
+from walkerd.io.interrupts import stop_deferred
 from walkerd.sim.parallel import (
     CLUSTER_EXTRA,
     WORKERS_TIMEOUT_S,
@@ -402,29 +400,6 @@ def differences(theirs: dict[str, Any], ours: dict[str, Any]) -> str:
     return ", ".join(out) or "its fingerprint"
 
 
-@contextlib.contextmanager
-def interrupt_deferred() -> Iterator[None]:
-    """Run the block whole: a Ctrl-C (SIGINT) meanwhile is held and acted on (the handler in
-    place before, for walker-tune a KeyboardInterrupt) once it ends. Python runs signal
-    handlers in the main thread, whichever thread the signal was delivered to (blocking it
-    in this thread alone would not hold it: another thread takes it), so the handler is
-    swapped; in any other thread the block cannot be interrupted and simply runs."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    held: list[int] = []
-    before = signal.signal(signal.SIGINT, lambda signum, _frame: held.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, signal.SIG_DFL if before is None else before)
-        if held:
-            if callable(before):
-                before(signal.SIGINT, None)
-            elif before in (None, signal.SIG_DFL):
-                signal.raise_signal(signal.SIGINT)
-
-
 @dataclass
 class JournalContents:
     """A journal read back (:func:`read_journal`): its sweep's identity and fingerprint
@@ -644,10 +619,11 @@ class Journal:
 
     def _append(self, text: str, runs: int = 0) -> None:
         """Append ``text`` (whole lines, ``runs`` of them runs) in one write and count them;
-        raises OSError (nothing of it kept). A Ctrl-C meanwhile waits for it
-        (:func:`interrupt_deferred`): the journal, made at the first run, is never left
-        without its first lines, and :attr:`count` is always the runs on the disk."""
-        with interrupt_deferred():
+        raises OSError (nothing of it kept). A Ctrl-C or SIGTERM meanwhile waits for it
+        (:func:`~walkerd.io.interrupts.stop_deferred`): the journal, made at the first run, is
+        never left without its first lines, and :attr:`count` is always the runs on the
+        disk."""
+        with stop_deferred():
             self._write(text)
             self.count += runs
 
