@@ -84,6 +84,16 @@ def test_json_summary_trace_and_plots(tmp_path: Path, capsys: pytest.CaptureFixt
             "must be one of",
         ),
         ("start: [0, 0, 0]\ngoal: [1, 1, 0]\nforce: {f_p: ten}\n", "force.f_p", "number"),
+        (
+            "start: [0, 0, 0]\ngoal: [1, 1, 0]\nforce: {profile: paper, file: f.csv}\n",
+            "force",
+            "'file' is for profile csv, not paper",
+        ),
+        (
+            "start: [0, 0, 0]\ngoal: [1, 1, 0]\nforce: {times: [1.0], levels: [5.0]}\n",
+            "force",
+            "'times' and 'levels' are for profile steps, not paper",
+        ),
         ("start: [0, 0, 0]\ngoal: [1, 1, 0]\nduration_s: -1\n", "duration_s", "> 0"),
         ("start: [0, 0, 0]\ngoal: [1, 1, 0]\nplant: {m: 0}\n", "plant.m", "> 0"),
         ("start: [0, 0, 0\n", "", "invalid YAML"),
@@ -237,3 +247,17 @@ def test_a_calibrated_scenario_is_calibrated_in_a_single_run(
     assert suite_run["calibrated"] and single == null_nonfinite(suite_run["summary"])
     plain = simulate(dataclasses.replace(sc, controller=ControllerSpec()), CFG).summary
     assert single["goal_error_m"] < 0.1 < plain["goal_error_m"]
+
+
+def test_faults_a_run_cannot_simulate_are_said(capsys: pytest.CaptureFixture[str]) -> None:
+    """A scenario's ``faults`` (walker-plant's, injected on the bus) are not simulated: one
+    line says so, the run goes on (its summary on stdout, exit 0)."""
+    path = ROOT / "scenarios/faults/force-faults.yaml"
+    n = len(load_scenario(path).faults)
+    assert n and main([str(path), "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert err == (
+        f"walker-sim: {path}: faults: {n} not simulated (walker-sim has no bus; walker-plant "
+        "injects them)\n"
+    )
+    assert json.loads(out)["controller"] == "flatness"

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import io
+import os
+import stat
 from pathlib import Path
 
 import pytest
 from testkit import PROTO
 
-from walkerd.io.atomic import write_text, write_with
+from walkerd.io.atomic import write_text, write_with, written_together
 from walkerd.tuning.logs import LogError, find_gaps, read_log
 from walkerd.tuning.progress import Progress
 
@@ -97,3 +99,19 @@ def test_output_is_complete_or_absent(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []
     write_text(tmp_path / "x.csv", "a,b\n")
     assert [p.name for p in tmp_path.iterdir()] == ["x.csv"]
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_outputs_are_made_as_open_makes_files(tmp_path: Path, umask: int) -> None:
+    """Mode 0666 less the umask, whichever way an output is written (mkstemp's 0600 had
+    left walker-tune's tables unreadable to everyone else)."""
+    old = os.umask(umask)
+    try:
+        write_text(tmp_path / "a.csv", "a\n")
+        with written_together() as stage:
+            stage(tmp_path / "b.csv", "b\n")
+        (tmp_path / "c.csv").write_text("c\n")  # (what open makes)
+    finally:
+        os.umask(old)
+    modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in tmp_path.iterdir()}
+    assert modes == dict.fromkeys(("a.csv", "b.csv", "c.csv"), 0o666 & ~umask)

@@ -26,6 +26,7 @@ from walkerd.cli import (
     EXIT_OK,
     CommandError,
     Subparsers,
+    fail,
     plots_wanted,
     run_script,
     writing,
@@ -108,6 +109,12 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError("--jobs is for --suite")
     cfg = load_config(args.config)
     sc = load_scenario(args.scenario, cfg)
+    if sc.faults:  # (the simulator has no bus and no nodes to fail: said, not refused)
+        fail(
+            PROG,
+            f"{args.scenario}: faults: {len(sc.faults)} not simulated (walker-sim has no bus; "
+            "walker-plant injects them)",
+        )
     plots = args.out is not None and plots_wanted(PROG, args.no_plots)
     if sc.controller.calibrate:  # the walker calibrated first, as in --suite
         from walkerd.sim.suite import calibrated

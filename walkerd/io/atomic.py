@@ -12,7 +12,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
-import tempfile
+import secrets
 import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -29,6 +29,21 @@ def write_text(path: str | Path, text: str) -> Path:
     return write_with(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
 
 
+def temp_beside(path: Path) -> str:
+    """A new empty file beside ``path`` under a hidden name of its own, made as ``open``
+    makes a file (mode 0666 less the umask, where ``mkstemp``'s 0600 left the outputs
+    unreadable to everyone else)."""
+    for _ in range(100):
+        tmp = path.parent / f".{path.name}.{secrets.token_hex(4)}{path.suffix}"
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o666)
+        except FileExistsError:
+            continue
+        os.close(fd)
+        return str(tmp)
+    raise FileExistsError(errno.EEXIST, "no free temporary name beside it", str(path))
+
+
 @contextlib.contextmanager
 def written_together() -> Iterator[Callable[[str | Path, str], Path]]:
     """A set of files replaced together: ``stage(path, text)`` in the block writes ``text``
@@ -40,8 +55,7 @@ def written_together() -> Iterator[Callable[[str | Path, str], Path]]:
 
     def stage(path: str | Path, text: str) -> Path:
         path = Path(path)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-        os.close(fd)
+        tmp = temp_beside(path)
         staged.append((tmp, path))
         Path(tmp).write_text(text, encoding="utf-8")
         return path
@@ -61,8 +75,7 @@ def write_with(path: str | Path, writer: Callable[[str], object]) -> Path:
     """Call ``writer(tmp_path)`` then rename ``tmp_path`` to ``path``; on any failure the
     temporary file is removed and ``path`` is left as it was."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
+    tmp = temp_beside(path)
     try:
         writer(tmp)
         os.replace(tmp, path)

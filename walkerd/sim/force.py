@@ -287,8 +287,13 @@ def parse_table(
                 f"unreadable CSV: line {no}: t {_show(cells[it])}, F {_show(cells[iF])}"
                 " (numbers wanted)"
             )
-        if not (math.isfinite(tv) and math.isfinite(fv)):
-            raise ValueError(f"CSV force table has non-finite values (line {no})")
+        for name, v, cell in (("t", tv, cells[it]), ("F", fv, cells[iF])):
+            if not math.isfinite(v):
+                what = "beyond any float" if "n" not in cell.lower() else "not finite"
+                raise ValueError(
+                    f"CSV force table has non-finite values (line {no}): {name} "
+                    f"{_show(cell)} is {what}"
+                )
         for name, v, bounds, unit in (("t", tv, t_range, "s"), ("F", fv, F_range, "N")):
             if bounds is not None and not bounds[0] <= v <= bounds[1]:
                 raise ValueError(

@@ -59,7 +59,7 @@ Schema (every key optional unless said; units SI, angles in radians)::
                                         # (it learns the gyro's bias, to 4.6e-5 rad/s in 2 min
                                         # at the default gyro's noise): walker-sim's pre-roll,
                                         # walkerd demo's first minutes, s
-    faults:                             # walker-plant only (walker-sim ignores them): faults
+    faults:                             # walker-plant only (walker-sim says so): faults
       - kind: corrupt_crc               # injected into the emulated nodes' frames; kinds
         node: force                     # and parameters in walkerd/rig/faults.py
         start_s: 5.0                    # window start, s of scenario time
@@ -123,6 +123,11 @@ class ForceSpec:
                 raise ValueError("steps 'times' must increase strictly")
         if self.profile == "csv" and not self.file:
             raise ValueError("csv needs 'file'")
+        # (a key of another profile is a mistake, not a setting: it would be ignored)
+        if self.profile != "csv" and self.file is not None:
+            raise ValueError(f"'file' is for profile csv, not {self.profile}")
+        if self.profile != "steps" and (self.times or self.levels):
+            raise ValueError(f"'times' and 'levels' are for profile steps, not {self.profile}")
 
 
 def _bounds(name: str) -> tuple[float, float]:
