@@ -7,10 +7,14 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
+import signal
 import subprocess
 import sys
+import time
 import tomllib
+import types
 from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
@@ -18,6 +22,7 @@ from types import ModuleType
 import pytest
 
 import walkerd.cli
+import walkerd.launch as launch
 from firmware_protocol import EncodeError, ProtocolError
 from walkerd.cli import (
     EXIT_BAD_INPUT,
@@ -260,13 +265,37 @@ def test_execute_returns_the_commands_code() -> None:
 
 
 @pytest.mark.parametrize("script", sorted(SCRIPTS))
-def test_console_scripts_point_to_their_module(script: str) -> None:
-    target = SCRIPTS[script]
-    assert target == f"walkerd.cli.{script.replace('-', '_')}:main"
-    mod_name, func = target.split(":")
-    mod = importlib.import_module(mod_name)
-    assert getattr(mod, func) is mod.main
+def test_console_scripts_point_to_their_module(
+    script: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``walker-x`` is ``walkerd.launch:walker_x``, which launches ``walkerd.cli.walker_x``."""
+    name = script.replace("-", "_")
+    assert SCRIPTS[script] == f"walkerd.launch:{name}"
+    launched: list[str] = []
+    monkeypatch.setattr(launch, "launch", lambda module: launched.append(module) or 0)
+    assert getattr(launch, name)() == 0 and launched == [name]
+    mod = importlib.import_module(f"walkerd.cli.{name}")
     assert standalone_parser(mod.add_subparser).prog == script
+
+
+def test_a_ctrl_c_while_a_command_imports_is_one_line_and_130(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """SIGINT while the command's module is imported (sent amid the import): held until the
+    import is done, then the one line and 130, as anywhere in a command; the command does
+    not run."""
+    real = importlib.import_module
+    ran: list[str] = []
+
+    def importing(name: str) -> object:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)  # (it would have landed by now)
+        mod = real(name)
+        return types.SimpleNamespace(main=lambda: ran.append(name) or 0, real=mod)
+
+    monkeypatch.setattr(launch, "importlib", types.SimpleNamespace(import_module=importing))
+    assert launch.launch("walker_config") == 130
+    assert ran == [] and capsys.readouterr().err == "walker-config: interrupted\n"
 
 
 def test_every_script_module_is_a_console_script() -> None:

@@ -27,7 +27,9 @@ exit code. A module whose command is a console script also defines ``main(argv=N
 as ``run_script(add_subparser, argv)``: :class:`Standalone` stands in for argparse's
 subparsers action and makes ``NAME`` a top-level parser, so the same ``add_subparser`` serves
 ``walkerd SUBCOMMAND`` and a script of its own. The console scripts are
-``[project.scripts]`` in pyproject.toml, script ``walker-x`` at ``walkerd.cli.walker_x:main``.
+``[project.scripts]`` in pyproject.toml, script ``walker-x`` at ``walkerd.launch:walker_x``,
+which imports ``walkerd.cli.walker_x`` with Ctrl-C held (:mod:`walkerd.launch`) and runs its
+``main``.
 Command modules parse, wire and print; the work is in the library named in the table.
 
 **Exit codes**, the same for every command (each module's docstring says what 1 means for it):
