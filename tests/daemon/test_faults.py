@@ -11,6 +11,7 @@ import math
 import signal
 import threading
 import time
+from pathlib import Path
 
 import pytest
 from testkit import PROTO, STAND_S, Run, assert_always_safe, scenario, walk
@@ -374,3 +375,36 @@ def test_sigterm_commands_kc_before_exit(tmp_path, cfg: WalkerConfig) -> None:
     assert len(cmds) >= 10 and all(c.fresh for c in cmds)
     last = cmds[-1].signals
     assert last["mode"] == 2 and (last["K_r"], last["K_l"]) == pytest.approx(cfg.controller.Kc)
+
+
+def test_sigterm_during_start_up_is_a_stop(
+    cfg: WalkerConfig, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """SIGTERM while ``walkerd run`` starts (here as it loads the protocol): a stop, as later:
+    the loop starts, commands Kc (DAMP) and ends, exit 0 (systemd stopping the unit then
+    sees a clean stop, not a failure)."""
+    from walkerd.cli import walkerd_run
+    from walkerd.cli.walkerd import main
+
+    channel = "walkerd-sigterm-start-test"
+    watcher = CanPort(open_bus("virtual", channel))
+    real_load = walkerd_run.load
+
+    def load_under_sigterm() -> object:
+        signal.raise_signal(signal.SIGTERM)
+        return real_load()
+
+    monkeypatch.setattr(walkerd_run, "load", load_under_sigterm)
+    try:
+        argv = ["run", "--bus-interface", "virtual", "--bus-channel", channel]
+        rc = main([*argv, "--control-socket", str(tmp_path / "ctl.sock"), "--log-format", "json"])
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    assert rc == 0
+    rx = Receiver(PROTO, node="BRAKE")
+    brake_id = PROTO.message("BrakeCommand").frame_id
+    cmds = [rx.decode(f.frame_id, f.data) for f in watcher.drain() if f.frame_id == brake_id]
+    watcher.close()
+    assert cmds and cmds[-1].signals["mode"] == 2
+    assert (cmds[-1].signals["K_r"], cmds[-1].signals["K_l"]) == pytest.approx(cfg.controller.Kc)

@@ -157,7 +157,15 @@ def open_control(cfg: WalkerConfig) -> ControlServer | None:
 
 def run(args: argparse.Namespace) -> int:
     """Take the control socket, open the bus, lock memory, run the loop until SIGTERM or
-    SIGINT."""
+    SIGINT (a stop, from the start: one during start-up stops the loop at its start, Kc
+    commanded, exit 0, as systemd expects of a unit it stops)."""
+    stop: dict[str, str | None] = {"signal": None}
+
+    def on_signal(signum: int, _frame: object) -> None:
+        stop["signal"] = signal.Signals(signum).name
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
     cfg = effective_config(args)
     prefixed = configure_for(cfg.daemon.log_format, cfg.daemon.log_priority_prefix, os.environ)
     log = structlog.get_logger("walkerd")
@@ -174,13 +182,6 @@ def run(args: argparse.Namespace) -> int:
         if control is not None:
             control.close()
         raise
-    stop: dict[str, str | None] = {"signal": None}
-
-    def on_signal(signum: int, _frame: object) -> None:
-        stop["signal"] = signal.Signals(signum).name
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
     try:
         recorder, state_file = open_files(cfg)
     except WalkerdError:
