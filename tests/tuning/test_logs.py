@@ -115,3 +115,56 @@ def test_outputs_are_made_as_open_makes_files(tmp_path: Path, umask: int) -> Non
         os.umask(old)
     modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in tmp_path.iterdir()}
     assert modes == dict.fromkeys(("a.csv", "b.csv", "c.csv"), 0o666 & ~umask)
+
+
+def _frames(path: Path) -> list[tuple[float, int, bytes]]:
+    return [(f.t, f.frame_id, f.data) for f in read_log(path).frames]
+
+
+@pytest.mark.parametrize("kind", ["log", "asc"])
+def test_a_last_line_cut_short_is_said_and_not_read(walk: Walk, tmp_path: Path, kind: str) -> None:
+    """A logger stopped mid-line leaves a last line without its newline: the log is read to
+    the line before, and the cut one is named (it was refused whole as a .log, and dropped
+    without a word as an .asc)."""
+    src = walk.log if kind == "log" else walk.asc
+    lines = src.read_bytes().splitlines(keepends=True)[:400]
+    whole, cut = tmp_path / f"whole.{kind}", tmp_path / f"cut.{kind}"
+    whole.write_bytes(b"".join(lines[:-1]))
+    cut.write_bytes(b"".join(lines[:-1]) + lines[-1][: len(lines[-1]) // 2])
+    lg = read_log(cut)
+    assert lg.cut_line == len(lines) and read_log(whole).cut_line is None
+    assert _frames(cut) == _frames(whole)
+    assert lg.describe()["cut_last_line"] == len(lines)
+
+
+def test_a_bad_line_is_named_and_a_bom_is_dropped(walk: Walk, tmp_path: Path) -> None:
+    lines = walk.log.read_bytes().splitlines(keepends=True)[:300]
+    ref = tmp_path / "ref.log"
+    ref.write_bytes(b"".join(lines))
+    bom = tmp_path / "bom.log"
+    bom.write_bytes(b"\xef\xbb\xbf" + b"".join(lines))
+    assert _frames(bom) == _frames(ref)
+    for name, bad in (("garbage", b"this is no frame at all\n"), ("binary", b"(1.0) \xff\xfe\n")):
+        p = tmp_path / f"{name}.log"
+        p.write_bytes(b"".join(lines[:150]) + bad + b"".join(lines[150:]))
+        with pytest.raises(LogError, match=r"unreadable \.log log: line 151: ") as ei:
+            read_log(p)
+        assert "\n" not in str(ei.value)
+
+
+@pytest.mark.parametrize("change", ["twice", "back"])
+def test_a_tick_written_twice_or_out_of_order_is_refused(
+    walk: Walk, tmp_path: Path, change: str
+) -> None:
+    """The daemon's ticks are at increasing times: a recording with one tick twice (it had
+    replayed as identical) or a tick moved back is refused, naming the line."""
+    lines = walk.rec.read_text().splitlines(keepends=True)
+    i = len(lines) // 2
+    if change == "twice":
+        lines.insert(i + 1, lines[i])
+    else:
+        lines[i], lines[i + 1] = lines[i + 1], lines[i]
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text("".join(lines))
+    with pytest.raises(LogError, match=rf"line {i + 2}: a tick at t = .* not after the one before"):
+        read_log(bad)

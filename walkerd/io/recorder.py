@@ -360,6 +360,7 @@ def read(path: str | Path) -> tuple[dict[str, Any], Iterator[RecordedTick]]:
         raise RecordingError(f"{path}: {exc}") from exc
 
     def ticks() -> Iterator[RecordedTick]:
+        last = -math.inf  # (the daemon's ticks are at increasing times of its clock)
         with fh:
             try:
                 for n, line in lines:
@@ -369,6 +370,12 @@ def read(path: str | Path) -> tuple[dict[str, Any], Iterator[RecordedTick]]:
                         raise
                     except (ValueError, KeyError, TypeError, OverflowError) as exc:
                         raise RecordingError(f"{path}: line {n}: {exc}") from exc
+                    if not tick.t > last:
+                        raise RecordingError(
+                            f"{path}: line {n}: a tick at t = {tick.t!r} s, not after the one "
+                            f"before ({last!r} s): a tick written twice, or not one recording"
+                        )
+                    last = tick.t
                     yield tick
             except FileError as exc:
                 raise RecordingError(str(exc)) from exc

@@ -481,6 +481,10 @@ def format_result(r: dict[str, Any], verbose: bool = False) -> str:
     lines.extend(format_reordering(lg))
     if lg["unknown_ids"]:
         lines.append(f"  unknown ids (ignored): {lg['unknown_ids']}")
+    if lg.get("cut_last_line") is not None:
+        lines.append(
+            f"  line {lg['cut_last_line']} cut short (no newline: the logger stopped): not read"
+        )
     lines.append(
         f"  ticks {r['ticks']}, compared {r.get('compared', 0)}, agree "
         f"{r.get('agree', 0)} ({r.get('comparison', '')})"

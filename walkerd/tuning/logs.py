@@ -19,6 +19,7 @@ Only this module and :mod:`.capture` touch python-can's message type.
 
 from __future__ import annotations
 
+import gzip
 import heapq
 import importlib.util
 import threading
@@ -28,7 +29,7 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from itertools import pairwise
 from pathlib import Path
-from typing import Any, TextIO, cast
+from typing import Any, BinaryIO, TextIO, cast
 
 import can
 
@@ -118,6 +119,8 @@ class BusLog:
     ticks: list[RecordedTick] | None = None  # tick recordings only
     origin: float = 0.0
     reordered: Reordering = field(default_factory=Reordering)
+    cut_line: int | None = None
+    """A text log's last line, cut short (no newline: a logger stopped mid-line), not read."""
 
     @property
     def span(self) -> tuple[float, float]:
@@ -135,6 +138,7 @@ class BusLog:
             "reordered": self.reordered.as_dict(),
             "unknown_ids": {f"0x{i:03X}": n for i, n in sorted(self.unknown_ids.items())},
             "error_frames": self.error_frames,
+            "cut_last_line": self.cut_line,
         }
 
 
@@ -201,29 +205,61 @@ def supported() -> str:
     return ", ".join("*" + s for s in CAN_LOG_SUFFIXES + GZIP_SUFFIXES)
 
 
-class _BoundedText:
-    """Lines of a text stream, at most ``limit`` characters in all (a pipe has no size)."""
+TEXT_READERS = {".log": can.CanutilsLogReader, ".asc": can.ASCReader}
+"""The text formats read line by line here (:class:`_TextLines`), gzipped too."""
 
-    def __init__(self, stream: TextIO, limit: int) -> None:
+
+class _TextLines:
+    """A text log's lines, as python-can's text readers take them: at most ``limit``
+    characters in all (a pipe has no size), counted (:attr:`at`: the line being read, for an
+    error's message), a UTF-8 byte-order mark at the start dropped, and a last line without
+    its newline (a logger cut off mid-line) held back: not read, its number in :attr:`cut`.
+    An iterator (python-can's ASC reader reads its header, then goes on with the same one)."""
+
+    def __init__(self, stream: TextIO | BinaryIO, limit: int) -> None:
         self.stream, self.limit, self.read = stream, limit, 0
+        self.at = 0  # the number of the line last read from the stream
+        self.cut: int | None = None
+        self._held: str | None = None
 
-    def __iter__(self) -> Iterator[str]:
-        for line in self.stream:
-            self.read += len(line)
-            if self.read > self.limit:
-                raise ValueError(f"more than {self.limit} bytes")
-            yield line
+    def __iter__(self) -> _TextLines:
+        return self
 
-    def close(self) -> None:  # python-can's reader closes its file at the end: not stdin
+    def _next_raw(self) -> str | None:
+        raw = self.stream.readline(self.limit + 1)
+        if not raw:
+            return None
+        self.read += len(raw)
+        if self.read > self.limit:
+            raise ValueError(f"more than {self.limit} bytes")
+        self.at += 1
+        # (a file's bytes, decoded line by line: a bad byte is named on its own line)
+        line = raw if isinstance(raw, str) else raw.decode("utf-8")
+        return line.removeprefix("\ufeff") if self.at == 1 else line
+
+    def __next__(self) -> str:
+        line = self._held if self._held is not None else self._next_raw()
+        self._held = None
+        if line is None:
+            raise StopIteration
+        if not line.endswith("\n"):
+            self.cut = self.at  # (the last line: nothing follows one without its newline)
+            raise StopIteration
+        return line
+
+    def close(self) -> None:  # python-can's reader closes its file at the end: ours, after
         pass
 
 
-def _messages(path: str | Path, stdin: TextIO | None) -> Iterator[can.Message]:
+def _messages(
+    path: str | Path, stdin: TextIO | None, lines: list[_TextLines]
+) -> Iterator[can.Message]:
+    """The messages of the log; a text log's lines (:class:`_TextLines`) put in ``lines``."""
     if str(path) == STDIN:
         if stdin is None:
             raise LogError("-: stdin is read once, by the command: give a file here")
-        reader = can.CanutilsLogReader(cast(TextIO, _BoundedText(stdin, MAX_CAN_LOG_BYTES)))
-        return iter(reader)
+        lines.append(_TextLines(stdin, MAX_CAN_LOG_BYTES))
+        return iter(can.CanutilsLogReader(cast(TextIO, lines[-1])))
     suffix = log_suffix(path)
     if suffix not in CAN_LOG_SUFFIXES + GZIP_SUFFIXES:
         raise LogError(
@@ -232,7 +268,19 @@ def _messages(path: str | Path, stdin: TextIO | None) -> Iterator[can.Message]:
         )
     if suffix.startswith(".mf4") and importlib.util.find_spec("asammdf") is None:
         raise LogError(f"{path}: reading .mf4 needs asammdf (pip install asammdf), not installed")
-    return iter(can.LogReader(Path(path)))
+    text = TEXT_READERS.get(suffix.removesuffix(".gz"))
+    if text is None:
+        return iter(can.LogReader(Path(path)))
+    return _text_messages(Path(path), text, suffix.endswith(".gz"), lines)
+
+
+def _text_messages(
+    path: Path, reader: Any, gzipped: bool, lines: list[_TextLines]
+) -> Iterator[can.Message]:
+    """A text log's messages, read by ``reader`` (python-can's) over :class:`_TextLines`."""
+    with gzip.open(path, "rb") if gzipped else path.open("rb") as fh:
+        lines.append(_TextLines(cast(BinaryIO, fh), MAX_CAN_LOG_BYTES))
+        yield from reader(cast(TextIO, lines[-1]))
 
 
 def read_log(
@@ -257,8 +305,10 @@ def read_log(
     log = BusLog(str(path), "can", [])
     name = "stdin (candump -L)" if str(path) == STDIN else log_suffix(p)
 
+    lines: list[_TextLines] = []  # (a text log's: where a failure is, a cut last line)
+
     def frames() -> Iterator[tuple[float, LoggedFrame]]:
-        for msg in _messages(path, stdin):
+        for msg in _messages(path, stdin, lines):
             if msg.is_error_frame:
                 log.error_frames += 1
                 continue
@@ -287,7 +337,11 @@ def read_log(
     except LogError:
         raise
     except Exception as exc:  # python-can's readers raise anything on a corrupt file
-        raise LogError(f"{path}: unreadable {name} log: {type(exc).__name__}: {exc}") from exc
+        where = f"line {lines[0].at}: " if lines and lines[0].at else ""
+        why = " ".join(f"{type(exc).__name__}: {exc}".split())[:200]
+        raise LogError(f"{path}: unreadable {name} log: {where}{why}") from exc
+    if lines and lines[0].cut is not None:
+        log.cut_line = lines[0].cut
     if raw:
         log.origin = raw[0][0]
         log.frames = [
