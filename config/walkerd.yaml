@@ -83,8 +83,8 @@ bus:                   # the CAN bus, as python-can names it (walkerd reads no p
   bitrate: 500000      # bit/s; set on the link by systemd-networkd, not by walkerd
 
 daemon:                # the real-time loop (walkerd run)
-  tick_period_s: 0.01      # loop period on absolute deadlines, s; at most half of BrakeCommand's
-                           # timeout in walker.dbc (25 ms) and below every input timeout (30 ms)
+  tick_period_s: 0.01      # loop period on absolute deadlines, s; at most 1/1.25 of
+                           # BrakeCommand's timeout in walker.dbc (40 ms)
   replan_budget_s: 0.005   # CPU time a replan may take; over it the last plan (or Kc) is kept, s
   fault_clear_s: 1.0       # a fault latches (Kc) until all inputs are healthy this long, s
                            # (at least the longest input timeout in walker.dbc plus a tick)

@@ -78,6 +78,12 @@ def test_the_shipped_config_and_the_defaults_pass() -> None:
             "tick_period_s",
         ),
         ("daemon: {max_plan_age_s: 3.0}\n", "daemon.max_plan_age_s", "window_s"),
+        # Guidance when nobody pushes: every reading a push, the no-push monitor never acting.
+        ("controller: {F_min: 0.0}\n", "controller.F_min", ">= 0.1"),
+        # Walking at the speeds the monitors brake taken for an impossible encoder step.
+        ("daemon: {max_wheel_speed_mps: 0.1}\n", "daemon.max_wheel_speed_mps", "overspeed"),
+        # A second sender that could never be seen.
+        ("daemon: {max_repeated_frames: 999}\n", "daemon.max_repeated_frames", "window"),
         # The issue's: goals and starts beyond the workspace, and of 1e308.
         ("daemon: {goal: [5000.0, 0.0, 0.0]}\n", "daemon.goal", "workspace"),
         ("daemon: {goal: [1.0e+308, 0.0, 0.0]}\n", "daemon.goal", "workspace"),

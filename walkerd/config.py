@@ -326,7 +326,13 @@ class ControllerConfig:
     )
     v_bar: float = bounded(0.3, 0.0, 2.0, lo_open=True, doc="walking speed limit, m/s")
     w_bar: float = bounded(0.2, 0.0, 2.0, lo_open=True, doc="turning speed limit, rad/s")
-    F_min: float = bounded(0.1, 0.0, 100.0, doc="minimum push force for guidance, N")
+    F_min: float = bounded(
+        0.1,
+        0.1,
+        100.0,
+        doc="minimum push force for guidance, N (at least 0.1: at 0 every reading is a push, "
+        "a walker nobody pushes is guided and the no-push runaway monitor never acts)",
+    )
     v_min: float = bounded(0.03, 0.0, 1.0, lo_open=True, doc="minimum speed for guidance, m/s")
     Kc: tuple[float, float] = bounded(
         (0.08, 0.08), 0.0, 100.0, lo_open=True, doc="constant damping gains (K_r, K_l), N m s/rad"
@@ -660,6 +666,24 @@ def _validate_monitor(cfg: WalkerConfig, source: str) -> None:
         mon.release_time_s > coast,
         f"must exceed the coast-down time on Kc from the speed limit ({limit:.3g} m/s) to "
         f"release_speed_mps, {coast:.3g} s, got {mon.release_time_s}",
+    )
+    d = cfg.daemon
+    full = limit + mon.overspeed_band_mps  # (the monitors' damping at K_max from this speed)
+    _cross(
+        source,
+        "daemon.max_wheel_speed_mps",
+        d.max_wheel_speed_mps > full,
+        f"must exceed the speed at which the overspeed monitor reaches K_max ({full:.3g} m/s: "
+        f"its limit {limit:.3g} m/s plus monitor.overspeed_band_mps): a speed it is to brake "
+        f"would be taken for an impossible encoder step, a fault, got {d.max_wheel_speed_mps}",
+    )
+    _cross(
+        source,
+        "daemon.max_repeated_frames",
+        d.max_repeated_frames < d.repeat_window_frames,
+        f"must be below daemon.repeat_window_frames ({d.repeat_window_frames}): more repeated "
+        f"frames than the window holds never happen, and a second sender would never be seen, "
+        f"got {d.max_repeated_frames}",
     )
 
 

@@ -175,6 +175,19 @@ def test_spoofed_10_N_push(tmp: Path, cfg: WalkerConfig) -> None:
     assert_always_safe(a.run, cfg)
 
 
+@pytest.mark.slow
+def test_a_spoofed_yaw_rate_is_a_second_sender(tmp: Path, cfg: WalkerConfig) -> None:
+    """A second gyro sender one counter ahead saying 0.3 rad/s (it had gone unseen: the
+    walker guided in circles, 7 m off at the end): DUPLICATE_SENDER within three ImuData
+    periods (30 ms), Kc held while it sends, never reached."""
+    spoof = {"kind": "spoof", "node": "imu", "message": "ImuData"}
+    a = attack(tmp, {**spoof, "signal": "yaw_rate", "value": 0.3, "start_s": T}, until=T + 10.0)
+    t = assert_detected(a, "DUPLICATE_SENDER", within=0.03)
+    assert_kc_from(a, t, T + 10.0, cfg)
+    assert a.reached_distance() is None
+    assert_always_safe(a.run, cfg)
+
+
 # -- the rules, one frame at a time -------------------------------------------------------------
 
 

@@ -106,3 +106,12 @@ def test_replay_reproduces_replans_over_budget(tmp_path: Path, cfg: WalkerConfig
     n, div = first_divergence(rec)
     assert div is None, div
     assert n == run.loop.stats.ticks
+
+
+def test_a_goal_at_the_start_is_reached_standing(cfg: WalkerConfig) -> None:
+    """The goal where the walker stands: REACHED before the first push, and a summary of the
+    pose it stood at (the summary of a walk without rows had been a traceback)."""
+    sc = scenario(goal=(0.0, 0.0, math.pi / 2), stand_s=3.0, duration_s=20.0)
+    s = run_demo(sc, cfg).summary
+    assert s["reached"] is True and s["goal_error_m"] == 0.0
+    assert s["final_pose"] == [0.0, 0.0, math.pi / 2] and s["max_abs_w_radps"] == 0.0

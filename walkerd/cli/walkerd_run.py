@@ -164,8 +164,16 @@ def run(args: argparse.Namespace) -> int:
     def on_signal(signum: int, _frame: object) -> None:
         stop["signal"] = signal.Signals(signum).name
 
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    before = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        return _run(args, stop)
+    finally:  # (the handlers before, whatever ended the run: a test runs it in-process)
+        for s, handler in before.items():
+            signal.signal(s, signal.SIG_DFL if handler is None else handler)
+
+
+def _run(args: argparse.Namespace, stop: dict[str, str | None]) -> int:
+    """:func:`run`'s work, its stop signals taken (``stop["signal"]``: the one that came)."""
     cfg = effective_config(args)
     prefixed = configure_for(cfg.daemon.log_format, cfg.daemon.log_priority_prefix, os.environ)
     log = structlog.get_logger("walkerd")

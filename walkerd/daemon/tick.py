@@ -132,6 +132,10 @@ FAULT_ORDER = (
 )
 UNHEALTHY = frozenset({R.CONTROLLER_EXCEPTION, R.REPLAN_OVER_BUDGET, R.NUMERIC})
 """Reasons that say the controller itself failed (:attr:`TickOutput.healthy`)."""
+AIDS = frozenset({"ImuData", "PoseFix"})
+"""The aiding sensors' messages (the gyro, an external localiser): not required, but
+watched for a second sender as the inputs are (:func:`watch_sender`): a spoofed yaw rate
+would steer the walker in circles."""
 RESET_TARGETS = frozenset({Node.ALL.raw, Node.PC.raw})
 """NodeCommand target nodes a CLEAR_FAULTS addresses walkerd at (all nodes, or the PC): only
 the PC sends NodeCommand, so such a frame is a foreign controller's, ignored (and logged)."""
@@ -870,7 +874,8 @@ def rewind(s: DaemonState, to: Estimate) -> Estimate:
 def watch_sender(
     w: Working, fr: Frame, env: Env
 ) -> tuple[Working, bool, Mapping[str, SenderWatch] | None]:
-    """Whether input frame ``fr`` may be used: not if its message has a second sender.
+    """Whether input (or aid) frame ``fr`` may be used: not if its message has a second
+    sender.
 
     A REPEATED frame whose bytes differ from the message's last fresh frame (a sender one
     counter ahead: the genuine frames arrive REPEATED), or more than
@@ -921,8 +926,9 @@ def is_clear_faults(sig: Mapping[str, Any]) -> bool:
 
 def read_frame(w: Working, fr: Frame, t: float, env: Env) -> Working:
     """One frame at tick time ``t`` (s): an input is classified, then feeds the odometry or
-    its track; a fresh GoalCommand is a goal. A frame of a message only walkerd sends is
-    never input (:func:`check_foreign`): a CLEAR_FAULTS resets only over the control socket."""
+    its track; an aid's (:data:`AIDS`) is watched for a second sender; a fresh GoalCommand is
+    a goal. A frame of a message only walkerd sends is never input (:func:`check_foreign`):
+    a CLEAR_FAULTS resets only over the control socket."""
     name = fr.name
     if name is None or name in env.pc_sent:
         return w
@@ -938,6 +944,11 @@ def read_frame(w: Working, fr: Frame, t: float, env: Env) -> Working:
         if name == "EncoderData":
             return estimate(w, fr, t, env, senders)
         return track(w, name, t, fr.signals, senders)
+    if name in AIDS:  # (a second sender of an aid is one as of an input: DUPLICATE_SENDER)
+        w, single, senders = watch_sender(w, fr, env)
+        w = with_senders(w, senders)
+        if not single:
+            return w
     if not fr.fresh:
         return w
     sig = fr.signals

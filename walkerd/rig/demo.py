@@ -158,6 +158,8 @@ def run_demo(
     route = tuple(loop.state.guidance.route)
     phys = emu.trace()
     walked = phys["t"] >= t0 - 1e-9  # (the rows of the walk, not of the standing before)
+    if not walked.any():  # (reached standing, a goal at the start: the pose it stood at)
+        walked[-1:] = True
     trace = merge_trace({k: v[walked] for k, v in phys.items()}, w.outputs, t0, w.poses)
     summary = summarize_demo(
         trace,

@@ -399,7 +399,7 @@ def summarize(
         "rest_pose": [end.x, end.y, end.theta],
         "rest_time_s": t_end,
         "mean_speed_mps": float(np.mean(trace["v"][guided])) if guided.any() else 0.0,
-        "max_abs_w_radps": float(np.max(np.abs(trace["w"][upto]))),
+        "max_abs_w_radps": float(np.max(np.abs(trace["w"][upto]), initial=0.0)),
         "max_speed_mps": float(np.max(trace["v"])),
         "min_gain": float(min(trace["K_r"].min(), trace["K_l"].min())),
         "max_forward_torque_Nm": end.max_forward_torque,
