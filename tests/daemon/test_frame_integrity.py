@@ -188,6 +188,26 @@ def test_a_spoofed_yaw_rate_is_a_second_sender(tmp: Path, cfg: WalkerConfig) -> 
     assert_always_safe(a.run, cfg)
 
 
+@pytest.mark.slow
+def test_a_stuck_gyro_is_not_followed(tmp: Path, cfg: WalkerConfig) -> None:
+    """The gyro frozen on one reading from T, fresh frames to the end (it had been followed:
+    the walker guided in circles, 1.5 turns, 6.9 m from the goal at the end): ``gyro_stuck``
+    once the wheels have turned otherwise for half a second, the heading the odometry's from
+    then, the pose uncertain; the walk ends at the goal line near the goal, not claimed
+    (``arrived_uncertain``: the pose is not known well enough to say it is there)."""
+    a = attack(tmp, {"kind": "freeze", "node": "imu", "start_s": T})
+    stuck = a.events("gyro_stuck")
+    assert len(stuck) == 1, stuck
+    t_stuck, fields = stuck[0]
+    assert T < t_stuck <= T + 3.0 and fields["frames"] >= tick.STUCK_GYRO_FRAMES
+    state = a.run.loop.state
+    assert state.aiding.gyro_stuck and state.pose_uncertain
+    d = a.reached_distance()
+    assert d is not None and d < 0.5, d  # (at the goal line, by the odometry's heading)
+    assert d <= REACHED_NEAR_M or state.guidance.arrived_uncertain
+    assert_always_safe(a.run, cfg)
+
+
 # -- the rules, one frame at a time -------------------------------------------------------------
 
 

@@ -73,6 +73,7 @@ EVENT_LEVELS = {
     "implausible_motion": "warning",
     "speed_limit": "warning",  # a speed monitor raised the damping (once per episode)
     "gyro_lost": "warning",  # the heading is the wheel odometry's until the gyro is back
+    "gyro_stuck": "warning",  # one reading frame after frame, the wheels turning otherwise
     "pose_fix_rejected": "warning",  # an implausible fix: a jump beyond its uncertainty
     "controller_exception": "error",  # a bug or a numeric failure: that tick gave Kc
     "numeric": "error",

@@ -301,14 +301,17 @@ class MonitorState:
 class Aiding:
     """The sensors that aid the odometry (:mod:`walkerd.control.localiser`): the tick time
     (s) and alive counter of the last fresh ImuData frame, whether the gyro is lost (a
-    ``gyro_lost`` event was given: the heading is the odometry's until it is back), and the
-    pose fixes accepted and rejected so far."""
+    ``gyro_lost`` event was given: the heading is the odometry's until it is back), the
+    pose fixes accepted and rejected so far, and the stuck-gyro watch (:func:`take_gyro`)."""
 
     gyro_t: float | None = None
     gyro_counter: int | None = None
     gyro_lost: bool = False
     fixes_accepted: int = 0
     fixes_rejected: int = 0
+    gyro_rate: float | None = None  # the last fresh frame's yaw rate (rad/s)
+    gyro_same: int = 0  # the fresh frames since, with the very same rate
+    gyro_stuck: bool = False  # (:func:`take_gyro`: not used until its rate moves again)
 
 
 @dataclass(frozen=True)
@@ -615,20 +618,53 @@ def new_localiser(
 
 
 def gyro_fresh(s: DaemonState, t: float, env: Env) -> bool:
-    """Whether the gyro's last fresh frame is within its DBC timeout at ``t`` (s)."""
-    g = s.aiding.gyro_t
-    return g is not None and t - g <= env.gyro_timeout + TIME_EPS
+    """Whether the gyro's last fresh frame is within its DBC timeout at ``t`` (s), and the
+    gyro not stuck (:func:`take_gyro`)."""
+    a = s.aiding
+    g = a.gyro_t
+    return g is not None and t - g <= env.gyro_timeout + TIME_EPS and not a.gyro_stuck
+
+
+STUCK_GYRO_FRAMES = 50
+"""Fresh ImuData frames with the very same yaw rate (0.5 s at 100 Hz; a live gyro's noise
+changes its reading every sample) after which a gyro whose rate the wheels contradict is
+stuck."""
+STUCK_GYRO_RADPS = 0.05
+"""The wheels' yaw rate (rad/s) that far from a gyro reading the same rate frame after frame
+contradicts it: beyond a bias (1e-3), a differential wheel radius (a few 1e-3) or the
+quantisation of either."""
 
 
 def take_gyro(w: Working, fr: Frame, t: float, env: Env) -> Working:
     """A fresh ImuData frame at tick time ``t`` (s): its yaw rate into the fused pose, over
     the node periods since the last one (alive counters, :func:`frame_periods`); an invalid
-    or saturated sample is not used. ``gyro_restored`` if it had been lost."""
+    or saturated sample is not used. ``gyro_restored`` if it had been lost.
+
+    A gyro stuck on one reading (a frozen sensor sending fresh frames: the walker had been
+    guided in circles): :data:`STUCK_GYRO_FRAMES` readings of the very same rate while the
+    wheels' yaw rate is :data:`STUCK_GYRO_RADPS` or more away from it is a ``gyro_stuck``
+    warning; its rate is not used (the heading is the odometry's) and the pose is uncertain,
+    until a reading differs (``gyro_unstuck``)."""
     s = w.state
     a = s.aiding
     sig = fr.signals
     if not sig.get("valid", True) or sig.get("saturated", False):
         return w
+    rate = float(sig["yaw_rate"])
+    same = a.gyro_same + 1 if rate == a.gyro_rate else 0
+    est = s.estimate
+    contradicted = est is not None and abs(est.speeds()[1] - rate) >= STUCK_GYRO_RADPS
+    if a.gyro_stuck and not same:
+        w = w.event("gyro_unstuck", {"rate": rate})
+    elif not a.gyro_stuck and same >= STUCK_GYRO_FRAMES and contradicted:
+        assert est is not None
+        fields = {"rate": rate, "frames": same + 1, "wheels_radps": est.speeds()[1]}
+        w = uncertain(w.event("gyro_stuck", fields), "gyro_stuck")
+        a = evolve(a, gyro_stuck=True)
+    if a.gyro_stuck and same:
+        aiding = evolve(a, gyro_t=t, gyro_counter=fr.counter, gyro_rate=rate, gyro_same=same)
+        return w.with_state(aiding=aiding)  # (not used: the heading is the odometry's)
+    a = evolve(a, gyro_rate=rate, gyro_same=same, gyro_stuck=False)
     # Each frame is the mean rate over its own period; over lost frames (a skipped counter)
     # this one's rate stands for theirs. After the gyro was lost the heading came from the
     # odometry in the gap: one period then.
@@ -645,10 +681,9 @@ def take_gyro(w: Working, fr: Frame, t: float, env: Env) -> Working:
     if a.gyro_lost:
         w = w.event("gyro_restored", {"lost_since": a.gyro_t})
     aiding = evolve(a, gyro_t=t, gyro_counter=fr.counter, gyro_lost=False)
-    est = s.estimate
+    est = w.state.estimate  # (``uncertain`` may have widened it)
     if est is None or est.fused is None:
         return w.with_state(aiding=aiding)
-    rate = float(sig["yaw_rate"])
     fused = est.fused.gyro(t, rate, n * env.gyro_period)
     return w.with_state(aiding=aiding, estimate=est.with_fused(fused))
 
