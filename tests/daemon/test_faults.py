@@ -149,11 +149,19 @@ def test_duplicated_frames_at_a_sustained_rate_are_a_second_sender(cfg: WalkerCo
 
 
 def test_few_skipped_frames_are_counted_many_are_a_fault(cfg: WalkerConfig) -> None:
+    """The receiver counts skipped counter values as lost frames either way; a counter that
+    skips one value a frame while the node sends at its rate is no loss (a loss leaves a gap
+    in time: :func:`test_dropped_frames_lose_no_distance`): it runs ahead of the clock, every
+    step stretched over periods that never passed, and is an E2E_ERROR too (it had guided on,
+    the walker's speed taken for half of itself)."""
     few = faulted(
         "skip_counter", node="encoder", message="EncoderData", extra=1, duration_s=0.5, cfg=cfg
     )
-    assert all(o.mode is Mode.GUIDING for o in few.between(T0 - 1, T0 + 2))
     assert few.loop.rx.stats()["EncoderData"].lost == 50
+    assert any(
+        o.mode is Mode.FAULT and "E2E_ERROR" in (o.reason, *o.faults)
+        for o in few.between(T0, T0 + 0.5)
+    )
     assert_always_safe(few, cfg)
     many = faulted(
         "skip_counter",

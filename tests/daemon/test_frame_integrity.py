@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 from attacks import ATTACK_AT, REACHED_NEAR_M, SAMPLE_AT, Attack, attack, brake_fault_from
 from testkit import CFG, PROTO, assert_always_safe, meter
@@ -205,6 +206,29 @@ def test_a_stuck_gyro_is_not_followed(tmp: Path, cfg: WalkerConfig) -> None:
     d = a.reached_distance()
     assert d is not None and d < 0.5, d  # (at the goal line, by the odometry's heading)
     assert d <= REACHED_NEAR_M or state.guidance.arrived_uncertain
+    assert_always_safe(a.run, cfg)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("extra", [1, 3])
+def test_a_counter_ahead_of_the_clock_is_an_e2e_error(
+    tmp: Path, cfg: WalkerConfig, extra: int
+) -> None:
+    """The encoder node skipping ``extra`` counter values a frame while it sends at its rate
+    (each skip within max_lost_frames) for 2 s: every step would be stretched over periods
+    that never passed (the speed a fraction of itself: the walker had been sped up to 0.4
+    m/s, the speed monitors blind). E2E_ERROR once the counted periods exceed the time by
+    more than max_lost_frames + 2 periods (within 0.1 s for one value skipped a frame), Kc
+    while it lasts."""
+    a = attack(
+        tmp, {"kind": "skip_counter", **ENC, "extra": extra, "start_s": T, "duration_s": 2.0}
+    )
+    t = assert_detected(a, "E2E_ERROR", within=0.1)
+    assert [f["message"] for _, f in a.events("counter_ahead")][:1] == ["EncoderData"]
+    assert_kc_from(a, t, T + 2.0, cfg)
+    tr = a.run.emu.trace()
+    assert float(np.max(tr["v"])) < 1.1 * cfg.controller.v_bar
+    assert_never_reached_far(a)
     assert_always_safe(a.run, cfg)
 
 

@@ -74,6 +74,7 @@ EVENT_LEVELS = {
     "speed_limit": "warning",  # a speed monitor raised the damping (once per episode)
     "gyro_lost": "warning",  # the heading is the wheel odometry's until the gyro is back
     "gyro_stuck": "warning",  # one reading frame after frame, the wheels turning otherwise
+    "counter_ahead": "warning",  # an alive counter counting periods that never passed
     "pose_fix_rejected": "warning",  # an implausible fix: a jump beyond its uncertainty
     "controller_exception": "error",  # a bug or a numeric failure: that tick gave Kc
     "numeric": "error",

@@ -224,6 +224,25 @@ class SenderWatch:
     suspect: bool = False
 
 
+@dataclass(frozen=True)
+class Pace:
+    """A counted message's alive counter against the tick clock (:func:`keep_pace`): since
+    the window's start ``t0`` (s, tick time), the node periods its counter has counted; the
+    counter of its newest fresh frame at the last tick that had one, that tick's time (s),
+    and whether the counter was ahead then."""
+
+    t0: float
+    periods: int
+    counter: int
+    t: float
+    ahead: bool = False
+
+
+PACE_WINDOW_S = 1.0
+"""The window over which a counter's periods are held against the clock, s (a node clock
+1 % fast gains 10 ms in it, within the slack)."""
+
+
 FRESH_FRAME, REPEATED_SAME, REPEATED_OTHER = 0, 1, 2
 """:attr:`SenderWatch.recent`'s codes: fresh; repeated counter, the same bytes (a copy);
 repeated counter, other bytes (a second sender)."""
@@ -347,6 +366,7 @@ class DaemonState:
     # The encoder frames' bookkeeping, and each input message's repeated counters.
     encoder: EncoderCheck = field(default_factory=EncoderCheck)
     senders: Mapping[str, SenderWatch] = field(default_factory=dict)
+    paces: Mapping[str, Pace] = field(default_factory=dict)
     aiding: Aiding = field(default_factory=lambda: Aiding())
 
     @classmethod
@@ -951,6 +971,50 @@ def watch_sender(
     return w, not suspect, None
 
 
+def keep_pace(w: Working, inp: TickInput, env: Env) -> Working:
+    """The encoders' alive counter against the tick clock, tick by tick: the node periods
+    it has counted from one tick's newest fresh EncoderData frame to the next, since the
+    window's start (:data:`PACE_WINDOW_S`), must fit in the tick time since, give or take
+    ``max_lost_frames + 2`` node periods (the newest frame of a tick was sent at most that
+    long before it, frames lost before it; later frames are sent before they are read: a
+    backlog after a late tick counts no time it did not take). A counter running ahead (a
+    node skipping counter values while sending at its rate, each skip within
+    ``max_lost_frames``: no loss, which leaves a gap in time) would stretch every step over
+    periods that never passed: the walker's speed taken for a fraction of itself, Algorithm 1
+    speeding it up, the speed monitors blind. E2E_ERROR then (``counter_ahead`` at the first
+    of an episode); the window starts again there, so one jump (a node restart) is one
+    tick."""
+    fr = next(
+        (
+            f
+            for f in reversed(inp.frames)
+            if f.name == "EncoderData" and f.fresh and f.counter is not None
+        ),
+        None,
+    )
+    if fr is None or fr.counter is None:
+        return w
+    t, period = inp.t, env.encoders.period
+    p = w.state.paces.get("EncoderData")
+    if p is None:
+        return w.with_state(paces={"EncoderData": Pace(t, 0, fr.counter, t)})
+    n = periods_between(fr.counter, p.counter, t - p.t, period, COUNTER_MODULUS)
+    periods = p.periods + n
+    slack = (env.cfg.daemon.max_lost_frames + 2) * period
+    ahead = periods * period > t - p.t0 + slack
+    if ahead or t - p.t0 >= PACE_WINDOW_S:
+        new = Pace(t, 0, fr.counter, t, ahead)
+    else:
+        new = Pace(p.t0, periods, fr.counter, t, ahead)
+    w = w.with_state(paces={"EncoderData": new})
+    if not ahead:
+        return w
+    if not p.ahead:
+        fields = {"message": "EncoderData", "periods": periods, "elapsed_s": t - p.t0}
+        w = w.event("counter_ahead", fields)
+    return w.fault(R.E2E_ERROR)
+
+
 def is_clear_faults(sig: Mapping[str, Any]) -> bool:
     """A NodeCommand CLEAR_FAULTS to walkerd (the PC) or to all nodes."""
     return (
@@ -1417,6 +1481,7 @@ def limit_speed(w: Working, inp: TickInput, env: Env) -> Working:
 STAGES: tuple[Stage, ...] = (
     take_commands,
     read_frames,
+    keep_pace,
     check_foreign,
     check_staleness,
     watch_gyro,
