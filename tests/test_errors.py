@@ -27,7 +27,12 @@ def _exception_classes() -> dict[str, type[BaseException]]:
 def test_every_walkerd_exception_derives_from_walkerd_error() -> None:
     classes = _exception_classes()
     assert len(classes) >= 9, sorted(classes)  # the tree has nine below the base
-    stray = [name for name, cls in classes.items() if not issubclass(cls, WalkerdError)]
+    # (a stop, a KeyboardInterrupt as Ctrl-C's is, is no error: named in the docstring too)
+    stray = [
+        name
+        for name, cls in classes.items()
+        if not issubclass(cls, WalkerdError | KeyboardInterrupt)
+    ]
     assert not stray, f"exceptions outside the WalkerdError tree: {stray}"
 
 

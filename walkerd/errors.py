@@ -23,6 +23,10 @@ the problem. The tree (each also derives from the builtin shown, for callers tha
      +-- CommandError          walkerd.cli              a command's own refusal (arguments,
                                                         a daemon's refusal, an unwritable output)
 
+A stop is no error: ``Terminated (walkerd.io.interrupts)``, SIGTERM in a command, is a
+``KeyboardInterrupt``, as Ctrl-C's is, so that every path that stops cleanly on one stops on
+the other (the command's one line says ``terminated``, exit 143).
+
 :mod:`firmware_protocol` is shared with the firmware and knows nothing of walkerd: its
 ``ProtocolError`` and ``EncodeError`` stand alone, and the command line catches them beside
 :class:`WalkerdError` (:mod:`walkerd.cli`). This module imports nothing, so the pure core

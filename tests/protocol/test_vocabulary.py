@@ -184,6 +184,9 @@ def fault_cases(env: Env, proto: Protocol) -> Iterable[list[TickOutput]]:
     yield run(env, DaemonState(), [TickInput(0.0)])  # STARTING
     s, out = tick.step(DaemonState(), TickInput(0.0, bus.inputs(0.0)), env, zero_cost)
     assert out.mode is Mode.STANDBY
+    # Each case starts from ``s``, the bus's counters running on through them all: its
+    # encoder counter's pace (:func:`tick.keep_pace`) starts afresh in each, as at a start.
+    s = replace(s, paces={})
     ticks = [k * TICK for k in range(1, 10)]
     for name in INPUTS:  # each input silent: its timeout
         yield run(env, s, [TickInput(t, bus.inputs(t, skip=(name,))) for t in ticks])
