@@ -37,33 +37,21 @@ def launch(module: str) -> int:
     return main()
 
 
-def walker_sim() -> int:
-    return launch("walker_sim")
+def _script(module: str) -> Callable[[], int]:
+    """The entry point of the script that runs ``walkerd.cli.<module>``."""
+
+    def main() -> int:
+        return launch(module)
+
+    main.__name__ = main.__qualname__ = module
+    return main
 
 
-def walker_plant() -> int:
-    return launch("walker_plant")
-
-
-def walkerd() -> int:
-    return launch("walkerd")
-
-
-def walker_tune() -> int:
-    return launch("walker_tune")
-
-
-def walker_replay() -> int:
-    return launch("walker_replay")
-
-
-def walker_monitor() -> int:
-    return launch("walker_monitor")
-
-
-def walker_identify() -> int:
-    return launch("walker_identify")
-
-
-def walker_config() -> int:
-    return launch("walker_config")
+walker_sim = _script("walker_sim")
+walker_plant = _script("walker_plant")
+walkerd = _script("walkerd")
+walker_tune = _script("walker_tune")
+walker_replay = _script("walker_replay")
+walker_monitor = _script("walker_monitor")
+walker_identify = _script("walker_identify")
+walker_config = _script("walker_config")

@@ -672,19 +672,17 @@ def take_gyro(w: Working, fr: Frame, t: float, env: Env) -> Working:
         return w
     rate = float(sig["yaw_rate"])
     same = a.gyro_same + 1 if rate == a.gyro_rate else 0
-    est = s.estimate
-    contradicted = est is not None and abs(est.speeds()[1] - rate) >= STUCK_GYRO_RADPS
     if a.gyro_stuck and not same:
         w = w.event("gyro_unstuck", {"rate": rate})
-    elif not a.gyro_stuck and same >= STUCK_GYRO_FRAMES and contradicted:
-        assert est is not None
-        fields = {"rate": rate, "frames": same + 1, "wheels_radps": est.speeds()[1]}
-        w = uncertain(w.event("gyro_stuck", fields), "gyro_stuck")
-        a = evolve(a, gyro_stuck=True)
+    elif not a.gyro_stuck and same >= STUCK_GYRO_FRAMES and s.estimate is not None:
+        wheels = s.estimate.speeds()[1]  # (asked only once a reading has stood that long)
+        if abs(wheels - rate) >= STUCK_GYRO_RADPS:
+            fields = {"rate": rate, "frames": same + 1, "wheels_radps": wheels}
+            w = uncertain(w.event("gyro_stuck", fields), "gyro_stuck")
+            a = evolve(a, gyro_stuck=True)
     if a.gyro_stuck and same:
         aiding = evolve(a, gyro_t=t, gyro_counter=fr.counter, gyro_rate=rate, gyro_same=same)
         return w.with_state(aiding=aiding)  # (not used: the heading is the odometry's)
-    a = evolve(a, gyro_rate=rate, gyro_same=same, gyro_stuck=False)
     # Each frame is the mean rate over its own period; over lost frames (a skipped counter)
     # this one's rate stands for theirs. After the gyro was lost the heading came from the
     # odometry in the gap: one period then.
@@ -700,7 +698,15 @@ def take_gyro(w: Working, fr: Frame, t: float, env: Env) -> Working:
         )
     if a.gyro_lost:
         w = w.event("gyro_restored", {"lost_since": a.gyro_t})
-    aiding = evolve(a, gyro_t=t, gyro_counter=fr.counter, gyro_lost=False)
+    aiding = evolve(
+        a,
+        gyro_t=t,
+        gyro_counter=fr.counter,
+        gyro_lost=False,
+        gyro_rate=rate,
+        gyro_same=same,
+        gyro_stuck=False,
+    )  # (the watch and the frame's own fields: one copy)
     est = w.state.estimate  # (``uncertain`` may have widened it)
     if est is None or est.fused is None:
         return w.with_state(aiding=aiding)
